@@ -1,0 +1,17 @@
+"""Repository-wide pytest set-up: every test run gets its own DDS domain, on this host only.
+
+The variables are set before any test module imports rclpy, and child processes (the multi-process
+tests) inherit them, so two test runs on one machine never see each other's participants.
+"""
+
+import os
+import sys
+from pathlib import Path
+
+# A domain from the process id, unless the caller chose one (0..101 are valid for Fast DDS on Linux).
+os.environ["ROS_DOMAIN_ID"] = os.environ.get("CRS_TEST_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# ament_index (message definitions for bags) needs the environment's prefix.
+prefix = os.environ.get("AMENT_PREFIX_PATH", "")
+if str(Path(sys.prefix)) not in prefix.split(os.pathsep):
+    os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (sys.prefix, prefix) if p)

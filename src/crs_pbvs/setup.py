@@ -1,0 +1,29 @@
+"""ament_python package crs_pbvs: PBVS control law and controller node, rosbag2 MCAP recording and replay, scenario runner, plots and the crs-pbvs command line."""
+
+from setuptools import find_packages, setup
+
+package_name = "crs_pbvs"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="CRS PBVS simulator developers",
+    maintainer_email="dev@crs-pbvs.invalid",
+    description="PBVS control law and controller node, rosbag2 MCAP recording and replay, scenario runner, plots and the crs-pbvs command line.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "pbvs_controller_node = crs_pbvs.controller_node:main",
+            "bag_recorder_node = crs_pbvs.bag.recorder_node:main",
+            "bag_player_node = crs_pbvs.bag.player_node:main",
+            "crs-pbvs = crs_pbvs.cli:main",
+        ],
+    },
+)

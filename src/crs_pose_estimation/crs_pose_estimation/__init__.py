@@ -1,0 +1,1 @@
+"""POSIT, refined POSIT, EPnP and EKF pose estimators, and the pose_estimator node."""
