@@ -1,0 +1,48 @@
+"""Joint-velocity integration of the simulated arm: what the robot_sim node and the closed-loop check step.
+
+A commanded joint-velocity vector is saturated per joint at the velocity limits (as a drive saturates),
+integrated with an explicit Euler step, and the result clamped into the joint limits. The velocity
+actually applied over the step, ``(q_next - q) / dt``, is returned so that ``/joint_states`` reports
+what the arm really did (zero on a joint held at its limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .kinematics import JOINT_LIMITS, N_JOINTS, VELOCITY_LIMITS, KinematicsError
+from .validation import FloatArray, as_float_array
+
+
+@dataclass(frozen=True)
+class JointStep:
+    """One integration step: new positions (rad), applied velocities (rad/s), joints held at a limit."""
+
+    q: FloatArray
+    qdot: FloatArray
+    at_limit: NDArray[np.bool_]
+
+
+def integrate_joints(
+    q: ArrayLike,
+    qdot_command: ArrayLike,
+    dt: float,
+    joint_limits: ArrayLike = JOINT_LIMITS,
+    velocity_limits: ArrayLike = VELOCITY_LIMITS,
+) -> JointStep:
+    """Euler step ``q + dt * clip(qdot, -vmax, vmax)``, clamped into ``[q_min, q_max]``."""
+    qv = as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", KinematicsError)
+    cmd = as_float_array(qdot_command, (N_JOINTS,), "joint velocity command (rad/s)", KinematicsError)
+    lim = as_float_array(joint_limits, (N_JOINTS, 2), "joint limits (rad)", KinematicsError)
+    vmax = as_float_array(velocity_limits, (N_JOINTS,), "velocity limits (rad/s)", KinematicsError)
+    if not (np.isfinite(dt) and dt > 0):
+        raise KinematicsError(f"dt: expected a finite time step > 0 s, got {dt}")
+    if np.any(vmax < 0):
+        raise KinematicsError(f"velocity limits: expected values >= 0 rad/s, got {vmax.tolist()}")
+    target = qv + dt * np.clip(cmd, -vmax, vmax)
+    q_next = np.clip(target, lim[:, 0], lim[:, 1])
+    at_limit = (q_next != target) | (q_next <= lim[:, 0]) & (cmd < 0) | (q_next >= lim[:, 1]) & (cmd > 0)
+    return JointStep(q_next, (q_next - qv) / dt, np.asarray(at_limit))
