@@ -12,6 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
+    package_data={"crs_pbvs.experiment": ["scenarios/*.yaml"]},
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="CRS PBVS simulator developers",
