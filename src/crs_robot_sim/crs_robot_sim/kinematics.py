@@ -29,9 +29,7 @@ DH_TABLE: FloatArray = np.array(
 )
 
 #: Table 1 joint limits, [min, max] per joint (rad).
-JOINT_LIMITS: FloatArray = np.radians(
-    [[-180.0, 180.0], [0.0, 45.0], [0.0, 120.0], [-45.0, 45.0], [-75.0, 75.0]]
-)
+JOINT_LIMITS: FloatArray = np.radians([[-180.0, 180.0], [0.0, 45.0], [0.0, 120.0], [-45.0, 45.0], [-75.0, 75.0]])
 
 #: Per-joint speed limits (rad/s). The paper gives none; 1 rad/s is well inside the real arm's
 #: joint speeds and keeps the simulated servo smooth at the default rates.

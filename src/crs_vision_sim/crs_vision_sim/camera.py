@@ -130,9 +130,7 @@ class PinholeCamera:
         """Mask (N,) of pixel coordinates inside the image, ``0 <= u < width`` and ``0 <= v < height``."""
         px = as_float_array(uv, (None, 2), "image points (N, 2), px", CameraError, allow_nan=True)
         with np.errstate(invalid="ignore"):
-            return np.asarray(
-                (px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height)
-            )
+            return np.asarray((px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height))
 
     def visible(self, points_c: ArrayLike) -> NDArray[np.bool_]:
         """Mask (N,) of points in front of the camera whose perspective image falls inside the image."""

@@ -1,0 +1,46 @@
+"""Joint integration: velocity saturation per joint, clamping into the limits, applied velocity."""
+
+import numpy as np
+import pytest
+
+from crs_robot_sim.integrator import integrate_joints
+from crs_robot_sim.kinematics import JOINT_LIMITS, VELOCITY_LIMITS, KinematicsError
+
+
+def test_free_motion_is_an_euler_step():
+    q = np.radians([0, 20, 60, 0, 0])
+    cmd = np.array([0.1, -0.2, 0.3, 0.05, -0.4])
+    step = integrate_joints(q, cmd, 0.01)
+    np.testing.assert_allclose(step.q, q + 0.01 * cmd)
+    np.testing.assert_allclose(step.qdot, cmd)
+    assert not step.at_limit.any()
+
+
+def test_each_joint_saturates_at_its_velocity_limit():
+    q = np.radians([0, 20, 60, 0, 0])
+    cmd = np.array([5.0, -5.0, 0.0, 0.0, 0.0])
+    step = integrate_joints(q, cmd, 0.01)
+    np.testing.assert_allclose(step.qdot[:2], [VELOCITY_LIMITS[0], -VELOCITY_LIMITS[1]])
+
+
+def test_a_joint_pushed_past_its_limit_stops_there_with_zero_velocity():
+    q = JOINT_LIMITS[:, 1] - 1e-4
+    step = integrate_joints(q, np.full(5, 0.5), 0.01)
+    np.testing.assert_allclose(step.q, JOINT_LIMITS[:, 1])
+    assert step.at_limit.all()
+    step2 = integrate_joints(step.q, np.full(5, 0.5), 0.01)
+    np.testing.assert_allclose(step2.qdot, 0.0)
+    # moving away from the limit is free
+    away = integrate_joints(step.q, np.full(5, -0.5), 0.01)
+    assert not away.at_limit.any()
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, np.nan])
+def test_bad_time_step_is_rejected(dt):
+    with pytest.raises(KinematicsError, match="dt"):
+        integrate_joints(np.zeros(5), np.zeros(5), dt)
+
+
+def test_wrong_length_command_is_rejected():
+    with pytest.raises(KinematicsError, match=r"expected shape \(5,\), got \(6,\)"):
+        integrate_joints(np.zeros(5), np.zeros(6), 0.01)
