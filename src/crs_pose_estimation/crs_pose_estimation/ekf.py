@@ -1,0 +1,342 @@
+"""Extended Kalman filter of the paper's eqs. (15)-(23): pose of the object in the camera frame and its rates.
+
+State (eq. (15)), in this order: ``w = [X, dX, Y, dY, Z, dZ, phi, dphi, alpha, dalpha, psi, dpsi]``: the
+translation of ``T_camera_object`` (m) and its ZYX Euler angles of eq. (1), ``R = Rz(phi) Ry(alpha) Rx(psi)``
+(rad), each followed by its rate (m/s, rad/s). ``covariance`` (12,12) is over that vector.
+
+Model (eq. (16)): constant velocity, ``A`` block-diagonal with blocks ``[[1, dt], [0, 1]]``, dt from the
+stamps (variable; dt <= 0 is an error). The process noise is white acceleration: per coordinate with a
+power spectral density q (m^2/s^3 for the translation, rad^2/s^3 for the angles),
+``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``, so the filter expects velocity changes of about
+``sqrt(q dt)`` per step.
+
+Measurement (eq. (17)): the pixels ``(u_j, v_j)`` of every visible point (any subset of 3 or more; NaN
+rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sigma^2 I``. The Jacobian
+(eq. (20)) is analytic: ``d pix/d t`` and ``d pix/d w`` of :func:`.geometry.pose_jacobian` times
+``E(phi, alpha)`` (:func:`.geometry.euler_rate_matrix`) for the angles. The gain and update are eqs.
+(21)-(22); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
+and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
+every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
+
+The paper's tuning "r = 1000, q = 0.01" has no units. Our reading, available as
+:meth:`PoseEKF.with_paper_tuning`: ``R = r I`` in px^2 (a pixel noise of sqrt(1000) = 31.6 px) and a
+discrete ``Q = q I`` added at every prediction to all 12 states in their own units (m^2, (m/s)^2, rad^2,
+(rad/s)^2). It trusts the images very little, so it smooths heavily and lags; the defaults here are
+instead the physical ones: the actual pixel noise and the white-acceleration densities above.
+
+Health: ``innovation`` (2m,) px is ``z - G(w_pred)`` and ``nis = innovation^T S^-1 innovation``
+(chi-square with 2m degrees of freedom when the filter is consistent, so its mean should be 2m). An
+update whose NIS exceeds the chi-square quantile ``gate_probability`` is rejected (a gross outlier):
+the state stays at the prediction and ``rejected`` is True.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.stats import chi2
+
+from crs_robot_sim.validation import FloatArray
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS
+
+from .errors import BehindCameraError, EstimationError, NotEnoughPointsError, TimestampError
+from .geometry import (
+    check_object_points,
+    euler_rate_matrix,
+    euler_zyx,
+    make_transform,
+    pose_jacobian,
+    rotation_zyx,
+    usable_mask,
+)
+
+#: Internal order [pose (6); rates (6)] to eq. (15) order: EQ15_FROM_INTERNAL[k] is the internal index of state k.
+EQ15_FROM_INTERNAL = np.array([0, 6, 1, 7, 2, 8, 3, 9, 4, 10, 5, 11])
+#: Names of the eq. (15) states, in order.
+STATE_NAMES = ("x", "dx", "y", "dy", "z", "dz", "phi", "dphi", "alpha", "dalpha", "psi", "dpsi")
+
+#: Default tuning (physical units); see the module docstring.
+DEFAULT_PIXEL_SIGMA = 1.0  # px
+DEFAULT_TRANSLATION_ACCEL_PSD = 1e-3  # m^2/s^3
+DEFAULT_ROTATION_ACCEL_PSD = 1e-2  # rad^2/s^3
+DEFAULT_INITIAL_POSE_SIGMA = (0.05, 0.05, 0.05, 0.2, 0.2, 0.2)  # m, rad (reset from a pose without covariance)
+DEFAULT_INITIAL_RATE_SIGMA = (0.2, 0.2, 0.2, 0.5, 0.5, 0.5)  # m/s, rad/s
+DEFAULT_GATE_PROBABILITY = 1.0 - 1e-6
+#: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
+PAPER_R = 1000.0
+PAPER_Q = 0.01
+
+
+class PoseEKF:
+    """EKF on the 12-state constant-velocity model of eqs. (15)-(23), measuring the pixels of the points.
+
+    ``reset(T_camera_object, stamp)`` starts it at that pose with zero rates; ``update(image_points,
+    stamp)`` predicts to ``stamp`` and corrects with the visible points, returning ``T_camera_object``.
+    """
+
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        object_points: ArrayLike = CUBE_POINTS,
+        *,
+        pixel_sigma: float = DEFAULT_PIXEL_SIGMA,
+        translation_accel_psd: float = DEFAULT_TRANSLATION_ACCEL_PSD,
+        rotation_accel_psd: float = DEFAULT_ROTATION_ACCEL_PSD,
+        initial_pose_sigma: ArrayLike = DEFAULT_INITIAL_POSE_SIGMA,
+        initial_rate_sigma: ArrayLike = DEFAULT_INITIAL_RATE_SIGMA,
+        gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
+        discrete_process_noise: float | None = None,
+        min_points: int = 3,
+    ) -> None:
+        self.camera = camera
+        self.object_points = check_object_points(object_points)
+        for name, value in (
+            ("pixel_sigma", pixel_sigma),
+            ("translation_accel_psd", translation_accel_psd),
+            ("rotation_accel_psd", rotation_accel_psd),
+        ):
+            if not (math.isfinite(value) and value >= 0) or (name == "pixel_sigma" and value <= 0):
+                raise EstimationError(
+                    f"PoseEKF {name}: expected a finite value {'> 0' if name == 'pixel_sigma' else '>= 0'}, got {value}"
+                )
+        if gate_probability is not None and not 0.0 < gate_probability < 1.0:
+            raise EstimationError(
+                f"PoseEKF gate_probability: expected None or a value in (0, 1), got {gate_probability}"
+            )
+        if discrete_process_noise is not None and not (
+            math.isfinite(discrete_process_noise) and discrete_process_noise >= 0
+        ):
+            raise EstimationError(
+                f"PoseEKF discrete_process_noise: expected None or a finite value >= 0, got {discrete_process_noise}"
+            )
+        if int(min_points) < 3:
+            raise EstimationError(f"PoseEKF min_points: expected >= 3 (6 pose unknowns), got {min_points}")
+        self.pixel_sigma = float(pixel_sigma)
+        self.translation_accel_psd = float(translation_accel_psd)
+        self.rotation_accel_psd = float(rotation_accel_psd)
+        self.initial_pose_sigma = self._sigmas(initial_pose_sigma, "initial_pose_sigma")
+        self.initial_rate_sigma = self._sigmas(initial_rate_sigma, "initial_rate_sigma")
+        self.gate_probability = gate_probability
+        self.discrete_process_noise = discrete_process_noise
+        self.min_points = int(min_points)
+        self._psd = np.array([self.translation_accel_psd] * 3 + [self.rotation_accel_psd] * 3)
+        self._gates: dict[int, float] = {}
+        self._x = np.zeros(12)
+        self._P = np.eye(12)
+        self._stamp = math.nan
+        self._initialised = False
+        self.innovation: FloatArray = np.zeros(0)
+        self.nis: float = math.nan
+        self.rejected = False
+        self.n_points = 0
+        self.n_updates = 0
+
+    @classmethod
+    def with_paper_tuning(
+        cls,
+        camera: PinholeCamera,
+        object_points: ArrayLike = CUBE_POINTS,
+        r: float = PAPER_R,
+        q: float = PAPER_Q,
+        **options: object,
+    ) -> PoseEKF:
+        """The paper's ``r = 1000, q = 0.01`` read as ``R = r I`` px^2 and a discrete ``Q = q I`` per step."""
+        return cls(camera, object_points, pixel_sigma=math.sqrt(r), discrete_process_noise=q, **options)  # type: ignore[arg-type]
+
+    @staticmethod
+    def _sigmas(value: ArrayLike, name: str) -> FloatArray:
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != (6,) or not np.isfinite(arr).all() or (arr <= 0).any():
+            raise EstimationError(
+                f"PoseEKF {name}: expected 6 finite standard deviations > 0, got {np.asarray(value).tolist()}"
+            )
+        return arr
+
+    # -- state ----------------------------------------------------------------------------------
+
+    @property
+    def initialised(self) -> bool:
+        return self._initialised
+
+    @property
+    def stamp(self) -> float:
+        """Stamp (s) of the last reset or update; NaN when uninitialised."""
+        return self._stamp
+
+    @property
+    def state(self) -> FloatArray:
+        """The 12-vector of eq. (15)."""
+        return self._x[EQ15_FROM_INTERNAL].copy()
+
+    @property
+    def covariance(self) -> FloatArray:
+        """Covariance (12,12) of :attr:`state` (eq. (15) order)."""
+        return self._P[np.ix_(EQ15_FROM_INTERNAL, EQ15_FROM_INTERNAL)].copy()
+
+    @property
+    def pose_covariance(self) -> FloatArray:
+        """Covariance (6,6) of ``[x, y, z, phi, alpha, psi]`` (m, rad; ZYX Euler angles of ``T_camera_object``)."""
+        return self._P[:6, :6].copy()
+
+    @property
+    def T_camera_object(self) -> FloatArray:
+        """The current estimate (4,4)."""
+        self._require_initialised()
+        return self._transform(self._x)
+
+    @staticmethod
+    def _transform(x: FloatArray) -> FloatArray:
+        return make_transform(rotation_zyx(float(x[3]), float(x[4]), float(x[5])), x[:3])
+
+    def _require_initialised(self) -> None:
+        if not self._initialised:
+            raise EstimationError(
+                "PoseEKF: expected an initialised filter (call reset(T_camera_object, stamp)), got none"
+            )
+
+    def reset(
+        self,
+        T_camera_object: ArrayLike | None = None,
+        stamp: float | None = None,
+        pose_covariance: ArrayLike | None = None,
+    ) -> None:
+        """Start at ``T_camera_object`` with zero rates at ``stamp`` (s); ``None`` makes it uninitialised.
+
+        ``pose_covariance`` (6,6) over ``[x, y, z, phi, alpha, psi]`` replaces the default diagonal
+        ``initial_pose_sigma^2``; the rates start with ``initial_rate_sigma^2``.
+        """
+        if T_camera_object is None:
+            self._initialised = False
+            self._stamp = math.nan
+            self.innovation, self.nis, self.rejected, self.n_points = np.zeros(0), math.nan, False, 0
+            return
+        T = np.asarray(T_camera_object, dtype=np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise EstimationError(f"PoseEKF.reset: expected a finite (4, 4) T_camera_object, got shape {T.shape}")
+        if stamp is None or not math.isfinite(stamp):
+            raise TimestampError(f"PoseEKF.reset: expected a finite stamp (s) with the pose, got {stamp}")
+        U, _, Vt = np.linalg.svd(T[:3, :3])
+        if abs(np.linalg.det(U @ Vt) - 1.0) > 1e-6 or np.abs(T[:3, :3] - U @ Vt).max() > 1e-6:
+            raise EstimationError("PoseEKF.reset: expected a rotation block in SO(3) in T_camera_object")
+        x = np.zeros(12)
+        x[:3] = T[:3, 3]
+        x[3:6] = euler_zyx(T[:3, :3])
+        P0 = np.zeros((12, 12))
+        if pose_covariance is None:
+            P0[:6, :6] = np.diag(self.initial_pose_sigma**2)
+        else:
+            C = np.asarray(pose_covariance, dtype=np.float64)
+            if C.shape != (6, 6) or not np.isfinite(C).all():
+                raise EstimationError(f"PoseEKF.reset: expected a finite (6, 6) pose covariance, got {C.shape}")
+            P0[:6, :6] = 0.5 * (C + C.T)
+        P0[6:, 6:] = np.diag(self.initial_rate_sigma**2)
+        self._x, self._P = x, P0
+        self._stamp = float(stamp)
+        self._initialised = True
+        self.innovation, self.nis, self.rejected, self.n_points, self.n_updates = np.zeros(0), math.nan, False, 0, 0
+
+    # -- filter ---------------------------------------------------------------------------------
+
+    def _predict(self, dt: float) -> tuple[FloatArray, FloatArray]:
+        """Eqs. (18)-(19) with the white-acceleration Q: predicted state and covariance (internal order)."""
+        x = self._x.copy()
+        x[:6] += dt * x[6:]
+        P = self._P
+        A, Bm, C = P[:6, :6], P[:6, 6:], P[6:, 6:]
+        Pn = np.empty((12, 12))
+        if self.discrete_process_noise is None:
+            q = self._psd
+            qpp, qpv, qvv = q * (dt**3 / 3.0), q * (dt * dt / 2.0), q * dt
+        else:
+            qpp = qvv = np.full(6, self.discrete_process_noise)
+            qpv = np.zeros(6)
+        Bn = Bm + dt * C
+        Pn[:6, :6] = A + dt * (Bm + Bm.T) + (dt * dt) * C + np.diag(qpp)
+        Pn[:6, 6:] = Bn + np.diag(qpv)
+        Pn[6:, :6] = Pn[:6, 6:].T
+        Pn[6:, 6:] = C + np.diag(qvv)
+        return x, Pn
+
+    def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
+        """``G(w)`` (2m,) px and ``C = dG/dpose`` (2m,6) over ``[x, y, z, phi, alpha, psi]`` (eqs. (17), (20)).
+
+        The rate columns of eq. (20) are zero and left out. Raises :class:`BehindCameraError` if a
+        measured point is behind the camera at this pose.
+        """
+        p = np.asarray(pose, dtype=np.float64)
+        R = rotation_zyx(float(p[3]), float(p[4]), float(p[5]))
+        Po = self.object_points if visible is None else self.object_points[np.asarray(visible, dtype=bool)]
+        P_c = Po @ R.T + p[:3]
+        if (P_c[:, 2] <= self.camera.min_depth).any():
+            raise BehindCameraError(
+                f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
+                f"{np.round(P_c[:, 2], 4).tolist()} m (filter lost; reset it)"
+            )
+        u0, v0 = self.camera.principal_point
+        g = np.empty((len(P_c), 2))
+        g[:, 0] = u0 + self.camera.fx * P_c[:, 0] / P_c[:, 2]
+        g[:, 1] = v0 + self.camera.fy * P_c[:, 1] / P_c[:, 2]
+        J = pose_jacobian(P_c, self.camera, t=p[:3])
+        J[:, 3:] = J[:, 3:] @ euler_rate_matrix(float(p[3]), float(p[4]))
+        return g.reshape(-1), J
+
+    def _gate(self, dof: int) -> float:
+        if self.gate_probability is None:
+            return math.inf
+        gate = self._gates.get(dof)
+        if gate is None:
+            gate = float(chi2.ppf(self.gate_probability, dof))
+            self._gates[dof] = gate
+        return gate
+
+    def update(self, image_points: ArrayLike, stamp: float) -> FloatArray:
+        """Predict to ``stamp`` and correct with the visible image points (N,2) px; return ``T_camera_object``.
+
+        Raises (leaving the filter unchanged): :class:`TimestampError` for a non-finite stamp or
+        ``dt = stamp - last stamp <= 0``, :class:`NotEnoughPointsError` below ``min_points`` visible points,
+        :class:`BehindCameraError` when the prediction puts a point behind the camera, and
+        :class:`EstimationError` for malformed image points or an uninitialised filter.
+        """
+        self._require_initialised()
+        if stamp is None or not math.isfinite(stamp):
+            raise TimestampError(f"PoseEKF.update: expected a finite stamp (s), got {stamp}")
+        dt = float(stamp) - self._stamp
+        if not dt > 0:
+            raise TimestampError(
+                f"PoseEKF.update: expected a stamp after the last one ({self._stamp:.9f} s), "
+                f"got {float(stamp):.9f} s (dt = {dt:.3g} s)"
+            )
+        uv, mask = usable_mask(image_points, len(self.object_points))
+        m = int(np.count_nonzero(mask))
+        if m < self.min_points:
+            raise NotEnoughPointsError(self.min_points, m, "ekf")
+        x, P = self._predict(dt)
+        z = (uv if m == len(mask) else uv[mask]).reshape(-1)
+        g, Hp = self.measurement_jacobian(x[:6], None if m == len(mask) else mask)
+        nu = z - g
+        PHt = P[:, :6] @ Hp.T  # (12, 2m)
+        S = Hp @ PHt[:6] + (self.pixel_sigma**2) * np.eye(2 * m)
+        try:
+            X = np.linalg.solve(S, np.column_stack([PHt.T, nu]))  # [K^T | S^-1 nu]
+        except np.linalg.LinAlgError as exc:
+            raise EstimationError("PoseEKF.update: singular innovation covariance") from exc
+        nis = float(nu @ X[:, 12])
+        self.innovation, self.nis, self.n_points = nu, nis, m
+        self._stamp = float(stamp)
+        if nis > self._gate(2 * m):
+            self.rejected = True
+            self._x, self._P = x, P
+            return self._transform(x)
+        K = X[:, :12].T  # (12, 2m), eq. (21)
+        x = x + PHt @ X[:, 12]  # eq. (22): K nu
+        x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
+        IKH = np.eye(12)
+        IKH[:, :6] -= K @ Hp
+        Pn = IKH @ P @ IKH.T + (self.pixel_sigma**2) * (K @ K.T)  # eq. (23), Joseph form
+        self._x, self._P = x, 0.5 * (Pn + Pn.T)
+        self.rejected = False
+        self.n_updates += 1
+        return self._transform(x)

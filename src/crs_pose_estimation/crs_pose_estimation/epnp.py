@@ -1,0 +1,68 @@
+"""EPnP (Lepetit, Moreno-Noguer & Fua 2009) through OpenCV: ``cv2.solvePnP(..., flags=cv2.SOLVEPNP_EPNP)``.
+
+The paper's servo runs used EPnP from Corke's toolbox; here OpenCV's implementation sits behind the same
+interface as POSIT. EPnP handles planar as well as general configurations; collinear points are rejected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from crs_robot_sim.validation import FloatArray
+from crs_vision_sim.camera import PinholeCamera
+
+from .errors import BehindCameraError, DegenerateConfigurationError, EstimationError
+from .geometry import make_transform, prepare, sym3_eigvals
+
+
+@dataclass(frozen=True)
+class PnPResult:
+    """An OpenCV solvePnP result in this package's terms."""
+
+    T_camera_object: FloatArray
+    reprojection_rms: float  # px
+    n_points: int
+
+
+def solve_pnp_opencv(
+    object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera, flags: int, name: str
+) -> PnPResult:
+    """``cv2.solvePnP`` with ``flags`` on the usable points, validated like the other estimators."""
+    P, uv, _ = prepare(object_points, image_points, 4, name)
+    Pc = P - P.mean(axis=0)
+    ev = sym3_eigvals(Pc.T @ Pc)
+    if not ev[2] > 0 or math.sqrt(max(ev[1], 0.0) / ev[2]) < 1e-3:
+        raise DegenerateConfigurationError(
+            f"{name}: expected object points not all on one line, got {len(P)} collinear points"
+        )
+    ok, rvec, tvec = cv2.solvePnP(P, uv, camera.K, None, flags=flags)
+    if not ok:
+        raise EstimationError(f"{name}: cv2.solvePnP reported failure on {len(P)} points")
+    R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
+    t = np.asarray(tvec, dtype=np.float64).reshape(3)
+    if not (np.isfinite(R).all() and np.isfinite(t).all()):
+        raise EstimationError(f"{name}: cv2.solvePnP returned a non-finite pose")
+    P_c = P @ R.T + t
+    if (P_c[:, 2] <= camera.min_depth).any():
+        raise BehindCameraError(
+            f"{name}: expected every object point in front of the camera, got depths "
+            f"{np.round(P_c[:, 2], 4).tolist()} m"
+        )
+    u0, v0 = camera.principal_point
+    res = (P_c[:, :2] / P_c[:, 2:] * (camera.fx, camera.fy) + (u0, v0)) - uv
+    return PnPResult(make_transform(R, t), math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(P)), len(P))
+
+
+def epnp_solve(object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera) -> PnPResult:
+    """EPnP on the usable points (4 or more, not collinear) with diagnostics."""
+    return solve_pnp_opencv(object_points, image_points, camera, cv2.SOLVEPNP_EPNP, "epnp")
+
+
+def epnp(object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera) -> FloatArray:
+    """``T_camera_object`` (4,4) by OpenCV's EPnP."""
+    return epnp_solve(object_points, image_points, camera).T_camera_object

@@ -1,0 +1,228 @@
+"""One interface for every estimator, so that the node can hold any of them and switch at run time.
+
+``make_estimator(name, camera, object_points, **options)`` returns a :class:`PoseEstimator`:
+``estimate(image_points, stamp) -> PoseEstimate`` (raises an :class:`EstimationError` subclass on failure,
+never returns garbage) and ``reset(T_camera_object=None, stamp=None)``. Single-frame estimators (POSIT,
+refined POSIT, EPnP) are always initialised and ignore ``reset``. The EKF becomes uninitialised on
+``reset()`` and then initialises itself from a refined-POSIT solve of the next image (said so in the
+estimate's message); ``reset(T, stamp)`` starts it at T with zero rates.
+
+An estimate is *flagged* (returned, but marked suspect, with the reason in ``message``) when its
+reprojection RMS exceeds ``flag_reprojection_px`` (a gross outlier pulls a single-frame solve), or, for the
+EKF, when the update was rejected by the NIS gate (the pose is then the prediction).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from crs_robot_sim.validation import FloatArray
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS
+
+from .ekf import PoseEKF
+from .epnp import epnp_solve
+from .errors import EstimationError, UnknownEstimatorError
+from .geometry import check_object_points, euler_rate_matrix, pose_jacobian, project_pixels, usable_mask
+from .posit import POSIT_MAX_ITERATIONS, POSIT_TOLERANCE, posit_solve
+from .refine import REFINE_MAX_ITERATIONS, posit_refined_solve
+
+ESTIMATOR_NAMES: tuple[str, ...] = ("posit", "posit_refined", "epnp", "ekf")
+
+#: Default reprojection RMS (px) above which an estimate is flagged as suspect.
+DEFAULT_FLAG_REPROJECTION_PX = 5.0
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """One estimate of ``T_camera_object`` from one image."""
+
+    T_camera_object: FloatArray  # (4,4)
+    stamp: float  # s, the image stamp passed in
+    estimator: str
+    n_points: int  # usable (non-NaN) points
+    iterations: int  # solver iterations (0 where not meaningful)
+    reprojection_rms: float  # px, of the returned pose over the usable points
+    #: (6,6) over [x, y, z, phi, alpha, psi] (m, rad; ZYX Euler angles of T_camera_object) for the EKF, else None
+    covariance: FloatArray | None
+    nis: float | None  # EKF normalised innovation squared, else None
+    flagged: bool
+    message: str
+
+
+@runtime_checkable
+class PoseEstimator(Protocol):
+    """What the pose_estimator node holds: see the module docstring."""
+
+    name: str
+
+    @property
+    def initialised(self) -> bool: ...
+
+    def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate: ...
+
+    def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None: ...
+
+
+def _check_stamp(stamp: float) -> float:
+    try:
+        s = float(stamp)
+    except (TypeError, ValueError) as exc:
+        raise EstimationError(f"stamp: expected a time in seconds, got {stamp!r}") from exc
+    if not math.isfinite(s):
+        raise EstimationError(f"stamp: expected a finite time in seconds, got {s}")
+    return s
+
+
+def _flag(rms: float, threshold: float) -> tuple[bool, str]:
+    if rms > threshold:
+        return True, f"reprojection rms {rms:.3g} px above {threshold:g} px (outlier or wrong correspondence?)"
+    return False, ""
+
+
+class SingleFrameEstimator:
+    """POSIT, refined POSIT or EPnP behind :class:`PoseEstimator`; stateless, always initialised."""
+
+    def __init__(
+        self,
+        name: str,
+        camera: PinholeCamera,
+        object_points: ArrayLike = CUBE_POINTS,
+        *,
+        tolerance: float = POSIT_TOLERANCE,
+        max_iterations: int = POSIT_MAX_ITERATIONS,
+        refine_iterations: int = REFINE_MAX_ITERATIONS,
+        flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX,
+    ) -> None:
+        if name not in ("posit", "posit_refined", "epnp"):
+            raise UnknownEstimatorError(f"single-frame estimator: expected posit, posit_refined or epnp, got {name!r}")
+        self.name = name
+        self.camera = camera
+        self.object_points = check_object_points(object_points)
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        self.refine_iterations = refine_iterations
+        self.flag_reprojection_px = float(flag_reprojection_px)
+
+    @property
+    def initialised(self) -> bool:
+        return True
+
+    def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None:
+        """No state to reset."""
+
+    def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
+        s = _check_stamp(stamp)
+        if self.name == "posit":
+            r = posit_solve(
+                self.object_points,
+                image_points,
+                self.camera,
+                tolerance=self.tolerance,
+                max_iterations=self.max_iterations,
+            )
+            T, its, rms, n = r.T_camera_object, r.iterations, r.reprojection_rms, r.n_points
+        elif self.name == "posit_refined":
+            rr = posit_refined_solve(
+                self.object_points,
+                image_points,
+                self.camera,
+                tolerance=self.tolerance,
+                max_iterations=self.max_iterations,
+                refine_iterations=self.refine_iterations,
+            )
+            T, its, rms, n = rr.T_camera_object, rr.start_iterations + rr.iterations, rr.reprojection_rms, rr.n_points
+        else:
+            e = epnp_solve(self.object_points, image_points, self.camera)
+            T, its, rms, n = e.T_camera_object, 0, e.reprojection_rms, e.n_points
+        flagged, message = _flag(rms, self.flag_reprojection_px)
+        return PoseEstimate(T, s, self.name, n, its, rms, None, None, flagged, message)
+
+
+class EkfEstimator:
+    """:class:`.ekf.PoseEKF` behind :class:`PoseEstimator`, initialising itself from refined POSIT."""
+
+    name = "ekf"
+
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        object_points: ArrayLike = CUBE_POINTS,
+        *,
+        flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX,
+        initial_covariance_scale: float = 4.0,
+        **ekf_options: Any,
+    ) -> None:
+        self.camera = camera
+        self.object_points = check_object_points(object_points)
+        self.filter = PoseEKF(camera, self.object_points, **ekf_options)
+        self.flag_reprojection_px = float(flag_reprojection_px)
+        self.initial_covariance_scale = float(initial_covariance_scale)
+
+    @property
+    def initialised(self) -> bool:
+        return self.filter.initialised
+
+    def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None:
+        self.filter.reset(T_camera_object, stamp)
+
+    def _initialise(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
+        """Refined POSIT on this image; the pose covariance from its Fisher information (scaled)."""
+        rr = posit_refined_solve(self.object_points, image_points, self.camera)
+        T = rr.T_camera_object
+        _, mask = usable_mask(image_points, len(self.object_points))
+        _, P_c = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
+        J = pose_jacobian(P_c, self.camera, t=T[:3, 3])
+        self.filter.reset(T, stamp)
+        phi, alpha = self.filter.state[6], self.filter.state[8]
+        J[:, 3:] = J[:, 3:] @ euler_rate_matrix(float(phi), float(alpha))
+        C = self.filter.pixel_sigma**2 * np.linalg.inv(J.T @ J) * self.initial_covariance_scale
+        self.filter.reset(T, stamp, pose_covariance=C)
+        flagged, message = _flag(rr.reprojection_rms, self.flag_reprojection_px)
+        note = "initialised from posit_refined"
+        return PoseEstimate(
+            T, stamp, self.name, rr.n_points, rr.start_iterations + rr.iterations, rr.reprojection_rms,
+            self.filter.pose_covariance, None, flagged, note + ("; " + message if message else ""),
+        )  # fmt: skip
+
+    def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
+        s = _check_stamp(stamp)
+        if not self.filter.initialised:
+            return self._initialise(image_points, s)
+        T = self.filter.update(image_points, s)
+        f = self.filter
+        _, mask = usable_mask(image_points, len(self.object_points))
+        uv_hat, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
+        res = uv_hat - np.asarray(image_points, dtype=np.float64)[mask]
+        rms = math.sqrt(float(np.einsum("ij,ij->", res, res)) / f.n_points)
+        if f.rejected:
+            flagged, message = (
+                True,
+                f"update rejected: NIS {f.nis:.3g} above the chi-square gate ({2 * f.n_points} dof); pose predicted",
+            )
+        else:
+            flagged, message = _flag(rms, self.flag_reprojection_px)
+        return PoseEstimate(T, s, self.name, f.n_points, 1, rms, f.pose_covariance, f.nis, flagged, message)
+
+
+def make_estimator(
+    name: str, camera: PinholeCamera, object_points: ArrayLike = CUBE_POINTS, **options: Any
+) -> PoseEstimator:
+    """The estimator called ``name`` (one of :data:`ESTIMATOR_NAMES`) with its options.
+
+    Options: POSIT-based ``tolerance``, ``max_iterations``, ``refine_iterations``; the EKF's
+    :class:`.ekf.PoseEKF` keywords; all: ``flag_reprojection_px``.
+    """
+    if name not in ESTIMATOR_NAMES:
+        raise UnknownEstimatorError(f"estimator: expected one of {ESTIMATOR_NAMES}, got {name!r}")
+    try:
+        if name == "ekf":
+            return EkfEstimator(camera, object_points, **options)
+        return SingleFrameEstimator(name, camera, object_points, **options)
+    except TypeError as exc:
+        raise EstimationError(f"estimator {name!r}: unexpected option(s) {sorted(options)}: {exc}") from exc

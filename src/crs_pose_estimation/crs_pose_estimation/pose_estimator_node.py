@@ -1,0 +1,155 @@
+"""pose_estimator node: POSIT, refined POSIT, EPnP or the EKF on the image features (a thin adapter).
+
+Subscribes ``/camera/features`` (PolygonStamped, point j = (u_j, v_j, 0) px of cube vertex j, NaN where
+not visible) and ``/camera/camera_info`` (the intrinsics; transient-local). Per frame it runs the
+estimator named by the parameter ``estimator`` (one of :data:`crs_pose_estimation.ESTIMATOR_NAMES`,
+made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the image stamp:
+
+- ``/object_pose`` (PoseStamped, frame ``camera_optical_frame``): the estimated ``T_camera_object``;
+- ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF);
+- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s); a frame
+  that cannot be solved (too few points, degenerate, no convergence, no intrinsics yet) publishes no
+  pose and an ERROR status with the reason.
+
+``estimator`` can be changed at any time; an unknown name is rejected with the list of valid names, and
+the change takes effect on the next frame. Switching to the EKF resets it from the last single-frame
+solution (``reset(T_camera_object, stamp)``), so that the estimate does not jump.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import CameraInfo
+
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
+from crs_robot_sim.validation import FloatArray
+from crs_vision_sim.camera import CameraError, PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS
+
+from . import ESTIMATOR_NAMES, make_estimator
+from .errors import EstimationError, UnknownEstimatorError
+
+CAMERA_FRAME = "camera_optical_frame"
+CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@dataclass(frozen=True)
+class PoseEstimatorConfig:
+    """The pose_estimator parameters, validated."""
+
+    estimator: str
+
+    @classmethod
+    def from_parameters(cls, p: dict[str, Any]) -> PoseEstimatorConfig:
+        name = p["estimator"]
+        if name not in ESTIMATOR_NAMES:
+            raise UnknownEstimatorError(f"estimator: expected one of {', '.join(ESTIMATOR_NAMES)}, got {name!r}")
+        return cls(estimator=str(name))
+
+
+PARAMETERS = (
+    ParamSpec("estimator", "posit", "pose estimator, one of posit, posit_refined, epnp, ekf (takes effect next frame)"),
+)
+
+
+class PoseEstimatorNode(GraphNode):
+    """The pose estimator; see the module docstring for topics and behaviour."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("pose_estimator", PARAMETERS, **kwargs)
+        self.config: PoseEstimatorConfig = self.watch_parameters(PoseEstimatorConfig.from_parameters, self._apply)
+        self.camera: PinholeCamera | None = None
+        self.estimator: Any = None  # made on the first frame, once the intrinsics are known
+        self._last_estimate: tuple[FloatArray, float] | None = None  # (T_camera_object, stamp s)
+        self.frames = 0
+        self.failures = 0
+        self.switches: list[tuple[int, str, str]] = []  # (image stamp ns, from, to)
+        self._pub_pose = self.counted_publisher(PoseStamped, "/object_pose")
+        self._pub_cov = self.counted_publisher(PoseWithCovarianceStamped, "/object_pose_with_covariance")
+        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
+        self.counted_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, CAMERA_INFO_QOS)
+        self.counted_subscription(PolygonStamped, "/camera/features", self._on_features)
+
+    def _apply(self, config: PoseEstimatorConfig) -> None:
+        if config.estimator != self.config.estimator:
+            self.get_logger().info(f"estimator {self.config.estimator} -> {config.estimator} from the next frame")
+        self.config = config
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            camera = PinholeCamera.from_camera_info(np.asarray(msg.k), int(msg.width), int(msg.height))
+        except CameraError as exc:
+            self.get_logger().error(f"ignored /camera/camera_info: {exc}", throttle_duration_sec=1.0)
+            return
+        if camera != self.camera:
+            self.camera = camera
+            self.estimator = None  # rebuilt with the new intrinsics on the next frame
+
+    def _current_estimator(self, stamp_ns: int) -> Any:
+        """The estimator for this frame; made anew after a switch or a change of intrinsics."""
+        if self.estimator is not None and self.estimator.name == self.config.estimator:
+            return self.estimator
+        assert self.camera is not None
+        previous = None if self.estimator is None else self.estimator.name
+        estimator = make_estimator(self.config.estimator, self.camera, CUBE_POINTS)
+        if previous is not None:
+            self.switches.append((stamp_ns, previous, estimator.name))
+        if estimator.name == "ekf" and self._last_estimate is not None:
+            estimator.reset(self._last_estimate[0], self._last_estimate[1])
+        self.estimator = estimator
+        return estimator
+
+    def _on_features(self, msg: PolygonStamped) -> None:
+        stamp = rc.stamp_to_ns(msg.header.stamp)
+        self.frames += 1
+        if self.camera is None:
+            self._fail(stamp, self.config.estimator, "no /camera/camera_info received yet: intrinsics unknown")
+            return
+        try:
+            image_points = rc.polygon_to_features(msg)
+            estimator = self._current_estimator(stamp)
+            est = estimator.estimate(image_points, stamp * 1e-9)
+        except (EstimationError, rc.ConversionError) as exc:
+            self._fail(stamp, self.config.estimator, str(exc))
+            return
+        T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
+        self._last_estimate = (T_camera_object, stamp * 1e-9)
+        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
+        if est.covariance is not None:
+            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, est.covariance, stamp, CAMERA_FRAME))
+        values = {
+            "estimator": est.estimator,
+            "n_points": est.n_points,
+            "iterations": est.iterations,
+            "reprojection_rms_px": est.reprojection_rms,
+            "nis": est.nis,
+            "flagged": est.flagged,
+            "latency_s": (self.now_ns() - stamp) * 1e-9,
+            "frames": self.frames,
+            "failures": self.failures,
+        }
+        level = rc.WARN if est.flagged else rc.OK
+        message = est.message or f"{est.estimator}: pose from {est.n_points} points"
+        self._diagnostics(stamp, level, message, values)
+
+    def _fail(self, stamp: int, estimator: str, reason: str) -> None:
+        self.failures += 1
+        self.get_logger().warn(f"no pose for the frame of {stamp * 1e-9:.3f} s: {reason}", throttle_duration_sec=1.0)
+        values = {"estimator": estimator, "frames": self.frames, "failures": self.failures}
+        self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
+
+    def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
+        status = rc.diagnostic_status("pose_estimator", level, message, values, hardware_id="pose_estimator")
+        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``pose_estimator_node`` (``--ros-args -p name:=value`` / ``--params-file``)."""
+    return run_node(PoseEstimatorNode, args)
