@@ -1,0 +1,298 @@
+"""The ROS-free closed-loop check: arm kinematics + camera + an estimator + the PBVS law, at fixed rates.
+
+A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.integrate_joints``,
+``crs_vision_sim.sensor.image_features``, the estimators of ``crs_pose_estimation`` and
+:class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
+
+Timing. Control ticks are ``t_n = n / control_rate``. At each tick the controller sees the latest pose
+estimate, its command is integrated over one control period (saturation and joint-limit clamping in the
+integrator), and the arm moves linearly in joint space over that period. Images are taken at
+``t = k / camera_rate`` with the arm where it is at that instant (interpolated inside the period, exact
+for the Euler step), stamped with that time and estimated at once; the estimate is used from the next
+control tick on. An estimator failure (``EstimationError``) is counted and leaves the previous estimate
+in use until it is older than ``estimate_timeout``, after which the controller gets no estimate
+(``NO_ESTIMATE``, zero velocity). ``estimator="exact"`` feeds the true pose (for testing the law alone).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from crs_robot_sim import kinematics
+from crs_robot_sim.integrator import integrate_joints
+from crs_robot_sim.validation import CrsValueError, FloatArray
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS
+from crs_vision_sim.sensor import image_features
+
+from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController, _inverse_rigid, _pbvs_error
+from .scenario import Scenario
+
+#: Estimator name that feeds the true ``T_camera_object`` to the controller (no estimation at all).
+EXACT = "exact"
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Everything recorded along a run. Control-rate arrays have K rows, camera-rate arrays F rows."""
+
+    t: FloatArray  # (K,) s, control ticks
+    q: FloatArray  # (K, 5) rad, at the tick
+    qdot_command: FloatArray  # (K, 5) rad/s, the controller's command
+    qdot: FloatArray  # (K, 5) rad/s, what the integrator applied over the following period
+    error: FloatArray  # (K, 6) the controller's error (from the estimate); NaN without an estimate
+    true_error: FloatArray  # (K, 6) the error of the true pose at the tick
+    status: tuple[ControlStatus, ...]  # (K,)
+    condition_number: FloatArray  # (K,)
+    at_limit: FloatArray  # (K, 5) bool as float: the integrator held the joint at a limit
+    t_camera: FloatArray  # (F,) s, image stamps
+    T_camera_object_true: FloatArray  # (F, 4, 4)
+    T_camera_object_estimated: FloatArray  # (F, 4, 4), NaN where the estimator failed
+    features: FloatArray  # (F, N, 2) px, NaN rows for points not visible
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """Summary of a run. Errors are ``||t||`` (m) and theta (rad) of ``T_Ed_E``."""
+
+    converged: bool  # the controller reported convergence at the end of the run
+    time_to_converge: float | None  # s from the start to the (last) convergence, None if never
+    final_translation_error: float  # m, of the true pose at the end
+    final_rotation_error: float  # rad, of the true pose at the end
+    final_estimated_translation_error: float  # m, as the controller saw it
+    final_estimated_rotation_error: float  # rad
+    left_image: bool  # some object point was not visible in some image
+    min_visible_points: int
+    hit_joint_limit: bool  # the integrator clamped a joint at a limit at least once
+    max_limit_violation: float  # rad, largest excursion beyond the limits (0 by construction)
+    estimation_failures: int
+    status_counts: dict[str, int]
+    command_rms_after_convergence: float  # rad/s, RMS of the command over the settled part of the run
+    settled_from: float  # s, start of that part (convergence time, or the last quarter of the run)
+    lyapunov_increases: int  # control ticks where ||e_true||^2 increased by more than 1e-12
+
+
+@dataclass(frozen=True)
+class ClosedLoopRun:
+    trajectory: Trajectory
+    result: ClosedLoopResult
+    scenario: Scenario
+    T_cameradesired_object: FloatArray
+
+
+def _make_estimator(name: str, camera: PinholeCamera, object_points: FloatArray) -> Any:
+    from crs_pose_estimation import make_estimator  # the estimator package owns the names
+
+    return make_estimator(name, camera, object_points)
+
+
+def _estimation_error() -> type[Exception]:
+    from crs_pose_estimation import EstimationError
+
+    return EstimationError
+
+
+def run_closed_loop(
+    scenario: Scenario,
+    config: ControllerConfig | None = None,
+    *,
+    estimator: str | None = None,
+    camera: PinholeCamera | None = None,
+    object_points: FloatArray = CUBE_POINTS,
+    desired_from_image: bool = False,
+    estimate_timeout: float = 0.5,
+    stop_when_converged: bool = False,
+) -> ClosedLoopRun:
+    """Servo the simulated arm as ``scenario`` says; returns the trajectory and its summary.
+
+    ``config`` defaults to :class:`ControllerConfig` with the scenario's gain and convergence
+    tolerances; ``estimator`` overrides the scenario's (``"exact"``: the true pose). With
+    ``desired_from_image`` the desired pose is estimated by the same estimator from the desired image
+    (the paper's procedure, so that a biased estimator is biased at both ends); otherwise it is the
+    true ``scenario.T_cameradesired_object``. ``stop_when_converged`` ends the run at convergence.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ControlError(f"scenario: expected a Scenario, got {type(scenario).__name__}")
+    if not (math.isfinite(estimate_timeout) and estimate_timeout > 0):
+        raise ControlError(f"estimate_timeout: expected a finite time > 0 s, got {estimate_timeout!r}")
+    cam = PinholeCamera() if camera is None else camera
+    name = scenario.estimator if estimator is None else estimator
+    cfg = config or ControllerConfig(
+        gain=scenario.gain,
+        convergence_translation=scenario.convergence_translation,
+        convergence_rotation=scenario.convergence_rotation,
+    )
+    rng = np.random.default_rng(scenario.seed)
+    noise = scenario.pixel_noise
+    model: Any = scenario.projection_model
+    points = np.asarray(object_points, dtype=np.float64)
+    T_B_O = scenario.T_base_object
+    T_E_C = scenario.T_tool0_camera
+
+    def true_pose(q: FloatArray) -> FloatArray:
+        return _inverse_rigid(kinematics.forward_kinematics(q) @ T_E_C) @ T_B_O
+
+    est: Any = None
+    failure: type[Exception] = CrsValueError
+    if name != EXACT:
+        est = _make_estimator(name, cam, points)
+        failure = _estimation_error()
+    T_Cd_O = scenario.T_cameradesired_object
+    if desired_from_image:
+        if est is None:
+            raise ControlError("desired_from_image: needs an estimator, got estimator='exact'")
+        uv_d = image_features(cam, T_Cd_O, points, model, noise, rng)
+        T_Cd_O = _make_estimator(name, cam, points).estimate(uv_d, 0.0).T_camera_object
+    controller = PBVSController(cfg, T_Cd_O, T_E_C)
+    controller.reset(0.0)
+    if est is not None:
+        est.reset()
+
+    dt = 1.0 / scenario.control_rate
+    n_ticks = math.floor(scenario.duration * scenario.control_rate + 1e-9) + 1
+    dt_cam = 1.0 / scenario.camera_rate
+    lim = cfg.joint_limits_array
+    vmax = cfg.velocity_limits_array
+
+    q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
+    rec_t: list[float] = []
+    rec_q: list[FloatArray] = []
+    rec_cmd: list[FloatArray] = []
+    rec_qdot: list[FloatArray] = []
+    rec_e: list[FloatArray] = []
+    rec_true: list[FloatArray] = []
+    rec_status: list[ControlStatus] = []
+    rec_cond: list[float] = []
+    rec_lim: list[FloatArray] = []
+    cam_t: list[float] = []
+    cam_true: list[FloatArray] = []
+    cam_est: list[FloatArray] = []
+    cam_uv: list[FloatArray] = []
+    latest: FloatArray | None = None
+    latest_t = -math.inf
+    failures = 0
+    k_cam = 0
+    max_violation = 0.0
+
+    for n in range(n_ticks):
+        t = n * dt
+        usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
+        out = controller.step(q, usable, t)
+        step = integrate_joints(q, out.joint_velocities, dt, lim, vmax)
+        rec_t.append(t)
+        rec_q.append(q.copy())
+        rec_cmd.append(out.joint_velocities)
+        rec_qdot.append(step.qdot)
+        rec_e.append(out.error)
+        rec_true.append(_pbvs_error(true_pose(q), T_Cd_O, T_E_C))
+        rec_status.append(out.status)
+        rec_cond.append(out.condition_number)
+        rec_lim.append(step.at_limit.astype(np.float64))
+        if stop_when_converged and out.status is ControlStatus.CONVERGED:
+            break
+        # images taken during [t, t + dt), estimated at once
+        while k_cam * dt_cam < t + dt - 1e-12:
+            t_img = k_cam * dt_cam
+            q_img = q + (t_img - t) * step.qdot
+            T_true = true_pose(q_img)
+            uv = image_features(cam, T_true, points, model, noise, rng)
+            if est is None:
+                T_est = T_true
+            else:
+                try:
+                    T_est = np.asarray(est.estimate(uv, t_img).T_camera_object, dtype=np.float64)
+                except failure:
+                    T_est = np.full((4, 4), np.nan)
+                    failures += 1
+            if np.isfinite(T_est).all():
+                latest, latest_t = T_est, t_img
+            cam_t.append(t_img)
+            cam_true.append(T_true)
+            cam_est.append(T_est)
+            cam_uv.append(uv)
+            k_cam += 1
+        q = step.q
+        max_violation = max(max_violation, float(np.max(np.maximum(lim[:, 0] - q, q - lim[:, 1]))))
+
+    traj = Trajectory(
+        t=np.array(rec_t),
+        q=np.array(rec_q),
+        qdot_command=np.array(rec_cmd),
+        qdot=np.array(rec_qdot),
+        error=np.array(rec_e),
+        true_error=np.array(rec_true),
+        status=tuple(rec_status),
+        condition_number=np.array(rec_cond),
+        at_limit=np.array(rec_lim),
+        t_camera=np.array(cam_t),
+        T_camera_object_true=np.array(cam_true).reshape(-1, 4, 4),
+        T_camera_object_estimated=np.array(cam_est).reshape(-1, 4, 4),
+        features=np.array(cam_uv).reshape(-1, len(points), 2),
+    )
+    return ClosedLoopRun(traj, _summarise(traj, controller, failures, max_violation), scenario, T_Cd_O)
+
+
+def _summarise(traj: Trajectory, controller: PBVSController, failures: int, max_violation: float) -> ClosedLoopResult:
+    last_e = traj.error[-1]
+    last_true = traj.true_error[-1]
+    visible = (~np.isnan(traj.features).any(axis=2)).sum(axis=1) if len(traj.features) else np.zeros(1, int)
+    converged_at = controller.converged_at
+    settled_from = converged_at if converged_at is not None else traj.t[-1] * 0.75
+    settled = traj.t >= settled_from
+    cmd = traj.qdot_command[settled]
+    rms = float(np.sqrt(np.mean(np.sum(cmd**2, axis=1)))) if len(cmd) else 0.0
+    V = np.sum(traj.true_error**2, axis=1)
+    return ClosedLoopResult(
+        converged=traj.status[-1] is ControlStatus.CONVERGED,
+        time_to_converge=controller.time_to_converge,
+        final_translation_error=float(np.linalg.norm(last_true[:3])),
+        final_rotation_error=float(np.linalg.norm(last_true[3:])),
+        final_estimated_translation_error=float(np.linalg.norm(last_e[:3])),
+        final_estimated_rotation_error=float(np.linalg.norm(last_e[3:])),
+        left_image=bool(np.any(visible < traj.features.shape[1])) if len(traj.features) else False,
+        min_visible_points=int(visible.min()),
+        hit_joint_limit=bool(traj.at_limit.any()),
+        max_limit_violation=max(0.0, max_violation),
+        estimation_failures=failures,
+        status_counts=dict(Counter(s.value for s in traj.status)),
+        command_rms_after_convergence=rms,
+        settled_from=float(settled_from),
+        lyapunov_increases=int(np.sum(np.diff(V) > 1e-12)),
+    )
+
+
+def object_in_view(scenario: Scenario, q: FloatArray, camera: PinholeCamera | None = None) -> bool:
+    """True when every object point is visible from configuration q (rad)."""
+    cam = PinholeCamera() if camera is None else camera
+    T_C_O = scenario.T_camera_object_at(q)
+    P_c = T_C_O[:3, :3] @ CUBE_POINTS.T + T_C_O[:3, 3:4]
+    return bool(cam.visible(P_c.T).all())
+
+
+def random_initial_configurations(
+    scenario: Scenario,
+    count: int,
+    rng: np.random.Generator,
+    *,
+    max_condition_number: float = 100.0,
+    limit_clearance: float = 0.0,
+    max_draws: int = 1_000_000,
+) -> FloatArray:
+    """``count`` configurations (count, 5) drawn uniformly inside the joint limits (shrunk by
+    ``limit_clearance`` rad) from which the whole object is in view and the Jacobian's condition number
+    is below ``max_condition_number`` (rejection sampling, at most ``max_draws`` draws)."""
+    lo = kinematics.JOINT_LIMITS[:, 0] + limit_clearance
+    hi = kinematics.JOINT_LIMITS[:, 1] - limit_clearance
+    found: list[FloatArray] = []
+    for _ in range(max_draws):
+        q = rng.uniform(lo, hi)
+        if object_in_view(scenario, q) and kinematics.condition_number(q) < max_condition_number:
+            found.append(q)
+            if len(found) == count:
+                return np.array(found)
+    raise ControlError(f"random_initial_configurations: expected {count} configurations, found {len(found)}")
