@@ -1,0 +1,555 @@
+"""The in-process node graph on simulated time: the four nodes of DESIGN.md section 4 spun in one process,
+as fast as the machine allows and deterministic for a seed.
+
+**Clock.** Every node runs with ``use_sim_time`` and the graph owns the clock: it sets the ROS time of
+every node's clock directly (``set_ros_time_override``, exactly what the node's ``TimeSource`` does on a
+``/clock`` message) instead of publishing ``/clock``, so that no clock message can arrive late. Time jumps
+from one timer event to the next (the earliest ``time_until_next_call`` over all timers of the graph).
+
+**Ticks complete before time moves.** After each jump the executor is spun until the graph is quiescent:
+no timer is due and, for every topic, every subscribing node has *finished* the callbacks of every
+message the graph's nodes published (counted by :class:`crs_robot_sim.node_utils.GraphNode`). The nodes
+are written so that the order of callbacks inside one tick does not change what they compute (the camera
+is triggered by the pose stream, the controller uses the newest estimate older than the joint state), so
+two runs with one seed publish bit-identical messages, with either executor.
+
+**Executor.** ``rclpy.experimental.EventsExecutor`` by default (``scripts/bench_executor.py`` measures it
+against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes).
+
+Public API: :class:`InProcessGraph`, :func:`run_in_process`, :func:`scenario_parameters`, :class:`RunResult`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped, TwistStamped
+from rclpy.clock import ROSClock
+from rclpy.context import Context
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
+from rclpy.time import Time
+from sensor_msgs.msg import CameraInfo, JointState
+from std_msgs.msg import Float64MultiArray
+
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.node_utils import GraphNode
+from crs_robot_sim.transforms import T_to_pose, thetau
+from crs_robot_sim.validation import CrsValueError, FloatArray
+
+from ..control import pbvs_error
+from .scenario import Scenario
+
+#: The data topics of DESIGN.md section 4 (without /clock) and their types.
+GRAPH_TOPICS: dict[str, Any] = {
+    "/joint_states": JointState,
+    "/camera/pose": PoseStamped,
+    "/joint_velocity_controller/commands": Float64MultiArray,
+    "/camera/camera_info": CameraInfo,
+    "/camera/features": PolygonStamped,
+    "/ground_truth/object_pose": PoseStamped,
+    "/object_pose": PoseStamped,
+    "/object_pose_with_covariance": PoseWithCovarianceStamped,
+    "/pbvs/error": TwistStamped,
+    "/diagnostics": DiagnosticArray,
+}
+NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller")
+EXECUTORS = ("events", "single_threaded")
+_LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class GraphError(CrsValueError):
+    """The graph cannot be built or driven (bad option, lost or foreign messages, no progress)."""
+
+
+def _floats(values: Iterable[float]) -> list[float]:
+    return [float(v) for v in values]
+
+
+def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
+    """The node parameters of a scenario, ``{node name: {parameter: value}}``, for both run modes.
+
+    The in-process graph passes them as ``parameter_overrides``; the multi-process graph writes them to a
+    ``--params-file``. The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
+    the desired joints) as ``desired_pose`` [x y z phi alpha psi].
+    """
+    return {
+        "robot_sim": {
+            "initial_joint_positions": _floats(scenario.initial_joint_positions),
+            "control_rate": float(scenario.control_rate),
+            "hand_eye": _floats(scenario.hand_eye),
+        },
+        "vision_sim": {
+            "camera_rate": float(scenario.camera_rate),
+            "projection_model": scenario.projection_model,
+            "pixel_noise": float(scenario.pixel_noise),
+            "seed": int(scenario.seed),
+            "object_pose": _floats(scenario.object_pose),
+        },
+        "pose_estimator": {"estimator": scenario.estimator},
+        "pbvs_controller": {
+            "gain": float(scenario.gain),
+            "desired_pose": _floats(T_to_pose(scenario.T_cameradesired_object)),
+            "hand_eye": _floats(scenario.hand_eye),
+            "convergence_translation": float(scenario.convergence_translation),
+            "convergence_rotation": float(scenario.convergence_rotation),
+        },
+    }
+
+
+# -- the run's outcome (plain arrays; no rclpy) ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """The outcome of one run. Errors are of the *true* pose (``/ground_truth/object_pose``) against the goal:
+    ``T_Ed_E`` of eq. (24), translation ``||t||`` (m) and rotation ``theta`` (rad).
+
+    ``converged``: the true error is within the scenario's tolerances at the end of the run;
+    ``time_to_converge``: the first time (s from the start) after which it stayed within them.
+    ``estimate_rms_*``: RMS over frames of the estimate's error against the truth of the same image.
+    ``status_time``: seconds spent in each controller status; ``status_changes``: (t s, status).
+    """
+
+    converged: bool
+    time_to_converge: float | None
+    final_translation_error_m: float
+    final_rotation_error_rad: float
+    estimate_rms_translation_m: float
+    estimate_rms_rotation_rad: float
+    sim_duration: float
+    wall_time: float
+    real_time_factor: float
+    status_time: dict[str, float]
+    status_changes: tuple[tuple[float, str], ...]
+    controller_converged_at: float | None
+    estimator: str
+    frames: int
+    estimate_failures: int
+    bag_dir: Path | None = None
+    message_counts: dict[str, int] = field(default_factory=dict)
+
+
+class RunAccumulator:
+    """Collects ground truth, estimates and controller statuses of a run and turns them into a RunResult."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self._T_Cd_O = scenario.T_cameradesired_object
+        self._T_E_C = scenario.T_tool0_camera
+        self._truth: dict[int, FloatArray] = {}
+        self.times: list[float] = []  # s, image stamps of the truth
+        self.translation_error: list[float] = []  # m
+        self.rotation_error: list[float] = []  # rad
+        self.estimate_errors: list[tuple[float, float, float]] = []  # (t s, m, rad)
+        self.estimates: list[tuple[float, FloatArray]] = []  # (t s, T_camera_object)
+        self.status_changes: list[tuple[float, str]] = []
+        self.controller_converged_at: float | None = None
+        self.estimate_failures = 0
+        self._start_ns: int | None = None
+
+    def _t(self, stamp_ns: int) -> float:
+        if self._start_ns is None:
+            self._start_ns = 0
+        return (stamp_ns - self._start_ns) * 1e-9
+
+    def add_truth(self, stamp_ns: int, T_camera_object: FloatArray) -> None:
+        self._truth[stamp_ns] = T_camera_object
+        e = pbvs_error(T_camera_object, self._T_Cd_O, self._T_E_C)
+        self.times.append(self._t(stamp_ns))
+        self.translation_error.append(float(np.linalg.norm(e[:3])))
+        self.rotation_error.append(float(np.linalg.norm(e[3:])))
+
+    def add_estimate(self, stamp_ns: int, T_camera_object: FloatArray) -> None:
+        self.estimates.append((self._t(stamp_ns), T_camera_object))
+        truth = self._truth.get(stamp_ns)
+        if truth is None:
+            return
+        dt = float(np.linalg.norm(T_camera_object[:3, 3] - truth[:3, 3]))
+        dr = float(np.linalg.norm(thetau(truth[:3, :3].T @ T_camera_object[:3, :3])))
+        self.estimate_errors.append((self._t(stamp_ns), dt, dr))
+
+    def add_status(self, stamp_ns: int, status: str, values: dict[str, str]) -> None:
+        if not self.status_changes or self.status_changes[-1][1] != status:
+            self.status_changes.append((self._t(stamp_ns), status))
+        conv = values.get("converged_at_s", "None")
+        self.controller_converged_at = None if conv == "None" else float(conv)
+
+    def result(self, sim_duration: float, wall_time: float, **extra: Any) -> RunResult:
+        s = self.scenario
+        tr = np.asarray(self.translation_error)
+        rot = np.asarray(self.rotation_error)
+        inside = (tr <= s.convergence_translation) & (rot <= s.convergence_rotation)
+        converged = bool(inside.size and inside[-1])
+        time_to_converge = None
+        if converged:
+            outside = np.flatnonzero(~inside)
+            first = 0 if outside.size == 0 else int(outside[-1]) + 1
+            time_to_converge = self.times[first]
+        est = np.asarray([(a, b) for _, a, b in self.estimate_errors]).reshape(-1, 2)
+        status_time: dict[str, float] = {}
+        for (t0, status), (t1, _) in zip(self.status_changes, [*self.status_changes[1:], (sim_duration, "")],
+                                         strict=True):
+            status_time[status] = status_time.get(status, 0.0) + max(0.0, t1 - t0)
+        return RunResult(
+            converged=converged,
+            time_to_converge=time_to_converge,
+            final_translation_error_m=float(tr[-1]) if tr.size else math.nan,
+            final_rotation_error_rad=float(rot[-1]) if rot.size else math.nan,
+            estimate_rms_translation_m=float(np.sqrt(np.mean(est[:, 0] ** 2))) if len(est) else math.nan,
+            estimate_rms_rotation_rad=float(np.sqrt(np.mean(est[:, 1] ** 2))) if len(est) else math.nan,
+            sim_duration=sim_duration,
+            wall_time=wall_time,
+            real_time_factor=sim_duration / wall_time if wall_time > 0 else math.inf,
+            status_time=status_time,
+            status_changes=tuple(self.status_changes),
+            controller_converged_at=self.controller_converged_at,
+            estimator=s.estimator,
+            frames=len(self.times),
+            estimate_failures=self.estimate_failures,
+            **extra,
+        )
+
+
+class GraphMonitor(GraphNode):
+    """Subscribes (raw) to every data topic: feeds a :class:`RunAccumulator` and optionally keeps the bytes."""
+
+    def __init__(self, accumulator: RunAccumulator, *, keep_messages: bool = False, **kwargs: Any) -> None:
+        super().__init__("graph_monitor", (), **kwargs)
+        self.accumulator = accumulator
+        self.keep_messages = keep_messages
+        self.messages: dict[str, list[bytes]] = {topic: [] for topic in GRAPH_TOPICS}
+        self.latest: dict[str, Any] = {}
+        for topic, msg_type in GRAPH_TOPICS.items():
+            qos = _LATCHED if topic == "/camera/camera_info" else 10
+            self.counted_subscription(msg_type, topic, self._callback(topic, msg_type), qos, raw=True)
+
+    def _callback(self, topic: str, msg_type: Any) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            if self.keep_messages:
+                self.messages[topic].append(bytes(data))
+            msg = deserialize_message(data, msg_type)
+            self.latest[topic] = msg
+            self._feed(topic, msg)
+
+        return on_message
+
+    def _feed(self, topic: str, msg: Any) -> None:
+        acc = self.accumulator
+        if topic == "/ground_truth/object_pose":
+            acc.add_truth(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+        elif topic == "/object_pose":
+            acc.add_estimate(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+        elif topic == "/diagnostics":
+            for status in msg.status:
+                if status.name == "pbvs_controller":
+                    values = rc.diagnostic_values(status)
+                    acc.add_status(rc.stamp_to_ns(msg.header.stamp), values.get("status", status.message), values)
+                elif status.name == "pose_estimator" and status.level == rc.ERROR:
+                    acc.estimate_failures += 1
+
+
+# -- the graph ---------------------------------------------------------------------------------------------
+
+
+def _make_executor(kind: str, context: Context) -> Executor:
+    if kind == "events":
+        return EventsExecutor(context=context)
+    if kind == "single_threaded":
+        return SingleThreadedExecutor(context=context)
+    raise GraphError(f"executor: expected one of {', '.join(EXECUTORS)}, got {kind!r}")
+
+
+class InProcessGraph:
+    """robot_sim, vision_sim, pose_estimator and pbvs_controller (+ a bag recorder) on one fresh Context.
+
+    ``estimator``, ``pixel_noise`` and ``seed`` override the scenario's fields. Use as a context manager or
+    call :meth:`close`. :attr:`nodes` maps node names to the node objects (``graph_monitor`` included).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        estimator: str | None = None,
+        pixel_noise: float | None = None,
+        seed: int | None = None,
+        bag_dir: str | Path | None = None,
+        executor: str = "events",
+        keep_messages: bool = False,
+        domain_id: int | None = None,
+        tick_timeout: float = 10.0,
+    ) -> None:
+        from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
+        from crs_robot_sim.robot_sim_node import RobotSimNode
+        from crs_vision_sim.vision_sim_node import VisionSimNode
+
+        from ..controller_node import PBVSControllerNode
+
+        changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
+                   if v is not None}
+        self.scenario = scenario.replace(**changes) if changes else scenario
+        if executor not in EXECUTORS:
+            raise GraphError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
+        self.tick_timeout = float(tick_timeout)
+        self.bag_dir = None if bag_dir is None else Path(bag_dir)
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
+        self._closed = False
+        self._now_ns = 0
+        self.nodes: dict[str, Node] = {}
+        self._extra_nodes: list[Node] = []
+        try:
+            params = scenario_parameters(self.scenario)
+            classes = {
+                "robot_sim": RobotSimNode,
+                "vision_sim": VisionSimNode,
+                "pose_estimator": PoseEstimatorNode,
+                "pbvs_controller": PBVSControllerNode,
+            }
+            sim_time = Parameter("use_sim_time", value=True)
+            for name, cls in classes.items():
+                overrides = [sim_time, *(Parameter(k, value=v) for k, v in params[name].items())]
+                self.nodes[name] = cls(context=self.context, parameter_overrides=overrides)
+            self.accumulator = RunAccumulator(self.scenario)
+            self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, context=self.context,
+                                        parameter_overrides=[sim_time])
+            self.nodes["graph_monitor"] = self.monitor
+            self.recorder: Any = None
+            if self.bag_dir is not None:
+                self.recorder = self._make_recorder(self.bag_dir, sim_time)
+                self.nodes["bag_recorder"] = self.recorder
+            self.executor = _make_executor(executor, self.context)
+            for node in self.nodes.values():
+                self.executor.add_node(node)
+            self._set_clocks(0)
+            self._wait_for_matching()
+            self._settle()
+        except BaseException:
+            self.close()
+            raise
+        self._wall_start = time.perf_counter()
+
+    def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
+        from ..bag.recorder_node import BagRecorderNode
+
+        overrides = [
+            sim_time,
+            Parameter("output", value=str(bag_dir)),
+            Parameter("topics", value=list(GRAPH_TOPICS)),
+            Parameter("custom_data", value=[f"scenario={self.scenario.to_yaml()}"]),
+        ]
+        return BagRecorderNode(context=self.context, parameter_overrides=overrides)
+
+    # -- clock and progress -------------------------------------------------------------------------------
+
+    @property
+    def now(self) -> float:
+        """Simulated time, s."""
+        return self._now_ns * 1e-9
+
+    @property
+    def now_ns(self) -> int:
+        return self._now_ns
+
+    def _all_nodes(self) -> list[Node]:
+        return [*self.nodes.values(), *self._extra_nodes]
+
+    def add_node(self, node: Node) -> None:
+        """Add a node of this graph's :attr:`context` (e.g. a parameter client) to the executor and clock."""
+        self._extra_nodes.append(node)
+        self.executor.add_node(node)
+        self._set_node_clock(node, self._now_ns)
+
+    def _set_node_clock(self, node: Node, ns: int) -> None:
+        clock = node.get_clock()
+        if not isinstance(clock, ROSClock):
+            raise GraphError(f"{node.get_name()}: expected a ROS clock (use_sim_time), got {type(clock).__name__}")
+        clock.set_ros_time_override(Time(nanoseconds=ns, clock_type=clock.clock_type))
+
+    def _set_clocks(self, ns: int) -> None:
+        for node in self._all_nodes():
+            self._set_node_clock(node, ns)
+        self._now_ns = ns
+
+    def _graph_nodes(self) -> list[GraphNode]:
+        return [n for n in self._all_nodes() if isinstance(n, GraphNode)]
+
+    def _unbalanced(self) -> list[str]:
+        """Topics on which some node has not finished every message the graph published (empty: quiescent)."""
+        published: Counter[str] = Counter()
+        for node in self._graph_nodes():
+            published.update(node.published)
+        problems = []
+        for node in self._graph_nodes():
+            for topic in node.subscribed_topics:
+                got, sent = node.received[topic], published[topic]
+                if got > sent:
+                    raise GraphError(
+                        f"{node.get_name()} received {got} messages on {topic} but the graph published {sent}: "
+                        "another process in this ROS_DOMAIN_ID publishes on it (use a domain of your own)"
+                    )
+                if got < sent:
+                    problems.append(f"{node.get_name()} {topic} {got}/{sent}")
+        return problems
+
+    def _due_timers(self) -> bool:
+        for node in self._all_nodes():
+            for timer in node.timers:
+                if not timer.is_canceled():
+                    left = timer.time_until_next_call()
+                    if left is not None and left <= 0:
+                        return True
+        return False
+
+    def _settle(self) -> None:
+        """Spin until no timer is due and every published message has been handled by every subscriber."""
+        deadline = time.monotonic() + self.tick_timeout
+        while self._due_timers() or self._unbalanced():
+            self.executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() > deadline:
+                raise GraphError(
+                    f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
+                    f"{', '.join(self._unbalanced()) or 'a timer stays due'}"
+                )
+
+    def _wait_for_matching(self) -> None:
+        """Wait until every publisher of the graph matches every subscription of the graph on its topic."""
+        expected: Counter[str] = Counter()
+        for node in self._graph_nodes():
+            expected.update(node.subscribed_topics)
+        deadline = time.monotonic() + self.tick_timeout
+        while True:
+            missing = [
+                f"{pub.topic_name} {pub.get_subscription_count()}/{expected[pub.topic_name]}"
+                for node in self._graph_nodes()
+                for pub in node.publishers
+                if pub.topic_name in expected and pub.get_subscription_count() < expected[pub.topic_name]
+            ]
+            if not missing:
+                return
+            if time.monotonic() > deadline:
+                raise GraphError(f"publishers not matched within {self.tick_timeout} s: {', '.join(missing)}")
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def step(self) -> float:
+        """Advance to the next timer event of the graph and complete its message chain; returns the time, s."""
+        if self._closed:
+            raise GraphError("step: the graph is closed")
+        waits = [
+            timer.time_until_next_call()
+            for node in self._all_nodes()
+            for timer in node.timers
+            if not timer.is_canceled()
+        ]
+        waits = [w for w in waits if w is not None]
+        if not waits:
+            raise GraphError("step: no timer is running in the graph, simulated time cannot advance")
+        self._set_clocks(self._now_ns + max(0, min(waits)))
+        self._settle()
+        return self.now
+
+    def step_until(self, condition: Callable[[], bool], timeout_sim_s: float) -> bool:
+        """Step until ``condition()`` holds (True) or ``timeout_sim_s`` of simulated time pass (False)."""
+        end = self._now_ns + round(timeout_sim_s * 1e9)
+        while not condition():
+            if self._now_ns >= end:
+                return False
+            self.step()
+        return True
+
+    def spin_until(self, condition: Callable[[], bool], timeout_s: float = 10.0) -> bool:
+        """Spin the executor *without* advancing simulated time (services, parameter calls) until condition()."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        self._settle()
+        return True
+
+    def run(
+        self,
+        duration: float | None = None,
+        progress: Callable[[float, float, float, str], None] | None = None,
+        progress_period: float = 0.5,
+    ) -> RunResult:
+        """Run for ``duration`` s of simulated time (default: the scenario's) and return the result.
+
+        ``progress(t_s, translation_error_m, rotation_error_rad, controller_status)`` is called every
+        ``progress_period`` s of simulated time.
+        """
+        end_ns = self._now_ns + round((self.scenario.duration if duration is None else duration) * 1e9)
+        next_report = self._now_ns
+        while self._now_ns < end_ns:
+            self.step()
+            if progress is not None and self._now_ns >= next_report:
+                next_report += round(progress_period * 1e9)
+                acc = self.accumulator
+                status = acc.status_changes[-1][1] if acc.status_changes else "starting"
+                tr = acc.translation_error[-1] if acc.translation_error else math.nan
+                rot = acc.rotation_error[-1] if acc.rotation_error else math.nan
+                progress(self.now, tr, rot, status)
+        return self.result()
+
+    def result(self) -> RunResult:
+        """The run so far as a :class:`RunResult`."""
+        wall = time.perf_counter() - self._wall_start
+        counts = {t: int(sum(n.published[t] for n in self._graph_nodes())) for t in GRAPH_TOPICS}
+        return self.accumulator.result(self.now, wall, bag_dir=self.bag_dir, message_counts=counts)
+
+    # -- teardown -----------------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Finalise the bag, destroy the nodes and shut the context down (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        recorder = getattr(self, "recorder", None)
+        if recorder is not None:
+            recorder.close()
+        executor = getattr(self, "executor", None)
+        for node in self._all_nodes():
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> InProcessGraph:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_in_process(
+    scenario: Scenario,
+    *,
+    estimator: str | None = None,
+    pixel_noise: float | None = None,
+    seed: int | None = None,
+    bag_dir: str | Path | None = None,
+    progress: Callable[[float, float, float, str], None] | None = None,
+    executor: str = "events",
+) -> RunResult:
+    """Build the graph for ``scenario``, run it for ``scenario.duration`` s of simulated time, close it."""
+    with InProcessGraph(
+        scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed, bag_dir=bag_dir, executor=executor
+    ) as graph:
+        return graph.run(progress=progress)
+

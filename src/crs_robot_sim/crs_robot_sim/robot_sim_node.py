@@ -1,0 +1,202 @@
+"""robot_sim node: the simulated CRS Catalyst-5T arm (a thin adapter over ``integrator`` and ``kinematics``).
+
+Subscribes ``/joint_velocity_controller/commands`` (std_msgs/Float64MultiArray, 5 joint velocities in
+rad/s, the ros2_control forward-command convention). Every control period (``control_rate`` Hz) it
+integrates the held command over the elapsed time (``integration_substeps`` Euler sub-steps of
+:func:`crs_robot_sim.integrator.integrate_joints`, saturated at the velocity limits and clamped into the
+joint limits) and publishes
+
+- ``/joint_states`` (sensor_msgs/JointState): positions (rad) and applied velocities (rad/s);
+- ``/camera/pose`` (geometry_msgs/PoseStamped): ``T_base_camera = forward_kinematics(q) @ T_tool0_camera``,
+  frame_id ``base_link``;
+- ``/diagnostics`` every ``diagnostics_period`` s and whenever the command state changes.
+
+A command older than ``command_timeout`` s (by the node clock) is stale and the arm stops (zero velocity),
+like MoveIt Servo's ``incoming_command_timeout``; a command of the wrong length or with non-finite values is
+rejected with a logged reason (as ros2_control's forward command controller does) and the previous one
+keeps its age, so it goes stale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from . import ros_conversions as rc
+from .integrator import integrate_joints
+from .kinematics import JOINT_LIMITS, JOINT_NAMES, N_JOINTS, VELOCITY_LIMITS, forward_kinematics
+from .node_utils import GraphNode, ParamSpec, run_node
+from .transforms import pose_to_T
+from .validation import CrsValueError, FloatArray, as_float_array
+
+COMMAND_TOPIC = "/joint_velocity_controller/commands"
+DEFAULT_INITIAL_Q = (0.24, 0.20, 1.47, -0.16, 0.54)
+
+
+class RobotSimConfigError(CrsValueError):
+    """An invalid robot_sim parameter value."""
+
+
+@dataclass(frozen=True)
+class RobotSimConfig:
+    """The robot_sim parameters, validated. Angles rad, velocities rad/s, times s, rates Hz."""
+
+    initial_joint_positions: FloatArray
+    control_rate: float
+    command_timeout: float
+    joint_limits: FloatArray  # (5,2) [min, max]
+    velocity_limits: FloatArray  # (5,)
+    T_tool0_camera: FloatArray
+    integration_substeps: int
+    diagnostics_period: float
+
+    @classmethod
+    def from_parameters(cls, p: dict[str, Any]) -> RobotSimConfig:
+        err = RobotSimConfigError
+        q0 = as_float_array(p["initial_joint_positions"], (N_JOINTS,), "initial_joint_positions (rad)", err)
+        lo = as_float_array(p["joint_limits_min"], (N_JOINTS,), "joint_limits_min (rad)", err)
+        hi = as_float_array(p["joint_limits_max"], (N_JOINTS,), "joint_limits_max (rad)", err)
+        vmax = as_float_array(p["velocity_limits"], (N_JOINTS,), "velocity_limits (rad/s)", err)
+        hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
+        if np.any(lo > hi):
+            raise err(f"joint limits: expected joint_limits_min <= joint_limits_max, got {lo.tolist()} > {hi.tolist()}")
+        if np.any((q0 < lo) | (q0 > hi)):
+            raise err(
+                f"initial_joint_positions: expected values inside the joint limits [{lo.tolist()}, {hi.tolist()}], "
+                f"got {q0.tolist()}"
+            )
+        if np.any(vmax < 0):
+            raise err(f"velocity_limits: expected values >= 0 rad/s, got {vmax.tolist()}")
+        for name in ("control_rate", "command_timeout", "diagnostics_period"):
+            if not float(p[name]) > 0:
+                raise err(f"{name}: expected a value > 0, got {p[name]}")
+        if int(p["integration_substeps"]) < 1:
+            raise err(f"integration_substeps: expected an integer >= 1, got {p['integration_substeps']}")
+        return cls(
+            initial_joint_positions=q0,
+            control_rate=float(p["control_rate"]),
+            command_timeout=float(p["command_timeout"]),
+            joint_limits=np.column_stack([lo, hi]),
+            velocity_limits=vmax,
+            T_tool0_camera=pose_to_T(hand_eye),
+            integration_substeps=int(p["integration_substeps"]),
+            diagnostics_period=float(p["diagnostics_period"]),
+        )
+
+
+PARAMETERS = (
+    ParamSpec(
+        "initial_joint_positions",
+        [float(v) for v in DEFAULT_INITIAL_Q],
+        "joint angles at start-up, rad (waist, shoulder, elbow, wrist_pitch, wrist_roll)",
+        read_only=True,
+    ),
+    ParamSpec("control_rate", 100.0, "integration and publishing rate, Hz", 1.0, 10000.0, read_only=True),
+    ParamSpec("command_timeout", 0.1, "age after which a command is stale and the arm stops, s", 1e-3, 10.0),
+    ParamSpec("joint_limits_min", [float(v) for v in JOINT_LIMITS[:, 0]], "lower joint limits, rad", read_only=True),
+    ParamSpec("joint_limits_max", [float(v) for v in JOINT_LIMITS[:, 1]], "upper joint limits, rad", read_only=True),
+    ParamSpec("velocity_limits", [float(v) for v in VELOCITY_LIMITS], "per-joint speed limits, rad/s"),
+    ParamSpec(
+        "hand_eye",
+        [0.0] * 6,
+        "T_tool0_camera as [x y z (m), phi alpha psi (rad, ZYX Euler)]",
+        read_only=True,
+    ),
+    ParamSpec("integration_substeps", 1, "Euler sub-steps per control period, count", 1, 1000),
+    ParamSpec("diagnostics_period", 1.0, "period of the /diagnostics status, s", 1e-3, 3600.0),
+)
+
+
+class RobotSimNode(GraphNode):
+    """The simulated arm; see the module docstring for topics and behaviour."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("robot_sim", PARAMETERS, **kwargs)
+        self.config: RobotSimConfig = self.watch_parameters(RobotSimConfig.from_parameters, self._apply)
+        self.q: FloatArray = self.config.initial_joint_positions.copy()
+        self.qdot: FloatArray = np.zeros(N_JOINTS)
+        self._command: FloatArray = np.zeros(N_JOINTS)
+        self._command_ns: int | None = None  # node-clock time the held command was received
+        self._state = "waiting for commands"
+        self.rejected_commands = 0
+        self._last_tick_ns: int | None = None
+        self._last_diag_ns: int | None = None
+        self._pub_joints = self.counted_publisher(JointState, "/joint_states")
+        self._pub_pose = self.counted_publisher(PoseStamped, "/camera/pose")
+        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
+        self.counted_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command)
+        self.create_timer(1.0 / self.config.control_rate, self._tick)
+
+    def _apply(self, config: RobotSimConfig) -> None:
+        self.config = config
+
+    # -- callbacks --------------------------------------------------------------------------------
+
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            command = rc.command_values(msg, N_JOINTS)
+        except rc.ConversionError as exc:
+            self.rejected_commands += 1
+            self.get_logger().error(f"rejected command on {COMMAND_TOPIC}: {exc}", throttle_duration_sec=1.0)
+            return
+        self._command = command
+        self._command_ns = self.now_ns()
+
+    def _tick(self) -> None:
+        now = self.now_ns()
+        last = self._last_tick_ns
+        self._last_tick_ns = now
+        command, state = self._active_command(now)
+        if last is not None and now > last:
+            elapsed = (now - last) * 1e-9
+            q_before = self.q
+            for _ in range(self.config.integration_substeps):
+                step = integrate_joints(
+                    self.q,
+                    command,
+                    elapsed / self.config.integration_substeps,
+                    self.config.joint_limits,
+                    self.config.velocity_limits,
+                )
+                self.q = step.q
+            self.qdot = (self.q - q_before) / elapsed  # the velocity the arm actually had over the period
+        T_base_camera = forward_kinematics(self.q) @ self.config.T_tool0_camera
+        self._pub_joints.publish(rc.joint_state(JOINT_NAMES, self.q, self.qdot, now))
+        self._pub_pose.publish(rc.T_to_pose_stamped(T_base_camera, now, "base_link"))
+        if state != self._state:
+            level = "info" if state == "following commands" else "warn"
+            getattr(self.get_logger(), level)(f"{self._state} -> {state}")
+        self._publish_diagnostics(now, state, force=state != self._state)
+        self._state = state
+
+    def _active_command(self, now: int) -> tuple[FloatArray, str]:
+        if self._command_ns is None:
+            return np.zeros(N_JOINTS), "waiting for commands"
+        if (now - self._command_ns) * 1e-9 > self.config.command_timeout:
+            return np.zeros(N_JOINTS), "commands stale, arm stopped"
+        return self._command, "following commands"
+
+    def _publish_diagnostics(self, now: int, state: str, force: bool) -> None:
+        due = self._last_diag_ns is None or (now - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
+        if not (due or force):
+            return
+        self._last_diag_ns = now
+        level = rc.OK if state == "following commands" else rc.WARN
+        values = {
+            "q": np.round(self.q, 12).tolist(),
+            "qdot": np.round(self.qdot, 12).tolist(),
+            "rejected_commands": self.rejected_commands,
+        }
+        status = rc.diagnostic_status("robot_sim", level, state, values, hardware_id="crs_catalyst_5t_sim")
+        self._pub_diag.publish(rc.diagnostic_array(now, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``robot_sim_node`` (``--ros-args -p name:=value`` / ``--params-file``)."""
+    return run_node(RobotSimNode, args)

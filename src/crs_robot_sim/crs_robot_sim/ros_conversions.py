@@ -1,0 +1,241 @@
+"""Message <-> array conversions shared by every node of the graph (DESIGN.md section 4).
+
+Plain functions between ROS 2 message objects and NumPy arrays. They import message packages but never
+rclpy, so cores and tests can use them without a ROS context. Conventions:
+
+- a pose message carries ``T_a_b`` with ``header.frame_id = a``: position = translation of b in a,
+  orientation = unit quaternion (x, y, z, w) of ``R_a_b``;
+- ``/camera/features`` is a ``PolygonStamped`` whose point j is ``(u_j, v_j, 0)`` px of object point j,
+  NaN for a point that is not visible, so the index always names the object point (Point32 is float32:
+  pixels survive to ~1e-4 px);
+- stamps are converted to and from integer nanoseconds (exact) or float seconds (for the cores).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import (
+    Point32,
+    PolygonStamped,
+    Pose,
+    PoseStamped,
+    PoseWithCovarianceStamped,
+    TwistStamped,
+)
+from numpy.typing import ArrayLike
+from sensor_msgs.msg import CameraInfo, JointState
+from std_msgs.msg import Float64MultiArray, Header
+
+from .transforms import T_from_position_quaternion, TransformError, check_transform, quaternion_xyzw
+from .validation import CrsValueError, FloatArray, as_float_array
+
+
+class ConversionError(CrsValueError):
+    """A message whose content cannot be converted (wrong length, non-finite values, bad quaternion)."""
+
+
+# -- stamps ---------------------------------------------------------------------------------------
+
+
+def stamp_to_ns(stamp: TimeMsg) -> int:
+    """``builtin_interfaces/Time`` -> integer nanoseconds (exact)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int) -> TimeMsg:
+    """Integer nanoseconds (>= 0) -> ``builtin_interfaces/Time``."""
+    if ns < 0:
+        raise ConversionError(f"stamp: expected a time >= 0 ns, got {ns}")
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return TimeMsg(sec=sec, nanosec=nanosec)
+
+
+def stamp_to_seconds(stamp: TimeMsg) -> float:
+    """``builtin_interfaces/Time`` -> float seconds."""
+    return stamp_to_ns(stamp) * 1e-9
+
+
+def seconds_to_stamp(t_s: float) -> TimeMsg:
+    """Float seconds (>= 0) -> ``builtin_interfaces/Time`` (rounded to the nearest nanosecond)."""
+    if not np.isfinite(t_s):
+        raise ConversionError(f"stamp: expected a finite time in s, got {t_s}")
+    return ns_to_stamp(round(t_s * 1e9))
+
+
+def header(stamp_ns: int, frame_id: str = "") -> Header:
+    """A ``std_msgs/Header`` with the stamp in nanoseconds and the frame id."""
+    return Header(stamp=ns_to_stamp(stamp_ns), frame_id=frame_id)
+
+
+# -- poses ----------------------------------------------------------------------------------------
+
+
+def T_to_pose(T_a_b: ArrayLike) -> Pose:
+    """``T_a_b`` (4,4) -> ``geometry_msgs/Pose`` (position, quaternion x y z w)."""
+    try:
+        T = check_transform(T_a_b, "T_a_b")
+    except TransformError as exc:
+        raise ConversionError(str(exc)) from exc
+    pose = Pose()
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T[:3, 3])
+    qx, qy, qz, qw = (float(v) for v in quaternion_xyzw(T))
+    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
+    return pose
+
+
+def pose_to_T(pose: Pose) -> FloatArray:
+    """``geometry_msgs/Pose`` -> ``T_a_b`` (4,4); raises :class:`ConversionError` for NaN or a zero quaternion."""
+    p, o = pose.position, pose.orientation
+    try:
+        return T_from_position_quaternion([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
+    except (TransformError, CrsValueError) as exc:
+        raise ConversionError(f"pose message: {exc}") from exc
+
+
+def T_to_pose_stamped(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> PoseStamped:
+    """``T_a_b`` -> ``PoseStamped`` with ``header.frame_id = a``."""
+    return PoseStamped(header=header(stamp_ns, frame_id), pose=T_to_pose(T_a_b))
+
+
+def pose_stamped_to_T(msg: PoseStamped) -> FloatArray:
+    """``PoseStamped`` -> ``T_a_b`` (a = ``msg.header.frame_id``)."""
+    return pose_to_T(msg.pose)
+
+
+def T_to_pose_with_covariance(
+    T_a_b: ArrayLike, covariance: ArrayLike, stamp_ns: int, frame_id: str
+) -> PoseWithCovarianceStamped:
+    """``T_a_b`` and a (6,6) covariance (row-major in the message: x, y, z, rot x, rot y, rot z)."""
+    cov = as_float_array(covariance, (6, 6), "pose covariance (6, 6)", ConversionError)
+    msg = PoseWithCovarianceStamped(header=header(stamp_ns, frame_id))
+    msg.pose.pose = T_to_pose(T_a_b)
+    msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
+    return msg
+
+
+# -- image features -------------------------------------------------------------------------------
+
+
+def features_to_polygon(image_points: ArrayLike, stamp_ns: int, frame_id: str) -> PolygonStamped:
+    """(N,2) pixels with NaN rows -> ``PolygonStamped`` with point j = (u_j, v_j, 0)."""
+    uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
+    msg = PolygonStamped(header=header(stamp_ns, frame_id))
+    msg.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in uv]
+    return msg
+
+
+def polygon_to_features(msg: PolygonStamped) -> FloatArray:
+    """``PolygonStamped`` -> (N,2) float64 pixels; a point with a NaN coordinate becomes a NaN row."""
+    uv = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2)
+    if np.isinf(uv).any():
+        raise ConversionError(f"features: expected finite pixels or NaN, got infinity in {uv.tolist()}")
+    uv[np.isnan(uv).any(axis=1)] = np.nan
+    return uv
+
+
+# -- joints and commands --------------------------------------------------------------------------
+
+
+def joint_state(names: Sequence[str], position: ArrayLike, velocity: ArrayLike, stamp_ns: int) -> JointState:
+    """A ``JointState`` with names, positions (rad) and velocities (rad/s)."""
+    n = len(names)
+    q = as_float_array(position, (n,), "joint positions (rad)", ConversionError)
+    qdot = as_float_array(velocity, (n,), "joint velocities (rad/s)", ConversionError)
+    return JointState(
+        header=header(stamp_ns), name=list(names), position=q.tolist(), velocity=qdot.tolist(), effort=[]
+    )
+
+
+def joint_positions(msg: JointState, names: Sequence[str]) -> FloatArray:
+    """Positions of ``msg`` in the order of ``names`` (rad); raises if a joint is missing or NaN."""
+    index = {name: i for i, name in enumerate(msg.name)}
+    missing = [n for n in names if n not in index]
+    if missing or len(msg.position) != len(msg.name):
+        raise ConversionError(
+            f"joint state: expected positions for joints {list(names)}, got names {list(msg.name)} "
+            f"with {len(msg.position)} positions"
+        )
+    q = [msg.position[index[n]] for n in names]
+    return as_float_array(q, (len(names),), "joint positions (rad)", ConversionError)
+
+
+def command_array(values: ArrayLike) -> Float64MultiArray:
+    """Joint velocity command (rad/s) as ``std_msgs/Float64MultiArray`` (forward-command convention)."""
+    v = as_float_array(values, (None,), "joint velocity command (rad/s)", ConversionError)
+    return Float64MultiArray(data=v.tolist())
+
+
+def command_values(msg: Float64MultiArray, n: int) -> FloatArray:
+    """The n values of a command; raises :class:`ConversionError` for a wrong length or non-finite values."""
+    return as_float_array(list(msg.data), (n,), "joint velocity command (rad/s)", ConversionError)
+
+
+def error_twist(error: ArrayLike, stamp_ns: int, frame_id: str) -> TwistStamped:
+    """The PBVS error [t (m); theta*u (rad)] as ``TwistStamped`` (linear = t, angular = theta*u)."""
+    e = as_float_array(error, (6,), "PBVS error [t; theta*u]", ConversionError)
+    msg = TwistStamped(header=header(stamp_ns, frame_id))
+    msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(v) for v in e[:3])
+    msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = (float(v) for v in e[3:])
+    return msg
+
+
+def twist_to_error(msg: TwistStamped) -> FloatArray:
+    """``TwistStamped`` -> (6,) [linear; angular]."""
+    lin, ang = msg.twist.linear, msg.twist.angular
+    return np.array([lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], dtype=np.float64)
+
+
+# -- camera info ----------------------------------------------------------------------------------
+
+
+def camera_info_msg(fields: object, stamp_ns: int, frame_id: str) -> CameraInfo:
+    """``sensor_msgs/CameraInfo`` from a ``crs_vision_sim.camera.CameraInfoFields``.
+
+    Duck-typed (``width, height, distortion_model, d, k, r, p``) so that this module does not depend on
+    crs_vision_sim (the dependency points the other way).
+    """
+    msg = CameraInfo(header=header(stamp_ns, frame_id))
+    msg.width = int(fields.width)  # type: ignore[attr-defined]
+    msg.height = int(fields.height)  # type: ignore[attr-defined]
+    msg.distortion_model = str(fields.distortion_model)  # type: ignore[attr-defined]
+    msg.d = [float(v) for v in fields.d]  # type: ignore[attr-defined]
+    msg.k = as_float_array(fields.k, (9,), "CameraInfo k", ConversionError)  # type: ignore[attr-defined]
+    msg.r = as_float_array(fields.r, (9,), "CameraInfo r", ConversionError)  # type: ignore[attr-defined]
+    msg.p = as_float_array(fields.p, (12,), "CameraInfo p", ConversionError)  # type: ignore[attr-defined]
+    return msg
+
+
+# -- diagnostics ----------------------------------------------------------------------------------
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+
+def _text(value: object) -> str:
+    if isinstance(value, float | np.floating):
+        return repr(float(value))
+    return str(value)
+
+
+def diagnostic_status(
+    name: str, level: bytes, message: str, values: Mapping[str, object] | None = None, hardware_id: str = ""
+) -> DiagnosticStatus:
+    """One ``DiagnosticStatus``; values become ``KeyValue`` strings (floats with full precision)."""
+    items = [KeyValue(key=str(k), value=_text(v)) for k, v in (values or {}).items()]
+    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id, values=items)
+
+
+def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    """A ``DiagnosticArray`` with the given stamp."""
+    return DiagnosticArray(header=header(stamp_ns), status=list(statuses))
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    """The key/value pairs of a status as a dict."""
+    return {kv.key: kv.value for kv in status.values}

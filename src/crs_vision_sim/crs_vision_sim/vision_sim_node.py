@@ -1,0 +1,184 @@
+"""vision_sim node: the simulated eye-in-hand camera (a thin adapter over ``camera`` and ``sensor``).
+
+Subscribes ``/camera/pose`` (``T_base_camera``, from robot_sim). The camera is triggered by the arm's
+pose stream at ``camera_rate``: the first pose whose stamp reaches the next frame instant ``k / camera_rate``
+is imaged, and the image stamp is that pose's stamp, so every image is exactly consistent with the arm
+configuration it was taken from (and the run is deterministic whatever the callback order; the frame
+instants fall on the pose grid, ``camera_rate`` is the mean rate). Per frame it publishes, all with the
+image stamp:
+
+- ``/camera/features`` (geometry_msgs/PolygonStamped): point j = (u_j, v_j, 0) px of cube vertex j,
+  NaN where not visible (eq. (2) perspective or eq. (3) scaled orthographic, pixel noise of standard
+  deviation ``pixel_noise`` px from a generator seeded by ``seed``);
+- ``/camera/camera_info`` (sensor_msgs/CameraInfo, transient-local so a late estimator gets it);
+- ``/ground_truth/object_pose`` (PoseStamped): the true ``T_camera_object = inv(T_base_camera) @ T_base_object``,
+  frame ``camera_optical_frame``, for evaluation only;
+- ``/diagnostics`` every ``diagnostics_period`` s and when the number of visible points changes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import CameraInfo
+
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
+from crs_robot_sim.transforms import inverse, pose_to_T
+from crs_robot_sim.validation import FloatArray, as_float_array
+
+from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
+from .object_model import CUBE_POINTS
+from .sensor import image_features
+
+CAMERA_FRAME = "camera_optical_frame"
+DEFAULT_OBJECT_POSE = (-0.27, -0.01, 0.28, 0.0, 0.0, 0.0)
+#: /camera/camera_info is latched: an estimator that starts late still gets the intrinsics.
+CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class VisionSimConfigError(CameraError):
+    """An invalid vision_sim parameter value."""
+
+
+@dataclass(frozen=True)
+class VisionSimConfig:
+    """The vision_sim parameters, validated (camera intrinsics, projection, noise, object placement)."""
+
+    camera: PinholeCamera
+    camera_rate: float
+    projection_model: str
+    pixel_noise: float
+    seed: int
+    T_base_object: FloatArray
+    diagnostics_period: float
+
+    @classmethod
+    def from_parameters(cls, p: dict[str, Any]) -> VisionSimConfig:
+        err = VisionSimConfigError
+        pixel_size = as_float_array(p["pixel_size"], (2,), "pixel_size (m)", err)
+        principal_point = as_float_array(p["principal_point"], (2,), "principal_point (px)", err)
+        resolution = list(p["resolution"])
+        if len(resolution) != 2 or min(resolution) < 1:
+            raise err(f"resolution: expected [width, height] >= 1 px, got {resolution}")
+        object_pose = as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi] (m, rad)", err)
+        if p["projection_model"] not in PROJECTION_MODELS:
+            raise err(
+                f"projection_model: expected one of {', '.join(PROJECTION_MODELS)}, got {p['projection_model']!r}"
+            )
+        for name in ("camera_rate", "diagnostics_period"):
+            if not float(p[name]) > 0:
+                raise err(f"{name}: expected a value > 0, got {p[name]}")
+        if not (np.isfinite(p["pixel_noise"]) and p["pixel_noise"] >= 0):
+            raise err(f"pixel_noise: expected a standard deviation >= 0 px, got {p['pixel_noise']}")
+        try:
+            camera = PinholeCamera(
+                focal_length=float(p["focal_length"]),
+                pixel_size=(float(pixel_size[0]), float(pixel_size[1])),
+                resolution=(int(resolution[0]), int(resolution[1])),
+                principal_point=(float(principal_point[0]), float(principal_point[1])),
+            )
+        except CameraError as exc:
+            raise err(str(exc)) from exc
+        return cls(
+            camera=camera,
+            camera_rate=float(p["camera_rate"]),
+            projection_model=str(p["projection_model"]),
+            pixel_noise=float(p["pixel_noise"]),
+            seed=int(p["seed"]),
+            T_base_object=pose_to_T(object_pose),
+            diagnostics_period=float(p["diagnostics_period"]),
+        )
+
+
+_DEFAULT_CAMERA = PinholeCamera()
+PARAMETERS = (
+    ParamSpec("camera_rate", 30.0, "mean frame rate (frames are taken on the arm's pose stream), Hz", 0.01, 10000.0,
+              read_only=True),
+    ParamSpec("focal_length", _DEFAULT_CAMERA.focal_length, "focal length f, m", 1e-6, 10.0, read_only=True),
+    ParamSpec("pixel_size", list(_DEFAULT_CAMERA.pixel_size), "pixel size [x, y], m", read_only=True),
+    ParamSpec("resolution", list(_DEFAULT_CAMERA.resolution), "image size [width, height], px", read_only=True),
+    ParamSpec("principal_point", list(_DEFAULT_CAMERA.principal_point), "principal point [u0, v0], px",
+              read_only=True),
+    ParamSpec("projection_model", "perspective", f"image model, one of {', '.join(PROJECTION_MODELS)} (eq. (2)/(3))"),
+    ParamSpec("pixel_noise", 0.0, "standard deviation of the Gaussian feature noise, px", 0.0, 1000.0),
+    ParamSpec("seed", 0, "seed of the pixel-noise generator, integer", 0, 2**31 - 1, read_only=True),
+    ParamSpec("object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
+              "T_base_object as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
+    ParamSpec("diagnostics_period", 1.0, "period of the /diagnostics status, s", 1e-3, 3600.0),
+)
+
+
+class VisionSimNode(GraphNode):
+    """The simulated camera; see the module docstring for topics and behaviour."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("vision_sim", PARAMETERS, **kwargs)
+        self.config: VisionSimConfig = self.watch_parameters(VisionSimConfig.from_parameters, self._apply)
+        self._rng = np.random.default_rng(self.config.seed)
+        self._period_ns = max(1, round(1e9 / self.config.camera_rate))
+        self._next_frame_ns = 0
+        self.frames = 0
+        self._last_diag_ns: int | None = None
+        self._last_visible = -1
+        self._pub_features = self.counted_publisher(PolygonStamped, "/camera/features")
+        self._pub_info = self.counted_publisher(CameraInfo, "/camera/camera_info", CAMERA_INFO_QOS)
+        self._pub_truth = self.counted_publisher(PoseStamped, "/ground_truth/object_pose")
+        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
+        self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
+        # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
+        self._pub_info.publish(rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), CAMERA_FRAME))
+
+    def _apply(self, config: VisionSimConfig) -> None:
+        self.config = config
+
+    def _on_camera_pose(self, msg: PoseStamped) -> None:
+        stamp = rc.stamp_to_ns(msg.header.stamp)
+        if stamp < self._next_frame_ns:
+            return
+        self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
+        try:
+            T_base_camera = rc.pose_stamped_to_T(msg)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
+            return
+        cfg = self.config
+        T_camera_object = inverse(T_base_camera) @ cfg.T_base_object
+        uv = image_features(
+            cfg.camera, T_camera_object, CUBE_POINTS, cfg.projection_model,  # type: ignore[arg-type]
+            cfg.pixel_noise, self._rng,
+        )
+        self.frames += 1
+        self._pub_info.publish(rc.camera_info_msg(cfg.camera.camera_info(), stamp, CAMERA_FRAME))
+        self._pub_features.publish(rc.features_to_polygon(uv, stamp, CAMERA_FRAME))
+        self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
+        visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
+        self._publish_diagnostics(stamp, visible)
+
+    def _publish_diagnostics(self, stamp: int, visible: int) -> None:
+        due = self._last_diag_ns is None or (stamp - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
+        if not (due or visible != self._last_visible):
+            return
+        self._last_diag_ns = stamp
+        self._last_visible = visible
+        n = len(CUBE_POINTS)
+        level = rc.OK if visible == n else rc.WARN if visible >= 4 else rc.ERROR
+        values = {
+            "frames": self.frames,
+            "visible_points": visible,
+            "projection_model": self.config.projection_model,
+            "pixel_noise": self.config.pixel_noise,
+        }
+        message = f"{visible} of {n} object points visible"
+        status = rc.diagnostic_status("vision_sim", level, message, values, hardware_id="simulated_camera")
+        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``vision_sim_node`` (``--ros-args -p name:=value`` / ``--params-file``)."""
+    return run_node(VisionSimNode, args)
