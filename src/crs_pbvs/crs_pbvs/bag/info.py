@@ -1,0 +1,142 @@
+"""``ros2 bag info`` for our bags and any rosbag2 MCAP bag: files, size, duration, start, end, topics.
+
+``bag_info(path)`` reads only summaries (MCAP statistics and ``metadata.yaml``), so it is fast on large
+bags; ``format_bag_info`` lays the result out as ``ros2 bag info`` on Jazzy does (service-event topics
+``<service>/_service_event`` listed as services). No rclpy.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from crs_pbvs.bag.reader import open_bag
+
+SERVICE_EVENT_SUFFIX = "/_service_event"
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic: name, ``pkg/msg/Type``, message count, serialisation format."""
+
+    name: str
+    type: str
+    message_count: int
+    serialization_format: str = "cdr"
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    """What ``ros2 bag info`` reports; times in ns since the epoch of the log clock, size in bytes."""
+
+    path: Path
+    files: tuple[str, ...]
+    size_bytes: int
+    storage_identifier: str
+    ros_distro: str
+    start_ns: int
+    end_ns: int
+    message_count: int
+    topics: tuple[TopicInfo, ...]
+    chunk_compression: tuple[str, ...]
+    custom_data: dict[str, str] | None
+    unavailable_types: tuple[str, ...]
+
+    @property
+    def duration_ns(self) -> int:
+        return self.end_ns - self.start_ns if self.message_count else 0
+
+    @property
+    def services(self) -> tuple[TopicInfo, ...]:
+        return tuple(t for t in self.topics if t.name.endswith(SERVICE_EVENT_SUFFIX))
+
+    @property
+    def plain_topics(self) -> tuple[TopicInfo, ...]:
+        return tuple(t for t in self.topics if not t.name.endswith(SERVICE_EVENT_SUFFIX))
+
+
+def bag_info(path: str | os.PathLike[str]) -> BagInfo:
+    """Inspect a bag folder or a bare ``.mcap`` file; a ``BagError`` naming the file if it is not a valid bag."""
+    with open_bag(path) as reader:
+        md = reader.metadata
+        return BagInfo(
+            path=reader.path,
+            files=tuple(p.name for p in reader.mcap_paths),
+            size_bytes=sum(p.stat().st_size for p in reader.mcap_paths),
+            storage_identifier=md.storage_identifier if md is not None else "mcap",
+            ros_distro=md.ros_distro if md is not None else "",
+            start_ns=reader.start_ns,
+            end_ns=reader.end_ns,
+            message_count=reader.message_count,
+            topics=tuple(
+                TopicInfo(t.name, t.type, t.message_count, t.serialization_format)
+                for t in sorted(reader.topic_metadata.values(), key=lambda t: t.name)
+            ),
+            chunk_compression=tuple(sorted({c for s in reader.summaries for c in s.compression})),
+            custom_data=reader.custom_data,
+            unavailable_types=tuple(sorted(reader.unavailable_types())),
+        )
+
+
+def format_size(size_bytes: int) -> str:
+    """``13.0 KiB`` style, as rosbag2 prints the bag size."""
+    value = float(size_bytes)
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if value < 1024.0 or unit == "GiB":
+            return f"{int(value)} B" if unit == "B" else f"{value:.1f} {unit}"
+        value /= 1024.0
+    raise AssertionError("unreachable")
+
+
+def format_time(ns: int) -> str:
+    """``Nov  7 2023 08:30:36.270074454 (1699345836.270074454)``, local time as rosbag2 prints it."""
+    sec, nsec = divmod(ns, 1_000_000_000)
+    return f"{time.strftime('%b %e %Y %H:%M:%S', time.localtime(sec))}.{nsec:09d} ({sec}.{nsec:09d})"
+
+
+def format_bag_info(info: BagInfo) -> str:
+    """The text ``ros2 bag info`` prints for this bag (plus our chunk compression and custom data keys)."""
+    pad = " " * 19
+
+    def rows(label: str, lines: list[str]) -> list[str]:
+        head = f"{label:<19}" if len(label) < 19 else label + " "
+        if not lines:
+            return [head.rstrip()]
+        return [head + lines[0]] + [pad + line for line in lines[1:]]
+
+    duration_s, duration_ns = divmod(info.duration_ns, 1_000_000_000)
+    out = [""]
+    out += rows("Files:", list(info.files))
+    out.append(f"{'Bag size:':<19}{format_size(info.size_bytes)}")
+    out.append(f"{'Storage id:':<19}{info.storage_identifier}")
+    out.append(f"{'ROS Distro:':<19}{info.ros_distro or 'unknown'}")
+    out.append(f"{'Duration:':<19}{duration_s}.{duration_ns:09d}s")
+    if info.message_count:
+        out.append(f"{'Start:':<19}{format_time(info.start_ns)}")
+        out.append(f"{'End:':<19}{format_time(info.end_ns)}")
+    out.append(f"{'Messages:':<19}{info.message_count}")
+    out += rows(
+        "Topic information:",
+        [
+            f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
+            f"Serialization Format: {t.serialization_format}"
+            for t in info.plain_topics
+        ],
+    )
+    out.append(f"{'Services:':<19}{len(info.services)}")
+    out += rows(
+        "Service information:",
+        [
+            f"Service: {t.name.removesuffix(SERVICE_EVENT_SUFFIX)} | Type: {t.type.removesuffix('_Event')} | "
+            f"Event Count: {t.message_count} | Serialization Format: {t.serialization_format}"
+            for t in info.services
+        ],
+    )
+    out.append(f"{'Compression:':<19}{', '.join(info.chunk_compression) or 'none'} (MCAP chunks)")
+    if info.custom_data:
+        out += rows("Custom data:", [f"{k}: {len(v)} characters" for k, v in sorted(info.custom_data.items())])
+    if info.unavailable_types:
+        out += rows("Not installed:", list(info.unavailable_types))
+    return "\n".join(out) + "\n"

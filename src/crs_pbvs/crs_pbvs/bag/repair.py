@@ -1,0 +1,335 @@
+"""Recover a bag after a crash, as ``ros2 bag reindex`` does: keep every complete chunk, rebuild the rest.
+
+A recorder killed by SIGKILL or a power cut leaves an MCAP file without its summary and closing magic,
+possibly ending in a partial record, and a ``metadata.yaml`` without counts. ``repair_bag`` scans the file
+record by record (``opcode u8, length u64, body``), stops at the first record that is cut short, keeps
+every chunk whose body is complete and whose CRC (when set) matches, drops (and counts) the others, and
+writes a finished MCAP file with the recovered schemas, channels (their QoS and type-hash metadata
+unchanged), messages and metadata records. The damaged original is kept beside it as
+``<file>.damaged``. Finally ``metadata.yaml`` is rebuilt from what was recovered, keeping the
+``custom_data`` of the old one. A file that is already complete is not rewritten; only
+``metadata.yaml`` is rebuilt from it. No rclpy.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, breakup_chunk
+from mcap.writer import CompressionType, Writer
+
+from crs_pbvs.bag.errors import BagError, BagFormatError, BagMetadataError, BagWriteError
+from crs_pbvs.bag.metadata import (
+    METADATA_FILE,
+    NO_START_NS,
+    BagMetadata,
+    FileMetadata,
+    TopicMetadata,
+    load_metadata,
+    parse_metadata_yaml,
+    serialized_metadata,
+    write_metadata,
+)
+from crs_pbvs.bag.reader import MCAP_MAGIC, read_mcap_summary, topic_metadata_from_channel
+from crs_pbvs.bag.writer import LIBRARY, PROFILE
+
+DAMAGED_SUFFIX = ".damaged"
+_PARSE_ERRORS = (McapError, CRCValidationError, struct.error, zlib.error, EOFError, ValueError, KeyError, IndexError)
+
+
+@dataclass
+class FileRepair:
+    """What happened to one MCAP file."""
+
+    name: str
+    was_complete: bool
+    recovered_messages: int = 0
+    recovered_chunks: int = 0
+    dropped_chunks: int = 0
+    dropped_bytes: int = 0
+    damaged_copy: Path | None = None
+    problems: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class RepairReport:
+    """Result of ``repair_bag``: per-file details, recovered counts and the rebuilt metadata."""
+
+    path: Path
+    files: tuple[FileRepair, ...]
+    metadata: BagMetadata
+    metadata_path: Path | None
+
+    @property
+    def message_count(self) -> int:
+        return self.metadata.message_count
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return {t.name: t.message_count for t in self.metadata.topics}
+
+    def summary(self) -> str:
+        """One line per file, for a command line."""
+        lines = []
+        for f in self.files:
+            state = "complete, reindexed" if f.was_complete else (
+                f"recovered {f.recovered_messages} messages in {f.recovered_chunks} chunks, dropped "
+                f"{f.dropped_chunks} chunks and {f.dropped_bytes} trailing bytes"
+            )  # fmt: skip
+            lines.append(f"{self.path / f.name}: {state}")
+        return "\n".join(lines)
+
+
+@dataclass
+class _Recovered:
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+    first_ns: int | None = None
+    last_ns: int | None = None
+    compression: str = ""
+
+
+def _read_exact(stream: io.BufferedReader, n: int) -> bytes:
+    data = stream.read(n)
+    return data if data is not None else b""
+
+
+def _scan(path: Path, out: Writer | None, report: FileRepair) -> _Recovered:
+    """Scan ``path`` record by record, copying what is complete into ``out`` (if given)."""
+    rec = _Recovered()
+    id_map_schema: dict[int, int] = {}
+    id_map_channel: dict[int, int] = {}
+
+    def take_schema(schema: Schema) -> None:
+        if schema.id not in rec.schemas:
+            rec.schemas[schema.id] = schema
+            if out is not None:
+                id_map_schema[schema.id] = out.register_schema(schema.name, schema.encoding, schema.data)
+
+    def take_channel(channel: Channel) -> None:
+        if channel.id not in rec.channels:
+            rec.channels[channel.id] = channel
+            rec.counts.setdefault(channel.id, 0)
+            if out is not None:
+                schema_id = id_map_schema.get(channel.schema_id, 0)
+                id_map_channel[channel.id] = out.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, dict(channel.metadata)
+                )
+
+    def take_message(message: Message) -> bool:
+        if message.channel_id not in rec.channels:
+            return False
+        rec.counts[message.channel_id] += 1
+        rec.first_ns = message.log_time if rec.first_ns is None else min(rec.first_ns, message.log_time)
+        rec.last_ns = message.log_time if rec.last_ns is None else max(rec.last_ns, message.log_time)
+        if out is not None:
+            out.add_message(
+                id_map_channel[message.channel_id], message.log_time, message.data, message.publish_time,
+                message.sequence,
+            )  # fmt: skip
+        return True
+
+    size = path.stat().st_size
+    with open(path, "rb") as stream:
+        if _read_exact(stream, len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagFormatError(f"{path}: not an MCAP file (no MCAP magic at its start); nothing to repair")
+        position = len(MCAP_MAGIC)
+        while True:
+            head = _read_exact(stream, 9)
+            if len(head) < 9:
+                report.dropped_bytes = size - position
+                break
+            opcode, length = struct.unpack("<BQ", head)
+            if length > size - position - 9:
+                report.dropped_bytes = size - position
+                report.problems.append(f"record at byte {position} (opcode {opcode:#x}) is cut short")
+                break
+            body = _read_exact(stream, length)
+            record_stream = ReadDataStream(io.BytesIO(body))
+            try:
+                if opcode == Opcode.SCHEMA:
+                    take_schema(Schema.read(record_stream))
+                elif opcode == Opcode.CHANNEL:
+                    take_channel(Channel.read(record_stream))
+                elif opcode == Opcode.MESSAGE:
+                    take_message(Message.read(record_stream, length))
+                elif opcode == Opcode.CHUNK:
+                    chunk = Chunk.read(record_stream)
+                    inner = breakup_chunk(chunk, validate_crc=True)
+                    rec.compression = rec.compression or chunk.compression
+                    n_before = sum(rec.counts.values())
+                    for item in inner:
+                        if isinstance(item, Schema):
+                            take_schema(item)
+                        elif isinstance(item, Channel):
+                            take_channel(item)
+                        elif isinstance(item, Message):
+                            take_message(item)
+                    report.recovered_chunks += 1
+                    report.recovered_messages += sum(rec.counts.values()) - n_before
+                elif opcode == Opcode.METADATA:
+                    metadata = Metadata.read(record_stream)
+                    if out is not None and metadata.name != "rosbag2":
+                        out.add_metadata(metadata.name, dict(metadata.metadata))
+                elif opcode == Opcode.ATTACHMENT:
+                    att = Attachment.read(record_stream)
+                    if out is not None:
+                        out.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
+                elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                    break
+            except _PARSE_ERRORS as exc:
+                if opcode == Opcode.CHUNK:
+                    report.dropped_chunks += 1
+                report.problems.append(f"record at byte {position} (opcode {opcode:#x}) is corrupt: {exc}")
+            position += 9 + length
+    return rec
+
+
+def _is_complete(path: Path) -> bool:
+    try:
+        with open(path, "rb") as stream:
+            read_mcap_summary(path, stream)
+        return True
+    except BagError:
+        return False
+
+
+def _topics_of(path: Path, rec: _Recovered) -> list[TopicMetadata]:
+    return [
+        topic_metadata_from_channel(ch, rec.schemas.get(ch.schema_id), rec.counts.get(cid, 0), path)
+        for cid, ch in sorted(rec.channels.items())
+    ]
+
+
+def _old_custom_data(bag_dir: Path) -> dict[str, str] | None:
+    try:
+        return load_metadata(bag_dir).custom_data
+    except BagError:
+        return None
+
+
+def _mcap_files(bag_dir: Path) -> list[Path]:
+    try:
+        names = load_metadata(bag_dir).relative_file_paths
+        files = [bag_dir / Path(n).name for n in names if (bag_dir / Path(n).name).is_file()]
+        if files:
+            return files
+    except BagMetadataError:
+        pass
+    files = sorted(p for p in bag_dir.glob("*.mcap") if p.is_file())
+    if not files:
+        raise BagFormatError(f"{bag_dir}: no .mcap file to repair in this folder")
+    return files
+
+
+def repair_file(path: Path) -> tuple[FileRepair, list[TopicMetadata], int | None, int | None, BagMetadata | None]:
+    """Repair one MCAP file in place (original kept as ``.damaged`` if it had to be rewritten)."""
+    report = FileRepair(name=path.name, was_complete=_is_complete(path))
+    rosbag2_md: BagMetadata | None = None
+    if report.was_complete:
+        rec = _scan(path, None, report)
+        with open(path, "rb") as stream:
+            rosbag2_md = read_mcap_summary(path, stream)[1].rosbag2_metadata
+        return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, rosbag2_md
+    tmp = path.with_name(path.name + ".repairing")
+    try:
+        with open(tmp, "wb") as out_stream:
+            probe = _scan(path, None, FileRepair(name=path.name, was_complete=False))  # learn the compression
+            writer = Writer(
+                out_stream,
+                compression=CompressionType.ZSTD if probe.compression == "zstd" else CompressionType.NONE,
+            )
+            writer.start(profile=PROFILE, library=f"{LIBRARY} (repaired)")
+            rec = _scan(path, writer, report)
+            md = _file_metadata(path.name, rec, _topics_of(path, rec), None)
+            writer.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(md)})
+            writer.finish()
+            out_stream.flush()
+            os.fsync(out_stream.fileno())
+        damaged = path.with_name(path.name + DAMAGED_SUFFIX)
+        os.replace(path, damaged)
+        os.replace(tmp, path)
+        report.damaged_copy = damaged
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise BagWriteError(f"{path}: cannot write the repaired file ({exc.strerror or exc})") from None
+    return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, None
+
+
+def _file_metadata(
+    name: str, rec: _Recovered, topics: list[TopicMetadata], custom: dict[str, str] | None
+) -> BagMetadata:
+    count = sum(t.message_count for t in topics)
+    start = NO_START_NS if rec.first_ns is None else rec.first_ns
+    duration = 0 if rec.first_ns is None or rec.last_ns is None else rec.last_ns - rec.first_ns
+    return BagMetadata(
+        topics=tuple(topics),
+        files=(FileMetadata(name, start, duration, count),),
+        starting_time_ns=start,
+        duration_ns=duration,
+        message_count=count,
+        custom_data=custom,
+    )
+
+
+def repair_bag(path: str | os.PathLike[str]) -> RepairReport:
+    """Repair a bag folder (or the folder of a given ``.mcap`` file) and rebuild its ``metadata.yaml``.
+
+    A bare ``.mcap`` file outside a bag folder is repaired in place and no ``metadata.yaml`` is written.
+    """
+    target = Path(path)
+    if target.is_dir():
+        bag_dir, files, lone = target, _mcap_files(target), False
+    elif target.is_file():
+        lone = not (target.parent / METADATA_FILE).exists()
+        bag_dir, files = target.parent, [target]
+    else:
+        raise BagError(f"{target}: no such bag folder or file")
+    custom = _old_custom_data(bag_dir)
+    reports: list[FileRepair] = []
+    topics: dict[str, TopicMetadata] = {}
+    file_mds: list[FileMetadata] = []
+    first: int | None = None
+    last: int | None = None
+    for file in files:
+        report, file_topics, f_first, f_last, rosbag2_md = repair_file(file)
+        if custom is None and rosbag2_md is not None:
+            custom = rosbag2_md.custom_data
+        reports.append(report)
+        for tmd in file_topics:
+            prev = topics.get(tmd.name)
+            topics[tmd.name] = tmd if prev is None else TopicMetadata(
+                tmd.name, tmd.type, tmd.serialization_format, tmd.offered_qos_profiles,
+                tmd.type_description_hash, prev.message_count + tmd.message_count,
+            )  # fmt: skip
+        n = sum(t.message_count for t in file_topics)
+        f_start = NO_START_NS if f_first is None else f_first
+        f_duration = 0 if f_first is None or f_last is None else f_last - f_first
+        file_mds.append(FileMetadata(file.name, f_start, f_duration, n))
+        if f_first is not None:
+            first = f_first if first is None else min(first, f_first)
+        if f_last is not None:
+            last = f_last if last is None else max(last, f_last)
+    md = BagMetadata(
+        topics=tuple(topics.values()),
+        files=tuple(file_mds),
+        starting_time_ns=NO_START_NS if first is None else first,
+        duration_ns=0 if first is None or last is None else last - first,
+        message_count=sum(t.message_count for t in topics.values()),
+        custom_data=custom,
+    )
+    md_path = None if lone else write_metadata(bag_dir, md)
+    return RepairReport(path=bag_dir if not lone else target, files=tuple(reports), metadata=md, metadata_path=md_path)
+
+
+__all__ = ["DAMAGED_SUFFIX", "FileRepair", "RepairReport", "parse_metadata_yaml", "repair_bag"]

@@ -1,0 +1,372 @@
+"""Write a rosbag2 bag: ``<bag_dir>/metadata.yaml`` + ``<bag_dir>/<bag_dir name>_0.mcap``, no rclpy.
+
+The MCAP file has profile ``ros2``; one ``ros2msg`` schema per message type (full definition text from
+``msgdefs``), one ``cdr`` channel per topic with the metadata keys ``offered_qos_profiles`` (v9 YAML) and
+``topic_type_hash``, matching ``metadata.yaml`` exactly (readers pair channels with topics by them), and at
+close the ``rosbag2`` metadata record with ``serialized_metadata``. Messages go into chunks (optionally
+zstd-compressed) which are written with one unbuffered ``write`` each, and, with ``fsync``, synced, so
+that after a crash (SIGKILL, power cut) every complete chunk is on disk and ``repair.repair_bag``
+recovers it. A chunk is closed when it exceeds ``chunk_size`` bytes or ``flush_interval_s`` seconds
+(wall clock) after its first message, which bounds the data a crash can lose.
+
+Errors (existing bag, unwritable folder, full disk) raise ``BagWriteError`` naming the file, at open or
+at the write that fails; after a failed write the writer refuses further messages, never leaving a
+silent gap.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from crs_pbvs.bag.errors import BagWriteError
+from crs_pbvs.bag.metadata import (
+    NO_START_NS,
+    BagMetadata,
+    FileMetadata,
+    TopicMetadata,
+    serialized_metadata,
+    write_metadata,
+)
+from crs_pbvs.bag.msgdefs import MessageDefinition, message_definition, normalise_type_name
+from crs_pbvs.bag.qos import QosProfile, profiles_to_yaml
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+LIBRARY = "crs_pbvs.bag"
+DEFAULT_CHUNK_SIZE = 1024 * 1024
+COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
+
+
+class _SyncedFile:
+    """A write-only file without a user-space buffer: every ``write`` reaches the kernel at once.
+
+    The MCAP writer writes a whole chunk (then its message indexes) per call, so a process killed
+    between calls leaves only complete chunks and at most one partial record at the end.
+    """
+
+    def __init__(self, path: Path, fsync: bool) -> None:
+        self.path = path
+        self._fsync = fsync
+        self._position = 0
+        try:
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        except OSError as exc:
+            raise BagWriteError(f"{path}: cannot create the bag file ({exc.strerror or exc})") from None
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        if self._fd is None:
+            raise BagWriteError(f"{self.path}: write after close")
+        view = memoryview(data)
+        total = len(view)
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+                self._position += n
+            if total and self._fsync:
+                os.fsync(self._fd)
+        except OSError as exc:
+            raise BagWriteError(
+                f"{self.path}: write failed after {self._position} bytes ({exc.strerror or exc}); "
+                "the bag is incomplete from here on"
+            ) from None
+        return total
+
+    def tell(self) -> int:
+        return self._position
+
+    def flush(self) -> None:
+        """Nothing is buffered here; present for the stream protocol."""
+
+    def close(self) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            try:
+                os.fsync(fd)
+            except OSError as exc:
+                raise BagWriteError(f"{self.path}: sync at close failed ({exc.strerror or exc})") from None
+            finally:
+                os.close(fd)
+
+
+@dataclass
+class _Topic:
+    name: str
+    type_name: str
+    channel_id: int
+    qos: tuple[QosProfile, ...]
+    type_hash: str
+    count: int = 0
+
+
+class BagWriter:
+    """rosbag2 MCAP bag writer (a context manager); see the module docstring for the format.
+
+    ``bag_dir`` must not exist or be an empty folder; its parents are created. ``compression`` is
+    ``"none"`` or ``"zstd"`` (per chunk). ``custom_data`` (string to string) goes into ``metadata.yaml``.
+    ``metadata.yaml`` is written at open (no messages yet, so a crashed bag is still recognisable and
+    keeps its custom data) and rewritten at close with the counts.
+    """
+
+    def __init__(
+        self,
+        bag_dir: str | os.PathLike[str],
+        *,
+        compression: str = "none",
+        custom_data: Mapping[str, str] | None = None,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        fsync: bool = True,
+        flush_interval_s: float | None = 1.0,
+    ) -> None:
+        self.bag_dir = Path(bag_dir)
+        if compression not in COMPRESSIONS:
+            raise BagWriteError(
+                f"{self.bag_dir}: compression: expected one of {sorted(COMPRESSIONS)}, got {compression!r}"
+            )
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+            raise BagWriteError(f"{self.bag_dir}: chunk_size: expected an integer >= 1 byte, got {chunk_size!r}")
+        if flush_interval_s is not None and not flush_interval_s > 0:
+            raise BagWriteError(f"{self.bag_dir}: flush_interval_s: expected > 0 s or None, got {flush_interval_s!r}")
+        self.custom_data = _check_custom_data(custom_data, self.bag_dir)
+        self.compression = compression
+        self.path = self.bag_dir / f"{self.bag_dir.name}_0.mcap"
+        self._lock = threading.Lock()
+        self._topics: dict[str, _Topic] = {}
+        self._schemas: dict[str, int] = {}
+        self._first_ns: int | None = None
+        self._last_ns: int | None = None
+        self._count = 0
+        self._chunk_started: float | None = None
+        self._flush_interval_s = flush_interval_s
+        self._failure: BagWriteError | None = None
+        self._closed = False
+
+        _prepare_folder(self.bag_dir)
+        self._file = _SyncedFile(self.path, fsync)
+        try:
+            self._mcap = Writer(
+                self._file,  # type: ignore[arg-type]
+                chunk_size=chunk_size,
+                compression=COMPRESSIONS[compression],
+            )
+            self._mcap.start(profile=PROFILE, library=LIBRARY)
+            write_metadata(self.bag_dir, self.metadata())
+        except BagWriteError:
+            self._file.close()
+            raise
+
+    # -- topics and messages ---------------------------------------------------------------------------
+    def add_topic(
+        self,
+        topic: str,
+        type_name: str,
+        qos_profiles: Iterable[QosProfile] = (QosProfile(),),
+        definition: MessageDefinition | None = None,
+    ) -> int:
+        """Register ``topic`` of ``pkg/msg/Type`` with its publishers' offered QoS; returns the channel id.
+
+        ``definition`` defaults to the installed one (``msgdefs.message_definition``). Registering the
+        same topic and type again is a no-op; another type on a known topic is an error.
+        """
+        with self._lock:
+            self._check_open()
+            if not isinstance(topic, str) or not topic.startswith("/"):
+                raise BagWriteError(f"{self.path}: topic: expected an absolute name '/...', got {topic!r}")
+            long_type = normalise_type_name(type_name)
+            known = self._topics.get(topic)
+            if known is not None:
+                if known.type_name != long_type:
+                    raise BagWriteError(
+                        f"{self.path}: topic {topic} is already recorded as {known.type_name}, got {long_type}"
+                    )
+                return known.channel_id
+            definition = definition or message_definition(long_type)
+            qos = tuple(qos_profiles)
+            if not all(isinstance(q, QosProfile) for q in qos):
+                raise BagWriteError(
+                    f"{self.path}: qos_profiles of {topic}: expected QosProfile items, got {qos!r:.120}"
+                )
+            schema_id = self._schemas.get(long_type)
+            try:
+                if schema_id is None:
+                    schema_id = self._mcap.register_schema(long_type, SCHEMA_ENCODING, definition.text.encode())
+                    self._schemas[long_type] = schema_id
+                channel_id = self._mcap.register_channel(
+                    topic,
+                    MESSAGE_ENCODING,
+                    schema_id,
+                    {"offered_qos_profiles": profiles_to_yaml(qos), "topic_type_hash": definition.type_hash},
+                )
+            except BagWriteError as exc:
+                self._failure = exc
+                raise
+            self._topics[topic] = _Topic(topic, long_type, channel_id, qos, definition.type_hash)
+            return channel_id
+
+    def write(self, topic: str, cdr: bytes, log_time_ns: int, publish_time_ns: int | None = None) -> None:
+        """Append one CDR-serialised message of a registered topic.
+
+        ``log_time_ns`` is the receive time (ns, the recorder's clock: simulated under use_sim_time),
+        ``publish_time_ns`` the sender's (defaults to the log time).
+        """
+        with self._lock:
+            self._check_open()
+            entry = self._topics.get(topic)
+            if entry is None:
+                raise BagWriteError(f"{self.path}: topic {topic!r} was not added (add_topic first)")
+            if not isinstance(cdr, bytes | bytearray | memoryview):
+                raise BagWriteError(f"{self.path}: message on {topic}: expected CDR bytes, got {type(cdr).__name__}")
+            if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or log_time_ns < 0:
+                raise BagWriteError(
+                    f"{self.path}: log time on {topic}: expected an integer >= 0 ns, got {log_time_ns!r}"
+                )
+            publish = log_time_ns if publish_time_ns is None else publish_time_ns
+            if isinstance(publish, bool) or not isinstance(publish, int) or publish < 0:
+                raise BagWriteError(
+                    f"{self.path}: publish time on {topic}: expected an integer >= 0 ns, got {publish!r}"
+                )
+            entry.count += 1
+            try:
+                self._mcap.add_message(entry.channel_id, log_time_ns, bytes(cdr), publish, sequence=entry.count)
+                if self._flush_interval_s is not None:
+                    now = time.monotonic()
+                    if self._chunk_started is None:
+                        self._chunk_started = now
+                    elif now - self._chunk_started >= self._flush_interval_s:
+                        self._mcap.flush()
+                        self._chunk_started = None
+            except BagWriteError as exc:
+                entry.count -= 1
+                self._failure = exc
+                raise
+            self._count += 1
+            self._first_ns = log_time_ns if self._first_ns is None else min(self._first_ns, log_time_ns)
+            self._last_ns = log_time_ns if self._last_ns is None else max(self._last_ns, log_time_ns)
+
+    def flush(self) -> None:
+        """Close the current chunk and write it now (it is then recoverable after a crash)."""
+        with self._lock:
+            self._check_open()
+            try:
+                self._mcap.flush()
+            except BagWriteError as exc:
+                self._failure = exc
+                raise
+            self._chunk_started = None
+
+    # -- state -----------------------------------------------------------------------------------------
+    @property
+    def topics(self) -> dict[str, str]:
+        """Registered topics: name -> ``pkg/msg/Type``."""
+        return {t.name: t.type_name for t in self._topics.values()}
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return {t.name: t.count for t in self._topics.values()}
+
+    @property
+    def message_count(self) -> int:
+        return self._count
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def metadata(self) -> BagMetadata:
+        """The metadata of what has been written so far."""
+        start = NO_START_NS if self._first_ns is None else self._first_ns
+        duration = 0 if self._first_ns is None or self._last_ns is None else self._last_ns - self._first_ns
+        return BagMetadata(
+            topics=tuple(
+                TopicMetadata(t.name, t.type_name, MESSAGE_ENCODING, t.qos, t.type_hash, t.count)
+                for t in self._topics.values()
+            ),
+            files=(FileMetadata(self.path.name, start, duration, self._count),),
+            starting_time_ns=start,
+            duration_ns=duration,
+            message_count=self._count,
+            custom_data=self.custom_data,
+        )
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagWriteError(f"{self.path}: the bag writer is closed")
+        if self._failure is not None:
+            raise BagWriteError(f"{self.path}: the bag writer failed earlier: {self._failure}")
+
+    # -- closing ---------------------------------------------------------------------------------------
+    def close(self) -> BagMetadata:
+        """Finish the MCAP file (last chunk, ``rosbag2`` record, summary) and write ``metadata.yaml``.
+
+        Idempotent. After a failed write the file is closed as it is (repairable) and the error raised.
+        """
+        with self._lock:
+            if self._closed:
+                return self.metadata()
+            self._closed = True
+            md = self.metadata()
+            try:
+                if self._failure is None:
+                    self._mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(md)})
+                    self._mcap.finish()
+            except BagWriteError as exc:
+                self._failure = exc
+            finally:
+                try:
+                    self._file.close()
+                except BagWriteError as exc:
+                    self._failure = self._failure or exc
+            if self._failure is not None:
+                raise BagWriteError(f"{self._failure} (bag closed unfinished; repair_bag recovers complete chunks)")
+            write_metadata(self.bag_dir, md)
+            return md
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc is None:
+            self.close()
+        else:
+            try:
+                self.close()
+            except BagWriteError:
+                if not isinstance(exc, BagWriteError):
+                    raise
+
+
+def _check_custom_data(custom_data: Mapping[str, Any] | None, bag_dir: Path) -> dict[str, str] | None:
+    if custom_data is None:
+        return None
+    if not isinstance(custom_data, Mapping) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in custom_data.items()
+    ):
+        raise BagWriteError(f"{bag_dir}: custom_data: expected a mapping of str to str, got {custom_data!r:.120}")
+    return dict(custom_data)
+
+
+def _prepare_folder(bag_dir: Path) -> None:
+    """Create ``bag_dir`` (and parents); refuse an existing non-empty folder or a file in the way."""
+    if bag_dir.exists():
+        if not bag_dir.is_dir():
+            raise BagWriteError(f"{bag_dir}: expected a folder for the bag, found an existing file")
+        if any(bag_dir.iterdir()):
+            raise BagWriteError(f"{bag_dir}: the bag folder already exists and is not empty; choose a new output")
+    try:
+        bag_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BagWriteError(f"{bag_dir}: cannot create the bag folder ({exc.strerror or exc})") from None
+    if not os.access(bag_dir, os.W_OK | os.X_OK):
+        raise BagWriteError(f"{bag_dir}: the bag folder is not writable")
