@@ -247,9 +247,13 @@ def orthonormal_rows(i: tuple[float, float, float], j: tuple[float, float, float
 
 
 def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:
-    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations."""
-    c = (float(np.trace(R_a @ R_b.T)) - 1.0) / 2.0
-    return math.acos(max(-1.0, min(1.0, c)))
+    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations.
+
+    ``theta = 2 asin(|R_a - R_b|_F / sqrt 8)``, accurate for tiny angles (where ``acos`` of the trace
+    loses half the digits).
+    """
+    d = float(np.linalg.norm(R_a - R_b)) / math.sqrt(8.0)
+    return 2.0 * math.asin(min(1.0, d))
 
 
 def wrap_angle(a: FloatArray | float) -> FloatArray | float:

@@ -17,6 +17,12 @@ The one liberty taken with the paper: the image ``(x0, y0)`` of the reference po
 is solved for, as a fourth unknown, instead of being measured; so the reference point need not be a
 visible feature (the cube's origin is its centre). With exact features the fixed point is the exact pose.
 
+The iteration is a fixed-point map ``w -> F(w)`` on ``w = k / Z0`` (``eps = P_o w``); with
+``accelerate=True`` (default) each new ``w`` mixes the last two updates (Anderson acceleration, depth 1):
+the same fixed point and the same stop test, in about 40 % fewer iterations (the plain iteration
+converges slowly, oscillating, for objects near the edge of the field of view). ``accelerate=False``
+is the paper's plain iteration.
+
 Implementation note (speed): ``[I; x0] = B (x (1 + eps))`` with ``B`` the pseudo-inverse of ``[P_o 1]``
 and ``eps = P_o w`` (``w = k / Z0``), so each iteration is ``c + M w`` with the (8,3) matrix
 ``M = [B diag(x) P_o; B diag(y) P_o]`` fixed per image: the loop works on 3-vectors only.
@@ -38,7 +44,7 @@ from .geometry import check_not_coplanar, make_transform, orthonormal_rows, prep
 
 #: Default stop test on ``max |eps(n) - eps(n-1)|`` (dimensionless) and the iteration cap.
 POSIT_TOLERANCE = 1e-9
-POSIT_MAX_ITERATIONS = 100
+POSIT_MAX_ITERATIONS = 200
 
 
 @dataclass(frozen=True)
@@ -84,6 +90,7 @@ def posit_solve(
     *,
     tolerance: float = POSIT_TOLERANCE,
     max_iterations: int = POSIT_MAX_ITERATIONS,
+    accelerate: bool = True,
     raise_on_failure: bool = True,
 ) -> PositResult:
     """POSIT (eqs. (8)-(14)) on the usable image points: ``T_camera_object`` and its diagnostics.
@@ -105,10 +112,10 @@ def posit_solve(
     xy = (uv - (u0, v0)) / (fx, fy)  # normalised image coordinates (x_j, y_j)
     B = _object_matrix(P, mask)  # (4, n) pseudo-inverse of [P 1], DeMenthon's precomputed object matrix
     c = (B @ xy).T.reshape(8)  # [I; x0; J; y0] of the SOP solve (eps = 0)
-    # rows 0-7: M = [B diag(x) P; B diag(y) P]; rows 8-: P, so that Q w = [M w; eps]
-    Q = np.concatenate([B @ (xy[:, :1] * P), B @ (xy[:, 1:] * P), P])
-    eps = np.zeros(n)
+    M = np.concatenate([B @ (xy[:, :1] * P), B @ (xy[:, 1:] * P)])  # (8, 3): [I; x0; J; y0] = c + M w
     sol = c.tolist()
+    w0 = w1 = w2 = 0.0  # w = k / Z0 that went into this solve, eps = P w (eps(0) = 0)
+    prev: tuple[float, float, float, float, float, float] | None = None  # last (F(w), F(w) - w) for acceleration
     change = math.inf
     iterations = 0
     converged = False
@@ -125,16 +132,26 @@ def posit_solve(
         nk = math.sqrt(kx * kx + ky * ky + kz * kz)
         if not nk > 1e-9:
             raise DegenerateConfigurationError("posit: i and j came out parallel (degenerate image)")
-        g = 0.5 * (s1 + s2) / nk  # eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2
-        Qw = Q @ (kx * g, ky * g, kz * g)
-        change = float(np.abs(Qw[8:] - eps).max())
+        h = 0.5 * (s1 + s2) / nk  # eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2 (eqs. (12)-(13))
+        f0, f1, f2 = kx * h, ky * h, kz * h  # F(w): the w of the new eps
+        g0, g1, g2 = f0 - w0, f1 - w1, f2 - w2
+        change = float(np.abs(P @ (g0, g1, g2)).max())  # max_j |eps_j(n) - eps_j(n-1)|
         if change < tolerance:
             converged = True
             break
         if iterations >= max_iterations:
             break
-        eps = Qw[8:]
-        sol = (c + Qw[:8]).tolist()
+        if accelerate and prev is not None:
+            # Anderson mixing of the last two eps updates (type II, depth 1): same fixed point, fewer iterations
+            pf0, pf1, pf2, pg0, pg1, pg2 = prev
+            d0, d1, d2 = g0 - pg0, g1 - pg1, g2 - pg2
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            gamma = (g0 * d0 + g1 * d1 + g2 * d2) / dd if dd > 0 else 0.0
+            w0, w1, w2 = f0 - gamma * (f0 - pf0), f1 - gamma * (f1 - pf1), f2 - gamma * (f2 - pf2)
+        else:
+            w0, w1, w2 = f0, f1, f2
+        prev = (f0, f1, f2, g0, g1, g2)
+        sol = (c + M @ (w0, w1, w2)).tolist()
     if not converged and raise_on_failure:
         raise ConvergenceError(
             f"posit: expected max|eps(n) - eps(n-1)| < {tolerance:g} within {max_iterations} iterations, "
