@@ -170,8 +170,10 @@ class RobotSimNode(GraphNode):
         self._pub_joints.publish(rc.joint_state(JOINT_NAMES, self.q, self.qdot, now))
         self._pub_pose.publish(rc.T_to_pose_stamped(T_base_camera, now, "base_link"))
         if state != self._state:
-            level = "info" if state == "following commands" else "warn"
-            getattr(self.get_logger(), level)(f"{self._state} -> {state}")
+            if state == "following commands":
+                self.get_logger().info(f"{self._state} -> {state}")
+            else:
+                self.get_logger().warn(f"{self._state} -> {state}")
         self._publish_diagnostics(now, state, force=state != self._state)
         self._state = state
 

@@ -312,6 +312,8 @@ class InProcessGraph:
         self._now_ns = 0
         self.nodes: dict[str, Node] = {}
         self._extra_nodes: list[Node] = []
+        self._gone_published: Counter[str] = Counter()  # messages published by nodes since removed
+        self._baseline: dict[int, Counter[str]] = {}  # per node added late: messages it could never receive
         try:
             params = scenario_parameters(self.scenario)
             classes = {
@@ -321,9 +323,12 @@ class InProcessGraph:
                 "pbvs_controller": PBVSControllerNode,
             }
             sim_time = Parameter("use_sim_time", value=True)
+            self._classes: dict[str, Any] = classes
+            self._overrides = {
+                name: [sim_time, *(Parameter(k, value=v) for k, v in params[name].items())] for name in classes
+            }
             for name, cls in classes.items():
-                overrides = [sim_time, *(Parameter(k, value=v) for k, v in params[name].items())]
-                self.nodes[name] = cls(context=self.context, parameter_overrides=overrides)
+                self.nodes[name] = cls(context=self.context, parameter_overrides=self._overrides[name])
             self.accumulator = RunAccumulator(self.scenario)
             self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, context=self.context,
                                         parameter_overrides=[sim_time])
@@ -371,8 +376,40 @@ class InProcessGraph:
     def add_node(self, node: Node) -> None:
         """Add a node of this graph's :attr:`context` (e.g. a parameter client) to the executor and clock."""
         self._extra_nodes.append(node)
+        self._join(node)
+
+    def _join(self, node: Node) -> None:
+        if isinstance(node, GraphNode):
+            # A late subscriber gets only what is published from now on (plus the one latched message).
+            published = self._published()
+            baseline: Counter[str] = Counter()
+            for sub in node.subscriptions:
+                latched = sub.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                sent = published[sub.topic_name]
+                baseline[sub.topic_name] = sent - (1 if latched and sent > 0 else 0)
+            self._baseline[id(node)] = baseline
         self.executor.add_node(node)
         self._set_node_clock(node, self._now_ns)
+
+    def kill(self, name: str) -> None:
+        """Remove a node from the graph and destroy it (its publishers disappear), as a crashed process."""
+        node = self.nodes.pop(name, None)
+        if node is None:
+            raise GraphError(f"kill: no node {name!r} in the graph; nodes: {', '.join(self.nodes)}")
+        if isinstance(node, GraphNode):
+            self._gone_published.update(node.published)
+        self.executor.remove_node(node)
+        node.destroy_node()
+
+    def respawn(self, name: str) -> Node:
+        """Create a killed node of the graph again, with its scenario parameters (as a restarted process)."""
+        if name in self.nodes or name not in self._classes:
+            raise GraphError(f"respawn: expected a killed node of {', '.join(self._classes)}, got {name!r}")
+        node = self._classes[name](context=self.context, parameter_overrides=self._overrides[name])
+        self.nodes[name] = node
+        self._join(node)
+        self._settle()
+        return node
 
     def _set_node_clock(self, node: Node, ns: int) -> None:
         clock = node.get_clock()
@@ -388,15 +425,20 @@ class InProcessGraph:
     def _graph_nodes(self) -> list[GraphNode]:
         return [n for n in self._all_nodes() if isinstance(n, GraphNode)]
 
-    def _unbalanced(self) -> list[str]:
-        """Topics on which some node has not finished every message the graph published (empty: quiescent)."""
-        published: Counter[str] = Counter()
+    def _published(self) -> Counter[str]:
+        published = Counter(self._gone_published)
         for node in self._graph_nodes():
             published.update(node.published)
+        return published
+
+    def _unbalanced(self) -> list[str]:
+        """Topics on which some node has not finished every message the graph published (empty: quiescent)."""
+        published = self._published()
         problems = []
         for node in self._graph_nodes():
+            baseline = self._baseline.get(id(node), Counter())
             for topic in node.subscribed_topics:
-                got, sent = node.received[topic], published[topic]
+                got, sent = node.received[topic], published[topic] - baseline[topic]
                 if got > sent:
                     raise GraphError(
                         f"{node.get_name()} received {got} messages on {topic} but the graph published {sent}: "
@@ -508,7 +550,8 @@ class InProcessGraph:
     def result(self) -> RunResult:
         """The run so far as a :class:`RunResult`."""
         wall = time.perf_counter() - self._wall_start
-        counts = {t: int(sum(n.published[t] for n in self._graph_nodes())) for t in GRAPH_TOPICS}
+        published = self._published()
+        counts = {t: int(published[t]) for t in GRAPH_TOPICS}
         return self.accumulator.result(self.now, wall, bag_dir=self.bag_dir, message_counts=counts)
 
     # -- teardown -----------------------------------------------------------------------------------------
