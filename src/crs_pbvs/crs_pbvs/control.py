@@ -286,7 +286,13 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
     """Largest speed (rad/s) toward a limit ``distance`` rad ahead: ``vmax * d / margin`` inside the margin."""
     if margin <= 0:
         return np.where(distance > 0, np.inf, 0.0)
-    return np.asarray(vmax * np.clip(distance, 0.0, margin) / margin, dtype=np.float64)
+    return np.where(distance < margin, vmax * np.clip(distance, 0.0, None) / margin, np.inf)
+
+
+def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
+    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it)."""
+    peak = float(np.max(np.abs(qdot) / vmax))
+    return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
 def _check_error(error: ArrayLike, name: str = "error") -> FloatArray:
@@ -350,7 +356,8 @@ def compute_command(
             qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
             continue
         cap = _approach_caps(toward, vmax, margin)
-        excess = np.where(moving & (np.abs(qdot) > cap * (1 + 1e-9)), np.abs(qdot) / np.maximum(cap, 1e-300), 0.0)
+        speed = np.abs(qdot) * _velocity_scale(qdot, vmax)  # what the joint will do after the scaling below
+        excess = np.where(moving & (speed > cap * (1 + 1e-9)), speed / np.maximum(cap, 1e-300), 0.0)
         if not excess.any():
             break
         i = int(np.argmax(excess))
@@ -360,17 +367,16 @@ def compute_command(
             penalty[i] += (excess[i] - 1.0) / diag[i]
         qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
     limited = (penalty > 0) | ~active
+
+    # per-joint velocity limits: scale the whole vector (direction kept)
+    velocity_scale = _velocity_scale(qdot, vmax)
+    qdot = qdot * velocity_scale
     # whatever the interactions between joints left, no joint exceeds its cap (whole-vector scaling)
     cap = _approach_caps(np.where(qdot > 0, lim[:, 1] - qv, qv - lim[:, 0]), vmax, margin)
     over = np.abs(qdot) > cap
-    limit_scale = float(np.min(cap[over] / np.abs(qdot[over]))) if over.any() else 1.0
-    if limit_scale < 1.0:
-        qdot = qdot * limit_scale
+    if over.any():
+        qdot = qdot * float(np.min(cap[over] / np.abs(qdot[over])))
         limited |= over
-
-    # per-joint velocity limits: scale the whole vector (direction kept)
-    peak = float(np.max(np.abs(qdot) / vmax))
-    velocity_scale = 1.0 if peak <= 1.0 else 1.0 / peak
 
     # singularity: decelerate / halt on the condition number of W J
     singularity_scale = 1.0
@@ -386,7 +392,7 @@ def compute_command(
     elif cond > lo:
         singularity_scale = (hi - cond) / (hi - lo)
 
-    qdot = qdot * (velocity_scale * singularity_scale)
+    qdot = qdot * singularity_scale
     converged = cfg.is_converged(e)
     if converged:
         status = ControlStatus.CONVERGED
