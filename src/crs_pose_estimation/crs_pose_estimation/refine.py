@@ -22,7 +22,8 @@ from .errors import BehindCameraError, ConvergenceError, EstimationError
 from .geometry import make_transform, pose_jacobian, prepare, rotvec_to_matrix
 from .posit import POSIT_MAX_ITERATIONS, POSIT_TOLERANCE, posit_solve
 
-#: Stop when a step moves the pose by less than this (m and rad), or after the cap.
+#: Stop when a step moves the pose by less than this (m and rad) or lowers the cost by less than 1e-14 of
+#: itself (a large-residual fit, e.g. with an outlier, converges only linearly); fail after the cap.
 REFINE_STEP_TOLERANCE = 1e-10
 REFINE_MAX_ITERATIONS = 20
 
@@ -100,9 +101,10 @@ def refine_pose(
                 d = np.zeros(6)
                 R_new, t_new, r_new, P_c_new, cost_new = R, t, r, P_c, cost
                 break
+        decrease = cost - cost_new
         R, t, r, P_c, cost = R_new, t_new, r_new, P_c_new, cost_new
         lam = lam / 10.0 if lam > 1e-3 else 0.0
-        if float(np.abs(d).max()) < step_tolerance:
+        if float(np.abs(d).max()) < step_tolerance or 0.0 <= decrease <= 1e-14 * cost:
             converged = True
             break
     if not converged:
