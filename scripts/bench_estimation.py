@@ -38,12 +38,14 @@ from crs_pose_estimation import (
     rotation_rmse_bound,
     translation_rmse_bound,
 )
+from crs_pose_estimation.estimator import DEFAULT_FLAG_REPROJECTION_PX
 from crs_pose_estimation.evaluation import pose_errors, random_pose, random_smooth_trajectory
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 
 SIGMAS = (0.0, 0.5, 1.0, 2.0)
+FLAG_PX = DEFAULT_FLAG_REPROJECTION_PX  # the estimator interface flags estimates above this reprojection rms
 CAMERA = PinholeCamera()
 P_O = np.array(CUBE_POINTS)
 K = CAMERA.K
@@ -71,6 +73,12 @@ SINGLE_FRAME: dict[str, Callable[[np.ndarray, np.ndarray, PinholeCamera], np.nda
 }
 
 
+def reprojection_rms(T: np.ndarray, uv: np.ndarray) -> float:
+    P_c = P_O @ T[:3, :3].T + T[:3, 3]
+    uv_hat = P_c[:, :2] / P_c[:, 2:] * (CAMERA.fx, CAMERA.fy) + CAMERA.principal_point
+    return math.sqrt(float(np.mean(np.sum((uv_hat - uv) ** 2, axis=1))))
+
+
 def rmse(values: list[float]) -> float:
     return math.sqrt(float(np.mean(np.square(values)))) if values else math.nan
 
@@ -82,8 +90,9 @@ def part_a(n_poses: int, seed: int) -> tuple[list[str], dict[tuple[float, str], 
     lines = [
         f"### A. Single frame: {n_poses} random poses, depth 0.3-1.0 m, uniform rotation, all 8 points visible",
         "",
-        "| sigma px | method | t RMSE mm | t / CRLB | t worst mm | R RMSE deg | R / CRLB | R worst deg | failures |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| sigma px | method | t RMSE mm | t / CRLB | t worst mm | R RMSE deg | R / CRLB | R worst deg | failures "
+        f"| flagged (rms > {FLAG_PX:g} px) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for sigma in SIGMAS:
         noise_rng = np.random.default_rng([seed, int(sigma * 10)])
@@ -94,13 +103,14 @@ def part_a(n_poses: int, seed: int) -> tuple[list[str], dict[tuple[float, str], 
             crlb_r = math.sqrt(float(np.mean([rotation_rmse_bound(C) ** 2 for C in bounds])))
             lines.append(f"| {sigma:g} | **CRLB** | {crlb_t * 1e3:.3f} | 1 | | {math.degrees(crlb_r):.4f} | 1 | | |")
         for name, solve in SINGLE_FRAME.items():
-            et, er, fails = [], [], 0
+            et, er, fails, flagged = [], [], 0, 0
             for T, uv in zip(poses, images, strict=True):
                 try:
                     T_est = solve(P_O, uv, CAMERA)
                 except (EstimationError, RuntimeError, cv2.error):
                     fails += 1
                     continue
+                flagged += reprojection_rms(T_est, uv) > FLAG_PX
                 a, b = pose_errors(T_est, T)
                 et.append(a)
                 er.append(b)
@@ -112,7 +122,7 @@ def part_a(n_poses: int, seed: int) -> tuple[list[str], dict[tuple[float, str], 
                 rt = rr = "-"
             lines.append(
                 f"| {sigma:g} | {name} | {row['t'] * 1e3:.3g} | {rt} | {row['t_max'] * 1e3:.3g} | "
-                f"{math.degrees(row['r']):.3g} | {rr} | {math.degrees(row['r_max']):.3g} | {fails} |"
+                f"{math.degrees(row['r']):.3g} | {rr} | {math.degrees(row['r_max']):.3g} | {fails} | {flagged} |"
             )
     return lines, results
 

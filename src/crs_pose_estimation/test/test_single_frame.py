@@ -99,6 +99,7 @@ def test_noisy_refined_posit_matches_opencv_maximum_likelihood(poses: list[np.nd
         ok, rvec, tvec = cv2.solvePnP(
             P_O, uv, CAM.K, None, cv2.Rodrigues(T_cv[:3, :3])[0], T_cv[:3, 3].copy(), True, cv2.SOLVEPNP_ITERATIVE
         )
+        assert ok
         uv_cv = cv2.projectPoints(P_O, rvec, tvec, CAM.K, None)[0].reshape(-1, 2)
         rms_cv = float(np.sqrt(np.mean(np.sum((uv_cv - uv) ** 2, axis=1))))
         assert ours.reprojection_rms <= rms_cv + 1e-9
@@ -179,7 +180,7 @@ def test_coplanar_points_are_refused_by_posit_but_not_epnp() -> None:
 
 def test_collinear_points_are_refused_by_epnp() -> None:
     P = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [0.3, 0, 0]])
-    uv = CAM.project(P + [0, 0, 0.5])
+    uv = CAM.project(P + np.array([0.0, 0.0, 0.5]))
     with pytest.raises(DegenerateConfigurationError, match="one line"):
         epnp(P, uv, CAM)
 
