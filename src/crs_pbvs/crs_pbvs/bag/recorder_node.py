@@ -1,0 +1,275 @@
+"""bag_recorder node: records topics of the ROS graph, as raw CDR, into a rosbag2 MCAP bag (thin adapter).
+
+Subscribes with ``raw=True`` (the bytes as they came over the wire; DESIGN.md section 6) to the topics
+its parameters select (``recording.select_topics``): the listed topics of DESIGN.md section 4 are
+subscribed at once (their types are known), any other topic when the graph announces it (a wall-clock
+timer polls ``get_topic_names_and_types``). The subscription QoS adapts to the publishers (reliable
+unless one is best-effort, transient-local if all are, as rosbag2 does); the publishers' offered QoS
+and the type hash go into the bag when the topic's first message arrives.
+
+Log time = receive time on the node clock (simulated time under ``use_sim_time``). Publish time = the
+sender's DDS source timestamp when the node is built with ``message_info=True`` (``main()`` does, it
+spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
+on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
+takes the message info, and in simulated time the wall-clock source timestamp would mean nothing. ``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write
+error (full disk) is logged and raised from the callback at once: the recording stops visibly, and the
+bag up to the last complete chunk is recoverable with ``repair_bag``.
+
+Usable inside another process's executor (the in-process graph adds it next to its nodes: it is a
+``GraphNode``, so the graph waits until it has written every message of a tick) and on its own as
+``bag_recorder_node --ros-args -p output:=bags/run1 -p compression:=zstd``.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections import Counter
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from crs_pbvs.bag.errors import BagError, BagWriteError
+from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
+from crs_pbvs.bag.reader import message_class
+from crs_pbvs.bag.recording import (
+    GRAPH_TOPIC_TYPES,
+    KNOWN_TOPIC_TYPES,
+    LATCHED_TOPICS,
+    RecorderConfig,
+    make_recorder_config,
+    select_topics,
+    wanted,
+)
+from crs_pbvs.bag.writer import BagWriter
+from crs_robot_sim.node_utils import GraphNode, ParamSpec
+from crs_robot_sim.validation import CrsValueError
+
+PARAMETERS = (
+    ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),
+    ParamSpec("topics", list(GRAPH_TOPIC_TYPES), "topics to record (absolute names)", read_only=True),
+    ParamSpec("topic_regex", "", "also record topics whose name matches this regular expression", read_only=True),
+    ParamSpec("exclude_regex", "", "never record topics whose name matches this regular expression", read_only=True),
+    ParamSpec("all_topics", False, "record every message topic of the graph", read_only=True),
+    ParamSpec("compression", "none", "MCAP chunk compression: none or zstd", read_only=True),
+    ParamSpec("custom_data", [""], "key=value strings stored in metadata.yaml custom_data", read_only=True),
+    ParamSpec("chunk_size", 1024 * 1024, "MCAP chunk size, bytes", 1024, 2**30, read_only=True),
+    ParamSpec("flush_interval", 1.0, "longest wall-clock time a chunk stays in memory, s", 0.001, 3600.0, True),
+    ParamSpec("fsync", True, "fsync every written chunk (survives a power cut)", read_only=True),
+    ParamSpec("discovery_period", 0.5, "period of the graph poll for new topics, wall-clock s", 0.01, 60.0, True),
+    ParamSpec("queue_depth", 1000, "subscription queue depth, messages", 1, 100_000, read_only=True),
+)
+
+
+def _subscription_qos(offered: list[QosProfile], topic: str, depth: int) -> QoSProfile:
+    """Reliable unless a publisher is best-effort; transient-local only if every publisher is."""
+    if offered:
+        reliable = all(p.reliability == "reliable" for p in offered)
+        latched = all(p.durability == "transient_local" for p in offered)
+    else:
+        reliable, latched = True, topic in LATCHED_TOPICS
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class BagRecorderNode(GraphNode):
+    """The recorder; see the module docstring. ``custom_data`` (kwarg) is merged into the parameter's."""
+
+    def __init__(
+        self,
+        *,
+        custom_data: Mapping[str, str] | None = None,
+        node_name: str = "bag_recorder",
+        message_info: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(node_name, PARAMETERS, **kwargs)
+        self._message_info = message_info
+        self.config: RecorderConfig = make_recorder_config(self.parameter_values(), custom_data)
+        self.writer = BagWriter(
+            self.config.output,
+            compression=self.config.compression,
+            custom_data=self.config.custom_data,
+            chunk_size=self.config.chunk_size,
+            fsync=self.config.fsync,
+            flush_interval_s=self.config.flush_interval_s,
+        )
+        self.error: BagError | None = None
+        self.lost: Counter[str] = Counter()  # messages the middleware reports lost, per topic
+        self.problems: dict[str, str] = {}  # wanted topics that cannot be recorded, with the reason
+        self._types: dict[str, str] = {}  # subscribed topic -> pkg/msg/Type
+        self._registered: set[str] = set()
+        self._subscriptions: list[Any] = []
+        self._closed = False
+        for topic in self.config.topics:  # known topics at once, so that nothing published from now is missed
+            if topic in KNOWN_TOPIC_TYPES:
+                self._subscribe(topic, KNOWN_TOPIC_TYPES[topic])
+        self._discover()
+        self._timer = self.create_timer(
+            self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self._check_done()
+        self.get_logger().info(f"recording {len(self._types)} topics to {self.writer.path}")
+
+    # -- discovery -------------------------------------------------------------------------------------
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        available = {name: types for name, types in self.get_topic_names_and_types() if name not in self._types}
+        for choice in select_topics(self.config, available):
+            if choice.type_name is None:
+                if self.problems.get(choice.name) != choice.problem:
+                    self.get_logger().warning(f"{choice.name}: {choice.problem}")
+                    self.problems[choice.name] = choice.problem or ""
+                continue
+            self._subscribe(choice.name, choice.type_name)
+        self._check_done()
+
+    def _check_done(self) -> None:
+        if self.config.fixed_topics_only and all(t in self._types for t in self.config.topics):
+            timer = getattr(self, "_timer", None)
+            if timer is not None:
+                timer.cancel()
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        cls = message_class(type_name)
+        if cls is None:
+            if topic not in self.problems:
+                self.problems[topic] = f"type {type_name} is not installed; not recorded"
+                self.get_logger().warning(f"{topic}: {self.problems[topic]}")
+            return
+        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+        qos = _subscription_qos(offered, topic, self.config.queue_depth)
+        callbacks = SubscriptionEventCallbacks(message_lost=self._on_lost(topic))
+        try:
+            sub = self.create_subscription(
+                cls, topic, self._on_message(topic), qos, raw=True, event_callbacks=callbacks
+            )
+        except Exception:  # the middleware may not support the message-lost event: subscribe without it
+            sub = self.create_subscription(cls, topic, self._on_message(topic), qos, raw=True)
+        self._subscriptions.append(sub)
+        self._types[topic] = type_name
+        self.subscribed_topics.add(topic)
+
+    def _register(self, topic: str) -> None:
+        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
+        self.writer.add_topic(topic, self._types[topic], offered)
+        self._registered.add(topic)
+
+    # -- messages --------------------------------------------------------------------------------------
+    def _on_message(self, topic: str) -> Callable[..., None]:
+        clock = self.get_clock()
+        writer = self.writer
+        received = self.received
+
+        def on_message_info(data: bytes, info: Any) -> None:
+            on_message(data, int(info["source_timestamp"]))
+
+        def on_message(data: bytes, publish_ns: int = 0) -> None:
+            try:
+                if topic not in self._registered:
+                    self._register(topic)
+                log_ns = clock.now().nanoseconds
+                writer.write(topic, data, log_ns, publish_ns or log_ns)
+            except BagWriteError as exc:
+                if self._closed:
+                    return  # a message still queued when the bag was closed on shutdown
+                if self.error is None:
+                    self.error = exc
+                    self.get_logger().error(f"recording stopped: {exc}")
+                raise
+            finally:
+                received[topic] += 1
+
+        return on_message_info if self._message_info else on_message
+
+    def _on_lost(self, topic: str) -> Callable[[Any], None]:
+        def on_lost(info: Any) -> None:
+            n = int(getattr(info, "total_count_change", 1))
+            self.lost[topic] += n
+            self.get_logger().warning(f"{topic}: {n} messages lost before the recorder got them")
+
+        return on_lost
+
+    # -- state and closing -----------------------------------------------------------------------------
+    @property
+    def topics(self) -> dict[str, str]:
+        """Subscribed topics -> ``pkg/msg/Type``."""
+        return dict(self._types)
+
+    @property
+    def message_counts(self) -> dict[str, int]:
+        return self.writer.message_counts
+
+    def close(self) -> None:
+        """Stop recording and finalise the bag (idempotent). Topics without messages are listed too."""
+        if self._closed:
+            return
+        self._closed = True
+        self._timer.cancel()
+        for sub in self._subscriptions:
+            self.destroy_subscription(sub)
+        self._subscriptions.clear()
+        if self.writer.closed:
+            return
+        try:
+            for topic in self._types:
+                if topic not in self._registered:
+                    self._register(topic)
+        except BagError as exc:
+            self.error = self.error or exc
+        md = self.writer.close()
+        self.get_logger().info(f"bag {self.writer.bag_dir} closed: {md.message_count} messages")
+
+    def destroy_node(self) -> None:
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """``bag_recorder_node``: record until SIGINT/SIGTERM; exit 0, 1 if a write failed, 2 if it cannot start."""
+    rclpy.init(args=sys.argv if args is None else args)
+
+    def on_sigterm(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    node: BagRecorderNode | None = None
+    code = 0
+    logger = rclpy.logging.get_logger("bag_recorder")
+    try:
+        node = BagRecorderNode(message_info=True)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except BagWriteError as exc:
+        logger.error(f"{'recording failed' if node is not None else 'cannot start'}: {exc}")
+        code = 1 if node is not None else 2
+    except (CrsValueError, ParameterException) as exc:
+        logger.error(f"cannot start: {exc}")
+        code = 2
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except BagError as exc:
+                logger.error(f"{exc}")
+                code = code or 1
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
