@@ -85,10 +85,10 @@ class ClosedLoopRun:
     T_cameradesired_object: FloatArray
 
 
-def _make_estimator(name: str, camera: PinholeCamera, object_points: FloatArray) -> Any:
+def _make_estimator(name: str, camera: PinholeCamera, object_points: FloatArray, options: dict[str, Any]) -> Any:
     from crs_pose_estimation import make_estimator  # the estimator package owns the names
 
-    return make_estimator(name, camera, object_points)
+    return make_estimator(name, camera, object_points, **options)
 
 
 def _estimation_error() -> type[Exception]:
@@ -102,6 +102,7 @@ def run_closed_loop(
     config: ControllerConfig | None = None,
     *,
     estimator: str | None = None,
+    estimator_options: dict[str, Any] | None = None,
     camera: PinholeCamera | None = None,
     object_points: FloatArray = CUBE_POINTS,
     desired_from_image: bool = False,
@@ -111,7 +112,8 @@ def run_closed_loop(
     """Servo the simulated arm as ``scenario`` says; returns the trajectory and its summary.
 
     ``config`` defaults to :class:`ControllerConfig` with the scenario's gain and convergence
-    tolerances; ``estimator`` overrides the scenario's (``"exact"``: the true pose). With
+    tolerances; ``estimator`` overrides the scenario's (``"exact"``: the true pose) and
+    ``estimator_options`` go to ``make_estimator``. With
     ``desired_from_image`` the desired pose is estimated by the same estimator from the desired image
     (the paper's procedure, so that a biased estimator is biased at both ends); otherwise it is the
     true ``scenario.T_cameradesired_object``. ``stop_when_converged`` ends the run at convergence.
@@ -140,14 +142,14 @@ def run_closed_loop(
     est: Any = None
     failure: type[Exception] = CrsValueError
     if name != EXACT:
-        est = _make_estimator(name, cam, points)
+        est = _make_estimator(name, cam, points, dict(estimator_options or {}))
         failure = _estimation_error()
     T_Cd_O = scenario.T_cameradesired_object
     if desired_from_image:
         if est is None:
             raise ControlError("desired_from_image: needs an estimator, got estimator='exact'")
         uv_d = image_features(cam, T_Cd_O, points, model, noise, rng)
-        T_Cd_O = _make_estimator(name, cam, points).estimate(uv_d, 0.0).T_camera_object
+        T_Cd_O = _make_estimator(name, cam, points, dict(estimator_options or {})).estimate(uv_d, 0.0).T_camera_object
     controller = PBVSController(cfg, T_Cd_O, T_E_C)
     controller.reset(0.0)
     if est is not None:

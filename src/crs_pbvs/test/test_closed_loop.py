@@ -1,0 +1,217 @@
+"""The law in closed loop, without DDS: arm + camera + each estimator + the PBVS controller.
+
+What is judged (issue 4): convergence below 0.5 mm / 0.5 deg from the default scenario and from random
+initial configurations with every estimator, joint limits never exceeded, the object in view in the
+default scenario, ||e||^2 decreasing along noise-free runs, and a bounded error without chattering at
+1 px of pixel noise.
+"""
+
+import numpy as np
+import pytest
+
+from crs_pbvs.control import ControlError, ControllerConfig, ControlStatus
+from crs_pbvs.experiment import closed_loop
+from crs_pbvs.experiment.closed_loop import EXACT, random_initial_configurations, run_closed_loop
+from crs_pbvs.experiment.scenario import load_scenario
+from crs_pose_estimation import ESTIMATOR_NAMES, EstimationError
+from crs_robot_sim.kinematics import JOINT_LIMITS
+
+TOL_T = 0.0005  # m
+TOL_R = np.radians(0.5)  # rad
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(None)
+
+
+def assert_safe(run):
+    q = run.trajectory.q
+    assert np.all(q >= JOINT_LIMITS[:, 0]) and np.all(q <= JOINT_LIMITS[:, 1])
+    assert run.result.max_limit_violation == 0.0
+
+
+def assert_converged(run):
+    r = run.result
+    assert r.converged, r
+    assert r.time_to_converge is not None and 0 < r.time_to_converge < run.scenario.duration
+    assert r.final_translation_error <= TOL_T and r.final_rotation_error <= TOL_R
+
+
+@pytest.mark.parametrize("estimator", ESTIMATOR_NAMES)
+def test_the_default_scenario_converges_with_every_estimator(scenario, estimator):
+    run = run_closed_loop(scenario, estimator=estimator)
+    assert_converged(run)
+    assert_safe(run)
+    r = run.result
+    assert not r.left_image and r.min_visible_points == 8
+    assert not r.hit_joint_limit and r.estimation_failures == 0
+    # the Lyapunov function of the true error never increases along the noise-free run
+    assert r.lyapunov_increases == 0
+    # and it really moved: from about 0.2 m and 52 deg away
+    e0 = run.trajectory.true_error[0]
+    assert np.linalg.norm(e0[:3]) > 0.1 and np.linalg.norm(e0[3:]) > np.radians(30)
+    # once converged it holds still
+    held = run.trajectory.t > r.time_to_converge
+    assert np.all(run.trajectory.qdot_command[held] == 0.0)
+
+
+def test_the_error_decays_exponentially_at_the_gain(scenario):
+    # far from velocity limits and singularities the closed loop is e(t) = e(0) exp(-lambda t)
+    run = run_closed_loop(scenario.replace(gain=0.8, duration=4.0), estimator=EXACT)
+    tr = run.trajectory
+    V = np.linalg.norm(tr.true_error, axis=1)
+    i1, i2 = np.searchsorted(tr.t, [1.0, 3.0])
+    rate = np.log(V[i1] / V[i2]) / (tr.t[i2] - tr.t[i1])
+    assert rate == pytest.approx(0.8, rel=0.05)
+
+
+def _cycle(n):
+    return [ESTIMATOR_NAMES[i % len(ESTIMATOR_NAMES)] for i in range(n)]
+
+
+def test_random_initial_configurations_converge(scenario):
+    names = _cycle(6)
+    qs = random_initial_configurations(scenario, len(names), np.random.default_rng(11))
+    for q, name in zip(qs, names, strict=True):
+        run = run_closed_loop(
+            scenario.replace(initial_joint_positions=q.tolist()), estimator=name, stop_when_converged=True
+        )
+        assert run.result.converged, (q, name, run.result)
+        assert run.result.final_translation_error <= TOL_T and run.result.final_rotation_error <= TOL_R
+        assert_safe(run)
+
+
+EKF_GATE_LOCKOUT = (
+    "the EKF's NIS gate rejects an update while the constant-velocity model lags the accelerating camera, and "
+    "then every later one (the prediction drifts away and never recovers): the arm stops safely with "
+    "no_estimate or at a joint limit; reported to the estimator's owner (converges with gate_probability=None)"
+)
+
+
+def _assert_many_converge(scenario, estimator, options=None):
+    count = 12
+    qs = random_initial_configurations(scenario, count, np.random.default_rng(2024))
+    for q in qs:
+        s = scenario.replace(initial_joint_positions=q.tolist())
+        run = run_closed_loop(s, estimator=estimator, estimator_options=options, stop_when_converged=True)
+        assert run.result.converged, (q, run.result)
+        assert run.result.final_translation_error <= TOL_T and run.result.final_rotation_error <= TOL_R
+        assert run.result.lyapunov_increases == 0, q
+        assert_safe(run)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "estimator",
+    [
+        "posit",
+        "posit_refined",
+        "epnp",
+        pytest.param("ekf", marks=pytest.mark.xfail(strict=True, reason=EKF_GATE_LOCKOUT)),
+    ],
+)
+def test_many_random_initial_configurations_converge_with_every_estimator(scenario, estimator):
+    _assert_many_converge(scenario, estimator)
+
+
+@pytest.mark.slow
+def test_many_random_initial_configurations_converge_with_the_ekf_without_its_gate(scenario):
+    _assert_many_converge(scenario, "ekf", {"gate_probability": None})
+
+
+def _noisy_run(scenario, estimator, options=None):
+    return run_closed_loop(scenario.replace(pixel_noise=1.0, seed=0), estimator=estimator, estimator_options=options)
+
+
+def _settled_figures(run, after=15.0):
+    tr = run.trajectory
+    late = tr.t >= after
+    e = tr.true_error[late]
+    cmd = tr.qdot_command[late]
+    return (
+        float(np.max(np.linalg.norm(e[:, :3], axis=1))),
+        float(np.max(np.linalg.norm(e[:, 3:], axis=1))),
+        float(np.sqrt(np.mean(np.sum(cmd**2, axis=1)))),
+        float(np.max(np.abs(tr.qdot_command))),
+    )
+
+
+@pytest.mark.parametrize(
+    ("estimator", "options"),
+    [
+        ("posit", None),
+        ("posit_refined", None),
+        ("epnp", None),
+        pytest.param("ekf", None, marks=pytest.mark.xfail(strict=True, reason=EKF_GATE_LOCKOUT)),
+        pytest.param("ekf", {"gate_probability": None}, id="ekf-without-gate"),
+    ],
+)
+def test_with_one_pixel_of_noise_the_error_stays_bounded_without_chattering(scenario, estimator, options):
+    run = _noisy_run(scenario, estimator, options)
+    assert_safe(run)
+    assert not run.result.left_image
+    t_max, r_max, rms, peak = _settled_figures(run)
+    # bounded by what the estimator allows: its per-image error is ~2-3 mm; the loop averages it down
+    assert t_max < 1e-3 and r_max < np.radians(0.2)
+    # no chattering: the settled command is a small fraction of the transient's and of the speed limits
+    assert rms < 0.05 * peak and rms < 0.015
+
+
+def test_a_failing_estimator_stops_the_arm_with_no_estimate(scenario, monkeypatch):
+    class FailsAfterAWhile:
+        def __init__(self):
+            self.inner = closed_loop._make_estimator("epnp", *self.args)
+            self.count = 0
+
+        def reset(self, T_camera_object=None, stamp=None):
+            self.inner.reset()
+
+        def estimate(self, image_points, stamp):
+            self.count += 1
+            if self.count > 15:
+                raise EstimationError("synthetic failure")
+            return self.inner.estimate(image_points, stamp)
+
+    def make(name, camera, points, options):
+        FailsAfterAWhile.args = (camera, points, options)
+        return FailsAfterAWhile()
+
+    real = closed_loop._make_estimator
+    monkeypatch.setattr(closed_loop, "_make_estimator", lambda *a: make(*a) if a[0] == "flaky" else real(*a))
+    run = run_closed_loop(scenario.replace(duration=2.0), estimator="flaky", estimate_timeout=0.2)
+    r, tr = run.result, run.trajectory
+    assert r.estimation_failures == len(tr.t_camera) - 15
+    last_good = tr.t_camera[14]
+    stale = tr.t > last_good + 0.2 + 1e-9
+    assert all(s is ControlStatus.NO_ESTIMATE for s, late in zip(tr.status, stale, strict=True) if late)
+    assert np.all(tr.qdot_command[stale] == 0.0)
+    assert np.ptp(tr.q[stale], axis=0).max() == 0.0  # the arm stands still
+    moving = (tr.t > 0.05) & (tr.t <= last_good)
+    assert np.all(np.linalg.norm(tr.qdot_command[moving], axis=1) > 0)
+
+
+def test_the_desired_pose_can_come_from_the_desired_image(scenario):
+    run = run_closed_loop(scenario, estimator="posit_refined", desired_from_image=True, stop_when_converged=True)
+    assert_converged(run)
+    with pytest.raises(ControlError, match="desired_from_image"):
+        run_closed_loop(scenario, estimator=EXACT, desired_from_image=True)
+
+
+def test_a_custom_configuration_is_used(scenario):
+    cfg = ControllerConfig(gain=1.5, convergence_translation=0.002, convergence_rotation=np.radians(1.0))
+    fast = run_closed_loop(scenario, cfg, estimator=EXACT, stop_when_converged=True)
+    slow = run_closed_loop(scenario, estimator=EXACT, stop_when_converged=True)
+    assert fast.result.time_to_converge < slow.result.time_to_converge / 2
+    r = fast.result
+    assert r.converged and r.final_translation_error <= 0.002 and r.final_rotation_error <= np.radians(1.0)
+    assert r.final_translation_error > TOL_T  # it stopped at the looser tolerance
+
+
+def test_bad_arguments_are_rejected(scenario):
+    with pytest.raises(ControlError, match="scenario"):
+        run_closed_loop({"gain": 1.0})  # type: ignore[arg-type]
+    with pytest.raises(ControlError, match="estimate_timeout"):
+        run_closed_loop(scenario, estimate_timeout=0.0)
+    with pytest.raises(EstimationError, match="estimator"):
+        run_closed_loop(scenario, estimator="bogus")
