@@ -1,0 +1,362 @@
+"""``crs-pbvs``: run a servo experiment, plot, compare estimators, sweep, and inspect, repair or replay bags.
+
+Every error a user can cause (a bad scenario field, an unknown estimator, an unreadable bag) is printed as
+one line ``crs-pbvs: error: ...`` with exit code 2, without a traceback. ``run`` exits 0 when the run
+converged and 1 when it did not, so scripts can use it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from crs_robot_sim.validation import CrsValueError
+
+EXIT_NOT_CONVERGED = 1
+EXIT_USAGE = 2
+
+
+class CliError(CrsValueError):
+    """A user error the command line reports as one line."""
+
+
+# -- helpers ---------------------------------------------------------------------------------------------
+
+
+def _ros_environment() -> None:
+    """ament_index (message definitions for bags) needs the environment's prefix; DDS stays on this host."""
+    prefix = os.environ.get("AMENT_PREFIX_PATH", "")
+    if sys.prefix not in prefix.split(os.pathsep):
+        os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (sys.prefix, prefix) if p)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _table(rows: Sequence[tuple[str, str]], out: TextIO) -> None:
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"  {key:<{width}}  {value}", file=out)
+
+
+def _fmt_mm(m: float) -> str:
+    if not math.isfinite(m):
+        return "n/a"
+    return f"{m * 1000:.3f} mm" if abs(m) >= 1e-6 else f"{m * 1000:.2g} mm"
+
+
+def _fmt_deg(rad: float) -> str:
+    if not math.isfinite(rad):
+        return "n/a"
+    deg = math.degrees(rad)
+    return f"{deg:.3f} deg" if abs(deg) >= 1e-3 else f"{deg:.2g} deg"
+
+
+def _estimators(text: str) -> list[str]:
+    from crs_pose_estimation import ESTIMATOR_NAMES
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in ESTIMATOR_NAMES]
+    if unknown or not names:
+        raise CliError(f"--estimators: expected names from {', '.join(ESTIMATOR_NAMES)}, got {text!r}")
+    return names
+
+
+class Progress:
+    """One status line, rewritten in place on a terminal and printed every ``period`` s of sim time otherwise."""
+
+    def __init__(self, out: TextIO, period: float = 1.0) -> None:
+        self.out = out
+        self.tty = out.isatty()
+        self.period = period
+        self.next_t = 0.0
+
+    def __call__(self, t: float, translation_m: float, rotation_rad: float, status: str) -> None:
+        line = f"t = {t:6.2f} s   |t| = {_fmt_mm(translation_m):>12}   theta = {_fmt_deg(rotation_rad):>11}   {status}"
+        if self.tty:
+            print("\r" + line, end="", file=self.out, flush=True)
+        elif t + 1e-9 >= self.next_t:
+            self.next_t += self.period
+            print(line, file=self.out, flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            print(file=self.out)
+
+
+# -- run ---------------------------------------------------------------------------------------------------
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .experiment.graph import run_in_process
+    from .experiment.plots import make_figures
+    from .experiment.rundata import load_run_data
+    from .experiment.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    changes = {
+        k: v
+        for k, v in (("estimator", args.estimator), ("pixel_noise", args.pixel_noise), ("seed", args.seed))
+        if v is not None
+    }
+    if changes:
+        scenario = scenario.replace(**changes)
+    stem = Path(args.scenario).stem if args.scenario else "default"
+    name = args.name or f"{stem}_{scenario.estimator}_{datetime.now():%Y%m%d_%H%M%S}"
+    out_root = Path(args.out)
+    bag_dir = out_root / name
+    figures_dir = out_root / f"{name}_figures"
+    if bag_dir.exists():
+        raise CliError(f"{bag_dir}: already exists; choose another --name or --out")
+    out_root.mkdir(parents=True, exist_ok=True)
+    mode = "separate processes, wall-clock time" if args.realtime else "in-process, simulated time"
+    print(
+        f"running {stem} with {scenario.estimator}, pixel noise {scenario.pixel_noise:g} px, seed {scenario.seed} "
+        f"({mode}, {scenario.duration:g} s); recording to {bag_dir}",
+        flush=True,
+    )
+    progress = Progress(sys.stdout)
+    if args.realtime:
+        from .experiment.multiprocess import run_multiprocess
+
+        result = run_multiprocess(scenario, bag_dir=bag_dir, progress=progress)
+    else:
+        result = run_in_process(scenario, bag_dir=bag_dir, progress=progress)
+    progress.done()
+    figures: list[Path] = []
+    if not args.no_plots:
+        figures = make_figures(load_run_data(bag_dir), figures_dir)
+    print("summary:")
+    _table(
+        [
+            ("converged", "yes" if result.converged else "NO"),
+            ("time to converge", "n/a" if result.time_to_converge is None else f"{result.time_to_converge:.2f} s"),
+            ("final translation error", _fmt_mm(result.final_translation_error_m)),
+            ("final rotation error", _fmt_deg(result.final_rotation_error_rad)),
+            (
+                "estimator accuracy (RMS vs truth)",
+                f"{_fmt_mm(result.estimate_rms_translation_m)}, {_fmt_deg(result.estimate_rms_rotation_rad)}"
+                f" ({result.estimator}, {result.frames} frames, {result.estimate_failures} failed)",
+            ),
+            ("time per controller status", ", ".join(f"{k} {v:.2f} s" for k, v in result.status_time.items())),
+            ("real-time factor", f"{result.real_time_factor:.2f}x ({result.wall_time:.1f} s wall)"),
+            ("bag", str(bag_dir)),
+            ("figures", f"{figures_dir} ({len(figures)} PNG, overview.png)" if figures else "not made"),
+        ],
+        sys.stdout,
+    )
+    return 0 if result.converged else EXIT_NOT_CONVERGED
+
+
+# -- plot ---------------------------------------------------------------------------------------------------
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .experiment.plots import make_figures
+    from .experiment.rundata import load_run_data
+
+    bag = Path(args.bag)
+    out = Path(args.out) if args.out else bag.parent / f"{bag.name.removesuffix('.mcap')}_figures"
+    written = make_figures(load_run_data(bag), out)
+    for path in written:
+        print(path)
+    return 0
+
+
+# -- bag tools --------------------------------------------------------------------------------------------
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from .bag.info import bag_info, format_bag_info
+
+    print(format_bag_info(bag_info(args.bag)))
+    return 0
+
+
+def cmd_repair(args: argparse.Namespace) -> int:
+    from .bag.repair import repair_bag
+
+    print(repair_bag(args.bag).summary())
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .bag.player_node import main as player_main
+    from .bag.reader import open_bag
+
+    open_bag(args.bag).close()  # a bad bag is one line here, before any ROS start-up
+    ros_args = ["--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={float(args.rate)}"]
+    ros_args += ["-p", f"start_offset:={float(args.start_offset)}", "-p", f"loop:={str(args.loop).lower()}"]
+    ros_args += ["-p", f"clock:={str(args.clock).lower()}"]
+    if args.topics:
+        ros_args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
+    if args.remap:
+        ros_args += ["-p", "remap:=[" + ",".join(f"'{r}'" for r in args.remap) + "]"]
+    return player_main(["crs-pbvs-replay", *ros_args])
+
+
+# -- sweep -------------------------------------------------------------------------------------------------
+
+
+def _sweep_worker_init(base_domain: int, counter: Any) -> None:
+    with counter.get_lock():
+        counter.value += 1
+        index = counter.value
+    os.environ["ROS_DOMAIN_ID"] = str((base_domain + index) % 100 + 1)
+
+
+def _sweep_one(case: Any) -> Any:
+    from .experiment.graph import run_in_process
+    from .experiment.sweep import CaseOutcome
+
+    try:
+        r = run_in_process(case.scenario)
+    except CrsValueError as exc:
+        return CaseOutcome(case.index, case.scenario.estimator, False, None, math.inf, math.inf, f"error: {exc}")
+    failure = ""
+    if not r.converged:
+        reasons = [
+            s
+            for s in ("halted_singularity", "decelerating_singularity", "at_joint_limit", "no_estimate")
+            if r.status_time.get(s, 0.0) > 0.5
+        ]
+        if r.estimate_failures > 0 and "no_estimate" in reasons:
+            failure = "object out of view or estimator failed"
+        elif "halted_singularity" in reasons or "decelerating_singularity" in reasons:
+            failure = "singularity"
+        elif "at_joint_limit" in reasons:
+            failure = "joint limit"
+        else:
+            failure = "too slow for the scenario duration"
+    return CaseOutcome(
+        case.index,
+        case.scenario.estimator,
+        r.converged,
+        r.time_to_converge,
+        r.final_translation_error_m,
+        r.final_rotation_error_rad,
+        failure,
+    )
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import multiprocessing
+
+    from .experiment.scenario import load_scenario
+    from .experiment.sweep import draw_cases, summarise
+
+    base = load_scenario(args.scenario)
+    names = _estimators(args.estimators) if args.estimators else [base.estimator]
+    if args.runs < 1 or args.jobs < 1:
+        raise CliError(f"--runs and --jobs: expected at least 1, got {args.runs} and {args.jobs}")
+    cases = draw_cases(base, args.runs, estimators=names, seed=args.seed)
+    print(
+        f"sweep: {args.runs} initial configurations x {len(names)} estimator(s) = {len(cases)} runs, "
+        f"{args.jobs} job(s)",
+        flush=True,
+    )
+    t0 = time.perf_counter()
+    outcomes = []
+    ctx = multiprocessing.get_context("spawn")
+    counter = ctx.Value("i", 0)
+    base_domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) + 7 * (os.getpid() % 13)
+    with ctx.Pool(args.jobs, initializer=_sweep_worker_init, initargs=(base_domain, counter)) as pool:
+        for k, outcome in enumerate(pool.imap(_sweep_one, cases), start=1):
+            outcomes.append(outcome)
+            bar = "#" * (30 * k // len(cases))
+            tag = "ok" if outcome.converged else f"FAILED ({outcome.failure})"
+            line = f"[{bar:<30}] {k}/{len(cases)}  run {outcome.index} {outcome.estimator}: {tag}"
+            print(("\r" + line) if sys.stdout.isatty() else line, end="" if sys.stdout.isatty() else "\n", flush=True)
+    if sys.stdout.isatty():
+        print()
+    print(f"done in {time.perf_counter() - t0:.1f} s")
+    header = (
+        f"{'estimator':<14} {'converged':>11} {'t_conv p50':>11} {'|t| p50':>10} {'|t| max':>10} "
+        f"{'theta p50':>10} {'theta max':>10}  failures"
+    )
+    print(header)
+    for s in summarise(outcomes):
+        failures = ", ".join(f"{k}: {v}" for k, v in sorted(s.failures.items())) or "none"
+        t_conv = "n/a" if s.median_time_to_converge is None else f"{s.median_time_to_converge:.2f} s"
+        print(
+            f"{s.estimator:<14} {s.converged:>4}/{s.runs:<3} {100 * s.convergence_rate:3.0f}% {t_conv:>11} "
+            f"{s.translation_error_p50 * 1000:>7.3f} mm {s.translation_error_max * 1000:>7.3f} mm "
+            f"{math.degrees(s.rotation_error_p50):>6.3f} deg {math.degrees(s.rotation_error_max):>6.3f} deg  {failures}"
+        )
+    return 0
+
+
+# -- parser ------------------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="crs-pbvs", description=__doc__.splitlines()[0] if __doc__ else None)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a scenario on the ROS 2 graph, record it, plot it, summarise it")
+    run.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
+    run.add_argument("--estimator", help="override the scenario's estimator (posit, posit_refined, epnp, ekf)")
+    run.add_argument("--pixel-noise", type=float, help="override the pixel noise (standard deviation, px)")
+    run.add_argument("--seed", type=int, help="override the noise seed")
+    run.add_argument("--realtime", action="store_true", help="separate processes on wall-clock time")
+    run.add_argument("--out", default="bags", help="folder for the bag and its figures (default: bags)")
+    run.add_argument("--name", help="bag name (default: <scenario>_<estimator>_<date>_<time>)")
+    run.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    run.set_defaults(func=cmd_run)
+
+    plot = sub.add_parser("plot", help="write the figures of a bag as PNG files")
+    plot.add_argument("bag", help="bag folder or .mcap file")
+    plot.add_argument("--out", help="output folder (default: <bag>_figures beside the bag)")
+    plot.set_defaults(func=cmd_plot)
+
+    sweep = sub.add_parser("sweep", help="Monte Carlo over random initial configurations and seeds")
+    sweep.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
+    sweep.add_argument("--runs", type=int, default=20, help="initial configurations per estimator (default 20)")
+    sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
+    sweep.add_argument("--estimators", help="comma-separated estimators (default: the scenario's)")
+    sweep.add_argument("--seed", type=int, default=0, help="seed of the draws and of the noise (default 0)")
+    sweep.set_defaults(func=cmd_sweep)
+
+    info = sub.add_parser("info", help="what `ros2 bag info` prints, for a bag folder or .mcap file")
+    info.add_argument("bag")
+    info.set_defaults(func=cmd_info)
+
+    repair = sub.add_parser("repair", help="recover every complete chunk of a damaged bag; rebuild metadata.yaml")
+    repair.add_argument("bag")
+    repair.set_defaults(func=cmd_repair)
+
+    replay = sub.add_parser("replay", help="publish a bag's messages again with their timing")
+    replay.add_argument("bag")
+    replay.add_argument("--rate", type=float, default=1.0, help="rate factor (default 1)")
+    replay.add_argument("--start-offset", type=float, default=0.0, help="seconds of bag time to skip")
+    replay.add_argument("--topics", nargs="+", help="only these topics")
+    replay.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish topic FROM on TO")
+    replay.add_argument("--loop", action="store_true", help="start again at the end")
+    replay.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
+    replay.set_defaults(func=cmd_replay)
+    return p
+
+
+def main(argv: Sequence[str] | None = None, *, handler: Callable[[argparse.Namespace], int] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _ros_environment()
+    func = handler or args.func
+    try:
+        return int(func(args))
+    except (CrsValueError, OSError) as exc:
+        text = str(exc).replace("\n", " ")
+        print(f"crs-pbvs: error: {text}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("crs-pbvs: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
