@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run bench bench-estimation api clean
+.PHONY: venv test lint pytest run figures reference-bag bench bench-estimation api clean
 
 venv: $(STAMP)
 
@@ -32,6 +32,27 @@ pytest: venv
 # The test command of the README and of CI: lint, type-check, the public-API check, then every test
 # (slow multi-process tests included).
 test: lint pytest
+
+# The main job: the paper's servo experiment on the ROS 2 graph, recorded to bags/, with figures and a summary.
+# Extra arguments: make run ARGS="--estimator ekf --pixel-noise 1".
+run: venv
+	$(BIN)/crs-pbvs run $(ARGS)
+
+# The paper's Figures 5-10 (pose estimation along a path) and 11-16 (servo runs), into out/.
+figures: venv
+	$(BIN)/python scripts/figures_estimation.py
+	$(BIN)/python scripts/figures_servo.py
+
+# The small reference bag kept in git (default scenario), used by the player and plot tests.
+reference-bag: venv
+	rm -rf bags/reference bags/reference_figures
+	$(BIN)/crs-pbvs run --out bags --name reference --no-plots
+
+# Benchmarks: every figure is a ratio against a baseline measured in the same run (tables into out/).
+bench-estimation: venv
+	$(BIN)/python scripts/bench_estimation.py
+
+bench: bench-estimation
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py
