@@ -1,0 +1,97 @@
+"""The crs-pbvs command line: the README's run command end to end, plots from a bag, one-line errors."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from crs_pbvs import cli
+from crs_pbvs.experiment.plots import make_figures
+from crs_pbvs.experiment.rundata import load_run_data
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE_BAG = ROOT / "bags" / "reference"
+INTEROP_BAG = ROOT.parent / "shared" / "interop" / "rosbag2_jazzy_topics_and_service_events.mcap"
+CRS_PBVS = Path(sys.executable).with_name("crs-pbvs")
+
+
+def run_cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(CRS_PBVS), *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=os.environ.copy()
+    )
+
+
+@pytest.mark.ros
+def test_run_records_plots_and_summarises_a_converged_run(tmp_path):
+    done = run_cli("run", "--out", str(tmp_path), "--name", "r", cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "converged                          yes" in done.stdout
+    assert (tmp_path / "r" / "metadata.yaml").is_file() and (tmp_path / "r" / "r_0.mcap").is_file()
+    pngs = sorted(p.name for p in (tmp_path / "r_figures").glob("*.png"))
+    assert "overview.png" in pngs and "pose_vs_desired.png" in pngs and len(pngs) == 8
+    data = load_run_data(tmp_path / "r")
+    final = np.linalg.norm(data.error[-1, :3])
+    assert final < 0.0005 and np.linalg.norm(data.error[0, :3]) > 0.1  # the error went from ~0.2 m to < 0.5 mm
+
+
+def test_reference_bag_data_is_a_converging_run(tmp_path):
+    data = load_run_data(REFERENCE_BAG)
+    assert len(data.t_error) > 100 and data.features.shape[1:] == (8, 2) and data.q.shape[1] == 5
+    assert data.T_desired is not None
+    norms = np.linalg.norm(data.error[:, :3], axis=1)
+    assert norms[-1] < 0.0005 < 0.1 < norms[0]
+    # the estimate tracks the truth (noise-free POSIT) and the last true pose is the desired one
+    np.testing.assert_allclose(data.T_estimate[-1], data.T_true[-1], atol=1e-5)
+    np.testing.assert_allclose(data.T_true[-1][:3, 3], data.T_desired[:3, 3], atol=1e-3)
+    written = make_figures(data, tmp_path)
+    assert [p.name for p in written][-1] == "overview.png"
+    assert all(p.stat().st_size > 10_000 for p in written)
+
+
+def test_plot_command_writes_the_figures_of_a_bag(tmp_path, capsys):
+    assert cli.main(["plot", str(REFERENCE_BAG), "--out", str(tmp_path / "figs")]) == 0
+    assert len(list((tmp_path / "figs").glob("*.png"))) == 8
+    assert "overview.png" in capsys.readouterr().out
+
+
+def test_info_prints_what_ros2_bag_info_prints(capsys):
+    assert cli.main(["info", str(REFERENCE_BAG)]) == 0
+    out = capsys.readouterr().out
+    assert "Messages:" in out and "/camera/features" in out and "geometry_msgs/msg/PolygonStamped" in out
+
+
+@pytest.mark.skipif(not INTEROP_BAG.exists(), reason="shared/interop bag not beside the repository")
+def test_info_reads_a_bag_written_by_rosbag2(capsys):
+    assert cli.main(["info", str(INTEROP_BAG)]) == 0
+    out = capsys.readouterr().out
+    assert "/test_topic1" in out and "test_msgs/msg/Strings" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--estimator", "kalman"], "estimator: expected one of posit, posit_refined, epnp, ekf"),
+        (["run", "no_such_scenario.yaml"], "no_such_scenario.yaml: cannot read the scenario file"),
+        (["info", "no_such_bag"], "no_such_bag"),
+        (["plot", "/etc/hostname"], "not an MCAP file"),
+        (["sweep", "--runs", "2", "--estimators", "posit,foo"], "--estimators: expected names from"),
+    ],
+)
+def test_user_errors_are_one_line_with_exit_code_2(argv, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(argv) == cli.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("crs-pbvs: error: ") and message in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_a_corrupt_bag_is_one_line_without_traceback(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    data = (REFERENCE_BAG / "reference_0.mcap").read_bytes()
+    bad.write_bytes(data[:1000] + b"\x00" * 5000)
+    done = run_cli("info", str(bad), cwd=tmp_path)
+    assert done.returncode == 2
+    assert "Traceback" not in done.stderr and str(bad) in done.stderr and done.stderr.count("\n") == 1
