@@ -224,7 +224,8 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
     ``t`` (m) is the position of the current ``tool0`` origin in the desired ``tool0`` frame and
     ``theta*u`` (rad) the rotation vector of ``R_Ed_E`` from scipy, with theta in [0, pi] (the shorter
     way round). At exactly theta = pi, u and -u describe the same rotation and scipy's deterministic
-    choice is kept; the law then turns either way, both of which reduce theta.
+    choice is kept; the law then turns either way, both of which reduce theta. When the current pose
+    equals the desired one the error is exactly zero.
     """
     try:
         T_C_O = check_transform(T_camera_object, "T_camera_object")
@@ -244,6 +245,8 @@ def _inverse_rigid(T_a_b: FloatArray) -> FloatArray:
 
 def _pbvs_error(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
     """:func:`pbvs_error` on transforms already checked."""
+    if np.array_equal(T_C_O, T_Cd_O):
+        return np.zeros(6)  # exactly at the goal: exactly zero (the product below rounds to ~1e-16)
     T_Ed_E = (T_E_C @ T_Cd_O) @ _inverse_rigid(T_E_C @ T_C_O)
     return np.concatenate([T_Ed_E[:3, 3], thetau(T_Ed_E[:3, :3])])
 

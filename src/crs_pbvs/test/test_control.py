@@ -50,8 +50,13 @@ def random_rigid(rng, translation=0.3):
 
 def test_the_error_is_zero_at_the_desired_pose():
     T_C_O = camera_object(Q_DESIRED)
-    e = pbvs_error(T_C_O, T_C_O, pose_to_T([0.01, -0.02, 0.05, 0.1, 0.2, -0.3]))
-    assert np.abs(e).max() < 1e-12
+    T_E_C = pose_to_T([0.01, -0.02, 0.05, 0.1, 0.2, -0.3])
+    e = pbvs_error(T_C_O, T_C_O.copy(), T_E_C)
+    assert np.all(e == 0.0)
+    assert np.all(joint_velocities(Q_DESIRED, e) == 0.0)
+    # and continuous there: a pose 1e-9 away gives an error of that size
+    T_near = pose_to_T([1e-9, 0, 0, 0, 0, 0]) @ T_C_O
+    assert 0 < np.abs(pbvs_error(T_near, T_C_O, T_E_C)).max() < 1e-8
 
 
 def test_the_error_is_the_pose_of_the_current_tool_in_the_desired_tool_frame():
