@@ -9,13 +9,21 @@ paper's figures. ``--all`` also writes each run's full figure set (:func:`crs_pb
 into a sub-directory named after the estimator. Angles are the ZYX Euler angles of eq. (1), unwrapped
 over time (the default view has phi near +-180 deg).
 
+``--random N`` also prints, per estimator, the outcome from N random initial configurations (inside
+the joint limits, the cube in view, seeded), the default scenario with 1 px of noise (final error and
+the command's RMS over the last 5 s), and the cost of one control step against a baseline measured in
+the same run (the bare pseudo-inverse law ``pinv(J) blockdiag(R_B_Ed) (-lambda e)`` without the safety
+layer).
+
     .venv/bin/python scripts/figures_servo.py [--scenario FILE] [--estimators posit epnp ...] [--out DIR] [--all]
+        [--random N]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import matplotlib
@@ -24,11 +32,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from crs_pbvs.experiment.closed_loop import ClosedLoopRun, run_closed_loop
+from crs_pbvs.control import compute_command, pbvs_error
+from crs_pbvs.experiment.closed_loop import ClosedLoopRun, random_initial_configurations, run_closed_loop
 from crs_pbvs.experiment.plots import POSE_LABELS, RunData, make_figures
-from crs_pbvs.experiment.scenario import ScenarioError, load_scenario
+from crs_pbvs.experiment.scenario import Scenario, ScenarioError, load_scenario
 from crs_pose_estimation import ESTIMATOR_NAMES
-from crs_robot_sim.transforms import T_to_pose
+from crs_robot_sim import kinematics
+from crs_robot_sim.transforms import T_to_pose, tu_to_T
 
 FIGURES = (
     (11, "x", "x axis component of the relative translation vector"),
@@ -102,12 +112,70 @@ def run_data(run: ClosedLoopRun, label: str) -> RunData:
     )
 
 
+def summary(scenario: Scenario, estimators: list[str], count: int, seed: int = 2024) -> list[str]:
+    """Lines of the ``--random`` table (see the module docstring)."""
+    lines = [f"{count} random initial configurations (seed {seed}), noise-free, duration {scenario.duration:g} s:"]
+    qs = random_initial_configurations(scenario, count, np.random.default_rng(seed))
+    for name in estimators:
+        results = [
+            run_closed_loop(scenario.replace(initial_joint_positions=q.tolist()), estimator=name).result for q in qs
+        ]
+        ok = [r for r in results if r.converged]
+        times = [r.time_to_converge for r in ok if r.time_to_converge is not None]
+        lines.append(
+            f"  {name:14s} converged {len(ok)}/{count}"
+            + (f", time to converge median {np.median(times):.2f} s, max {np.max(times):.2f} s" if times else "")
+            + f", joint limit hit in {sum(r.hit_joint_limit for r in results)}, object left the image in "
+            f"{sum(r.left_image for r in results)}, ||e||^2 increased in "
+            f"{sum(r.lyapunov_increases > 0 for r in results)}"
+        )
+    lines.append("default scenario with 1 px of noise (seed 0), over the last 5 s:")
+    for name in estimators:
+        run = run_closed_loop(scenario.replace(pixel_noise=1.0, seed=0), estimator=name)
+        tr = run.trajectory
+        late = tr.t >= tr.t[-1] - 5.0
+        e = tr.true_error[late]
+        rms = float(np.sqrt(np.mean(np.sum(tr.qdot_command[late] ** 2, axis=1))))
+        lines.append(
+            f"  {name:14s} true error max {np.max(np.linalg.norm(e[:, :3], axis=1)) * 1e3:.3f} mm, "
+            f"{np.degrees(np.max(np.linalg.norm(e[:, 3:], axis=1))):.3f} deg; command RMS {rms:.2e} rad/s "
+            f"(peak {np.max(np.abs(tr.qdot_command)):.3f}); object left the image: {run.result.left_image}"
+        )
+    # cost of one step of the law against the bare pseudo-inverse law, measured here and now
+    q = np.asarray(scenario.initial_joint_positions)
+    e = pbvs_error(scenario.T_camera_object_at(q), scenario.T_cameradesired_object, scenario.T_tool0_camera)
+
+    def bare() -> None:
+        R_B_Ed = kinematics.forward_kinematics(q)[:3, :3] @ tu_to_T(e)[:3, :3].T
+        twist = -scenario.gain * np.concatenate([R_B_Ed @ e[:3], R_B_Ed @ e[3:]])
+        np.linalg.pinv(kinematics.jacobian(q)) @ twist
+
+    def ours() -> None:
+        compute_command(q, e)
+
+    best = {}
+    for label, fn in (("bare", bare), ("ours", ours)):
+        runs = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(200):
+                fn()
+            runs.append((time.perf_counter() - t0) / 200)
+        best[label] = min(runs)
+    lines.append(
+        f"one control step: {best['ours'] * 1e6:.0f} us, {best['ours'] / best['bare']:.1f} x the bare pseudo-inverse "
+        f"law ({best['bare'] * 1e6:.0f} us) measured in this run"
+    )
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: the paper's)")
     parser.add_argument("--estimators", nargs="+", default=["posit", "epnp"], choices=ESTIMATOR_NAMES)
     parser.add_argument("--out", type=Path, default=Path("out/figures_servo"), help="output directory")
     parser.add_argument("--all", action="store_true", help="also write every run's full figure set")
+    parser.add_argument("--random", type=int, default=0, metavar="N", help="also print the N-random-start summary")
     args = parser.parse_args(argv)
     try:
         scenario = load_scenario(args.scenario)
@@ -128,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
         )
     for path in written:
         print(path)
+    if args.random > 0:
+        for line in summary(scenario, args.estimators, args.random):
+            print(line)
     return 0
 
 
