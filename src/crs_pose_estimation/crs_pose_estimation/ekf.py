@@ -36,6 +36,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
 from crs_robot_sim.validation import FloatArray
@@ -43,15 +44,7 @@ from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
 from .errors import BehindCameraError, EstimationError, NotEnoughPointsError, TimestampError
-from .geometry import (
-    check_object_points,
-    euler_rate_matrix,
-    euler_zyx,
-    make_transform,
-    pose_jacobian,
-    rotation_zyx,
-    usable_mask,
-)
+from .geometry import check_object_points, euler_zyx, usable_mask
 
 #: Internal order [pose (6); rates (6)] to eq. (15) order: EQ15_FROM_INTERNAL[k] is the internal index of state k.
 EQ15_FROM_INTERNAL = np.array([0, 6, 1, 7, 2, 8, 3, 9, 4, 10, 5, 11])
@@ -123,6 +116,23 @@ class PoseEKF:
         self.discrete_process_noise = discrete_process_noise
         self.min_points = int(min_points)
         self._psd = np.array([self.translation_accel_psd] * 3 + [self.rotation_accel_psd] * 3)
+        # Where Q goes in the (12,12) covariance: the diagonals of its four (6,6) blocks [pp, pv; vp, vv].
+        i6 = np.arange(6)
+        self._q_rows = np.stack([i6, i6, i6 + 6, i6 + 6])
+        self._q_cols = np.stack([i6, i6 + 6, i6, i6 + 6])
+        self._q_discrete = (
+            None
+            if discrete_process_noise is None
+            else np.array([1.0, 0.0, 0.0, 1.0])[:, None] * np.full(6, float(discrete_process_noise))
+        )
+        n_obj = len(self.object_points)
+        self._P_h = np.empty((n_obj, 4))  # [P_o 1], so that one product gives the points and their derivatives
+        self._P_h[:, :3] = self.object_points
+        self._P_h[:, 3] = 1.0
+        self._pixel_var_eye: dict[int, FloatArray] = {}
+        self._eye12 = np.eye(12)
+        self._f = np.array([camera.fx, camera.fy])
+        self._pp = np.array(camera.principal_point, dtype=np.float64)
         self._gates: dict[int, float] = {}
         self._x = np.zeros(12)
         self._P = np.eye(12)
@@ -189,7 +199,19 @@ class PoseEKF:
 
     @staticmethod
     def _transform(x: FloatArray) -> FloatArray:
-        return make_transform(rotation_zyx(float(x[3]), float(x[4]), float(x[5])), x[:3])
+        """``T_camera_object`` (4,4) of the pose part of a state (internal order), ``R`` of eq. (1)."""
+        tx, ty, tz, phi, alpha, psi = x[:6].tolist()
+        cf, sf = math.cos(phi), math.sin(phi)
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        cp, sp = math.cos(psi), math.sin(psi)
+        return np.array(
+            [
+                [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp, tx],
+                [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp, ty],
+                [-sa, ca * sp, ca * cp, tz],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
 
     def _require_initialised(self) -> None:
         if not self._initialised:
@@ -241,24 +263,75 @@ class PoseEKF:
     # -- filter ---------------------------------------------------------------------------------
 
     def _predict(self, dt: float) -> tuple[FloatArray, FloatArray]:
-        """Eqs. (18)-(19) with the white-acceleration Q: predicted state and covariance (internal order)."""
+        """Eqs. (18)-(19) with the white-acceleration Q: predicted state and covariance (internal order).
+
+        With ``A = [[I, dt I], [0, I]]`` and ``P = [[Ppp, Ppv], [Ppv^T, Pvv]]`` (6,6 blocks), ``A P A^T`` is
+        ``[[Ppp + dt (Ppv + Ppv^T) + dt^2 Pvv, Ppv + dt Pvv], [.^T, Pvv]]``; Q adds to the blocks' diagonals.
+        """
         x = self._x.copy()
         x[:6] += dt * x[6:]
         P = self._P
         A, Bm, C = P[:6, :6], P[:6, 6:], P[6:, 6:]
         Pn = np.empty((12, 12))
-        if self.discrete_process_noise is None:
-            q = self._psd
-            qpp, qpv, qvv = q * (dt**3 / 3.0), q * (dt * dt / 2.0), q * dt
-        else:
-            qpp = qvv = np.full(6, self.discrete_process_noise)
-            qpv = np.zeros(6)
         Bn = Bm + dt * C
-        Pn[:6, :6] = A + dt * (Bm + Bm.T) + (dt * dt) * C + np.diag(qpp)
-        Pn[:6, 6:] = Bn + np.diag(qpv)
-        Pn[6:, :6] = Pn[:6, 6:].T
-        Pn[6:, 6:] = C + np.diag(qvv)
+        Pn[:6, :6] = A + dt * (Bm + Bm.T) + (dt * dt) * C
+        Pn[:6, 6:] = Bn
+        Pn[6:, :6] = Bn.T
+        Pn[6:, 6:] = C
+        if self._q_discrete is None:
+            q = np.multiply.outer(np.array([dt**3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt]), self._psd)
+        else:
+            q = self._q_discrete
+        Pn[self._q_rows, self._q_cols] += q  # [qpp, qpv, qpv, qvv] on the four block diagonals
         return x, Pn
+
+    def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20).
+
+        One product ``P_h W`` gives, per point, ``P_c = R P_o + t`` and its derivatives: ``dP_c/dt = I``
+        and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi) P_o`` of the closed-form ``R`` of eq.
+        (1). Then ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)``.
+        """
+        tx, ty, tz, phi, alpha, psi = pose.tolist()
+        cf, sf = math.cos(phi), math.sin(phi)
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        cp, sp = math.cos(psi), math.sin(psi)
+        r00, r01, r02 = cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp
+        r10, r11, r12 = sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp
+        r20, r21, r22 = -sa, ca * sp, ca * cp
+        # dR/dphi = [z]x R (rows -R1, R0, 0); dR/dpsi = R [x]x (columns 0, R2, -R1); dR/dalpha term by term
+        a00, a01, a02 = -cf * sa, cf * ca * sp, cf * ca * cp
+        a10, a11, a12 = -sf * sa, sf * ca * sp, sf * ca * cp
+        a20, a21, a22 = -ca, -sa * sp, -sa * cp
+        # W[b, c, k]: k = 0 the point (row c of [R t]), k = 1..3 d/dt, k = 4..6 d/d(phi, alpha, psi)
+        W = np.array(
+            [
+                [r00, 0.0, 0.0, 0.0, -r10, a00, 0.0],  # b = x; c = X
+                [r10, 0.0, 0.0, 0.0, r00, a10, 0.0],  # c = Y
+                [r20, 0.0, 0.0, 0.0, 0.0, a20, 0.0],  # c = Z
+                [r01, 0.0, 0.0, 0.0, -r11, a01, r02],  # b = y
+                [r11, 0.0, 0.0, 0.0, r01, a11, r12],
+                [r21, 0.0, 0.0, 0.0, 0.0, a21, r22],
+                [r02, 0.0, 0.0, 0.0, -r12, a02, -r01],  # b = z
+                [r12, 0.0, 0.0, 0.0, r02, a12, -r11],
+                [r22, 0.0, 0.0, 0.0, 0.0, a22, -r21],
+                [tx, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # b = the homogeneous 1
+                [ty, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+                [tz, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            ]
+        ).reshape(4, 21)
+        D = (P_h @ W).reshape(-1, 3, 7)  # D[j, c, 0] = P_c[j, c]; D[j, c, 1:] = dP_c[j, c] / dpose
+        Z = D[:, 2, 0]
+        if (Z <= self.camera.min_depth).any():
+            raise BehindCameraError(
+                f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
+                f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
+            )
+        inv_z = 1.0 / Z
+        xy = D[:, :2, 0] * inv_z[:, None]  # (X/Z, Y/Z)
+        g = xy * self._f + self._pp
+        H = (inv_z[:, None] * self._f)[:, :, None] * (D[:, :2, 1:] - xy[:, :, None] * D[:, 2:, 1:])
+        return g.reshape(-1), H.reshape(-1, 6)
 
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``C = dG/dpose`` (2m,6) over ``[x, y, z, phi, alpha, psi]`` (eqs. (17), (20)).
@@ -267,21 +340,8 @@ class PoseEKF:
         measured point is behind the camera at this pose.
         """
         p = np.asarray(pose, dtype=np.float64)
-        R = rotation_zyx(float(p[3]), float(p[4]), float(p[5]))
-        Po = self.object_points if visible is None else self.object_points[np.asarray(visible, dtype=bool)]
-        P_c = Po @ R.T + p[:3]
-        if (P_c[:, 2] <= self.camera.min_depth).any():
-            raise BehindCameraError(
-                f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
-                f"{np.round(P_c[:, 2], 4).tolist()} m (filter lost; reset it)"
-            )
-        u0, v0 = self.camera.principal_point
-        g = np.empty((len(P_c), 2))
-        g[:, 0] = u0 + self.camera.fx * P_c[:, 0] / P_c[:, 2]
-        g[:, 1] = v0 + self.camera.fy * P_c[:, 1] / P_c[:, 2]
-        J = pose_jacobian(P_c, self.camera, t=p[:3])
-        J[:, 3:] = J[:, 3:] @ euler_rate_matrix(float(p[3]), float(p[4]))
-        return g.reshape(-1), J
+        P_h = self._P_h if visible is None else self._P_h[np.asarray(visible, dtype=bool)]
+        return self._measure(p[:6], P_h)
 
     def _gate(self, dof: int) -> float:
         if self.gate_probability is None:
@@ -314,15 +374,17 @@ class PoseEKF:
         if m < self.min_points:
             raise NotEnoughPointsError(self.min_points, m, "ekf")
         x, P = self._predict(dt)
-        z = (uv if m == len(mask) else uv[mask]).reshape(-1)
-        g, Hp = self.measurement_jacobian(x[:6], None if m == len(mask) else mask)
+        full = m == len(mask)
+        z = (uv if full else uv[mask]).reshape(-1)
+        g, Hp = self._measure(x[:6], self._P_h if full else self._P_h[mask])
         nu = z - g
         PHt = P[:, :6] @ Hp.T  # (12, 2m)
-        S = Hp @ PHt[:6] + (self.pixel_sigma**2) * np.eye(2 * m)
-        try:
-            X = np.linalg.solve(S, np.column_stack([PHt.T, nu]))  # [K^T | S^-1 nu]
-        except np.linalg.LinAlgError as exc:
-            raise EstimationError("PoseEKF.update: singular innovation covariance") from exc
+        S = Hp @ PHt[:6]
+        S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
+        # [K^T | S^-1 nu] in one LAPACK gesv (np.linalg.solve's routine, without its per-call overhead)
+        _, _, X, info = dgesv(S, np.concatenate((PHt, nu[None, :])).T)
+        if info != 0:
+            raise EstimationError("PoseEKF.update: singular innovation covariance")
         nis = float(nu @ X[:, 12])
         self.innovation, self.nis, self.n_points = nu, nis, m
         self._stamp = float(stamp)
@@ -333,10 +395,19 @@ class PoseEKF:
         K = X[:, :12].T  # (12, 2m), eq. (21)
         x = x + PHt @ X[:, 12]  # eq. (22): K nu
         x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
-        IKH = np.eye(12)
+        IKH = self._eye12.copy()
         IKH[:, :6] -= K @ Hp
         Pn = IKH @ P @ IKH.T + (self.pixel_sigma**2) * (K @ K.T)  # eq. (23), Joseph form
         self._x, self._P = x, 0.5 * (Pn + Pn.T)
         self.rejected = False
         self.n_updates += 1
         return self._transform(x)
+
+    def _pixel_variance_eye(self, dim: int) -> FloatArray:
+        """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""
+        R = self._pixel_var_eye.get(dim)
+        if R is None:
+            R = (self.pixel_sigma**2) * np.eye(dim)
+            R.setflags(write=False)
+            self._pixel_var_eye[dim] = R
+        return R

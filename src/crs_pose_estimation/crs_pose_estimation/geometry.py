@@ -236,6 +236,13 @@ def orthonormal_rows(i: tuple[float, float, float], j: tuple[float, float, float
     ``d = (i - j)/|i - j|``, ``i' = (m + d)/sqrt 2``, ``j' = (m - d)/sqrt 2``, ``k' = i' x j'``; it equals the
     SVD projection of :func:`so3_project` (the third row is already orthogonal to the first two).
     """
+    return np.array(orthonormal_rows_flat(i, j)).reshape(3, 3)
+
+
+def orthonormal_rows_flat(
+    i: tuple[float, float, float], j: tuple[float, float, float]
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """:func:`orthonormal_rows` as nine floats, row by row (for callers that go on in plain floats)."""
     mx, my, mz = i[0] + j[0], i[1] + j[1], i[2] + j[2]
     dx, dy, dz = i[0] - j[0], i[1] - j[1], i[2] - j[2]
     nm = math.sqrt(mx * mx + my * my + mz * mz) * math.sqrt(2.0)
@@ -243,7 +250,7 @@ def orthonormal_rows(i: tuple[float, float, float], j: tuple[float, float, float
     mx, my, mz, dx, dy, dz = mx / nm, my / nm, mz / nm, dx / nd, dy / nd, dz / nd
     ax, ay, az = mx + dx, my + dy, mz + dz
     bx, by, bz = mx - dx, my - dy, mz - dz
-    return np.array([[ax, ay, az], [bx, by, bz], [ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx]])
+    return ax, ay, az, bx, by, bz, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,7 +41,7 @@ from crs_robot_sim.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, ConvergenceError, DegenerateConfigurationError, EstimationError
-from .geometry import check_not_coplanar, make_transform, orthonormal_rows, prepare
+from .geometry import check_not_coplanar, orthonormal_rows_flat, prepare
 
 #: Default stop test on ``max |eps(n) - eps(n-1)|`` (dimensionless) and the iteration cap.
 POSIT_TOLERANCE = 1e-9
@@ -59,28 +60,59 @@ class PositResult:
     converged: bool
 
 
-_OBJECT_MATRICES: dict[bytes, FloatArray] = {}
+class _ObjectModel(NamedTuple):
+    """What POSIT precomputes once per object model and set of visible points (DeMenthon's "object matrix")."""
+
+    P_h: FloatArray  # (n, 4) the visible points in homogeneous coordinates [P 1]
+    G: FloatArray  # (16, n): rows 0-3 the object matrix B, row 4 + 3a + b holds B[a, j] P[j, b] (see posit_solve)
+    rows: tuple[tuple[float, float, float], ...]  # the visible points as Python floats, for the exact stop test
+    upper: float  # max_j |P_j . g| <= upper |g| for every g (max_j |P_j|, rounded up)
+    lower: float  # max_j |P_j . g| >= lower |g| for every g (sqrt(lambda_min(P^T P) / n), rounded down; may be 0)
+
+
+_OBJECT_MODELS: dict[bytes, _ObjectModel] = {}
 _CACHE_SIZE = 256
 
 
-def _object_matrix(P: FloatArray, mask: NDArray[np.bool_]) -> FloatArray:
-    """``B = ([P 1]^T [P 1])^-1 [P 1]^T`` (4, M) for the visible points, after the coplanarity check.
+def _object_model(P: FloatArray, mask: NDArray[np.bool_]) -> _ObjectModel:
+    """The constants of :func:`posit_solve` for the visible points P (n,3), after the coplanarity check.
 
-    DeMenthon & Davis precompute this "object matrix" once per object; here it is cached per set of
-    visible points (keyed by the points' bytes, so a different model never reuses a stale matrix).
+    ``B = ([P 1]^T [P 1])^-1 [P 1]^T`` (4, n) is the pseudo-inverse of DeMenthon & Davis' object matrix;
+    ``B diag(x) P = sum_j x_j B[:, j] P_j^T``, so the rows ``B[a, j] P[j, b]`` stacked under B give, in one
+    product with the normalised image coordinates, both the SOP solution and the matrix of the eps terms.
+    The bounds ``lower |g| <= max_j |P_j . g| <= upper |g|`` (the mean of the squares is at most the
+    largest, and ``g^T P^T P g >= lambda_min |g|^2``) let the stop test skip the per-point maximum except
+    when ``|g|`` is within their ratio of the tolerance; both are widened well past the rounding errors.
+    Cached per set of visible points, keyed by the points' bytes (a different model never reuses a stale
+    entry); the arrays are read-only.
     """
     key = P.tobytes() + mask.tobytes()
-    cached = _OBJECT_MATRICES.get(key)
-    if cached is None:
+    model = _OBJECT_MODELS.get(key)
+    if model is None:
         check_not_coplanar(P, "posit")
-        A = np.empty((len(P), 4))
-        A[:, :3] = P
-        A[:, 3] = 1.0
-        cached = np.asarray(np.linalg.solve(A.T @ A, A.T), dtype=np.float64)
-        if len(_OBJECT_MATRICES) >= _CACHE_SIZE:
-            _OBJECT_MATRICES.pop(next(iter(_OBJECT_MATRICES)))
-        _OBJECT_MATRICES[key] = cached
-    return cached
+        n = len(P)
+        P_h = np.empty((n, 4))
+        P_h[:, :3] = P
+        P_h[:, 3] = 1.0
+        B = np.linalg.solve(P_h.T @ P_h, P_h.T)
+        G = np.concatenate([B, (B[:, None, :] * P.T[None, :, :]).reshape(12, n)])
+        ev = np.linalg.eigvalsh(P.T @ P)
+        upper = float(np.sqrt(np.einsum("ij,ij->i", P, P)).max()) * (1.0 + 1e-9)
+        lower_sq = max(float(ev[0]) - 1e-13 * float(ev[2]), 0.0) / n
+        lower = max(math.sqrt(lower_sq) * (1.0 - 1e-9) - 1e-12 * upper, 0.0)
+        P_h.setflags(write=False)
+        G.setflags(write=False)
+        rows = tuple((float(a), float(b), float(c)) for a, b, c in P.tolist())
+        model = _ObjectModel(P_h, G, rows, upper, lower)
+        if len(_OBJECT_MODELS) >= _CACHE_SIZE:
+            _OBJECT_MODELS.pop(next(iter(_OBJECT_MODELS)))
+        _OBJECT_MODELS[key] = model
+    return model
+
+
+def _eps_change(rows: tuple[tuple[float, float, float], ...], g0: float, g1: float, g2: float) -> float:
+    """``max_j |P_j . g|``: the largest change of the eps terms for the change g of ``w = k / Z0``."""
+    return max(abs(px * g0 + py * g1 + pz * g2) for px, py, pz in rows)
 
 
 def posit_solve(
@@ -106,71 +138,89 @@ def posit_solve(
     if int(max_iterations) < 1:
         raise EstimationError(f"posit max_iterations: expected >= 1, got {max_iterations}")
     P, uv, mask = prepare(object_points, image_points, 4, "posit")
+    model = _object_model(P, mask)
     n = len(P)
     u0, v0 = camera.principal_point
     fx, fy = camera.fx, camera.fy
     xy = (uv - (u0, v0)) / (fx, fy)  # normalised image coordinates (x_j, y_j)
-    B = _object_matrix(P, mask)  # (4, n) pseudo-inverse of [P 1], DeMenthon's precomputed object matrix
-    c = (B @ xy).T.reshape(8)  # [I; x0; J; y0] of the SOP solve (eps = 0)
-    M = np.concatenate([B @ (xy[:, :1] * P), B @ (xy[:, 1:] * P)])  # (8, 3): [I; x0; J; y0] = c + M w
-    sol = c.tolist()
+    # [I; x0] = c_I + M_I w and [J; y0] = c_J + M_J w with c = B x (the SOP solve, eps = 0) and
+    # M_I = B diag(x) P (M_J likewise with y): all 32 numbers in one product, then plain floats.
+    rows = (model.G @ xy).tolist()
+    (i0, j0), (i1, j1), (i2, j2), (i3, j3) = rows[:4]
+    (a00, b00), (a01, b01), (a02, b02), (a10, b10), (a11, b11), (a12, b12) = rows[4:10]
+    (a20, b20), (a21, b21), (a22, b22), (a30, b30), (a31, b31), (a32, b32) = rows[10:]
+    # Stop test max_j |P_j . g| < tolerance: certainly met when upper |g| < tolerance, certainly not when
+    # lower |g| >= tolerance; only in between is the per-point maximum needed (compared on |g|^2).
+    surely_met = (tolerance / model.upper) ** 2
+    surely_not = (tolerance / model.lower) ** 2 if model.lower > 0 else math.inf
+    Ix, Iy, Iz, Jx, Jy, Jz = i0, i1, i2, j0, j1, j2  # the SOP solve: eps(0) = 0
     w0 = w1 = w2 = 0.0  # w = k / Z0 that went into this solve, eps = P w (eps(0) = 0)
-    prev: tuple[float, float, float, float, float, float] | None = None  # last (F(w), F(w) - w) for acceleration
+    pf0 = pf1 = pf2 = pg0 = pg1 = pg2 = 0.0  # last (F(w), F(w) - w) for the acceleration
+    have_prev = False
     change = math.inf
     iterations = 0
     converged = False
+    s1 = s2 = 1.0
     while True:
         iterations += 1
-        Ix, Iy, Iz, _, Jx, Jy, Jz, _ = sol
         s1 = math.sqrt(Ix * Ix + Iy * Iy + Iz * Iz)
         s2 = math.sqrt(Jx * Jx + Jy * Jy + Jz * Jz)
         if not (s1 > 0 and s2 > 0 and math.isfinite(s1 + s2)):
             raise DegenerateConfigurationError(f"posit: the SOP solve gave a zero scale (S1 = {s1}, S2 = {s2})")
-        ix, iy, iz = Ix / s1, Iy / s1, Iz / s1
-        jx, jy, jz = Jx / s2, Jy / s2, Jz / s2
-        kx, ky, kz = iy * jz - iz * jy, iz * jx - ix * jz, ix * jy - iy * jx
+        # k = i x j = (I x J) / (S1 S2); eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2 (eqs. (12)-(14))
+        kx, ky, kz = Iy * Jz - Iz * Jy, Iz * Jx - Ix * Jz, Ix * Jy - Iy * Jx
         nk = math.sqrt(kx * kx + ky * ky + kz * kz)
-        if not nk > 1e-9:
+        if not nk > 1e-9 * s1 * s2:
             raise DegenerateConfigurationError("posit: i and j came out parallel (degenerate image)")
-        h = 0.5 * (s1 + s2) / nk  # eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2 (eqs. (12)-(13))
+        h = 0.5 * (s1 + s2) / nk
         f0, f1, f2 = kx * h, ky * h, kz * h  # F(w): the w of the new eps
         g0, g1, g2 = f0 - w0, f1 - w1, f2 - w2
-        change = float(np.abs(P @ (g0, g1, g2)).max())  # max_j |eps_j(n) - eps_j(n-1)|
-        if change < tolerance:
+        gg = g0 * g0 + g1 * g1 + g2 * g2
+        if gg < surely_met or (gg < surely_not and _eps_change(model.rows, g0, g1, g2) < tolerance):
+            change = _eps_change(model.rows, g0, g1, g2)  # max_j |eps_j(n) - eps_j(n-1)|
             converged = True
             break
         if iterations >= max_iterations:
+            change = _eps_change(model.rows, g0, g1, g2)
             break
-        if accelerate and prev is not None:
+        if accelerate and have_prev:
             # Anderson mixing of the last two eps updates (type II, depth 1): same fixed point, fewer iterations
-            pf0, pf1, pf2, pg0, pg1, pg2 = prev
             d0, d1, d2 = g0 - pg0, g1 - pg1, g2 - pg2
             dd = d0 * d0 + d1 * d1 + d2 * d2
             gamma = (g0 * d0 + g1 * d1 + g2 * d2) / dd if dd > 0 else 0.0
             w0, w1, w2 = f0 - gamma * (f0 - pf0), f1 - gamma * (f1 - pf1), f2 - gamma * (f2 - pf2)
         else:
             w0, w1, w2 = f0, f1, f2
-        prev = (f0, f1, f2, g0, g1, g2)
-        sol = (c + M @ (w0, w1, w2)).tolist()
+        pf0, pf1, pf2, pg0, pg1, pg2 = f0, f1, f2, g0, g1, g2
+        have_prev = True
+        Ix = i0 + a00 * w0 + a01 * w1 + a02 * w2
+        Iy = i1 + a10 * w0 + a11 * w1 + a12 * w2
+        Iz = i2 + a20 * w0 + a21 * w1 + a22 * w2
+        Jx = j0 + b00 * w0 + b01 * w1 + b02 * w2
+        Jy = j1 + b10 * w0 + b11 * w1 + b12 * w2
+        Jz = j2 + b20 * w0 + b21 * w1 + b22 * w2
     if not converged and raise_on_failure:
         raise ConvergenceError(
             f"posit: expected max|eps(n) - eps(n-1)| < {tolerance:g} within {max_iterations} iterations, "
             f"got {change:.3g} after {iterations}"
         )
     # The pose of the last linear solve: the one whose eps changed by less than the tolerance.
-    x0, y0 = sol[3], sol[7]
     z0 = 2.0 / (s1 + s2)
-    R = orthonormal_rows((ix, iy, iz), (jx, jy, jz))
-    t = np.array([x0 * z0, y0 * z0, z0])
-    P_c = P @ R.T + t
+    x0 = (i3 + a30 * w0 + a31 * w1 + a32 * w2) * z0
+    y0 = (j3 + b30 * w0 + b31 * w1 + b32 * w2) * z0
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = orthonormal_rows_flat(
+        (Ix / s1, Iy / s1, Iz / s1), (Jx / s2, Jy / s2, Jz / s2)
+    )
+    T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
+    P_c = model.P_h @ T_camera_object[:3].T  # R P_j + t
     if (P_c[:, 2] <= camera.min_depth).any():
         raise BehindCameraError(
             f"posit: expected every object point in front of the camera in the solved pose, got depths "
             f"{np.round(P_c[:, 2], 4).tolist()} m"
         )
     r = (P_c[:, :2] / P_c[:, 2:] - xy) * (fx, fy)
-    rms = math.sqrt(float(np.einsum("ij,ij->", r, r)) / n)
-    return PositResult(make_transform(R, t), iterations, change, rms, n, converged)
+    rms = math.sqrt(float(np.vdot(r, r)) / n)
+    return PositResult(T_camera_object, iterations, change, rms, n, converged)
 
 
 def posit(
