@@ -441,9 +441,10 @@ class PBVSController:
     """The law over time: smooth start, the convergence hold and the time it took to converge.
 
     ``step(q, T_camera_object, t)`` computes the error of the latest estimate (``None``: no estimate,
-    zero velocity) and the command. ``t`` is the time in seconds (the image stamp or the clock); it may
-    not go back. While converged (and ``hold_at_convergence``) the command is zero until an error
-    exceeds ``resume_factor`` times its tolerance, so that estimation noise does not make it chatter.
+    zero velocity; also while no goal has been set) and the command. ``t`` is the time in seconds (the
+    image stamp or the clock); it may not go back. While converged (and ``hold_at_convergence``) the
+    command is zero until an error exceeds ``resume_factor`` times its tolerance, so that estimation
+    noise does not make it chatter.
     """
 
     def __init__(
@@ -487,6 +488,7 @@ class PBVSController:
         self.start_time: float | None = None if t is None else float(t)
         self._last_t: float | None = None if t is None else float(t)
         self._e0 = None
+        self._t0 = 0.0
         self._holding = False
         self.converged_at = None
 
