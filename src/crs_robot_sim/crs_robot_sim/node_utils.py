@@ -7,7 +7,6 @@ This is the only module of crs_robot_sim besides the node itself that imports rc
 
 from __future__ import annotations
 
-import signal
 import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -152,17 +151,14 @@ class CountedPublisher(Generic[MsgT]):
 
 
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy ``main()`` (STYLE.md item 3), with SIGTERM treated like Ctrl-C; returns the exit code.
+    """The Jazzy ``main()`` (STYLE.md item 3): SIGINT and SIGTERM end it cleanly; returns the exit code.
 
     Exit code 0 on SIGINT/SIGTERM/shutdown, 2 when the node cannot start (invalid parameters: the reason
     is logged, no traceback).
     """
+    # rclpy installs its SIGINT and SIGTERM handlers here (SignalHandlerOptions.ALL): either signal shuts
+    # the context down, which wakes the executor and ends spin() with ExternalShutdownException.
     rclpy.init(args=sys.argv if args is None else args)
-
-    def on_sigterm(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_sigterm)
     node: Node | None = None
     code = 0
     try:

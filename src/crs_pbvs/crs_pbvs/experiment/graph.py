@@ -141,12 +141,14 @@ class RunResult:
     estimate_failures: int
     bag_dir: Path | None = None
     message_counts: dict[str, int] = field(default_factory=dict)
+    exit_codes: dict[str, int] = field(default_factory=dict)  # multi-process runs: process -> exit code
 
 
 class RunAccumulator:
     """Collects ground truth, estimates and controller statuses of a run and turns them into a RunResult."""
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, start_ns: int | None = 0) -> None:
+        """``start_ns``: the stamp that is t = 0 (None: the first stamp seen, for wall-clock runs)."""
         self.scenario = scenario
         self._T_Cd_O = scenario.T_cameradesired_object
         self._T_E_C = scenario.T_tool0_camera
@@ -159,11 +161,11 @@ class RunAccumulator:
         self.status_changes: list[tuple[float, str]] = []
         self.controller_converged_at: float | None = None
         self.estimate_failures = 0
-        self._start_ns: int | None = None
+        self._start_ns = start_ns
 
     def _t(self, stamp_ns: int) -> float:
         if self._start_ns is None:
-            self._start_ns = 0
+            self._start_ns = stamp_ns
         return (stamp_ns - self._start_ns) * 1e-9
 
     def add_truth(self, stamp_ns: int, T_camera_object: FloatArray) -> None:
@@ -185,8 +187,8 @@ class RunAccumulator:
     def add_status(self, stamp_ns: int, status: str, values: dict[str, str]) -> None:
         if not self.status_changes or self.status_changes[-1][1] != status:
             self.status_changes.append((self._t(stamp_ns), status))
-        conv = values.get("converged_at_s", "None")
-        self.controller_converged_at = None if conv == "None" else float(conv)
+        conv = values.get("converged_at_s", "None")  # the controller's clock, s
+        self.controller_converged_at = None if conv == "None" else self._t(round(float(conv) * 1e9))
 
     def result(self, sim_duration: float, wall_time: float, **extra: Any) -> RunResult:
         s = self.scenario
