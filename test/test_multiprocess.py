@@ -1,0 +1,102 @@
+"""The four executables as separate processes, checked from outside (issue 5): the topics and types of
+DESIGN.md section 4, a parameter swap accepted and an invalid one rejected with its reason, convergence,
+and every process exiting 0 on SIGINT (and on SIGTERM, and 2 with a reason on an invalid parameter).
+
+Slow (wall-clock servoing, ~15 s): marked ``slow`` and ``ros``; the conftest gives the run its own domain.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from crs_pbvs.experiment.graph import GRAPH_TOPICS
+from crs_pbvs.experiment.multiprocess import EXECUTABLES, MultiProcessGraph, executable
+from crs_pbvs.experiment.scenario import load_scenario
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
+
+
+def _type_name(msg_type: type) -> str:
+    module = msg_type.__module__.split(".")
+    return f"{module[0]}/msg/{msg_type.__name__}"
+
+
+def _call(graph: MultiProcessGraph, future, timeout: float = 10.0):  # type: ignore[no-untyped-def]
+    assert graph.wait_for(future.done, timeout), "no answer from the parameter service"
+    return future.result()
+
+
+def test_four_processes_servo_and_exit_cleanly() -> None:
+    scenario = load_scenario(None)
+    with MultiProcessGraph(scenario) as graph:
+        # Topics and types, as seen by a participant of another process (the monitor's graph view).
+        def all_topics() -> bool:
+            seen = dict(graph.monitor.get_topic_names_and_types())
+            return all(_type_name(t) in seen.get(name, []) for name, t in GRAPH_TOPICS.items())
+
+        assert graph.wait_for(all_topics, 20.0), graph.monitor.get_topic_names_and_types()
+        assert graph.wait_for(lambda: set(EXECUTABLES) <= set(graph.monitor.get_node_names()), 20.0)
+
+        client = AsyncParameterClient(graph.monitor, "pose_estimator")
+        assert graph.wait_for(client.services_are_ready, 20.0)
+        with graph._lock:
+            future = client.set_parameters([Parameter("estimator", value="epnp")])
+        result = _call(graph, future).results[0]
+        assert result.successful, result.reason
+        with graph._lock:
+            future = client.set_parameters([Parameter("estimator", value="pnp_magic")])
+        result = _call(graph, future).results[0]
+        assert not result.successful
+        assert "posit" in result.reason and "ekf" in result.reason and "pnp_magic" in result.reason
+        with graph._lock:
+            future = client.get_parameters(["estimator"])
+        assert _call(graph, future).values[0].string_value == "epnp"
+
+        run = graph.run(duration=45.0, until_converged=True)
+        assert run.status_changes and run.status_changes[-1][1] == "converged", graph.logs()
+        assert run.final_translation_error_m <= 2 * scenario.convergence_translation
+        codes = graph.stop()
+        logs = graph.logs()
+    assert codes == {name: 0 for name in EXECUTABLES}, logs
+    assert "Traceback" not in logs
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_node_exits_zero_on_a_signal(sig: signal.Signals) -> None:
+    proc = subprocess.Popen([executable("pose_estimator_node")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            env=os.environ.copy())
+    # Wait until the node is up (it shows in the ROS graph), then signal it.
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    try:
+        watcher = rclpy.create_node("watcher", context=ctx)
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and "pose_estimator" not in watcher.get_node_names():
+            time.sleep(0.05)  # the graph cache is filled by DDS discovery; poll it with a deadline
+        assert "pose_estimator" in watcher.get_node_names()
+        watcher.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    proc.send_signal(sig)
+    out, _ = proc.communicate(timeout=15.0)
+    assert proc.returncode == 0, out.decode()
+    assert b"Traceback" not in out
+
+
+def test_an_invalid_start_parameter_is_refused_with_its_reason() -> None:
+    proc = subprocess.run(
+        [executable("pose_estimator_node"), "--ros-args", "-p", "estimator:=magic"],
+        capture_output=True, timeout=30.0, env=os.environ.copy(), check=False,
+    )
+    text = (proc.stdout + proc.stderr).decode()
+    assert proc.returncode == 2, text
+    assert "magic" in text and "posit_refined" in text
+    assert "Traceback" not in text
