@@ -239,3 +239,25 @@ def test_run_in_process_returns_a_result(scenario) -> None:  # type: ignore[no-u
     assert seen and seen[-1] <= 0.5
     assert result.estimate_rms_translation_m < 1e-3
     assert result.wall_time > 0 and result.real_time_factor > 0
+
+
+def test_bag_of_an_in_process_run_holds_every_message(scenario, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from rosbags.highlevel import AnyReader
+
+    bag = tmp_path / "run"
+    with InProcessGraph(scenario, bag_dir=bag) as graph:
+        graph.run(duration=0.5)
+        published = graph.result().message_counts
+    # Read back with an independent reader: the same number of messages per topic as the graph published,
+    # logged at the simulated receive time (= the stamp of the tick that published them).
+    with AnyReader([bag]) as reader:
+        counts: dict[str, int] = {}
+        late = 0
+        for connection, log_ns, data in reader.messages():
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+            if connection.topic == "/joint_states":
+                msg = reader.deserialize(data, connection.msgtype)
+                late += log_ns != msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    for topic in ("/joint_states", "/camera/features", "/object_pose", "/joint_velocity_controller/commands"):
+        assert counts[topic] == published[topic]
+    assert late == 0

@@ -34,6 +34,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped, TwistStamped
 from rclpy.clock import ROSClock
+from rclpy.clock_type import ClockType
 from rclpy.context import Context
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -353,13 +354,9 @@ class InProcessGraph:
     def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
         from ..bag.recorder_node import BagRecorderNode
 
-        overrides = [
-            sim_time,
-            Parameter("output", value=str(bag_dir)),
-            Parameter("topics", value=list(GRAPH_TOPICS)),
-            Parameter("custom_data", value=[f"scenario={self.scenario.to_yaml()}"]),
-        ]
-        return BagRecorderNode(context=self.context, parameter_overrides=overrides)
+        overrides = [sim_time, Parameter("output", value=str(bag_dir))]
+        custom = {"scenario": self.scenario.to_yaml(), "run_mode": "in_process"}
+        return BagRecorderNode(context=self.context, parameter_overrides=overrides, custom_data=custom)
 
     # -- clock and progress -------------------------------------------------------------------------------
 
@@ -450,13 +447,20 @@ class InProcessGraph:
                     problems.append(f"{node.get_name()} {topic} {got}/{sent}")
         return problems
 
+    def _sim_timers(self) -> list[Any]:
+        """The running timers on the simulated (ROS) clock; wall-clock timers (a recorder's poll) are not steps."""
+        return [
+            timer
+            for node in self._all_nodes()
+            for timer in node.timers
+            if not timer.is_canceled() and timer.clock.clock_type == ClockType.ROS_TIME
+        ]
+
     def _due_timers(self) -> bool:
-        for node in self._all_nodes():
-            for timer in node.timers:
-                if not timer.is_canceled():
-                    left = timer.time_until_next_call()
-                    if left is not None and left <= 0:
-                        return True
+        for timer in self._sim_timers():
+            left = timer.time_until_next_call()
+            if left is not None and left <= 0:
+                return True
         return False
 
     def _settle(self) -> None:
@@ -493,13 +497,7 @@ class InProcessGraph:
         """Advance to the next timer event of the graph and complete its message chain; returns the time, s."""
         if self._closed:
             raise GraphError("step: the graph is closed")
-        waits = [
-            timer.time_until_next_call()
-            for node in self._all_nodes()
-            for timer in node.timers
-            if not timer.is_canceled()
-        ]
-        waits = [w for w in waits if w is not None]
+        waits = [w for w in (timer.time_until_next_call() for timer in self._sim_timers()) if w is not None]
         if not waits:
             raise GraphError("step: no timer is running in the graph, simulated time cannot advance")
         self._set_clocks(self._now_ns + max(0, min(waits)))

@@ -26,7 +26,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from .graph import GRAPH_TOPICS, GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters
+from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -105,11 +105,7 @@ class MultiProcessGraph:
 
     def _start(self, name: str, extra: list[str]) -> None:
         if name == "bag_recorder":
-            cmd = [
-                executable("bag_recorder_node"), "--ros-args",
-                "-p", f"output:={self.bag_dir}",
-                "-p", f"topics:=[{', '.join(repr(t) for t in GRAPH_TOPICS)}]".replace("'", '"'),
-            ]
+            cmd = [executable("bag_recorder_node"), "--ros-args", "-p", f"output:={self.bag_dir}"]
         else:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()
