@@ -6,6 +6,8 @@ default scenario, ||e||^2 decreasing along noise-free runs, and a bounded error 
 1 px of pixel noise.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -64,6 +66,50 @@ def test_the_error_decays_exponentially_at_the_gain(scenario):
     i1, i2 = np.searchsorted(tr.t, [1.0, 3.0])
     rate = np.log(V[i1] / V[i2]) / (tr.t[i2] - tr.t[i1])
     assert rate == pytest.approx(0.8, rel=0.05)
+
+
+def test_near_a_joint_limit_the_arm_slows_down_instead_of_hitting_it(scenario):
+    # a fast servo (gain 3) from a start where the shoulder runs down to its lower limit (0 rad)
+    s = scenario.replace(initial_joint_positions=[0.978, 0.119, 0.44, 0.754, -0.803], gain=3.0, duration=6.0)
+    margin = 0.05
+    cfg = ControllerConfig(gain=3.0, joint_limit_margin=margin)
+    run = run_closed_loop(s, cfg, estimator=EXACT, stop_when_converged=True)
+    tr, r = run.trajectory, run.result
+    assert_converged(run)
+    assert_safe(run)
+    assert "at_joint_limit" in r.status_counts and r.lyapunov_increases == 0
+    assert not r.hit_joint_limit  # the integrator never had to clamp: the command itself respected the limit
+    d = tr.q[:, 1] - JOINT_LIMITS[1, 0]  # shoulder's distance to its lower limit
+    toward = tr.qdot_command[:, 1] < 0
+    assert np.all(
+        -tr.qdot_command[toward, 1] <= cfg.velocity_limits[1] * np.minimum(d[toward], margin) / margin + 1e-12
+    )
+    assert d.min() < 0.01  # it did get there
+    # without the margin the same run drives the shoulder into its limit and the integrator clamps it
+    hard = run_closed_loop(
+        s, ControllerConfig(gain=3.0, joint_limit_margin=0.0), estimator=EXACT, stop_when_converged=True
+    )
+    assert hard.result.hit_joint_limit and hard.result.converged
+
+
+def test_near_the_elbow_singularity_it_backs_out_slowly_or_halts(scenario):
+    # scenario files refuse such starts (condition number >= 100), so the dataclass is replaced directly
+    leaving = run_closed_loop(
+        dataclasses.replace(scenario, initial_joint_positions=(0.24, 0.20, 0.05, -0.16, 0.54)),
+        estimator=EXACT,
+        stop_when_converged=True,
+    )
+    tr = leaving.trajectory
+    assert tr.status[1] is ControlStatus.DECELERATING_SINGULARITY and tr.condition_number[1] > 300
+    assert np.abs(tr.qdot_command).max() <= 1.0 + 1e-12  # never above the velocity limits
+    assert_converged(leaving)
+    for elbow in (0.02, 0.0):  # too close (condition number > 2 x the halt threshold) or exactly singular
+        stuck = run_closed_loop(
+            dataclasses.replace(scenario, initial_joint_positions=(0.24, 0.20, elbow, -0.16, 0.54), duration=1.0),
+            estimator=EXACT,
+        )
+        assert set(stuck.trajectory.status[1:]) == {ControlStatus.HALTED_SINGULARITY}
+        assert np.all(stuck.trajectory.qdot_command == 0.0)
 
 
 def _cycle(n):
