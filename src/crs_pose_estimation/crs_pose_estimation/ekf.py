@@ -116,15 +116,15 @@ class PoseEKF:
         self.discrete_process_noise = discrete_process_noise
         self.min_points = int(min_points)
         self._psd = np.array([self.translation_accel_psd] * 3 + [self.rotation_accel_psd] * 3)
-        # Where Q goes in the (12,12) covariance: the diagonals of its four (6,6) blocks [pp, pv; vp, vv].
+        # Q = q_basis @ (dt^3/3, dt^2/2, dt): each coordinate's density on its [pp, pv; vp, vv] entries
         i6 = np.arange(6)
-        self._q_rows = np.stack([i6, i6, i6 + 6, i6 + 6])
-        self._q_cols = np.stack([i6, i6 + 6, i6, i6 + 6])
-        self._q_discrete = (
-            None
-            if discrete_process_noise is None
-            else np.array([1.0, 0.0, 0.0, 1.0])[:, None] * np.full(6, float(discrete_process_noise))
-        )
+        q_basis = np.zeros((12, 12, 3))
+        q_basis[i6, i6, 0] = self._psd
+        q_basis[i6, i6 + 6, 1] = self._psd
+        q_basis[i6 + 6, i6, 1] = self._psd
+        q_basis[i6 + 6, i6 + 6, 2] = self._psd
+        self._q_basis = q_basis.reshape(144, 3)
+        self._q_discrete = None if discrete_process_noise is None else float(discrete_process_noise) * np.eye(12)
         n_obj = len(self.object_points)
         self._P_h = np.empty((n_obj, 4))  # [P_o 1], so that one product gives the points and their derivatives
         self._P_h[:, :3] = self.object_points
@@ -265,25 +265,18 @@ class PoseEKF:
     def _predict(self, dt: float) -> tuple[FloatArray, FloatArray]:
         """Eqs. (18)-(19) with the white-acceleration Q: predicted state and covariance (internal order).
 
-        With ``A = [[I, dt I], [0, I]]`` and ``P = [[Ppp, Ppv], [Ppv^T, Pvv]]`` (6,6 blocks), ``A P A^T`` is
-        ``[[Ppp + dt (Ppv + Ppv^T) + dt^2 Pvv, Ppv + dt Pvv], [.^T, Pvv]]``; Q adds to the blocks' diagonals.
+        ``A = [[I, dt I], [0, I]]`` on ``[pose; rates]``; ``Q`` per coordinate ``q [[dt^3/3, dt^2/2],
+        [dt^2/2, dt]]`` (or the discrete ``q I``). ``A P A^T`` is made exactly symmetric again by
+        :meth:`update` (a rejected update keeps the prediction: symmetrised there).
         """
-        x = self._x.copy()
-        x[:6] += dt * x[6:]
-        P = self._P
-        A, Bm, C = P[:6, :6], P[:6, 6:], P[6:, 6:]
-        Pn = np.empty((12, 12))
-        Bn = Bm + dt * C
-        Pn[:6, :6] = A + dt * (Bm + Bm.T) + (dt * dt) * C
-        Pn[:6, 6:] = Bn
-        Pn[6:, :6] = Bn.T
-        Pn[6:, 6:] = C
+        A = self._eye12.copy()
+        A.reshape(-1)[6:72:13] = dt  # the (pose, rate) diagonal of the upper-right block
+        x = A @ self._x
         if self._q_discrete is None:
-            q = np.multiply.outer(np.array([dt**3 / 3.0, dt * dt / 2.0, dt * dt / 2.0, dt]), self._psd)
+            Q = (self._q_basis @ (dt**3 / 3.0, dt * dt / 2.0, dt)).reshape(12, 12)
         else:
-            q = self._q_discrete
-        Pn[self._q_rows, self._q_cols] += q  # [qpp, qpv, qpv, qvv] on the four block diagonals
-        return x, Pn
+            Q = self._q_discrete
+        return x, A @ self._P @ A.T + Q
 
     def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20).
@@ -322,7 +315,7 @@ class PoseEKF:
         ).reshape(4, 21)
         D = (P_h @ W).reshape(-1, 3, 7)  # D[j, c, 0] = P_c[j, c]; D[j, c, 1:] = dP_c[j, c] / dpose
         Z = D[:, 2, 0]
-        if (Z <= self.camera.min_depth).any():
+        if np.minimum.reduce(Z) <= self.camera.min_depth:  # (Z <= min_depth).any() in one reduction
             raise BehindCameraError(
                 f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
                 f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
@@ -390,7 +383,7 @@ class PoseEKF:
         self._stamp = float(stamp)
         if nis > self._gate(2 * m):
             self.rejected = True
-            self._x, self._P = x, P
+            self._x, self._P = x, 0.5 * (P + P.T)
             return self._transform(x)
         K = X[:, :12].T  # (12, 2m), eq. (21)
         x = x + PHt @ X[:, 12]  # eq. (22): K nu

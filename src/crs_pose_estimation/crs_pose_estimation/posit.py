@@ -213,7 +213,7 @@ def posit_solve(
     )
     T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
     P_c = model.P_h @ T_camera_object[:3].T  # R P_j + t
-    if (P_c[:, 2] <= camera.min_depth).any():
+    if np.minimum.reduce(P_c[:, 2]) <= camera.min_depth:  # (z <= min_depth).any() in one reduction
         raise BehindCameraError(
             f"posit: expected every object point in front of the camera in the solved pose, got depths "
             f"{np.round(P_c[:, 2], 4).tolist()} m"
