@@ -51,7 +51,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from crs_robot_sim import kinematics
+import crs_robot_sim.kinematics as kinematics
 from crs_robot_sim.transforms import TransformError, check_transform, thetau
 from crs_robot_sim.validation import CrsValueError, FloatArray, as_float_array
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from crs_robot_sim import kinematics
+import crs_robot_sim.kinematics as kinematics
 from crs_robot_sim.integrator import integrate_joints
 from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PinholeCamera
