@@ -1,0 +1,98 @@
+"""ros_conversions: message <-> array round trips and errors (no ROS context needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.transforms import make_T
+
+
+def _random_T(rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    return make_T(Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3))
+
+
+def test_pose_round_trip_and_independent_quaternion() -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        T_a_b = _random_T(rng)
+        msg = rc.T_to_pose_stamped(T_a_b, 1_500_000_001, "base_link")
+        assert msg.header.frame_id == "base_link"
+        np.testing.assert_allclose(rc.pose_stamped_to_T(msg), T_a_b, atol=1e-12)
+        # Independent reference for the quaternion: the rotation of a vector by q v q* equals R v.
+        q = msg.pose.orientation
+        w, x, y, z = q.w, q.x, q.y, q.z
+        v = rng.normal(size=3)
+        qv = np.array([0.0, *v])
+
+        def mul(a, b):  # type: ignore[no-untyped-def]
+            return np.array([
+                a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+            ])
+
+        rotated = mul(mul(np.array([w, x, y, z]), qv), np.array([w, -x, -y, -z]))[1:]
+        np.testing.assert_allclose(rotated, T_a_b[:3, :3] @ v, atol=1e-12)
+
+
+def test_bad_pose_messages_raise() -> None:
+    msg = rc.T_to_pose_stamped(np.eye(4), 0, "x")
+    msg.pose.orientation.w = 0.0
+    with pytest.raises(rc.ConversionError, match="non-zero quaternion"):
+        rc.pose_stamped_to_T(msg)
+    msg.pose.orientation.w = 1.0
+    msg.pose.position.x = float("nan")
+    with pytest.raises(rc.ConversionError, match="finite"):
+        rc.pose_stamped_to_T(msg)
+    with pytest.raises(rc.ConversionError):
+        rc.T_to_pose(np.diag([1.0, 1.0, -1.0, 1.0]))  # a reflection is not a pose
+
+
+def test_stamps_are_exact_in_nanoseconds() -> None:
+    for ns in (0, 1, 999_999_999, 1_000_000_000, 1_797_140_683_986_556_703):
+        assert rc.stamp_to_ns(rc.ns_to_stamp(ns)) == ns
+    assert rc.stamp_to_seconds(rc.seconds_to_stamp(12.345678901)) == pytest.approx(12.345678901, abs=1e-9)
+    with pytest.raises(rc.ConversionError, match=">= 0"):
+        rc.ns_to_stamp(-1)
+
+
+def test_features_keep_the_point_index_and_nan() -> None:
+    uv = np.array([[640.25, 512.5], [np.nan, np.nan], [1.0, 1023.75], [100.125, 3.0]])
+    msg = rc.features_to_polygon(uv, 7, "camera_optical_frame")
+    assert len(msg.polygon.points) == 4 and all(p.z == 0.0 for p in msg.polygon.points)
+    back = rc.polygon_to_features(msg)
+    np.testing.assert_array_equal(np.isnan(back), np.isnan(uv))
+    np.testing.assert_allclose(back[~np.isnan(uv)], uv[~np.isnan(uv)], atol=1e-4)  # Point32 is float32
+    msg.polygon.points[0].y = float("nan")  # half a NaN makes the whole row missing
+    assert np.isnan(rc.polygon_to_features(msg)[0]).all()
+
+
+def test_joint_state_and_commands() -> None:
+    names = ("a", "b", "c")
+    msg = rc.joint_state(names, [0.1, 0.2, 0.3], [1.0, 2.0, 3.0], 5)
+    np.testing.assert_array_equal(rc.joint_positions(msg, ("c", "a")), [0.3, 0.1])
+    with pytest.raises(rc.ConversionError, match="expected positions for joints"):
+        rc.joint_positions(msg, ("a", "z"))
+    cmd = rc.command_array([0.5, -0.5])
+    np.testing.assert_array_equal(rc.command_values(cmd, 2), [0.5, -0.5])
+    with pytest.raises(rc.ConversionError, match=r"expected shape \(5,\), got \(2,\)"):
+        rc.command_values(cmd, 5)
+
+
+def test_camera_info_and_error_twist_and_diagnostics() -> None:
+    from crs_vision_sim.camera import PinholeCamera
+
+    camera = PinholeCamera()
+    info = rc.camera_info_msg(camera.camera_info(), 3, "camera_optical_frame")
+    np.testing.assert_array_equal(np.asarray(info.k).reshape(3, 3), camera.K)
+    assert (info.width, info.height, info.distortion_model) == (1280, 1024, "plumb_bob")
+    assert PinholeCamera.from_camera_info(np.asarray(info.k), info.width, info.height) == camera
+    e = np.array([0.1, -0.2, 0.3, 0.01, 0.02, -0.03])
+    np.testing.assert_array_equal(rc.twist_to_error(rc.error_twist(e, 9, "tool0")), e)
+    status = rc.diagnostic_status("n", rc.WARN, "m", {"x": 0.1 + 0.2, "k": 3})
+    assert rc.diagnostic_values(status) == {"x": repr(0.1 + 0.2), "k": "3"}
+    assert rc.diagnostic_array(11, [status]).header.stamp.nanosec == 11
