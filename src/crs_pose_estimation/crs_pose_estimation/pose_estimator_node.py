@@ -122,8 +122,9 @@ class PoseEstimatorNode(GraphNode):
         T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
         self._last_estimate = (T_camera_object, stamp * 1e-9)
         self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
-        if est.covariance is not None:
-            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, est.covariance, stamp, CAMERA_FRAME))
+        if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
+            covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
+            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, CAMERA_FRAME))
         values = {
             "estimator": est.estimator,
             "n_points": est.n_points,

@@ -117,6 +117,29 @@ def T_to_pose_with_covariance(
     return msg
 
 
+def covariance_euler_zyx_to_fixed_axes(covariance: ArrayLike, T_a_b: ArrayLike) -> FloatArray:
+    """A (6,6) pose covariance over [x, y, z, phi, alpha, psi] (ZYX Euler, eq. (1)) -> the message convention.
+
+    ``geometry_msgs/PoseWithCovariance`` orders the rotation part as small rotations about the fixed X, Y, Z
+    axes of the parent frame a. For ``R = Rz(phi) Ry(alpha) Rx(psi)`` a change of the angles rotates by
+    ``w = E [dphi, dalpha, dpsi]`` with the columns of E the three rotation axes in frame a:
+    ``z``, ``Rz(phi) y`` and ``Rz(phi) Ry(alpha) x``; so ``C' = J C J^T`` with ``J = blockdiag(I3, E)``.
+    """
+    C = as_float_array(covariance, (6, 6), "pose covariance (6, 6)", ConversionError)
+    R = check_transform(T_a_b, "T_a_b")[:3, :3]
+    # The Euler angles of R (ZYX): phi about z, alpha about the new y, psi about the newest x.
+    alpha = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    phi = float(np.arctan2(R[1, 0], R[0, 0]))
+    c, s_ = np.cos(phi), np.sin(phi)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    Ry = np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
+    E = np.column_stack([[0.0, 0.0, 1.0], Rz @ [0.0, 1.0, 0.0], Rz @ Ry @ [1.0, 0.0, 0.0]])
+    J = np.eye(6)
+    J[3:, 3:] = E
+    return np.asarray(J @ C @ J.T, dtype=np.float64)
+
+
 # -- image features -------------------------------------------------------------------------------
 
 

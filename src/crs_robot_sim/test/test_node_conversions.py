@@ -96,3 +96,20 @@ def test_camera_info_and_error_twist_and_diagnostics() -> None:
     status = rc.diagnostic_status("n", rc.WARN, "m", {"x": 0.1 + 0.2, "k": 3})
     assert rc.diagnostic_values(status) == {"x": repr(0.1 + 0.2), "k": "3"}
     assert rc.diagnostic_array(11, [status]).header.stamp.nanosec == 11
+
+
+def test_euler_covariance_maps_to_fixed_axis_rotations() -> None:
+    # Finite differences: perturbing each Euler angle rotates by the column of E (the rotation vector of
+    # R(angles + d) R(angles)^T / d), so a covariance with one unit variance per angle maps to E E^T.
+    angles = np.array([0.4, -0.3, 1.1])
+    R0 = Rotation.from_euler("ZYX", angles).as_matrix()
+    T_a_b = make_T(R0, [0.1, 0.2, 0.3])
+    h = 1e-7
+    E = np.column_stack([
+        Rotation.from_matrix(Rotation.from_euler("ZYX", angles + h * np.eye(3)[i]).as_matrix() @ R0.T).as_rotvec() / h
+        for i in range(3)
+    ])
+    C = np.diag([1.0, 2.0, 3.0, 1.0, 1.0, 1.0])
+    out = rc.covariance_euler_zyx_to_fixed_axes(C, T_a_b)
+    np.testing.assert_allclose(out[:3, :3], C[:3, :3])
+    np.testing.assert_allclose(out[3:, 3:], E @ E.T, atol=1e-6)
