@@ -129,9 +129,11 @@ def test_random_initial_configurations_converge(scenario):
 
 
 EKF_GATE_LOCKOUT = (
-    "the EKF's NIS gate rejects an update while the constant-velocity model lags the accelerating camera, and "
-    "then every later one (the prediction drifts away and never recovers): the arm stops safely with "
-    "no_estimate or at a joint limit; reported to the estimator's owner (converges with gate_probability=None)"
+    "the EKF's state holds the ZYX Euler angles of T_camera_object; near alpha = +-90 deg (gimbal lock: the "
+    "default start is at 74 deg, some random starts at 87 deg) phi and psi swing fast, the constant-velocity "
+    "model lags, the NIS gate rejects an update and then every later one (the prediction drifts away and "
+    "never recovers); the arm then stops safely (no_estimate, at_joint_limit). Reported to the estimator's "
+    "owner; the same runs converge with gate_probability=None"
 )
 
 
