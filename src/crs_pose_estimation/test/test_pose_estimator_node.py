@@ -1,0 +1,143 @@
+"""pose_estimator node in an isolated Context: poses from features, failures said in /diagnostics, the
+estimator parameter (unknown names rejected with the valid ones, switch on the next frame, EKF started
+from the last single-frame solution)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import CameraInfo
+
+from crs_pose_estimation import ESTIMATOR_NAMES
+from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.transforms import make_T
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS, transform_points
+
+pytestmark = pytest.mark.ros
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CAMERA = PinholeCamera()
+
+
+class Harness:
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        self.node = PoseEstimatorNode(context=self.context)
+        self.probe = Node("probe", context=self.context)
+        self.poses: list[PoseStamped] = []
+        self.covariances: list[PoseWithCovarianceStamped] = []
+        self.diagnostics: list[DiagnosticArray] = []
+        self.probe.create_subscription(PoseStamped, "/object_pose", self.poses.append, 10)
+        self.probe.create_subscription(
+            PoseWithCovarianceStamped, "/object_pose_with_covariance", self.covariances.append, 10
+        )
+        self.probe.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
+        self.features = self.probe.create_publisher(PolygonStamped, "/camera/features", 10)
+        self.info = self.probe.create_publisher(CameraInfo, "/camera/camera_info", LATCHED)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        assert self.spin_until(lambda: self.features.get_subscription_count() == 1)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def send_info(self) -> None:
+        self.info.publish(rc.camera_info_msg(CAMERA.camera_info(), 0, "camera_optical_frame"))
+        assert self.spin_until(lambda: self.node.camera is not None)
+
+    def frame(self, uv: np.ndarray, stamp_ns: int) -> DiagnosticArray:
+        n = len(self.diagnostics)
+        self.features.publish(rc.features_to_polygon(uv, stamp_ns, "camera_optical_frame"))
+        assert self.spin_until(lambda: len(self.diagnostics) > n)
+        return self.diagnostics[-1]
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def harness() -> Iterator[Harness]:
+    h = Harness()
+    yield h
+    h.close()
+
+
+def _view(t: float = 0.0):  # type: ignore[no-untyped-def]
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_euler("XYZ", [0.3, -0.2 + 0.05 * t, 0.1]).as_matrix()
+    T_camera_object = make_T(R, [0.02 + 0.01 * t, -0.01, 0.45])
+    return T_camera_object, CAMERA.project(transform_points(T_camera_object, CUBE_POINTS))
+
+
+def test_pose_from_features_with_the_image_stamp(harness: Harness) -> None:
+    harness.send_info()
+    T_true, uv = _view()
+    diag = harness.frame(uv, 1_000_000_000)
+    assert harness.spin_until(lambda: len(harness.poses) == 1)
+    pose = harness.poses[-1]
+    assert rc.stamp_to_ns(pose.header.stamp) == 1_000_000_000 and pose.header.frame_id == "camera_optical_frame"
+    np.testing.assert_allclose(rc.pose_stamped_to_T(pose), T_true, atol=1e-6)
+    values = rc.diagnostic_values(diag.status[0])
+    assert diag.status[0].level == rc.OK and values["estimator"] == "posit" and values["n_points"] == "8"
+
+
+def test_a_failed_frame_publishes_nothing_and_says_why(harness: Harness) -> None:
+    _, uv = _view()
+    diag = harness.frame(uv, 1)  # no camera_info yet
+    assert diag.status[0].level == rc.ERROR and "camera_info" in diag.status[0].message
+    harness.send_info()
+    uv[3:] = np.nan  # 3 points left
+    diag = harness.frame(uv, 2)
+    assert diag.status[0].level == rc.ERROR
+    assert "expected at least" in diag.status[0].message and "got 3" in diag.status[0].message
+    assert harness.poses == [] and harness.node.failures == 2
+
+
+def test_unknown_estimator_is_rejected_with_the_valid_names(harness: Harness) -> None:
+    result = harness.node.set_parameters([Parameter("estimator", value="solvepnp")])[0]
+    assert not result.successful
+    assert "solvepnp" in result.reason and all(name in result.reason for name in ESTIMATOR_NAMES)
+    assert harness.node.get_parameter("estimator").value == "posit"
+
+
+def test_switch_takes_effect_next_frame_and_the_ekf_starts_from_the_last_solution(harness: Harness) -> None:
+    harness.send_info()
+    for k in range(3):
+        harness.frame(_view(0.1 * k)[1], 100_000_000 * (k + 1))
+    last = rc.pose_stamped_to_T(harness.poses[-1])
+    assert harness.node.set_parameters([Parameter("estimator", value="ekf")])[0].successful
+    assert harness.node.estimator.name == "posit"  # not before the next frame
+    T_true, uv = _view(0.3)
+    harness.frame(uv, 400_000_000)
+    assert harness.node.estimator.name == "ekf"
+    assert harness.node.switches == [(400_000_000, "posit", "ekf")]
+    # Reset from the last POSIT pose, then one update: the EKF estimate is between that pose and the truth.
+    est = rc.pose_stamped_to_T(harness.poses[-1])
+    step = np.linalg.norm(T_true[:3, 3] - last[:3, 3])
+    assert np.linalg.norm(est[:3, 3] - T_true[:3, 3]) <= step + 1e-9
+    assert harness.spin_until(lambda: len(harness.covariances) == 1)
+    cov = np.asarray(harness.covariances[-1].pose.covariance).reshape(6, 6)
+    np.testing.assert_allclose(cov, cov.T, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
