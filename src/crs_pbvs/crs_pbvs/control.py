@@ -21,8 +21,10 @@ so the joint rates solve the weighted, damped least-squares problem
     qdot = argmin ||W (A qdot + lambda e)||^2 + qdot^T (mu^2 I + H) qdot,    A = blockdiag(R_Ed_B) J(q)
 
 with ``W = diag(1, 1, 1, w_r, w_r, w_r)`` (``w_r`` = ``rotation_weight``, m/rad: one radian of error
-weighs as much as ``w_r`` metres), ``mu`` the damping (zero away from singularities) and ``H >= 0`` the
-joint-limit penalty. Whatever ``mu`` and ``H``, ``qdot = -lambda M A^T W^2 e`` with ``M`` positive
+weighs as much as ``w_r`` metres), ``mu`` the damping and ``H >= 0`` the joint-limit penalty. The
+damping is ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` when the smallest singular value
+``s_min`` of ``W J`` is below ``damping_threshold`` and zero otherwise (exact least squares away from
+singularities). Whatever ``mu`` and ``H``, ``qdot = -lambda M A^T W^2 e`` with ``M`` positive
 (semi)definite, so ``d/dt ||W e||^2 = 2 e^T W^2 A qdot <= 0``: with the default ``w_r = 1`` the Lyapunov
 function ``||e||^2`` never increases in continuous time. Every later step (velocity limits, singularity
 deceleration) scales the whole vector by a factor in [0, 1], which keeps the direction and the sign.
@@ -33,8 +35,9 @@ zero at the limit, so the joint slows down exponentially (rate ``vmax_i / margin
 the limit for control periods up to ``margin / vmax_i``. The cap is met by raising that joint's
 penalty ``H_i`` (closed form by Sherman-Morrison), so the other joints take over what it cannot do; a
 joint at its limit is removed from the problem (its rate is exactly zero) while the others keep
-servoing. A cap that joint interactions leave exceeded is met by scaling the whole vector. Singularities: above
-``singularity_decelerate`` the whole vector is scaled down linearly to zero at ``singularity_halt``
+servoing. A cap that joint interactions leave exceeded is met by scaling the whole vector.
+
+Singularities: above ``singularity_decelerate`` the whole vector is scaled down linearly to zero at ``singularity_halt``
 (condition number of ``W J``); when the command moves away from the singularity (the condition number
 decreases along it) both thresholds are multiplied by ``singularity_leaving_factor``, as MoveIt Servo's
 ``leaving_singularity_threshold_multiplier``, so that the arm can back out. Near ``q = 0`` (elbow
