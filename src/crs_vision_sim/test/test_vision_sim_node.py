@@ -1,0 +1,137 @@
+"""vision_sim node in an isolated Context: frames triggered by the pose stream at camera_rate, features against
+OpenCV's projectPoints, NaN for hidden points, ground truth, seeded noise, validated parameters."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+
+import cv2
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PolygonStamped, PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from sensor_msgs.msg import CameraInfo
+
+from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.transforms import inverse, make_T, pose_to_T
+from crs_vision_sim.object_model import CUBE_POINTS
+from crs_vision_sim.vision_sim_node import VisionSimNode
+
+pytestmark = pytest.mark.ros
+OBJECT_POSE = [0.1, -0.05, 0.2, 0.3, 0.1, -0.2]
+
+
+class Harness:
+    def __init__(self, overrides: list[Parameter]) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        try:
+            self.node = VisionSimNode(context=self.context, parameter_overrides=overrides)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+        self.probe = Node("probe", context=self.context)
+        self.features: list[PolygonStamped] = []
+        self.truth: list[PoseStamped] = []
+        self.infos: list[CameraInfo] = []
+        self.probe.create_subscription(PolygonStamped, "/camera/features", self.features.append, 10)
+        self.probe.create_subscription(PoseStamped, "/ground_truth/object_pose", self.truth.append, 10)
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.probe.create_subscription(CameraInfo, "/camera/camera_info", self.infos.append, latched)
+        self.poses = self.probe.create_publisher(PoseStamped, "/camera/pose", 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+        assert self.spin_until(lambda: self.poses.get_subscription_count() == 1 and len(self.infos) == 1)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def pose(self, T_base_camera: np.ndarray, stamp_ns: int) -> None:
+        n = self.node.received["/camera/pose"]
+        self.poses.publish(rc.T_to_pose_stamped(T_base_camera, stamp_ns, "base_link"))
+        assert self.spin_until(lambda: self.node.received["/camera/pose"] > n)
+        pub = self.node.published
+        topics = (("/camera/features", self.features), ("/ground_truth/object_pose", self.truth))
+        assert self.spin_until(lambda: all(len(got) == pub[topic] for topic, got in topics))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def harness() -> Iterator[Harness]:
+    h = Harness([Parameter("object_pose", value=OBJECT_POSE), Parameter("camera_rate", value=25.0)])
+    yield h
+    h.close()
+
+
+def _camera_looking_at_object(distance: float = 0.5) -> np.ndarray:
+    T_base_object = pose_to_T(OBJECT_POSE)
+    T_object_camera = make_T(np.diag([1.0, -1.0, -1.0]), [0.02, -0.01, distance])  # z of the camera toward the object
+    return T_base_object @ T_object_camera
+
+
+def test_frames_follow_the_pose_stream_at_the_camera_rate(harness: Harness) -> None:
+    T_base_camera = _camera_looking_at_object()
+    for k in range(100):  # 1 s of poses at 100 Hz
+        harness.pose(T_base_camera, 10_000_000 * k)
+    stamps = [rc.stamp_to_ns(f.header.stamp) for f in harness.features]
+    assert len(stamps) == 25  # 25 Hz: frames at the first pose at or after k / 25 s
+    assert stamps == [40_000_000 * k for k in range(25)]
+    assert [t.header.stamp for t in harness.truth] == [f.header.stamp for f in harness.features]
+
+
+def test_features_match_opencv_and_truth_is_the_relative_pose(harness: Harness) -> None:
+    T_base_camera = _camera_looking_at_object()
+    harness.pose(T_base_camera, 0)
+    uv = rc.polygon_to_features(harness.features[-1])
+    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    np.testing.assert_allclose(rc.pose_stamped_to_T(harness.truth[-1]), T_camera_object, atol=1e-12)
+    rvec, _ = cv2.Rodrigues(T_camera_object[:3, :3])
+    K = np.asarray(harness.infos[-1].k).reshape(3, 3)
+    expected, _ = cv2.projectPoints(CUBE_POINTS, rvec, T_camera_object[:3, 3], K, np.zeros(5))
+    np.testing.assert_allclose(uv, expected.reshape(-1, 2), atol=2e-4)  # Point32 is float32
+
+
+def test_points_out_of_view_are_nan_and_keep_their_index(harness: Harness) -> None:
+    T_base_camera = _camera_looking_at_object(0.5) @ make_T(np.eye(3), [0.5, 0.0, 0.0])  # object at the image edge
+    harness.pose(T_base_camera, 0)
+    uv = rc.polygon_to_features(harness.features[-1])
+    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    rvec, _ = cv2.Rodrigues(T_camera_object[:3, :3])
+    K = np.asarray(harness.infos[-1].k).reshape(3, 3)
+    ref = cv2.projectPoints(CUBE_POINTS, rvec, T_camera_object[:3, 3], K, np.zeros(5))[0].reshape(-1, 2)
+    inside = (ref[:, 0] >= 0) & (ref[:, 0] < 1280) & (ref[:, 1] >= 0) & (ref[:, 1] < 1024)
+    assert 0 < inside.sum() < 8  # the test really has both kinds of point
+    np.testing.assert_array_equal(np.isnan(uv[:, 0]), ~inside)
+    np.testing.assert_allclose(uv[inside], ref[inside], atol=2e-4)
+
+
+def test_noise_is_seeded_and_can_change_at_run_time(harness: Harness) -> None:
+    T_base_camera = _camera_looking_at_object()
+    harness.pose(T_base_camera, 0)
+    clean = rc.polygon_to_features(harness.features[-1])
+    assert harness.node.set_parameters([Parameter("pixel_noise", value=1.0)])[0].successful
+    harness.pose(T_base_camera, 40_000_000)
+    noisy = rc.polygon_to_features(harness.features[-1]) - clean
+    expected = np.random.default_rng(0).normal(0.0, 1.0, size=(8, 2))  # seed 0, first draw
+    np.testing.assert_allclose(noisy, expected, atol=2e-4)
+    bad = harness.node.set_parameters([Parameter("projection_model", value="fisheye")])[0]
+    assert not bad.successful and "perspective" in bad.reason and "fisheye" in bad.reason
+    assert not harness.node.set_parameters([Parameter("seed", value=3)])[0].successful  # read-only
+    bad = harness.node.set_parameters([Parameter("object_pose", value=[0.0, 0.0])])[0]
+    assert not bad.successful and "expected shape (6,)" in bad.reason
