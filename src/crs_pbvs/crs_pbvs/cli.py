@@ -153,6 +153,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.converged else EXIT_NOT_CONVERGED
 
 
+# -- params -------------------------------------------------------------------------------------------------
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    import yaml
+
+    from .experiment.graph import scenario_parameters
+    from .experiment.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.estimator is not None:
+        scenario = scenario.replace(estimator=args.estimator)
+    params = {node: {"ros__parameters": values} for node, values in scenario_parameters(scenario).items()}
+    text = yaml.safe_dump(params, sort_keys=False, default_flow_style=None)
+    if args.output:
+        Path(args.output).write_text(text, encoding="utf-8")
+    else:
+        print(text, end="")
+    return 0
+
+
 # -- plot ---------------------------------------------------------------------------------------------------
 
 
@@ -308,6 +329,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--name", help="bag name (default: <scenario>_<estimator>_<date>_<time>)")
     run.add_argument("--no-plots", action="store_true", help="do not write the figures")
     run.set_defaults(func=cmd_run)
+
+    params = sub.add_parser("params", help="a scenario's node parameters as a ROS 2 --params-file (YAML)")
+    params.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
+    params.add_argument("--estimator", help="override the scenario's estimator")
+    params.add_argument("-o", "--output", help="write to this file (default: standard output)")
+    params.set_defaults(func=cmd_params)
 
     plot = sub.add_parser("plot", help="write the figures of a bag as PNG files")
     plot.add_argument("bag", help="bag folder or .mcap file")
