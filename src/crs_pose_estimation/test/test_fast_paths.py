@@ -1,0 +1,253 @@
+"""The fast paths of POSIT and the EKF against plain, textbook references written out here (no shared shortcuts).
+
+POSIT's loop runs on plain floats with cached per-model matrices and a stop test that only computes the
+per-point maximum near the tolerance; the EKF builds its Jacobian in one product and solves with LAPACK
+directly. These tests pin them to straightforward implementations of the same equations: the same
+iterations and the same poses (to rounding), the same filter states, covariances and NIS.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from crs_pose_estimation import PoseEKF, posit_solve
+from crs_pose_estimation.ekf import DEFAULT_GATE_PROBABILITY, EQ15_FROM_INTERNAL
+from crs_pose_estimation.evaluation import random_pose, random_smooth_trajectory
+from crs_pose_estimation.geometry import (
+    euler_rate_matrix,
+    euler_zyx,
+    orthonormal_rows,
+    pose_jacobian,
+    rotation_zyx,
+    so3_project,
+)
+from crs_pose_estimation.posit import _object_model
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.object_model import CUBE_POINTS
+from crs_vision_sim.sensor import image_features
+
+CAM = PinholeCamera()
+P_O = np.array(CUBE_POINTS)
+
+
+# -- POSIT ----------------------------------------------------------------------------------------
+
+
+def reference_posit(
+    P: np.ndarray, uv: np.ndarray, tolerance: float = 1e-9, max_iterations: int = 200, accelerate: bool = True
+) -> tuple[np.ndarray, int, float, bool]:
+    """Eqs. (8)-(14) as written: two least-squares solves per iteration, numpy vectors, SVD projection.
+
+    The acceleration is the documented Anderson mixing (depth 1) of ``w = k / Z0``; returns
+    ``(T_camera_object, iterations, eps_change, converged)``.
+    """
+    u0, v0 = CAM.principal_point
+    x, y = (uv[:, 0] - u0) / CAM.fx, (uv[:, 1] - v0) / CAM.fy
+    A = np.column_stack([P, np.ones(len(P))])
+    w = np.zeros(3)
+    prev: tuple[np.ndarray, np.ndarray] | None = None
+    for iteration in range(1, max_iterations + 1):
+        eps = P @ w
+        sol_i = np.linalg.lstsq(A, x * (1.0 + eps), rcond=None)[0]  # [I; x0], eq. (10)
+        sol_j = np.linalg.lstsq(A, y * (1.0 + eps), rcond=None)[0]  # [J; y0], eq. (11)
+        s1, s2 = np.linalg.norm(sol_i[:3]), np.linalg.norm(sol_j[:3])  # eq. (13)
+        i, j = sol_i[:3] / s1, sol_j[:3] / s2
+        k = np.cross(i, j)
+        z0 = 2.0 / (s1 + s2)
+        F = k / np.linalg.norm(k) / z0  # the w of the new eps: eps_j = P_j . k / Z0 (eq. (12))
+        g = F - w
+        change = float(np.abs(P @ g).max())
+        done = change < tolerance
+        if done or iteration == max_iterations:
+            R = so3_project(np.vstack([i, j, np.cross(i, j)]))
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = z0 * np.array([sol_i[3], sol_j[3], 1.0])  # eq. (9)
+            return T, iteration, change, done
+        if accelerate and prev is not None:
+            d = g - prev[1]
+            gamma = float(g @ d / (d @ d)) if d @ d > 0 else 0.0
+            w_next = F - gamma * (F - prev[0])
+        else:
+            w_next = F
+        prev = (F, g)
+        w = w_next
+    raise AssertionError("unreachable")
+
+
+def noisy_images(n: int, seed: int, sigma: float, P: np.ndarray = P_O) -> list[np.ndarray]:
+    """n images of P with every point in view, from random poses (uniform rotation, 0.3-1.0 m)."""
+    rng = np.random.default_rng(seed)
+    images: list[np.ndarray] = []
+    while len(images) < n:
+        uv = image_features(CAM, random_pose(rng, CAM), P, pixel_noise=sigma, rng=rng)
+        if not np.isnan(uv).any():
+            images.append(uv)
+    return images
+
+
+def assert_same_posit(
+    P: np.ndarray, uv: np.ndarray, tolerance: float = 1e-9, max_iterations: int = 200, accelerate: bool = True
+) -> int:
+    """Fast POSIT vs :func:`reference_posit`; 1 when a stop decision tipped by one iteration, else 0."""
+    fast = posit_solve(
+        P, uv, CAM, tolerance=tolerance, max_iterations=max_iterations, accelerate=accelerate, raise_on_failure=False
+    )
+    visible = ~np.isnan(uv[:, 0])
+    T_ref, its, change, converged = reference_posit(P[visible], uv[visible], tolerance, max_iterations, accelerate)
+    assert fast.converged == converged and fast.n_points == int(visible.sum())
+    if fast.iterations == its:
+        assert np.abs(fast.T_camera_object - T_ref).max() < 1e-10
+        assert fast.eps_change == pytest.approx(change, rel=1e-3, abs=2e-14)  # rounding floor of eps
+        return 0
+    # A stop decision that rounding tips the other way, one iteration apart: both poses pass the test.
+    assert abs(fast.iterations - its) == 1 and converged
+    assert np.abs(fast.T_camera_object - T_ref).max() < 1e-7
+    return 1
+
+
+@pytest.mark.parametrize("accelerate", [True, False])
+@pytest.mark.parametrize("sigma", [0.0, 1.0, 3.0])
+def test_posit_follows_the_textbook_iteration(accelerate: bool, sigma: float) -> None:
+    rng = np.random.default_rng(int(sigma * 10) + accelerate)
+    tipped = 0
+    for k, uv in enumerate(noisy_images(40, 100 + int(sigma), sigma)):
+        if k % 4 == 1:
+            uv[rng.choice(8, size=3, replace=False)] = np.nan  # 5 of the 8 corners: not coplanar
+        tipped += assert_same_posit(P_O, uv, accelerate=accelerate)
+    assert tipped <= 2
+
+
+def test_posit_fast_path_on_other_models_and_caps() -> None:
+    """A non-cube model far from its origin (loose norm bounds), a second model with the same mask, an early cap."""
+    rng = np.random.default_rng(8)
+    far = rng.uniform(-0.03, 0.03, (6, 3)) + np.array([0.05, 0.0, 0.1])  # origin 0.11 m off the points
+    small = P_O * 0.5
+    for P in (far, small, P_O, far):  # alternate: each model keeps its own cached constants
+        for uv in noisy_images(6, 7, 0.5, P):
+            assert_same_posit(P, uv)
+            assert_same_posit(P, uv, max_iterations=3)
+            assert_same_posit(P, uv, tolerance=1e-13)
+
+
+def test_stop_test_bounds_hold_for_every_direction() -> None:
+    """``lower |g| <= max_j |P_j . g| <= upper |g|``, the premise of skipping the per-point maximum."""
+    rng = np.random.default_rng(4)
+    for P in (P_O, rng.normal(size=(5, 3)), rng.uniform(-0.01, 0.01, (7, 3)) + np.array([1.0, -2.0, 0.5])):
+        model = _object_model(P, np.ones(len(P), dtype=bool))
+        assert 0.0 <= model.lower <= model.upper
+        _, _, Vt = np.linalg.svd(P)
+        directions = np.vstack([rng.normal(size=(500, 3)), Vt, -Vt, P])
+        for g in directions * rng.uniform(1e-12, 1.0, (len(directions), 1)):
+            exact = np.abs(P @ g).max()
+            norm = np.linalg.norm(g)
+            assert model.lower * norm <= exact <= model.upper * norm
+        assert not model.G.flags.writeable and not model.P_h.flags.writeable
+
+
+def test_orthonormal_rows_is_the_svd_projection() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        i, j = rng.normal(size=3), rng.normal(size=3)
+        i, j = i / np.linalg.norm(i), j / np.linalg.norm(j)
+        R = orthonormal_rows(tuple(i), tuple(j))
+        assert np.abs(R - so3_project(np.vstack([i, j, np.cross(i, j)]))).max() < 1e-12
+
+
+# -- EKF ------------------------------------------------------------------------------------------
+
+
+class ReferenceEKF:
+    """Eqs. (15)-(23) with explicit matrices: A, Q, the (2m,12) H from the geometry helpers, S^-1, Joseph form."""
+
+    def __init__(self, f: PoseEKF) -> None:
+        self.f = f
+        self.x = f.state[np.argsort(EQ15_FROM_INTERNAL)]  # back to [pose; rates]
+        self.P = f.covariance[np.ix_(np.argsort(EQ15_FROM_INTERNAL), np.argsort(EQ15_FROM_INTERNAL))]
+        self.stamp = f.stamp
+
+    def update(self, uv: np.ndarray, stamp: float) -> tuple[float, bool]:
+        f, dt = self.f, stamp - self.stamp
+        A = np.kron(np.array([[1.0, dt], [0.0, 1.0]]), np.eye(6))
+        if f.discrete_process_noise is None:
+            psd = np.diag([f.translation_accel_psd] * 3 + [f.rotation_accel_psd] * 3)
+            Q = np.kron(np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]), psd)
+        else:
+            Q = f.discrete_process_noise * np.eye(12)
+        x, P = A @ self.x, A @ self.P @ A.T + Q
+        visible = ~np.isnan(uv[:, 0])
+        R = rotation_zyx(*x[3:6])
+        P_c = f.object_points[visible] @ R.T + x[:3]
+        J = pose_jacobian(P_c, CAM, t=x[:3])
+        H = np.zeros((2 * len(P_c), 12))
+        H[:, :3] = J[:, :3]
+        H[:, 3:6] = J[:, 3:] @ euler_rate_matrix(x[3], x[4])
+        nu = uv[visible].ravel() - CAM.project(P_c).ravel()
+        Rm = f.pixel_sigma**2 * np.eye(len(nu))
+        S = H @ P @ H.T + Rm
+        S_inv = np.linalg.inv(S)
+        nis = float(nu @ S_inv @ nu)
+        self.stamp = stamp
+        if nis > chi2.ppf(DEFAULT_GATE_PROBABILITY, len(nu)):
+            self.x, self.P = x, P
+            return nis, True
+        K = P @ H.T @ S_inv
+        x = x + K @ nu
+        x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
+        IKH = np.eye(12) - K @ H
+        self.x, self.P = x, IKH @ P @ IKH.T + K @ Rm @ K.T
+        return nis, False
+
+
+@pytest.mark.parametrize("tuning", ["default", "paper"])
+def test_ekf_update_equals_the_textbook_filter(tuning: str) -> None:
+    rng = np.random.default_rng(12 if tuning == "default" else 13)
+    rejected = 0
+    for _ in range(3):
+        traj = random_smooth_trajectory(rng, CAM)
+        f = PoseEKF(CAM, P_O) if tuning == "default" else PoseEKF.with_paper_tuning(CAM, P_O)
+        f.reset(traj.T_camera_object[0], 0.0)
+        ref = ReferenceEKF(f)
+        stamps = traj.stamps + rng.uniform(-0.005, 0.005, len(traj.stamps))  # variable dt
+        stamps[0] = 0.0
+        for k in range(1, len(stamps)):
+            uv = image_features(CAM, traj.T_camera_object[k], P_O, pixel_noise=1.0, rng=rng)
+            if k % 3 == 0:
+                uv[rng.choice(8, size=rng.integers(1, 6), replace=False)] = np.nan
+            if k % 40 == 0:
+                uv[np.flatnonzero(~np.isnan(uv[:, 0]))[0]] += 400.0  # a gross outlier: gated
+            T = f.update(uv, float(stamps[k]))
+            nis, was_rejected = ref.update(uv, float(stamps[k]))
+            rejected += was_rejected
+            assert f.rejected == was_rejected
+            assert f.nis == pytest.approx(nis, rel=1e-8)
+            order = EQ15_FROM_INTERNAL
+            assert np.abs(f.state - ref.x[order]).max() < 1e-9
+            scale = np.abs(ref.P).max()
+            assert np.abs(f.covariance - ref.P[np.ix_(order, order)]).max() < 1e-9 * scale
+            C = f.covariance
+            assert np.array_equal(C, C.T)
+            assert np.abs(T[:3, :3] - rotation_zyx(*ref.x[3:6])).max() < 1e-9
+            assert euler_zyx(T[:3, :3]) == pytest.approx(tuple(ref.x[3:6]), abs=1e-8)
+    assert rejected >= 3 or tuning == "paper"  # the paper's r = 1000 px^2 hardly gates a 400 px outlier
+
+
+def test_measurement_jacobian_equals_the_geometry_route() -> None:
+    """The one-product Jacobian equals pose_jacobian (left perturbation) times E(phi, alpha), and G is eq. (2)."""
+    rng = np.random.default_rng(21)
+    f = PoseEKF(CAM, P_O)
+    for k in range(60):
+        pose = np.concatenate([rng.uniform(-0.1, 0.1, 2), rng.uniform(0.3, 1.0, 1), rng.uniform(-3.1, 3.1, 3)])
+        visible = rng.random(8) < 0.6 if k % 2 else np.ones(8, dtype=bool)
+        if visible.sum() < 3:
+            continue
+        g, J = f.measurement_jacobian(pose, visible)
+        P_c = P_O[visible] @ rotation_zyx(*pose[3:]).T + pose[:3]
+        J_ref = pose_jacobian(P_c, CAM, t=pose[:3])
+        J_ref[:, 3:] = J_ref[:, 3:] @ euler_rate_matrix(pose[3], pose[4])
+        assert np.abs(J - J_ref).max() < 1e-12 * np.abs(J_ref).max()
+        assert np.abs(g - CAM.project(P_c).ravel()).max() < 1e-10
