@@ -12,9 +12,11 @@ power spectral density q (m^2/s^3 for the translation, rad^2/s^3 for the angles)
 
 Measurement (eq. (17)): the pixels ``(u_j, v_j)`` of every visible point (any subset of 3 or more; NaN
 rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sigma^2 I``. The Jacobian
-(eq. (20)) is analytic: ``d pix/d t`` and ``d pix/d w`` of :func:`.geometry.pose_jacobian` times
-``E(phi, alpha)`` (:func:`.geometry.euler_rate_matrix`) for the angles. The gain and update are eqs.
-(21)-(22); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
+(eq. (20)) is analytic: ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)`` with ``dP_c/dt = I``
+and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
+to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`.geometry.euler_rate_matrix`). The
+gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one LU solve (LAPACK ``gesv``, no explicit
+inverse); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
 and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
 every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
 
