@@ -46,7 +46,7 @@ figures: venv
 # The small reference bag kept in git (default scenario), used by the player and plot tests.
 reference-bag: venv
 	rm -rf bags/reference bags/reference_figures
-	$(BIN)/crs-pbvs run --out bags --name reference --no-plots
+	$(BIN)/crs-pbvs run --out bags --name reference
 
 # Benchmarks: every figure is a ratio against a baseline measured in the same run (tables into out/).
 bench-estimation: venv
