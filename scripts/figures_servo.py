@@ -136,8 +136,11 @@ def summary(scenario: Scenario, estimators: list[str], count: int, seed: int = 2
         late = tr.t >= tr.t[-1] - 5.0
         e = tr.true_error[late]
         rms = float(np.sqrt(np.mean(np.sum(tr.qdot_command[late] ** 2, axis=1))))
+        ttc = run.result.true_time_to_converge
         lines.append(
-            f"  {name:14s} true error max {np.max(np.linalg.norm(e[:, :3], axis=1)) * 1e3:.3f} mm, "
+            f"  {name:14s} true error within tolerance from "
+            + ("never" if ttc is None else f"{ttc:.2f} s")
+            + f"; max {np.max(np.linalg.norm(e[:, :3], axis=1)) * 1e3:.3f} mm, "
             f"{np.degrees(np.max(np.linalg.norm(e[:, 3:], axis=1))):.3f} deg; command RMS {rms:.2e} rad/s "
             f"(peak {np.max(np.abs(tr.qdot_command)):.3f}); object left the image: {run.result.left_image}"
         )

@@ -37,6 +37,7 @@ def assert_converged(run):
     r = run.result
     assert r.converged, r
     assert r.time_to_converge is not None and 0 < r.time_to_converge < run.scenario.duration
+    assert r.true_time_to_converge is not None and r.true_time_to_converge <= r.time_to_converge + 1e-9
     assert r.final_translation_error <= TOL_T and r.final_rotation_error <= TOL_R
 
 
@@ -200,8 +201,10 @@ def test_with_one_pixel_of_noise_the_error_stays_bounded_without_chattering(scen
     assert_safe(run)
     assert not run.result.left_image
     t_max, r_max, rms, peak = _settled_figures(run)
-    # bounded by what the estimator allows: its per-image error is ~2-3 mm; the loop averages it down
+    # bounded by what the estimator allows: its per-image error is ~2-3 mm; the loop averages it down, so
+    # the true error even ends inside the tolerances (while the noisy estimate of it does not)
     assert t_max < 1e-3 and r_max < np.radians(0.2)
+    assert run.result.true_time_to_converge is not None and run.result.true_time_to_converge < 18.0
     # no chattering: the settled command is a small fraction of the transient's and of the speed limits
     assert rms < 0.05 * peak and rms < 0.015
 

@@ -75,6 +75,9 @@ class ClosedLoopResult:
     command_rms_after_convergence: float  # rad/s, RMS of the command over the settled part of the run
     settled_from: float  # s, start of that part (convergence time, or the last quarter of the run)
     lyapunov_increases: int  # control ticks where ||e_true||^2 increased by more than 1e-12
+    #: s from the start after which the TRUE error stays within the tolerances to the end (None: never);
+    #: with pixel noise the controller's own test may never pass while this does
+    true_time_to_converge: float | None = None
 
 
 @dataclass(frozen=True)
@@ -236,10 +239,13 @@ def run_closed_loop(
         T_camera_object_estimated=np.array(cam_est).reshape(-1, 4, 4),
         features=np.array(cam_uv).reshape(-1, len(points), 2),
     )
-    return ClosedLoopRun(traj, _summarise(traj, controller, failures, max_violation), scenario, T_Cd_O)
+    result = _summarise(traj, controller, failures, max_violation, cfg)
+    return ClosedLoopRun(traj, result, scenario, T_Cd_O)
 
 
-def _summarise(traj: Trajectory, controller: PBVSController, failures: int, max_violation: float) -> ClosedLoopResult:
+def _summarise(
+    traj: Trajectory, controller: PBVSController, failures: int, max_violation: float, cfg: ControllerConfig
+) -> ClosedLoopResult:
     last_e = traj.error[-1]
     last_true = traj.true_error[-1]
     visible = (~np.isnan(traj.features).any(axis=2)).sum(axis=1) if len(traj.features) else np.zeros(1, int)
@@ -249,6 +255,14 @@ def _summarise(traj: Trajectory, controller: PBVSController, failures: int, max_
     cmd = traj.qdot_command[settled]
     rms = float(np.sqrt(np.mean(np.sum(cmd**2, axis=1)))) if len(cmd) else 0.0
     V = np.sum(traj.true_error**2, axis=1)
+    inside = (np.linalg.norm(traj.true_error[:, :3], axis=1) <= cfg.convergence_translation) & (
+        np.linalg.norm(traj.true_error[:, 3:], axis=1) <= cfg.convergence_rotation
+    )
+    outside = np.flatnonzero(~inside)
+    true_ttc: float | None = None
+    if inside[-1]:
+        first = 0 if outside.size == 0 else int(outside[-1]) + 1
+        true_ttc = float(traj.t[first] - traj.t[0])
     return ClosedLoopResult(
         converged=traj.status[-1] is ControlStatus.CONVERGED,
         time_to_converge=controller.time_to_converge,
@@ -265,6 +279,7 @@ def _summarise(traj: Trajectory, controller: PBVSController, failures: int, max_
         command_rms_after_convergence=rms,
         settled_from=float(settled_from),
         lyapunov_increases=int(np.sum(np.diff(V) > 1e-12)),
+        true_time_to_converge=true_ttc,
     )
 
 
