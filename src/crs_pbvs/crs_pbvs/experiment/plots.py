@@ -166,7 +166,10 @@ def plot_condition(a: Axes, data: RunData) -> None:
         _no_data(a, "joint states")
         return
     cond = np.array([condition_number(qi) for qi in data.q])
-    a.semilogy(data.t_joints, cond)
+    a.plot(data.t_joints, cond)
+    finite = cond[np.isfinite(cond)]
+    if finite.size and finite.max() > 10 * finite.min():
+        a.set_yscale("log")  # a wide range (near a singularity) reads better on a log axis
     a.set_xlabel("time (s)")
     a.set_ylabel("condition number of J (-)")
     a.set_title("Jacobian condition number")
