@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures reference-bag bench bench-estimation api clean
+.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo api clean
 
 venv: $(STAMP)
 
@@ -39,9 +39,11 @@ run: venv
 	$(BIN)/crs-pbvs run $(ARGS)
 
 # The paper's Figures 5-10 (pose estimation along a path) and 11-16 (servo runs), into out/.
-figures: venv
+figures: venv figures-servo
 	$(BIN)/python scripts/figures_estimation.py
-	$(BIN)/python scripts/figures_servo.py
+
+figures-servo: venv
+	$(BIN)/python scripts/figures_servo.py --all
 
 # The small reference bag kept in git (default scenario), used by the player and plot tests.
 reference-bag: venv
@@ -52,7 +54,11 @@ reference-bag: venv
 bench-estimation: venv
 	$(BIN)/python scripts/bench_estimation.py
 
-bench: bench-estimation
+# Servo from random starts per estimator, 1 px noise, and the cost of a control step vs the bare law.
+bench-servo: venv
+	$(BIN)/python scripts/figures_servo.py --estimators posit posit_refined epnp ekf --random 20
+
+bench: bench-estimation bench-servo
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

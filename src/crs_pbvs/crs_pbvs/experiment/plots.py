@@ -51,8 +51,13 @@ class RunData:
     title: str = "PBVS run"
 
 
-def _poses(T: FloatArray) -> FloatArray:
-    return np.array([T_to_pose(Ti) for Ti in T]).reshape(-1, 6) * _SCALE
+def _poses(T: FloatArray, unwrap: bool = True) -> FloatArray:
+    """Pose components in mm and deg; the Euler angles unwrapped along the series (phi sits near +-180 deg
+    in the default view, and a wrap would draw a false jump of 360 deg)."""
+    w = np.array([T_to_pose(Ti) for Ti in T]).reshape(-1, 6)
+    if unwrap and len(w):
+        w[:, 3:] = np.unwrap(w[:, 3:], axis=0)
+    return w * _SCALE
 
 
 def _no_data(ax: Axes, what: str) -> None:
@@ -63,6 +68,10 @@ def plot_pose_components(ax: Sequence[Axes], data: RunData) -> None:
     """Figures 11-16: each relative-pose component, desired vs current (true), over time."""
     current = _poses(data.T_true) if len(data.T_true) else None
     desired = _poses(data.T_desired[None])[0] if data.T_desired is not None else None
+    if current is not None and desired is not None:
+        # put the desired angles on the same branch as the end of the unwrapped current series
+        turns = np.round((current[-1, 3:] - desired[3:]) / 360.0)
+        desired[3:] += 360.0 * turns
     for i, a in enumerate(ax):
         if current is not None:
             a.plot(data.t_true, current[:, i], label="current (true)")
@@ -80,6 +89,10 @@ def plot_estimates(ax: Sequence[Axes], data: RunData) -> None:
     """Figures 5-10: each pose component, estimated vs true."""
     true = _poses(data.T_true) if len(data.T_true) else None
     est = _poses(data.T_estimate) if len(data.T_estimate) else None
+    if true is not None and est is not None:
+        # the estimate on the same angle branch as the truth at its first sample
+        turns = np.round((est[0, 3:] - true[0, 3:]) / 360.0)
+        est[:, 3:] -= 360.0 * turns
     for i, a in enumerate(ax):
         if true is not None:
             a.plot(data.t_true, true[:, i], label="true", linewidth=2.0)
