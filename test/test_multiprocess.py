@@ -79,9 +79,14 @@ def test_a_node_exits_zero_on_a_signal(sig: signal.Signals) -> None:
     try:
         watcher = rclpy.create_node("watcher", context=ctx)
         deadline = time.monotonic() + 20.0
-        while time.monotonic() < deadline and "pose_estimator" not in watcher.get_node_names():
+
+        def up() -> bool:  # its last subscription exists: the constructor has finished
+            infos = watcher.get_subscriptions_info_by_topic("/camera/features")
+            return any(i.node_name == "pose_estimator" for i in infos)
+
+        while time.monotonic() < deadline and not up():
             time.sleep(0.05)  # the graph cache is filled by DDS discovery; poll it with a deadline
-        assert "pose_estimator" in watcher.get_node_names()
+        assert up()
         watcher.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
@@ -100,3 +105,20 @@ def test_an_invalid_start_parameter_is_refused_with_its_reason() -> None:
     assert proc.returncode == 2, text
     assert "magic" in text and "posit_refined" in text
     assert "Traceback" not in text
+
+
+def test_run_multiprocess_records_a_readable_bag(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from rosbags.highlevel import AnyReader
+
+    from crs_pbvs.experiment.multiprocess import run_multiprocess
+
+    seen: list[float] = []
+    bag = tmp_path / "mp"
+    result = run_multiprocess(load_scenario(None), bag_dir=bag, timeout=3.0, progress=lambda t, *_: seen.append(t))
+    assert all(code == 0 for code in result.exit_codes.values()), result.exit_codes
+    assert set(result.exit_codes) == {*EXECUTABLES, "bag_recorder"}
+    assert seen and result.frames > 0
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+    for topic in ("/joint_states", "/camera/features", "/object_pose", "/joint_velocity_controller/commands"):
+        assert counts.get(topic, 0) > 0, counts

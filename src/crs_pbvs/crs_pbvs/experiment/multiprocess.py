@@ -51,6 +51,15 @@ def executable(name: str) -> str:
     return found
 
 
+def child_environment() -> dict[str, str]:
+    """This process's environment, with the venv's prefix on AMENT_PREFIX_PATH (message definitions for bags)."""
+    env = os.environ.copy()
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    return env
+
+
 def write_params_file(params: dict[str, dict[str, Any]], path: Path) -> Path:
     """A ROS 2 parameters file: ``<node>: {ros__parameters: {...}}`` for each node."""
     path.write_text(yaml.safe_dump({node: {"ros__parameters": values} for node, values in params.items()}))
@@ -92,11 +101,16 @@ class MultiProcessGraph:
         self._spinner.start()
         self._wall_start = time.perf_counter()
         try:
-            names = list(EXECUTABLES)
+            # Everything but the arm first; the arm once they are all in the ROS graph, so that the run starts
+            # with every node listening (the recorder sees the first messages, the arm does not wait long).
+            first = [n for n in EXECUTABLES if n != "robot_sim"]
             if self.bag_dir is not None:
-                names.insert(0, "bag_recorder")
-            for name in names:
+                first.insert(0, "bag_recorder")
+            for name in first:
                 self._start(name, (extra_args or {}).get(name, []))
+            if not self.wait_for(lambda: set(first) <= set(self.monitor.get_node_names()), start_timeout):
+                raise GraphError(f"nodes {first} not all up within {start_timeout} s:\n{self.logs()}")
+            self._start("robot_sim", (extra_args or {}).get("robot_sim", []))
             if not self.wait_for(lambda: "/joint_states" in self.monitor.latest, start_timeout):
                 raise GraphError(f"no /joint_states within {start_timeout} s of starting the processes:\n{self.logs()}")
         except BaseException:
@@ -110,7 +124,7 @@ class MultiProcessGraph:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()
         self._logs[name] = log
-        self.processes[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        self.processes[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment())
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -137,15 +151,37 @@ class MultiProcessGraph:
             out.append(f"--- {name} ---\n{Path(log.name).read_text(errors='replace')}")
         return "\n".join(out)
 
-    def run(self, duration: float | None = None, until_converged: bool = False) -> RunResult:
-        """Watch for ``duration`` s of wall time (default: the scenario's), or until the controller converged."""
+    def run(
+        self,
+        duration: float | None = None,
+        until_converged: bool = False,
+        progress: Callable[[float, float, float, str], None] | None = None,
+        progress_period: float = 0.5,
+    ) -> RunResult:
+        """Watch for ``duration`` s of wall time (default: the scenario's), or until the controller converged.
+
+        ``progress(t_s, translation_error_m, rotation_error_rad, controller_status)`` every ``progress_period`` s.
+        """
         limit = self.scenario.duration if duration is None else duration
+        end = time.monotonic() + limit
 
         def done() -> bool:
             changes = self.accumulator.status_changes
             return until_converged and bool(changes) and changes[-1][1] == "converged"
 
-        self.wait_for(done, limit)
+        while time.monotonic() < end:
+            if self.wait_for(done, min(progress_period, max(0.0, end - time.monotonic()))):
+                break
+            if any(p.poll() is not None for p in self.processes.values()):
+                break  # a process died: the result says what was reached; the logs say why
+            if progress is not None:
+                with self._lock:
+                    acc = self.accumulator
+                    status = acc.status_changes[-1][1] if acc.status_changes else "starting"
+                    t = acc.times[-1] if acc.times else 0.0
+                    tr = acc.translation_error[-1] if acc.translation_error else float("nan")
+                    rot = acc.rotation_error[-1] if acc.rotation_error else float("nan")
+                progress(t, tr, rot, status)
         return self.result()
 
     def result(self) -> RunResult:
@@ -161,7 +197,9 @@ class MultiProcessGraph:
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
             if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
+                # The recorder gets SIGTERM: on SIGINT its main() finalises the bag after rclpy has shut the
+                # context down and fails (reported to the bag room); SIGTERM lets it close the bag first.
+                proc.send_signal(signal.SIGTERM if name == "bag_recorder" else signal.SIGINT)
         deadline = time.monotonic() + timeout
         for name, proc in self.processes.items():
             try:
@@ -205,9 +243,13 @@ def run_multiprocess(
     bag_dir: str | Path | None = None,
     timeout: float | None = None,
     until_converged: bool = False,
+    progress: Callable[[float, float, float, str], None] | None = None,
 ) -> RunResult:
-    """Run ``scenario`` as separate processes on wall-clock time for ``timeout`` s (default: its duration)."""
+    """Run ``scenario`` as separate processes on wall-clock time for ``timeout`` s (default: its duration).
+
+    Returns the :class:`RunResult` with ``exit_codes`` of every process after SIGINT (all 0 on a clean stop).
+    """
     with MultiProcessGraph(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed, bag_dir=bag_dir) as g:
-        g.run(timeout, until_converged=until_converged)
+        g.run(timeout, until_converged=until_converged, progress=progress)
         g.stop()
         return g.result()
