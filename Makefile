@@ -23,7 +23,7 @@ $(STAMP): requirements.txt $(foreach p,$(PKGS),src/$(p)/setup.py src/$(p)/setup.
 	@touch $@
 
 lint: venv
-	$(BIN)/ruff check src test
+	$(BIN)/ruff check src test scripts conftest.py
 	$(BIN)/mypy
 
 pytest: venv

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from crs_robot_sim import ros_conversions as conv
+import crs_robot_sim.ros_conversions as conv
 from crs_robot_sim.kinematics import JOINT_NAMES
 
 from ..bag.errors import BagError
