@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
 
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph, run_in_process, scenario_parameters
+from crs_pbvs.experiment.graph import GRAPH_TOPICS, GraphError, InProcessGraph, run_in_process, scenario_parameters
 from crs_pbvs.experiment.scenario import load_scenario
 from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES
@@ -223,7 +223,8 @@ def test_robot_restart_is_survived(graph: InProcessGraph) -> None:
     # The arm's publishers disappear and come back (a restarted robot_sim starts again at its initial joints).
     graph.step_until(lambda: graph.now >= 0.3, 1.0)
     graph.kill("robot_sim")
-    graph.spin_until(lambda: True)
+    with pytest.raises(GraphError, match="no timer"):
+        graph.step()  # the arm's timer drives simulated time: without it time cannot advance (said, not hung)
     graph.respawn("robot_sim")
     stamp_before = graph.monitor.latest["/joint_states"].header.stamp
     assert graph.step_until(lambda: graph.monitor.latest["/joint_states"].header.stamp != stamp_before, 0.1)

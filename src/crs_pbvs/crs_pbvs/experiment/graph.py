@@ -11,7 +11,9 @@ no timer is due and, for every topic, every subscribing node has *finished* the 
 message the graph's nodes published (counted by :class:`crs_robot_sim.node_utils.GraphNode`). The nodes
 are written so that the order of callbacks inside one tick does not change what they compute (the camera
 is triggered by the pose stream, the controller uses the newest estimate older than the joint state), so
-two runs with one seed publish bit-identical messages, with either executor.
+two runs with one seed publish bit-identical messages, with either executor. ("Bit-identical" is about
+the message fields: the raw CDR bytes on these wheels carry uninitialised alignment padding, so two equal
+messages can differ in their padding bytes; the test compares every field, floats by their IEEE bits.)
 
 **Executor.** ``rclpy.experimental.EventsExecutor`` by default (``scripts/bench_executor.py`` measures it
 against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes).
