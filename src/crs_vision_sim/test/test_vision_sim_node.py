@@ -135,3 +135,15 @@ def test_noise_is_seeded_and_can_change_at_run_time(harness: Harness) -> None:
     assert not harness.node.set_parameters([Parameter("seed", value=3)])[0].successful  # read-only
     bad = harness.node.set_parameters([Parameter("object_pose", value=[0.0, 0.0])])[0]
     assert not bad.successful and "expected shape (6,)" in bad.reason
+
+
+def test_scaled_orthographic_model_uses_the_object_origin_depth(harness: Harness) -> None:
+    assert harness.node.set_parameters([Parameter("projection_model", value="scaled_orthographic")])[0].successful
+    T_base_camera = _camera_looking_at_object(0.4)
+    harness.pose(T_base_camera, 0)
+    uv = rc.polygon_to_features(harness.features[-1])
+    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    P_c = CUBE_POINTS @ T_camera_object[:3, :3].T + T_camera_object[:3, 3]
+    z_ref = T_camera_object[2, 3]  # eq. (3): one depth, the object origin's, for every point
+    expected = np.column_stack([640.0 + 600.0 * P_c[:, 0] / z_ref, 512.0 + 600.0 * P_c[:, 1] / z_ref])
+    np.testing.assert_allclose(uv, expected, atol=2e-4)
