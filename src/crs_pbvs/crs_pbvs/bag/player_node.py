@@ -18,8 +18,8 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 
 from crs_pbvs.bag.errors import BagError
-from crs_pbvs.bag.player import BagPlayer
 from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
+from crs_pbvs.bag.player import BagPlayer
 from crs_robot_sim.node_utils import GraphNode, ParamSpec
 from crs_robot_sim.validation import CrsValueError
 

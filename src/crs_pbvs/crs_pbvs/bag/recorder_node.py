@@ -5,13 +5,16 @@ its parameters select (``recording.select_topics``): the listed topics of DESIGN
 subscribed at once (their types are known), any other topic when the graph announces it (a wall-clock
 timer polls ``get_topic_names_and_types``). The subscription QoS adapts to the publishers (reliable
 unless one is best-effort, transient-local if all are, as rosbag2 does); the publishers' offered QoS
-and the type hash go into the bag when the topic's first message arrives.
+and the type hash go into the bag when the topic's first message arrives. (The middleware's
+message-lost event is not used: on these wheels a destroyed subscription with that event handler makes
+a later spin fail with ``InvalidHandle``; the reliable, deep subscription queue is what prevents loss.)
 
 Log time = receive time on the node clock (simulated time under ``use_sim_time``). Publish time = the
 sender's DDS source timestamp when the node is built with ``message_info=True`` (``main()`` does, it
 spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
 on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
-takes the message info, and in simulated time the wall-clock source timestamp would mean nothing. ``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write
+takes the message info, and in simulated time the wall-clock source timestamp would mean nothing.
+``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write
 error (full disk) is logged and raised from the callback at once: the recording stops visibly, and the
 bag up to the last complete chunk is recoverable with ``repair_bag``.
 
@@ -24,13 +27,11 @@ from __future__ import annotations
 
 import signal
 import sys
-from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -45,7 +46,6 @@ from crs_pbvs.bag.recording import (
     RecorderConfig,
     make_recorder_config,
     select_topics,
-    wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
 from crs_robot_sim.node_utils import GraphNode, ParamSpec
@@ -105,7 +105,6 @@ class BagRecorderNode(GraphNode):
             flush_interval_s=self.config.flush_interval_s,
         )
         self.error: BagError | None = None
-        self.lost: Counter[str] = Counter()  # messages the middleware reports lost, per topic
         self.problems: dict[str, str] = {}  # wanted topics that cannot be recorded, with the reason
         self._types: dict[str, str] = {}  # subscribed topic -> pkg/msg/Type
         self._registered: set[str] = set()
@@ -150,13 +149,7 @@ class BagRecorderNode(GraphNode):
             return
         offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
         qos = _subscription_qos(offered, topic, self.config.queue_depth)
-        callbacks = SubscriptionEventCallbacks(message_lost=self._on_lost(topic))
-        try:
-            sub = self.create_subscription(
-                cls, topic, self._on_message(topic), qos, raw=True, event_callbacks=callbacks
-            )
-        except Exception:  # the middleware may not support the message-lost event: subscribe without it
-            sub = self.create_subscription(cls, topic, self._on_message(topic), qos, raw=True)
+        sub = self.create_subscription(cls, topic, self._on_message(topic), qos, raw=True)
         self._subscriptions.append(sub)
         self._types[topic] = type_name
         self.subscribed_topics.add(topic)
@@ -192,14 +185,6 @@ class BagRecorderNode(GraphNode):
                 received[topic] += 1
 
         return on_message_info if self._message_info else on_message
-
-    def _on_lost(self, topic: str) -> Callable[[Any], None]:
-        def on_lost(info: Any) -> None:
-            n = int(getattr(info, "total_count_change", 1))
-            self.lost[topic] += n
-            self.get_logger().warning(f"{topic}: {n} messages lost before the recorder got them")
-
-        return on_lost
 
     # -- state and closing -----------------------------------------------------------------------------
     @property
