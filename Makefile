@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo api clean
+.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor api clean
 
 venv: $(STAMP)
 
@@ -58,7 +58,11 @@ bench-estimation: venv
 bench-servo: venv
 	$(BIN)/python scripts/figures_servo.py --estimators posit posit_refined epnp ekf --random 20
 
-bench: bench-estimation bench-servo
+# EventsExecutor against SingleThreadedExecutor on the in-process graph (same messages, wall time).
+bench-executor: venv
+	$(BIN)/python scripts/bench_executor.py
+
+bench: bench-estimation bench-servo bench-executor
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py
