@@ -117,8 +117,23 @@ class BagRecorderNode(GraphNode):
         self._timer = self.create_timer(
             self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
+        self._flush_timer = self.create_timer(
+            self.config.flush_interval_s, self._flush, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
         self._check_done()
         self.get_logger().info(f"recording {len(self._types)} topics to {self.writer.path}")
+
+    def _flush(self) -> None:
+        """Write a chunk that has waited ``flush_interval`` s (a write error stops the recording visibly)."""
+        if self._closed:
+            return
+        try:
+            self.writer.flush_if_due()
+        except BagWriteError as exc:
+            if self.error is None:
+                self.error = exc
+                self.get_logger().error(f"recording stopped: {exc}")
+            raise
 
     # -- discovery -------------------------------------------------------------------------------------
     def _discover(self) -> None:
@@ -202,6 +217,7 @@ class BagRecorderNode(GraphNode):
             return
         self._closed = True
         self._timer.cancel()
+        self._flush_timer.cancel()
         for sub in self._subscriptions:
             self.destroy_subscription(sub)
         self._subscriptions.clear()

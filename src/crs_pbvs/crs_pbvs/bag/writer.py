@@ -264,6 +264,24 @@ class BagWriter:
                 raise
             self._chunk_started = None
 
+    def flush_if_due(self) -> bool:
+        """Write the current chunk if its first message is ``flush_interval_s`` or more old; True if written.
+
+        Called from a timer, so that at low message rates a chunk does not wait for the next message.
+        """
+        with self._lock:
+            if self._closed or self._failure is not None or self._flush_interval_s is None:
+                return False
+            if self._chunk_started is None or time.monotonic() - self._chunk_started < self._flush_interval_s:
+                return False
+            try:
+                self._mcap.flush()
+            except BagWriteError as exc:
+                self._failure = exc
+                raise
+            self._chunk_started = None
+            return True
+
     # -- state -----------------------------------------------------------------------------------------
     @property
     def topics(self) -> dict[str, str]:
