@@ -1,0 +1,103 @@
+"""Command line of the bag tools: ``python -m crs_pbvs.bag.cli info|repair|play|reestimate ...``.
+
+``crs-pbvs bag ...`` dispatches here (``main(argv)``). Every ``BagError`` (a truncated, corrupt or
+non-bag file, a bad option) is printed as one line ``error: <file>: <what is wrong>`` on stderr with
+exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+
+from crs_pbvs.bag.errors import BagError
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="crs-pbvs bag", description="Inspect, repair, replay and re-estimate bags.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("info", help="what `ros2 bag info` prints")
+    p.add_argument("bag", help="bag folder or .mcap file")
+    p = sub.add_parser("repair", help="recover every complete chunk after a crash; rebuild metadata.yaml")
+    p.add_argument("bag", help="bag folder (or .mcap file)")
+    p = sub.add_parser("play", help="publish the bag's messages with their timing")
+    p.add_argument("bag")
+    p.add_argument("--rate", type=float, default=1.0, help="rate factor; inf: as fast as possible")
+    p.add_argument("--start-offset", type=float, default=0.0, help="start this many s into the bag")
+    p.add_argument("--topics", nargs="+", default=None, help="only these topics")
+    p.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="topic remappings")
+    p.add_argument("--loop", action="store_true", help="play again and again until Ctrl-C")
+    p.add_argument("--clock", type=float, nargs="?", const=100.0, default=None, metavar="HZ", help="publish /clock")
+    p.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N", help="wait for N readers per topic")
+    p = sub.add_parser("reestimate", help="run estimators over the recorded features, write a new bag")
+    p.add_argument("bag_in")
+    p.add_argument("bag_out")
+    p.add_argument("--estimators", nargs="+", default=["posit", "ekf"], help="estimator names")
+    p.add_argument("--namespace", default="/reestimate", help="topic namespace of the estimates ('' replaces)")
+    p.add_argument("--compression", choices=["none", "zstd"], default="none")
+    return parser
+
+
+def _play(args: argparse.Namespace) -> int:
+    import rclpy
+
+    from crs_pbvs.bag.playback import parse_remap
+    from crs_pbvs.bag.player import play_bag
+
+    rclpy.init(args=[])
+    try:
+        report = play_bag(
+            args.bag,
+            rate=math.inf if args.rate == math.inf else args.rate,
+            start_offset_s=args.start_offset,
+            topics=args.topics,
+            remap=parse_remap(args.remap),
+            loop=args.loop,
+            publish_clock=args.clock is not None,
+            clock_rate_hz=args.clock or 100.0,
+            wait_for_subscribers=args.wait_for_subscribers,
+        )
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        rclpy.try_shutdown()
+    print(f"played {report.message_count} messages in {report.wall_time_s:.3f} s")
+    for type_name, topics in sorted(report.skipped_types.items()):
+        print(f"skipped (type {type_name} not installed): {', '.join(topics)}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one bag command; returns the exit code (0 success, 2 a bag error)."""
+    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    try:
+        if args.command == "info":
+            from crs_pbvs.bag.info import bag_info, format_bag_info
+
+            print(format_bag_info(bag_info(args.bag)), end="")
+        elif args.command == "repair":
+            from crs_pbvs.bag.repair import repair_bag
+
+            report = repair_bag(args.bag)
+            print(report.summary())
+            print(f"metadata: {report.metadata_path or 'not written (bare .mcap)'}; {report.message_count} messages")
+        elif args.command == "play":
+            return _play(args)
+        elif args.command == "reestimate":
+            from crs_pbvs.bag.reestimate import reestimate_bag
+
+            summary = reestimate_bag(
+                args.bag_in, args.bag_out, args.estimators, args.namespace, compression=args.compression
+            )
+            print(f"{summary.frames} frames of {summary.bag_in} -> {summary.bag_out}")
+            print(summary.table())
+    except BagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""Bags of the in-process graph: every message the graph published is in the bag, byte for byte, read
+by rosbags (folder and bare .mcap) and mcap_ros2's decoder; log times are simulated time; re-running
+the recorded estimator over the bag reproduces the recorded estimates exactly.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+
+from crs_pbvs.bag.info import bag_info
+from crs_pbvs.bag.metadata import load_metadata
+from crs_pbvs.bag.reader import open_bag
+from crs_pbvs.bag.reestimate import reestimate_bag
+from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
+from crs_pbvs.experiment.scenario import load_scenario, scenario_from_dict
+
+pytestmark = pytest.mark.ros
+DURATION_S = 1.5
+
+
+def run_graph(bag: Path, estimator: str) -> tuple[dict[str, list[bytes]], dict[str, int]]:
+    with InProcessGraph(
+        load_scenario(None), estimator=estimator, pixel_noise=0.5, bag_dir=bag, keep_messages=True
+    ) as g:
+        result = g.run(duration=DURATION_S)
+        published = {t: list(v) for t, v in g.monitor.messages.items()}
+    return published, result.message_counts
+
+
+@pytest.fixture(scope="module")
+def ekf_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, list[bytes]], dict[str, int]]:
+    bag = tmp_path_factory.mktemp("graph") / "ekf_run"
+    published, counts = run_graph(bag, "ekf")
+    return bag, published, counts
+
+
+def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: ignore[no-untyped-def]
+    bag, published, counts = ekf_bag
+    md = load_metadata(bag)
+    assert {t.name: t.message_count for t in md.topics} == counts == {t: len(v) for t, v in published.items()}
+    assert set(counts) == set(GRAPH_TOPICS) and counts["/object_pose_with_covariance"] > 0
+    with open_bag(bag) as reader:
+        recorded = {t: [m.data for m in reader.messages([t])] for t in GRAPH_TOPICS}
+        log_times = [m.log_time_ns for m in reader.messages()]
+    assert recorded == published  # byte for byte, per topic, in order
+    assert 0 <= min(log_times) and max(log_times) <= round(DURATION_S * 1e9)  # simulated time
+    scenario = scenario_from_dict(yaml.safe_load(md.custom_data["scenario"]))  # type: ignore[index]
+    assert (scenario.estimator, scenario.pixel_noise) == ("ekf", 0.5)  # the scenario that was run
+
+    with AnyReader([bag]) as ar:
+        assert {c.topic: c.msgcount for c in ar.connections} == counts
+        n = sum(1 for c, _, raw in ar.messages() if ar.deserialize(raw, c.msgtype) is not None)
+    assert n == md.message_count
+    with AnyReader([bag / "ekf_run_0.mcap"]) as ar:
+        assert sum(1 for c, _, raw in ar.messages() if ar.deserialize(raw, c.msgtype) is not None) == n
+    with open(bag / "ekf_run_0.mcap", "rb") as stream:
+        decoded = list(make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    assert len(decoded) == n
+    assert bag_info(bag).message_count == n
+
+
+def test_reestimating_with_the_recorded_estimator_reproduces_it(ekf_bag, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    bag, _, _ = ekf_bag
+    summary = reestimate_bag(bag, tmp_path / "re", ["ekf", "posit", "epnp"])
+    assert summary.frames > 0 and summary.estimators["ekf"].estimates == summary.frames
+    with open_bag(tmp_path / "re") as out:
+        for recorded, redone in (
+            ("/object_pose", "/reestimate/ekf/object_pose"),
+            ("/object_pose_with_covariance", "/reestimate/ekf/object_pose_with_covariance"),
+        ):
+            a = [m.message for m in out.read_messages([recorded])]
+            b = [m.message for m in out.read_messages([redone])]
+            assert len(a) == len(b) == summary.frames and a == b  # exactly, every float
+        posit = [m.message for m in out.read_messages(["/reestimate/posit/object_pose"])]
+        assert len(posit) == summary.frames
+    for s in summary.estimators.values():  # compared with the truth of the same images
+        assert s.rms_translation_m < 0.01 and s.rms_rotation_rad < 0.05
+
+
+def test_posit_run_reestimated_into_the_original_topics(tmp_path: Path) -> None:
+    published, _ = run_graph(tmp_path / "posit_run", "posit")
+    reestimate_bag(tmp_path / "posit_run", tmp_path / "replaced", ["posit"], namespace="")
+    with open_bag(tmp_path / "replaced") as out:
+        assert [m.data for m in out.messages(["/object_pose"])] == published["/object_pose"]
+        assert [m.data for m in out.messages(["/camera/features"])] == published["/camera/features"]
