@@ -129,15 +129,6 @@ def test_random_initial_configurations_converge(scenario):
         assert_safe(run)
 
 
-EKF_GATE_LOCKOUT = (
-    "the EKF's state holds the ZYX Euler angles of T_camera_object; near alpha = +-90 deg (gimbal lock: the "
-    "default start is at 74 deg, some random starts at 87 deg) phi and psi swing fast, the constant-velocity "
-    "model lags, the NIS gate rejects an update and then every later one (the prediction drifts away and "
-    "never recovers); the arm then stops safely (no_estimate, at_joint_limit). Reported to the estimator's "
-    "owner; the same runs converge with gate_probability=None"
-)
-
-
 def _assert_many_converge(scenario, estimator, options=None):
     count = 12
     qs = random_initial_configurations(scenario, count, np.random.default_rng(2024))
@@ -157,7 +148,7 @@ def _assert_many_converge(scenario, estimator, options=None):
         "posit",
         "posit_refined",
         "epnp",
-        pytest.param("ekf", marks=pytest.mark.xfail(strict=True, reason=EKF_GATE_LOCKOUT)),
+        "ekf",
     ],
 )
 def test_many_random_initial_configurations_converge_with_every_estimator(scenario, estimator):
@@ -192,7 +183,7 @@ def _settled_figures(run, after=15.0):
         ("posit", None),
         ("posit_refined", None),
         ("epnp", None),
-        pytest.param("ekf", None, marks=pytest.mark.xfail(strict=True, reason=EKF_GATE_LOCKOUT)),
+        ("ekf", None),
         pytest.param("ekf", {"gate_probability": None}, id="ekf-without-gate"),
     ],
 )

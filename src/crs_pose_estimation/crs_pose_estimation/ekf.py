@@ -26,10 +26,33 @@ discrete ``Q = q I`` added at every prediction to all 12 states in their own uni
 (rad/s)^2). It trusts the images very little, so it smooths heavily and lags; the defaults here are
 instead the physical ones: the actual pixel noise and the white-acceleration densities above.
 
+Local chart (no gimbal lock). The ZYX angles of eq. (1) are singular at alpha = +-pi/2 (phi and psi
+are then not separate, and their rates blow up as ``1/cos alpha``), where a constant-rate model of the
+global angles lags and the gate then locks the filter out. The filter therefore keeps the paper's model
+(12 states, ZYX angles and their rates, constant velocity, pixel measurements) in a *local chart*: the
+state's angles ``theta_c`` are the ZYX angles of ``R_camera_object R_ref^T``, so ``R_camera_object =
+R(theta_c) R_ref`` (a left, camera-frame chart), for a reference rotation ``R_ref`` that is moved onto the
+estimate (``R_ref <- R(theta_c) R_ref``, ``theta_c <- 0``) whenever ``max|theta_c|`` exceeds
+``recentre_threshold`` (0: after every update: a multiplicative, error-state EKF in Euler coordinates). A
+chart change keeps the rotation and its camera-frame angular velocity ``w = E(theta_c) dtheta_c``
+(:func:`.geometry.euler_rate_matrix`), so the rates map by ``D = E(theta_b)^-1 E(theta_a)`` and the
+covariance by the Jacobian of the whole map (:func:`chart_change_jacobian`): ``D`` on the angles and on
+the rates, and ``L = d(rates_b)/d(theta_a)`` between them. In the chart, the measurement is eq. (17) of the
+rotated model points ``R_ref P_o``, so the Jacobian and update are those of the paper unchanged.
+What callers see keeps its meaning: :attr:`PoseEKF.state`, :attr:`PoseEKF.covariance` and
+:attr:`PoseEKF.pose_covariance` are over the global ZYX angles of ``T_camera_object`` (and their rates),
+converted from the chart by the same Jacobian; they are ill-conditioned near gimbal lock (variances of phi
+and psi grow like ``1/cos^2 alpha``) and undefined (inf/NaN) exactly there, as those coordinates are.
+:attr:`PoseEKF.pose_covariance_fixed_axes` (rotations about the fixed camera axes, the
+``PoseWithCovariance`` convention) and :attr:`PoseEKF.chart_state` / :attr:`PoseEKF.chart_covariance`
+are defined everywhere.
+
 Health: ``innovation`` (2m,) px is ``z - G(w_pred)`` and ``nis = innovation^T S^-1 innovation``
 (chi-square with 2m degrees of freedom when the filter is consistent, so its mean should be 2m). An
 update whose NIS exceeds the chi-square quantile ``gate_probability`` is rejected (a gross outlier):
-the state stays at the prediction and ``rejected`` is True.
+the state stays at the prediction, ``rejected`` is True and ``consecutive_rejections`` counts the
+rejections in a row (0 after an accepted update), so that a caller can tell a single outlier from a lost
+filter (gate lock-out) and re-initialise it (:class:`.estimator.EkfEstimator` does).
 """
 
 from __future__ import annotations
@@ -46,7 +69,7 @@ from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
 from .errors import BehindCameraError, EstimationError, NotEnoughPointsError, TimestampError
-from .geometry import check_object_points, euler_zyx, usable_mask
+from .geometry import check_object_points, euler_rate_matrix, euler_zyx, rotation_zyx, usable_mask
 
 #: Internal order [pose (6); rates (6)] to eq. (15) order: EQ15_FROM_INTERNAL[k] is the internal index of state k.
 EQ15_FROM_INTERNAL = np.array([0, 6, 1, 7, 2, 8, 3, 9, 4, 10, 5, 11])
@@ -60,9 +83,71 @@ DEFAULT_ROTATION_ACCEL_PSD = 1e-2  # rad^2/s^3
 DEFAULT_INITIAL_POSE_SIGMA = (0.05, 0.05, 0.05, 0.2, 0.2, 0.2)  # m, rad (reset from a pose without covariance)
 DEFAULT_INITIAL_RATE_SIGMA = (0.2, 0.2, 0.2, 0.5, 0.5, 0.5)  # m/s, rad/s
 DEFAULT_GATE_PROBABILITY = 1.0 - 1e-6
+#: max|theta_c| (rad) beyond which the chart is re-centred onto the estimate (0: after every update)
+DEFAULT_RECENTRE_THRESHOLD = 0.0
 #: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
 PAPER_R = 1000.0
 PAPER_Q = 0.01
+
+
+def euler_rate_matrix_inverse(phi: float, alpha: float) -> FloatArray:
+    """``E^-1`` (3,3) of :func:`.geometry.euler_rate_matrix`: ZYX angle rates from the camera-frame angular velocity.
+
+    ``dalpha = -sin(phi) w_x + cos(phi) w_y``, ``dpsi = (cos(phi) w_x + sin(phi) w_y) / cos(alpha)`` and
+    ``dphi = w_z + sin(alpha) dpsi``: infinite at alpha = +-pi/2 (gimbal lock).
+    """
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    inv_ca = 1.0 / ca if ca != 0.0 else math.inf
+    return np.array([[sa * cf * inv_ca, sa * sf * inv_ca, 1.0], [-sf, cf, 0.0], [cf * inv_ca, sf * inv_ca, 0.0]])
+
+
+def euler_rate_matrix_derivative(theta: ArrayLike, rate: ArrayLike) -> FloatArray:
+    """``d(E(theta) rate)/dtheta`` (3,3) for ``theta = (phi, alpha, psi)`` (E does not depend on psi)."""
+    t = np.asarray(theta, dtype=np.float64)
+    r = np.asarray(rate, dtype=np.float64)
+    phi, alpha, v1, v2 = float(t[0]), float(t[1]), float(r[1]), float(r[2])
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array(
+        [
+            [-cf * v1 - sf * ca * v2, -cf * sa * v2, 0.0],
+            [-sf * v1 + cf * ca * v2, -sf * sa * v2, 0.0],
+            [0.0, -ca * v2, 0.0],
+        ]
+    )
+
+
+def chart_change_jacobian(
+    theta_a: ArrayLike, rate_a: ArrayLike, theta_b: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Rates and Jacobians of a change of ZYX chart that keeps the rotation: ``(rate_b, D, L)``.
+
+    Two charts ``R = R(theta_a) R_a = R(theta_b) R_b`` (left charts, fixed references) give the same
+    camera-frame angular velocity ``w = E(theta_a) rate_a = E(theta_b) rate_b``, so ``rate_b = D rate_a``
+    with ``D = E(theta_b)^-1 E(theta_a) = dtheta_b/dtheta_a``. Differentiating ``E(theta_b(theta_a)) rate_b
+    = E(theta_a) rate_a`` gives ``L = d rate_b / d theta_a = E(theta_b)^-1 (M(theta_a, rate_a) - M(theta_b,
+    rate_b) D)`` with ``M = d(E rate)/dtheta`` (:func:`euler_rate_matrix_derivative`). The state map
+    ``[theta; rate] -> [theta_b; rate_b]`` has the Jacobian ``[[D, 0], [L, D]]``.
+    """
+    ta = np.asarray(theta_a, dtype=np.float64)
+    tb = np.asarray(theta_b, dtype=np.float64)
+    ra = np.asarray(rate_a, dtype=np.float64)
+    Eb_inv = euler_rate_matrix_inverse(float(tb[0]), float(tb[1]))
+    D = Eb_inv @ euler_rate_matrix(float(ta[0]), float(ta[1]))
+    rb = D @ ra
+    L = Eb_inv @ (euler_rate_matrix_derivative(ta, ra) - euler_rate_matrix_derivative(tb, rb) @ D)
+    return rb, D, L
+
+
+def _chart_jacobian(D: FloatArray, L: FloatArray, n: int = 12) -> FloatArray:
+    """The (n,n) Jacobian of a chart change on the internal order ``[t, theta, v, rate]`` (n = 12) or ``[t, theta]``."""
+    J = np.eye(n)
+    J[3:6, 3:6] = D
+    if n == 12:
+        J[9:12, 9:12] = D
+        J[9:12, 3:6] = L
+    return J
 
 
 class PoseEKF:
@@ -70,6 +155,9 @@ class PoseEKF:
 
     ``reset(T_camera_object, stamp)`` starts it at that pose with zero rates; ``update(image_points,
     stamp)`` predicts to ``stamp`` and corrects with the visible points, returning ``T_camera_object``.
+    The angles are kept in a local chart re-centred when ``max|theta_c| > recentre_threshold`` rad (see
+    the module docstring); ``initial_pose_sigma`` are the standard deviations of the translation (m) and
+    of the chart's angles (rad, about the camera axes at the chart's centre).
     """
 
     def __init__(
@@ -85,6 +173,7 @@ class PoseEKF:
         gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
         discrete_process_noise: float | None = None,
         min_points: int = 3,
+        recentre_threshold: float = DEFAULT_RECENTRE_THRESHOLD,
     ) -> None:
         self.camera = camera
         self.object_points = check_object_points(object_points)
@@ -107,6 +196,11 @@ class PoseEKF:
             raise EstimationError(
                 f"PoseEKF discrete_process_noise: expected None or a finite value >= 0, got {discrete_process_noise}"
             )
+        if not (math.isfinite(recentre_threshold) and 0.0 <= recentre_threshold <= 1.0):
+            raise EstimationError(
+                f"PoseEKF recentre_threshold: expected a chart radius in [0, 1] rad (away from gimbal lock), "
+                f"got {recentre_threshold}"
+            )
         if int(min_points) < 3:
             raise EstimationError(f"PoseEKF min_points: expected >= 3 (6 pose unknowns), got {min_points}")
         self.pixel_sigma = float(pixel_sigma)
@@ -117,6 +211,7 @@ class PoseEKF:
         self.gate_probability = gate_probability
         self.discrete_process_noise = discrete_process_noise
         self.min_points = int(min_points)
+        self.recentre_threshold = float(recentre_threshold)
         self._psd = np.array([self.translation_accel_psd] * 3 + [self.rotation_accel_psd] * 3)
         # Q = q_basis @ (dt^3/3, dt^2/2, dt): each coordinate's density on its [pp, pv; vp, vv] entries
         i6 = np.arange(6)
@@ -131,6 +226,8 @@ class PoseEKF:
         self._P_h = np.empty((n_obj, 4))  # [P_o 1], so that one product gives the points and their derivatives
         self._P_h[:, :3] = self.object_points
         self._P_h[:, 3] = 1.0
+        self._P_h_chart = self._P_h.copy()  # [R_ref P_o 1]: the model points seen in the chart
+        self._R_ref = np.eye(3)
         self._pixel_var_eye: dict[int, FloatArray] = {}
         self._eye12 = np.eye(12)
         self._f = np.array([camera.fx, camera.fy])
@@ -145,6 +242,8 @@ class PoseEKF:
         self.rejected = False
         self.n_points = 0
         self.n_updates = 0
+        self.consecutive_rejections = 0
+        self.recentres = 0
 
     @classmethod
     def with_paper_tuning(
@@ -178,26 +277,95 @@ class PoseEKF:
         """Stamp (s) of the last reset or update; NaN when uninitialised."""
         return self._stamp
 
+    def _global(self) -> tuple[FloatArray, FloatArray]:
+        """State (internal order) over the global ZYX angles of ``T_camera_object`` and the chart-to-global Jacobian."""
+        x = self._x
+        theta_g = np.array(euler_zyx(rotation_zyx(*x[3:6].tolist()) @ self._R_ref))
+        rate_g, D, L = chart_change_jacobian(x[3:6], x[9:12], theta_g)
+        xg = x.copy()
+        xg[3:6] = (theta_g + math.pi) % (2.0 * math.pi) - math.pi
+        xg[9:12] = rate_g
+        return xg, _chart_jacobian(D, L)
+
     @property
     def state(self) -> FloatArray:
-        """The 12-vector of eq. (15)."""
-        return self._x[EQ15_FROM_INTERNAL].copy()
+        """The 12-vector of eq. (15) over the global ZYX angles of ``T_camera_object`` (in [-pi, pi)) and rates."""
+        return self._global()[0][EQ15_FROM_INTERNAL]
 
     @property
     def covariance(self) -> FloatArray:
-        """Covariance (12,12) of :attr:`state` (eq. (15) order)."""
-        return self._P[np.ix_(EQ15_FROM_INTERNAL, EQ15_FROM_INTERNAL)].copy()
+        """Covariance (12,12) of :attr:`state` (eq. (15) order): ``J P_c J^T`` with J the chart-to-global Jacobian."""
+        _, J = self._global()
+        C = J @ self._P @ J.T
+        return (0.5 * (C + C.T))[np.ix_(EQ15_FROM_INTERNAL, EQ15_FROM_INTERNAL)]
 
     @property
     def pose_covariance(self) -> FloatArray:
         """Covariance (6,6) of ``[x, y, z, phi, alpha, psi]`` (m, rad; ZYX Euler angles of ``T_camera_object``)."""
-        return self._P[:6, :6].copy()
+        _, J = self._global()
+        C = J[:6, :6] @ self._P[:6, :6] @ J[:6, :6].T
+        return 0.5 * (C + C.T)
+
+    @property
+    def pose_covariance_fixed_axes(self) -> FloatArray:
+        """Covariance (6,6) of ``[x, y, z, w_x, w_y, w_z]``: small rotations about the fixed camera axes.
+
+        The ``geometry_msgs/PoseWithCovariance`` convention (``R -> exp([w]x) R``); ``w = E(theta_c)
+        dtheta_c`` from the chart, defined at every attitude (also at gimbal lock).
+        """
+        J = np.eye(6)
+        J[3:, 3:] = euler_rate_matrix(float(self._x[3]), float(self._x[4]))
+        C = J @ self._P[:6, :6] @ J.T
+        return 0.5 * (C + C.T)
+
+    @property
+    def chart_state(self) -> FloatArray:
+        """The 12-vector of eq. (15) over the chart's angles ``theta_c`` (``R_camera_object = R(theta_c) R_ref``)."""
+        return self._x[EQ15_FROM_INTERNAL].copy()
+
+    @property
+    def chart_covariance(self) -> FloatArray:
+        """Covariance (12,12) of :attr:`chart_state`, the filter's own (eq. (15) order)."""
+        return self._P[np.ix_(EQ15_FROM_INTERNAL, EQ15_FROM_INTERNAL)].copy()
+
+    @property
+    def R_ref(self) -> FloatArray:
+        """The chart's reference rotation (3,3): ``R_camera_object = R(theta_c) R_ref``."""
+        return self._R_ref.copy()
 
     @property
     def T_camera_object(self) -> FloatArray:
         """The current estimate (4,4)."""
         self._require_initialised()
-        return self._transform(self._x)
+        return self._pose_T(self._x)
+
+    def _pose_T(self, x: FloatArray) -> FloatArray:
+        """``T_camera_object`` (4,4) of a chart state: rotation ``R(theta_c) R_ref``."""
+        T = self._transform(x)
+        T[:3, :3] = T[:3, :3] @ self._R_ref
+        return T
+
+    def _set_reference(self, R_ref: FloatArray) -> None:
+        self._R_ref = R_ref
+        self._P_h_chart[:, :3] = self.object_points @ R_ref.T
+
+    def _recentre(self) -> None:
+        """Move the chart onto the estimate: ``R_ref <- R(theta_c) R_ref``, ``theta_c <- 0``, rates and P mapped."""
+        x = self._x
+        rate_b, D, L = chart_change_jacobian(x[3:6], x[9:12], (0.0, 0.0, 0.0))
+        self._set_reference(rotation_zyx(*x[3:6].tolist()) @ self._R_ref)
+        x = x.copy()
+        x[3:6] = 0.0
+        x[9:12] = rate_b
+        J = _chart_jacobian(D, L)
+        P = J @ self._P @ J.T
+        self._x, self._P = x, 0.5 * (P + P.T)
+        self.recentres += 1
+
+    def _maybe_recentre(self) -> None:
+        a, b, c = self._x[3:6].tolist()
+        if max(abs(a), abs(b), abs(c)) > self.recentre_threshold:
+            self._recentre()
 
     @staticmethod
     def _transform(x: FloatArray) -> FloatArray:
@@ -226,16 +394,23 @@ class PoseEKF:
         T_camera_object: ArrayLike | None = None,
         stamp: float | None = None,
         pose_covariance: ArrayLike | None = None,
+        *,
+        covariance_rotation: str = "euler_zyx",
     ) -> None:
         """Start at ``T_camera_object`` with zero rates at ``stamp`` (s); ``None`` makes it uninitialised.
 
-        ``pose_covariance`` (6,6) over ``[x, y, z, phi, alpha, psi]`` replaces the default diagonal
-        ``initial_pose_sigma^2``; the rates start with ``initial_rate_sigma^2``.
+        The chart is centred on the pose (``R_ref = R_camera_object``, ``theta_c = 0``). ``pose_covariance``
+        (6,6) replaces the default diagonal ``initial_pose_sigma^2`` (over the translation and the chart's
+        angles); it is over ``[x, y, z, phi, alpha, psi]`` (global ZYX angles, ``covariance_rotation=
+        "euler_zyx"``; ill-posed at gimbal lock) or over ``[x, y, z, w_x, w_y, w_z]`` (rotations about the
+        fixed camera axes, ``"fixed_axes"``, as :attr:`pose_covariance_fixed_axes`). The rates start with
+        ``initial_rate_sigma^2``.
         """
         if T_camera_object is None:
             self._initialised = False
             self._stamp = math.nan
             self.innovation, self.nis, self.rejected, self.n_points = np.zeros(0), math.nan, False, 0
+            self.consecutive_rejections = 0
             return
         T = np.asarray(T_camera_object, dtype=np.float64)
         if T.shape != (4, 4) or not np.isfinite(T).all():
@@ -245,9 +420,13 @@ class PoseEKF:
         U, _, Vt = np.linalg.svd(T[:3, :3])
         if abs(np.linalg.det(U @ Vt) - 1.0) > 1e-6 or np.abs(T[:3, :3] - U @ Vt).max() > 1e-6:
             raise EstimationError("PoseEKF.reset: expected a rotation block in SO(3) in T_camera_object")
+        if covariance_rotation not in ("euler_zyx", "fixed_axes"):
+            raise EstimationError(
+                f"PoseEKF.reset covariance_rotation: expected 'euler_zyx' or 'fixed_axes', got {covariance_rotation!r}"
+            )
+        R_ref = U @ Vt
         x = np.zeros(12)
         x[:3] = T[:3, 3]
-        x[3:6] = euler_zyx(T[:3, :3])
         P0 = np.zeros((12, 12))
         if pose_covariance is None:
             P0[:6, :6] = np.diag(self.initial_pose_sigma**2)
@@ -255,12 +434,21 @@ class PoseEKF:
             C = np.asarray(pose_covariance, dtype=np.float64)
             if C.shape != (6, 6) or not np.isfinite(C).all():
                 raise EstimationError(f"PoseEKF.reset: expected a finite (6, 6) pose covariance, got {C.shape}")
+            J = np.eye(6)
+            if covariance_rotation == "euler_zyx":  # global angles -> chart at 0: D = E(0)^-1 E(theta_g)
+                phi, alpha, _ = euler_zyx(R_ref)
+                J[3:, 3:] = euler_rate_matrix_inverse(0.0, 0.0) @ euler_rate_matrix(phi, alpha)
+            else:  # w = E(0) dtheta_c
+                J[3:, 3:] = euler_rate_matrix_inverse(0.0, 0.0)
+            C = J @ C @ J.T
             P0[:6, :6] = 0.5 * (C + C.T)
         P0[6:, 6:] = np.diag(self.initial_rate_sigma**2)
+        self._set_reference(R_ref)
         self._x, self._P = x, P0
         self._stamp = float(stamp)
         self._initialised = True
         self.innovation, self.nis, self.rejected, self.n_points, self.n_updates = np.zeros(0), math.nan, False, 0, 0
+        self.consecutive_rejections = 0
 
     # -- filter ---------------------------------------------------------------------------------
 
@@ -331,7 +519,9 @@ class PoseEKF:
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``C = dG/dpose`` (2m,6) over ``[x, y, z, phi, alpha, psi]`` (eqs. (17), (20)).
 
-        The rate columns of eq. (20) are zero and left out. Raises :class:`BehindCameraError` if a
+        The angles are global (a chart with ``R_ref = I``); the filter itself measures in its chart, the same
+        function of the rotated points ``R_ref P_o``. The rate columns of eq. (20) are zero and left out.
+        Raises :class:`BehindCameraError` if a
         measured point is behind the camera at this pose.
         """
         p = np.asarray(pose, dtype=np.float64)
@@ -371,7 +561,7 @@ class PoseEKF:
         x, P = self._predict(dt)
         full = m == len(mask)
         z = (uv if full else uv[mask]).reshape(-1)
-        g, Hp = self._measure(x[:6], self._P_h if full else self._P_h[mask])
+        g, Hp = self._measure(x[:6], self._P_h_chart if full else self._P_h_chart[mask])
         nu = z - g
         PHt = P[:, :6] @ Hp.T  # (12, 2m)
         S = Hp @ PHt[:6]
@@ -385,8 +575,10 @@ class PoseEKF:
         self._stamp = float(stamp)
         if nis > self._gate(2 * m):
             self.rejected = True
+            self.consecutive_rejections += 1
             self._x, self._P = x, 0.5 * (P + P.T)
-            return self._transform(x)
+            self._maybe_recentre()
+            return self._pose_T(self._x)
         K = X[:, :12].T  # (12, 2m), eq. (21)
         x = x + PHt @ X[:, 12]  # eq. (22): K nu
         x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
@@ -395,8 +587,10 @@ class PoseEKF:
         Pn = IKH @ P @ IKH.T + (self.pixel_sigma**2) * (K @ K.T)  # eq. (23), Joseph form
         self._x, self._P = x, 0.5 * (Pn + Pn.T)
         self.rejected = False
+        self.consecutive_rejections = 0
         self.n_updates += 1
-        return self._transform(x)
+        self._maybe_recentre()
+        return self._pose_T(self._x)
 
     def _pixel_variance_eye(self, dim: int) -> FloatArray:
         """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""

@@ -9,7 +9,15 @@ estimate's message); ``reset(T, stamp)`` starts it at T with zero rates.
 
 An estimate is *flagged* (returned, but marked suspect, with the reason in ``message``) when its
 reprojection RMS exceeds ``flag_reprojection_px`` (a gross outlier pulls a single-frame solve), or, for the
-EKF, when the update was rejected by the NIS gate (the pose is then the prediction).
+EKF, when the update was rejected by the NIS gate (the pose is then the prediction), or when the EKF was
+re-initialised.
+
+No permanent gate lock-out: after ``max_consecutive_rejections`` rejected updates in a row (the prediction
+has drifted away from the images, so every later update would be rejected too), or when the prediction puts
+the object behind the camera, the EKF re-initialises itself from a refined-POSIT solve of the current image
+and counts it in ``EkfEstimator.reinitialisations``. It does so only if that single-frame solve fits the
+image (reprojection RMS at most ``flag_reprojection_px``): during a burst of outlier frames it keeps
+predicting (flagged) and re-initialises on the first clean frame. A single outlier frame is just rejected.
 """
 
 from __future__ import annotations
@@ -27,15 +35,17 @@ from crs_vision_sim.object_model import CUBE_POINTS
 
 from .ekf import PoseEKF
 from .epnp import epnp_solve
-from .errors import EstimationError, UnknownEstimatorError
-from .geometry import check_object_points, euler_rate_matrix, pose_jacobian, project_pixels, usable_mask
+from .errors import BehindCameraError, EstimationError, UnknownEstimatorError
+from .geometry import check_object_points, pose_jacobian, project_pixels, usable_mask
 from .posit import POSIT_MAX_ITERATIONS, POSIT_TOLERANCE, posit_solve
-from .refine import REFINE_MAX_ITERATIONS, posit_refined_solve
+from .refine import REFINE_MAX_ITERATIONS, RefinementResult, posit_refined_solve
 
 ESTIMATOR_NAMES: tuple[str, ...] = ("posit", "posit_refined", "epnp", "ekf")
 
 #: Default reprojection RMS (px) above which an estimate is flagged as suspect.
 DEFAULT_FLAG_REPROJECTION_PX = 5.0
+#: Default number of consecutive rejected EKF updates after which the filter re-initialises (gate lock-out).
+DEFAULT_MAX_CONSECUTIVE_REJECTIONS = 5
 
 
 @dataclass(frozen=True)
@@ -145,7 +155,11 @@ class SingleFrameEstimator:
 
 
 class EkfEstimator:
-    """:class:`.ekf.PoseEKF` behind :class:`PoseEstimator`, initialising itself from refined POSIT."""
+    """:class:`.ekf.PoseEKF` behind :class:`PoseEstimator`, (re-)initialising itself from refined POSIT.
+
+    ``reinitialisations`` counts the re-initialisations after a gate lock-out or a prediction behind the
+    camera (not the first initialisation, nor explicit resets); see the module docstring.
+    """
 
     name = "ekf"
 
@@ -156,13 +170,23 @@ class EkfEstimator:
         *,
         flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX,
         initial_covariance_scale: float = 4.0,
+        max_consecutive_rejections: int = DEFAULT_MAX_CONSECUTIVE_REJECTIONS,
         **ekf_options: Any,
     ) -> None:
+        if isinstance(max_consecutive_rejections, bool) or not (
+            isinstance(max_consecutive_rejections, int) and max_consecutive_rejections >= 2
+        ):
+            raise EstimationError(
+                "EkfEstimator max_consecutive_rejections: expected an integer >= 2 (a single outlier frame is "
+                f"rejected, not a reason to re-initialise), got {max_consecutive_rejections!r}"
+            )
         self.camera = camera
         self.object_points = check_object_points(object_points)
         self.filter = PoseEKF(camera, self.object_points, **ekf_options)
         self.flag_reprojection_px = float(flag_reprojection_px)
         self.initial_covariance_scale = float(initial_covariance_scale)
+        self.max_consecutive_rejections = max_consecutive_rejections
+        self.reinitialisations = 0
 
     @property
     def initialised(self) -> bool:
@@ -171,31 +195,67 @@ class EkfEstimator:
     def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None:
         self.filter.reset(T_camera_object, stamp)
 
-    def _initialise(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
-        """Refined POSIT on this image; the pose covariance from its Fisher information (scaled)."""
-        rr = posit_refined_solve(self.object_points, image_points, self.camera)
+    def _initialise(
+        self, image_points: ArrayLike, stamp: float, reason: str = "", solved: RefinementResult | None = None
+    ) -> PoseEstimate:
+        """Refined POSIT on this image; the pose covariance from its Fisher information (scaled).
+
+        The covariance ``sigma^2 (J^T J)^-1`` is over the translation and rotations about the fixed camera
+        axes (J of :func:`.geometry.pose_jacobian`), defined at every attitude (also at gimbal lock).
+        ``reason`` (a re-initialisation) is said in the message and flags the estimate; ``solved`` is this
+        image's refined-POSIT result when already computed.
+        """
+        rr = posit_refined_solve(self.object_points, image_points, self.camera) if solved is None else solved
         T = rr.T_camera_object
         _, mask = usable_mask(image_points, len(self.object_points))
         _, P_c = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
         J = pose_jacobian(P_c, self.camera, t=T[:3, 3])
-        self.filter.reset(T, stamp)
-        phi, alpha = self.filter.state[6], self.filter.state[8]
-        J[:, 3:] = J[:, 3:] @ euler_rate_matrix(float(phi), float(alpha))
         C = self.filter.pixel_sigma**2 * np.linalg.inv(J.T @ J) * self.initial_covariance_scale
-        self.filter.reset(T, stamp, pose_covariance=C)
+        self.filter.reset(T, stamp, pose_covariance=C, covariance_rotation="fixed_axes")
         flagged, message = _flag(rr.reprojection_rms, self.flag_reprojection_px)
         note = "initialised from posit_refined"
+        if reason:
+            self.reinitialisations += 1
+            flagged = True
+            note = f"re-initialised from posit_refined ({reason}; re-initialisation {self.reinitialisations})"
         return PoseEstimate(
             T, stamp, self.name, rr.n_points, rr.start_iterations + rr.iterations, rr.reprojection_rms,
             self.filter.pose_covariance, None, flagged, note + ("; " + message if message else ""),
         )  # fmt: skip
 
+    def _try_reinitialise(self, image_points: ArrayLike, stamp: float, reason: str) -> PoseEstimate | str:
+        """Re-initialise from this image if its refined-POSIT solve fits it; else why not (filter unchanged)."""
+        try:
+            rr = posit_refined_solve(self.object_points, image_points, self.camera)
+        except EstimationError as exc:
+            return f"re-initialisation failed: {exc}"
+        if not rr.reprojection_rms <= self.flag_reprojection_px:
+            return (
+                f"re-initialisation refused: single-frame reprojection rms {rr.reprojection_rms:.3g} px above "
+                f"{self.flag_reprojection_px:g} px (outlier frame?)"
+            )
+        return self._initialise(image_points, stamp, reason, rr)
+
     def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
         s = _check_stamp(stamp)
         if not self.filter.initialised:
             return self._initialise(image_points, s)
-        T = self.filter.update(image_points, s)
         f = self.filter
+        try:
+            T = f.update(image_points, s)
+        except BehindCameraError as exc:  # the prediction is not a physical pose: the filter is lost
+            out = self._try_reinitialise(image_points, s, f"prediction behind the camera: {exc}")
+            if isinstance(out, str):
+                raise BehindCameraError(f"{exc}; {out}") from exc
+            return out
+        note = ""
+        if f.rejected and f.consecutive_rejections >= self.max_consecutive_rejections:
+            out = self._try_reinitialise(
+                image_points, s, f"gate lock-out: {f.consecutive_rejections} consecutive rejected updates"
+            )
+            if not isinstance(out, str):
+                return out
+            note = "; " + out
         _, mask = usable_mask(image_points, len(self.object_points))
         uv_hat, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
         res = uv_hat - np.asarray(image_points, dtype=np.float64)[mask]
@@ -203,7 +263,8 @@ class EkfEstimator:
         if f.rejected:
             flagged, message = (
                 True,
-                f"update rejected: NIS {f.nis:.3g} above the chi-square gate ({2 * f.n_points} dof); pose predicted",
+                f"update rejected: NIS {f.nis:.3g} above the chi-square gate ({2 * f.n_points} dof); pose predicted"
+                f" ({f.consecutive_rejections} in a row){note}",
             )
         else:
             flagged, message = _flag(rms, self.flag_reprojection_px)

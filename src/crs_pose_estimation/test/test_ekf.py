@@ -10,7 +10,7 @@ from scipy.stats import chi2
 
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
 from crs_pose_estimation.ekf import STATE_NAMES
-from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory, sinusoidal_trajectory
+from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
 from crs_pose_estimation.geometry import make_transform, rotation_zyx
 from crs_robot_sim.transforms import T_to_pose, pose_to_T
 from crs_vision_sim.camera import PinholeCamera
@@ -86,18 +86,21 @@ def test_static_pose_exact_features_converges_below_1e_6() -> None:
 
 
 def test_constant_velocity_exact_features_converges_below_1e_6() -> None:
-    """The model's own motion (constant rates): the filter must lock on exactly."""
-    traj = sinusoidal_trajectory([0.0, 0.0, 0.6, 0.2, 0.1, -0.3], np.zeros(6), np.zeros(6), np.zeros(6), duration=6.0)
+    """The model's own motion (constant rates of the chart's angles, no re-centring): it must lock on exactly."""
+    start = np.array([0.0, 0.0, 0.6, 0.2, 0.1, -0.3])
+    R0 = rotation_zyx(*start[3:])
     rates = np.array([0.01, -0.005, 0.02, 0.05, -0.03, 0.04])
-    f = PoseEKF(CAM, P_O)
-    f.reset(traj.T_camera_object[0], 0.0)
+    f = PoseEKF(CAM, P_O, recentre_threshold=1.0)
+    f.reset(pose_to_T(start), 0.0)
     T = np.eye(4)
-    for stamp in traj.stamps[1:]:
-        T = pose_to_T(traj.poses[0] + rates * stamp)
-        T_est = f.update(image_features(CAM, T, P_O), float(stamp))
+    for k in range(1, 181):
+        stamp = k / 30.0
+        T = make_transform(rotation_zyx(*(rates[3:] * stamp)) @ R0, start[:3] + rates[:3] * stamp)
+        T_est = f.update(image_features(CAM, T, P_O), stamp)
     dt, dr = pose_errors(T_est, T)
     assert dt < 1e-6 and dr < 1e-6, (dt, dr)
-    assert np.allclose(f.state[1::2], rates, atol=1e-5)
+    assert f.recentres == 0 and np.allclose(f.chart_state[1::2], rates, atol=1e-5)
+    assert np.allclose(f.chart_state[0::2], np.concatenate([T[:3, 3], rates[3:] * 6.0]), atol=1e-6)
 
 
 def test_noisy_smooth_trajectory_beats_single_frame_and_nis_is_consistent() -> None:

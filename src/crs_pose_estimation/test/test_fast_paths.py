@@ -161,14 +161,67 @@ def test_orthonormal_rows_is_the_svd_projection() -> None:
 # -- EKF ------------------------------------------------------------------------------------------
 
 
+def _dE(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dE/dphi and dE/dalpha of the ZYX rate matrix E (3,3), written out."""
+    cf, sf, ca, sa = math.cos(theta[0]), math.sin(theta[0]), math.cos(theta[1]), math.sin(theta[1])
+    d_phi = np.array([[0.0, -cf, -sf * ca], [0.0, -sf, cf * ca], [0.0, 0.0, 0.0]])
+    d_alpha = np.array([[0.0, 0.0, -cf * sa], [0.0, 0.0, -sf * sa], [0.0, 0.0, -ca]])
+    return d_phi, d_alpha
+
+
+def reference_chart_change(x: np.ndarray, theta_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The state (internal order) in a chart whose angles are theta_b, and the (12,12) Jacobian of the map.
+
+    Same rotation and camera-frame angular velocity ``E(theta) rate``: ``D = E_b^-1 E_a`` (np.linalg.inv),
+    ``L = E_b^-1 (M_a - M_b D)`` with ``M = [dE/dphi rate, dE/dalpha rate, 0]``.
+    """
+    theta_a, rate_a = x[3:6], x[9:12]
+    E_a = euler_rate_matrix(theta_a[0], theta_a[1])
+    E_b_inv = np.linalg.inv(euler_rate_matrix(theta_b[0], theta_b[1]))
+    D = E_b_inv @ E_a
+    rate_b = D @ rate_a
+    da, db = _dE(theta_a), _dE(theta_b)
+    M_a = np.column_stack([da[0] @ rate_a, da[1] @ rate_a, np.zeros(3)])
+    M_b = np.column_stack([db[0] @ rate_b, db[1] @ rate_b, np.zeros(3)])
+    J = np.eye(12)
+    J[3:6, 3:6] = J[9:12, 9:12] = D
+    J[9:12, 3:6] = E_b_inv @ (M_a - M_b @ D)
+    y = x.copy()
+    y[3:6], y[9:12] = theta_b, rate_b
+    return y, J
+
+
 class ReferenceEKF:
-    """Eqs. (15)-(23) with explicit matrices: A, Q, the (2m,12) H from the geometry helpers, S^-1, Joseph form."""
+    """Eqs. (15)-(23) with explicit matrices: A, Q, the (2m,12) H from the geometry helpers, S^-1, Joseph form.
+
+    In the filter's local chart ``R = R(theta_c) R_ref``: H is the camera-frame (left) pose Jacobian times
+    ``E(theta_c)``; the chart is re-centred (``R_ref <- R(theta_c) R_ref``) when ``max|theta_c|`` exceeds the
+    filter's threshold, through :func:`reference_chart_change`.
+    """
 
     def __init__(self, f: PoseEKF) -> None:
         self.f = f
-        self.x = f.state[np.argsort(EQ15_FROM_INTERNAL)]  # back to [pose; rates]
-        self.P = f.covariance[np.ix_(np.argsort(EQ15_FROM_INTERNAL), np.argsort(EQ15_FROM_INTERNAL))]
+        inv = np.argsort(EQ15_FROM_INTERNAL)
+        self.x = f.chart_state[inv]  # back to [pose; rates]
+        self.P = f.chart_covariance[np.ix_(inv, inv)]
+        self.R_ref = f.R_ref
         self.stamp = f.stamp
+
+    def rotation(self) -> np.ndarray:
+        return rotation_zyx(*self.x[3:6]) @ self.R_ref
+
+    def global_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """State and covariance over the global ZYX angles of the rotation (internal order)."""
+        theta_g = np.array(euler_zyx(self.rotation()))
+        y, J = reference_chart_change(self.x, theta_g)
+        return y, J @ self.P @ J.T
+
+    def recentre_if_needed(self) -> None:
+        if np.abs(self.x[3:6]).max() > self.f.recentre_threshold:
+            R_new = self.rotation()
+            self.x, J = reference_chart_change(self.x, np.zeros(3))
+            self.P = J @ self.P @ J.T
+            self.R_ref = R_new
 
     def update(self, uv: np.ndarray, stamp: float) -> tuple[float, bool]:
         f, dt = self.f, stamp - self.stamp
@@ -180,7 +233,7 @@ class ReferenceEKF:
             Q = f.discrete_process_noise * np.eye(12)
         x, P = A @ self.x, A @ self.P @ A.T + Q
         visible = ~np.isnan(uv[:, 0])
-        R = rotation_zyx(*x[3:6])
+        R = rotation_zyx(*x[3:6]) @ self.R_ref
         P_c = f.object_points[visible] @ R.T + x[:3]
         J = pose_jacobian(P_c, CAM, t=x[:3])
         H = np.zeros((2 * len(P_c), 12))
@@ -194,26 +247,31 @@ class ReferenceEKF:
         self.stamp = stamp
         if nis > chi2.ppf(DEFAULT_GATE_PROBABILITY, len(nu)):
             self.x, self.P = x, P
+            self.recentre_if_needed()
             return nis, True
         K = P @ H.T @ S_inv
         x = x + K @ nu
         x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
         IKH = np.eye(12) - K @ H
         self.x, self.P = x, IKH @ P @ IKH.T + K @ Rm @ K.T
+        self.recentre_if_needed()
         return nis, False
 
 
+@pytest.mark.parametrize("threshold", [0.0, 0.3])
 @pytest.mark.parametrize("tuning", ["default", "paper"])
-def test_ekf_update_equals_the_textbook_filter(tuning: str) -> None:
+def test_ekf_update_equals_the_textbook_filter(tuning: str, threshold: float) -> None:
     rng = np.random.default_rng(12 if tuning == "default" else 13)
-    rejected = 0
+    rejected = recentres = 0
     for _ in range(3):
         traj = random_smooth_trajectory(rng, CAM)
-        f = PoseEKF(CAM, P_O) if tuning == "default" else PoseEKF.with_paper_tuning(CAM, P_O)
+        options = {"recentre_threshold": threshold}
+        f = PoseEKF(CAM, P_O, **options) if tuning == "default" else PoseEKF.with_paper_tuning(CAM, P_O, **options)
         f.reset(traj.T_camera_object[0], 0.0)
         ref = ReferenceEKF(f)
         stamps = traj.stamps + rng.uniform(-0.005, 0.005, len(traj.stamps))  # variable dt
         stamps[0] = 0.0
+        order = EQ15_FROM_INTERNAL
         for k in range(1, len(stamps)):
             uv = image_features(CAM, traj.T_camera_object[k], P_O, pixel_noise=1.0, rng=rng)
             if k % 3 == 0:
@@ -225,15 +283,21 @@ def test_ekf_update_equals_the_textbook_filter(tuning: str) -> None:
             rejected += was_rejected
             assert f.rejected == was_rejected
             assert f.nis == pytest.approx(nis, rel=1e-8)
-            order = EQ15_FROM_INTERNAL
-            assert np.abs(f.state - ref.x[order]).max() < 1e-9
+            assert np.abs(f.R_ref - ref.R_ref).max() < 1e-9
+            assert np.abs(f.chart_state - ref.x[order]).max() < 1e-9
             scale = np.abs(ref.P).max()
-            assert np.abs(f.covariance - ref.P[np.ix_(order, order)]).max() < 1e-9 * scale
-            C = f.covariance
+            assert np.abs(f.chart_covariance - ref.P[np.ix_(order, order)]).max() < 1e-9 * scale
+            C = f.chart_covariance
             assert np.array_equal(C, C.T)
-            assert np.abs(T[:3, :3] - rotation_zyx(*ref.x[3:6])).max() < 1e-9
-            assert euler_zyx(T[:3, :3]) == pytest.approx(tuple(ref.x[3:6]), abs=1e-8)
+            assert np.abs(T[:3, :3] - ref.rotation()).max() < 1e-9
+            # what callers see: the global ZYX angles of T_camera_object, their rates and covariance
+            xg, Pg = ref.global_state()
+            assert np.abs(f.state - xg[order]).max() < 1e-8
+            assert euler_zyx(T[:3, :3]) == pytest.approx(tuple(xg[3:6]), abs=1e-8)
+            assert np.abs(f.covariance - Pg[np.ix_(order, order)]).max() < 1e-8 * np.abs(Pg).max()
+        recentres += f.recentres
     assert rejected >= 3 or tuning == "paper"  # the paper's r = 1000 px^2 hardly gates a 400 px outlier
+    assert recentres > (500 if threshold == 0.0 else 0)
 
 
 def test_measurement_jacobian_equals_the_geometry_route() -> None:
