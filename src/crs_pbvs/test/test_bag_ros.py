@@ -299,3 +299,30 @@ def test_recorder_discovers_topics_by_regex(ros: Ros, tmp_path: Path) -> None:
         assert list(m.message.data) == [1.5, 2.5]
         assert reader.message_counts == {"/joint_states": 0, "/extra/values": 1}
     assert deserialize_message is not None
+
+
+def test_tap_mode_records_handed_over_bytes(ros: Ros, tmp_path: Path) -> None:
+    out = tmp_path / "tap"
+    rec = BagRecorderNode(
+        context=ros.context,
+        subscribe=False,
+        parameter_overrides=[Parameter("output", value=str(out)), Parameter("topics", value=["/joint_states", "/x"])],
+    )
+    ros.add(rec)
+    assert list(rec.subscriptions) == []  # no DDS reader of its own
+    rng = np.random.default_rng(3)
+    msgs = [sample_message("/joint_states", i, rng) for i in range(5)]
+    from crs_pbvs.bag.cdr import serialize
+
+    for m in msgs:
+        assert rec.record("/joint_states", serialize(m, "sensor_msgs/msg/JointState"))
+    assert not rec.record("/camera/pose", b"\x00\x01\x00\x00")  # not selected: ignored
+    with pytest.raises(BagWriteError, match="type of /x unknown"):
+        rec.record("/x", b"\x00\x01\x00\x00")
+    rec.close()
+    with open_bag(out) as reader:
+        got = [d.message for d in reader.read_messages()]
+        assert reader.message_counts == {"/joint_states": 5}
+    assert all(same_message(a, b) for a, b in zip(got, msgs, strict=True))
+    with AnyReader([out]) as ar:
+        assert [c.msgcount for c in ar.connections] == [5]

@@ -46,6 +46,7 @@ from crs_pbvs.bag.recording import (
     RecorderConfig,
     make_recorder_config,
     select_topics,
+    wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
 from crs_robot_sim.node_utils import GraphNode, ParamSpec
@@ -91,10 +92,13 @@ class BagRecorderNode(GraphNode):
         custom_data: Mapping[str, str] | None = None,
         node_name: str = "bag_recorder",
         message_info: bool = False,
+        subscribe: bool = True,
         **kwargs: Any,
     ) -> None:
         super().__init__(node_name, PARAMETERS, **kwargs)
         self._message_info = message_info
+        self._subscribe_enabled = subscribe
+        self._taps: dict[str, Callable[..., None]] = {}
         self.config: RecorderConfig = make_recorder_config(self.parameter_values(), custom_data)
         self.writer = BagWriter(
             self.config.output,
@@ -110,16 +114,23 @@ class BagRecorderNode(GraphNode):
         self._registered: set[str] = set()
         self._subscriptions: list[Any] = []
         self._closed = False
-        for topic in self.config.topics:  # known topics at once, so that nothing published from now is missed
+        for topic in self.config.topics:  # known topics at once: nothing is missed
             if topic in KNOWN_TOPIC_TYPES:
-                self._subscribe(topic, KNOWN_TOPIC_TYPES[topic])
+                if subscribe:
+                    self._subscribe(topic, KNOWN_TOPIC_TYPES[topic])
+                else:  # a tap: listed in the bag even if no message comes
+                    self._types[topic] = KNOWN_TOPIC_TYPES[topic]
         self._discover()
         self._timer = self.create_timer(
             self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
-        self._flush_timer = self.create_timer(
-            self.config.flush_interval_s, self._flush, clock=Clock(clock_type=ClockType.STEADY_TIME)
-        )
+        # At low message rates a chunk is written by this wall-clock timer; under simulated time the
+        # messages themselves close chunks (a wall-clock timer would add events to a simulated-time graph).
+        self._flush_timer = None
+        if not self.get_parameter("use_sim_time").value:
+            self._flush_timer = self.create_timer(
+                self.config.flush_interval_s, self._flush, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self._check_done()
         self.get_logger().info(f"recording {len(self._types)} topics to {self.writer.path}")
 
@@ -137,7 +148,7 @@ class BagRecorderNode(GraphNode):
 
     # -- discovery -------------------------------------------------------------------------------------
     def _discover(self) -> None:
-        if self._closed:
+        if self._closed or not self._subscribe_enabled:
             return
         available = {name: types for name, types in self.get_topic_names_and_types() if name not in self._types}
         for choice in select_topics(self.config, available):
@@ -150,7 +161,8 @@ class BagRecorderNode(GraphNode):
         self._check_done()
 
     def _check_done(self) -> None:
-        if self.config.fixed_topics_only and all(t in self._types for t in self.config.topics):
+        done = self.config.fixed_topics_only and all(t in self._types for t in self.config.topics)
+        if done or not self._subscribe_enabled:
             timer = getattr(self, "_timer", None)
             if timer is not None:
                 timer.cancel()
@@ -175,13 +187,38 @@ class BagRecorderNode(GraphNode):
         self._registered.add(topic)
 
     # -- messages --------------------------------------------------------------------------------------
+    def record(self, topic: str, data: bytes, type_name: str | None = None, publish_time_ns: int = 0) -> bool:
+        """Record one message handed over by the caller (a tap) instead of a subscription of our own.
+
+        For a process that already takes every message raw (the in-process graph's monitor): built with
+        ``subscribe=False`` the recorder adds no DDS reader and no executor event per message; the bytes,
+        the log time (node clock) and the bag are the same. Topics the parameters do not select are
+        ignored (returns False); ``type_name`` is needed for topics outside DESIGN.md section 4.
+        """
+        tap = self._taps.get(topic)
+        if tap is None:
+            if self._closed or not wanted(self.config, topic):
+                return False
+            type_name = type_name or self._types.get(topic) or KNOWN_TOPIC_TYPES.get(topic)
+            if type_name is None:
+                raise BagWriteError(f"{self.writer.path}: type of {topic} unknown; pass type_name='pkg/msg/Type'")
+            self._types[topic] = type_name
+            tap = self._taps[topic] = self._write_callback(topic)
+        tap(data, publish_time_ns)
+        return True
+
     def _on_message(self, topic: str) -> Callable[..., None]:
-        clock = self.get_clock()
-        writer = self.writer
-        received = self.received
+        on_message = self._write_callback(topic)
 
         def on_message_info(data: bytes, info: Any) -> None:
             on_message(data, int(info["source_timestamp"]))
+
+        return on_message_info if self._message_info else on_message
+
+    def _write_callback(self, topic: str) -> Callable[..., None]:
+        clock = self.get_clock()
+        writer = self.writer
+        received = self.received
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
             try:
@@ -199,7 +236,7 @@ class BagRecorderNode(GraphNode):
             finally:
                 received[topic] += 1
 
-        return on_message_info if self._message_info else on_message
+        return on_message
 
     # -- state and closing -----------------------------------------------------------------------------
     @property
@@ -217,7 +254,8 @@ class BagRecorderNode(GraphNode):
             return
         self._closed = True
         self._timer.cancel()
-        self._flush_timer.cancel()
+        if self._flush_timer is not None:
+            self._flush_timer.cancel()
         for sub in self._subscriptions:
             self.destroy_subscription(sub)
         self._subscriptions.clear()
