@@ -79,12 +79,12 @@ STATE_NAMES = ("x", "dx", "y", "dy", "z", "dz", "phi", "dphi", "alpha", "dalpha"
 #: Default tuning (physical units); see the module docstring.
 DEFAULT_PIXEL_SIGMA = 1.0  # px
 DEFAULT_TRANSLATION_ACCEL_PSD = 1e-3  # m^2/s^3
-DEFAULT_ROTATION_ACCEL_PSD = 1e-2  # rad^2/s^3
+DEFAULT_ROTATION_ACCEL_PSD = 6e-3  # rad^2/s^3 (of the chart's angles, about the camera axes at its centre)
 DEFAULT_INITIAL_POSE_SIGMA = (0.05, 0.05, 0.05, 0.2, 0.2, 0.2)  # m, rad (reset from a pose without covariance)
 DEFAULT_INITIAL_RATE_SIGMA = (0.2, 0.2, 0.2, 0.5, 0.5, 0.5)  # m/s, rad/s
 DEFAULT_GATE_PROBABILITY = 1.0 - 1e-6
 #: max|theta_c| (rad) beyond which the chart is re-centred onto the estimate (0: after every update)
-DEFAULT_RECENTRE_THRESHOLD = 0.0
+DEFAULT_RECENTRE_THRESHOLD = 0.3
 #: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
 PAPER_R = 1000.0
 PAPER_Q = 0.01
@@ -277,10 +277,13 @@ class PoseEKF:
         """Stamp (s) of the last reset or update; NaN when uninitialised."""
         return self._stamp
 
+    def _global_angles(self) -> tuple[float, float, float]:
+        return euler_zyx(rotation_zyx(*self._x[3:6].tolist()) @ self._R_ref)
+
     def _global(self) -> tuple[FloatArray, FloatArray]:
         """State (internal order) over the global ZYX angles of ``T_camera_object`` and the chart-to-global Jacobian."""
         x = self._x
-        theta_g = np.array(euler_zyx(rotation_zyx(*x[3:6].tolist()) @ self._R_ref))
+        theta_g = np.array(self._global_angles())
         rate_g, D, L = chart_change_jacobian(x[3:6], x[9:12], theta_g)
         xg = x.copy()
         xg[3:6] = (theta_g + math.pi) % (2.0 * math.pi) - math.pi
@@ -302,8 +305,10 @@ class PoseEKF:
     @property
     def pose_covariance(self) -> FloatArray:
         """Covariance (6,6) of ``[x, y, z, phi, alpha, psi]`` (m, rad; ZYX Euler angles of ``T_camera_object``)."""
-        _, J = self._global()
-        C = J[:6, :6] @ self._P[:6, :6] @ J[:6, :6].T
+        phi, alpha, _ = self._global_angles()
+        J = np.eye(6)  # only D = E(theta_g)^-1 E(theta_c) of the chart change acts on the pose
+        J[3:, 3:] = euler_rate_matrix_inverse(phi, alpha) @ euler_rate_matrix(float(self._x[3]), float(self._x[4]))
+        C = J @ self._P[:6, :6] @ J.T
         return 0.5 * (C + C.T)
 
     @property

@@ -7,7 +7,9 @@ made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the imag
 
 - ``/object_pose`` (PoseStamped, frame ``camera_optical_frame``): the estimated ``T_camera_object``;
 - ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF);
-- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s); a frame
+- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s), and
+  ``reinitialisations``: how often the EKF re-initialised itself after a gate lock-out (the estimate's
+  message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made); a frame
   that cannot be solved (too few points, degenerate, no convergence, no intrinsics yet) publishes no
   pose and an ERROR status with the reason.
 
@@ -135,6 +137,7 @@ class PoseEstimatorNode(GraphNode):
             "latency_s": (self.now_ns() - stamp) * 1e-9,
             "frames": self.frames,
             "failures": self.failures,
+            "reinitialisations": getattr(self.estimator, "reinitialisations", 0),
         }
         level = rc.WARN if est.flagged else rc.OK
         message = est.message or f"{est.estimator}: pose from {est.n_points} points"
