@@ -189,6 +189,64 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- compare ----------------------------------------------------------------------------------------------
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import crs_robot_sim.ros_conversions as conv
+    from crs_robot_sim.transforms import thetau
+
+    from .bag.reader import open_bag
+    from .bag.reestimate import reestimate_bag
+    from .experiment.plots import EstimatorErrors, plot_estimator_comparison
+
+    names = _estimators(args.estimators)
+    bag = Path(args.bag)
+    stem = bag.name.removesuffix(".mcap")
+    out_bag = Path(args.out) if args.out else bag.parent / f"{stem}_compare"
+    if out_bag.exists():
+        raise CliError(f"{out_bag}: already exists; choose another --out")
+    summary = reestimate_bag(bag, out_bag, names, namespace="/reestimate")
+    print(f"{summary.frames} recorded images of {bag} re-estimated; estimates written to {out_bag}")
+    print(summary.table())
+    truth: dict[int, np.ndarray] = {}
+    estimates: dict[str, list[tuple[int, np.ndarray]]] = {n: [] for n in names}
+    topics = {summary.estimators[n].topics["pose"]: n for n in names}
+    with open_bag(out_bag) as reader:
+        wanted = [t for t in ("/ground_truth/object_pose", *topics) if t in reader.topics]
+        for item in reader.read_messages(wanted):
+            stamp = conv.stamp_to_ns(item.message.header.stamp)
+            T = conv.pose_stamped_to_T(item.message)
+            if item.topic == "/ground_truth/object_pose":
+                truth[stamp] = T
+            else:
+                estimates[topics[item.topic]].append((stamp, T))
+    if not truth:
+        print("no /ground_truth/object_pose in the bag: no error figure")
+        return 0
+    t0 = min(truth)
+    series = {}
+    for name, items in estimates.items():
+        rows = [
+            (
+                (s - t0) * 1e-9,
+                float(np.linalg.norm(T[:3, 3] - truth[s][:3, 3])),
+                float(np.linalg.norm(thetau(truth[s][:3, :3].T @ T[:3, :3]))),
+            )
+            for s, T in items
+            if s in truth
+        ]
+        arr = np.array(rows).reshape(-1, 3)
+        series[name] = EstimatorErrors(arr[:, 0], arr[:, 1], arr[:, 2])
+    figure = plot_estimator_comparison(
+        series, out_bag.parent / f"{out_bag.name}_errors.png", f"estimators on the same images: {stem}"
+    )
+    print(f"figure: {figure}")
+    return 0
+
+
 # -- bag tools --------------------------------------------------------------------------------------------
 
 
@@ -340,6 +398,12 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("bag", help="bag folder or .mcap file")
     plot.add_argument("--out", help="output folder (default: <bag>_figures beside the bag)")
     plot.set_defaults(func=cmd_plot)
+
+    compare = sub.add_parser("compare", help="re-run estimators on the recorded images of a bag; table and figure")
+    compare.add_argument("bag", help="bag folder or .mcap file with /camera/features")
+    compare.add_argument("--estimators", default="posit,posit_refined,epnp,ekf", help="comma-separated names")
+    compare.add_argument("--out", help="output bag (default: <bag>_compare beside the bag)")
+    compare.set_defaults(func=cmd_compare)
 
     sweep = sub.add_parser("sweep", help="Monte Carlo over random initial configurations and seeds")
     sweep.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")

@@ -234,3 +234,33 @@ def make_figures(data: RunData, out_dir: str | Path) -> list[Path]:
     fig.suptitle(data.title)
     save(fig, "overview.png")
     return written
+
+
+@dataclass
+class EstimatorErrors:
+    """Per-frame errors of one estimator against the truth: time (s), translation (m), rotation (rad)."""
+
+    t: FloatArray
+    translation: FloatArray
+    rotation: FloatArray
+
+
+def plot_estimator_comparison(errors: dict[str, EstimatorErrors], path: str | Path, title: str) -> Path:
+    """Translation and rotation error against the truth over time, one line per estimator, same images."""
+    fig, (a_t, a_r) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    for name, e in errors.items():
+        a_t.plot(e.t, e.translation * 1000.0, label=name, linewidth=1.0)
+        a_r.plot(e.t, np.degrees(e.rotation), label=name, linewidth=1.0)
+    a_t.set_ylabel("translation error (mm)")
+    a_r.set_ylabel("rotation error (deg)")
+    a_r.set_xlabel("time (s)")
+    for a in (a_t, a_r):
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize="small")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
