@@ -74,15 +74,17 @@ class Publisher:
         self.sent += 1
 
     def handshake(self, mcap_file: Path, proc: subprocess.Popen[str]) -> int:
-        """Publish warm-up messages (position -1) until one is on disk: from then on both ends have matched
-        (a volatile reader drops what a writer sends before the reader has matched it). Returns how many."""
+        """Publish warm-up messages (positions -1, -2, ...) until one is on disk, then wait until the last
+        one is: from then on both ends have matched (a volatile reader drops what a writer sends before the
+        reader has matched it) and nothing older is in flight. Returns the messages on disk."""
         assert wait_for(lambda: self.pub.get_subscription_count() >= 1), stop(proc)
         n = 0
         while not complete_chunk_messages(mcap_file):
-            self.pub.publish(JointState(name=["waist"], position=[-1.0]))
             n += 1
+            self.pub.publish(JointState(name=["waist"], position=[-float(n)]))
             assert n < 2000 and proc.poll() is None, "no warm-up message reached the bag"
             time.sleep(0.01)  # pace the warm-up messages
+        assert wait_for(lambda: -float(n) in on_disk_positions(mcap_file)), stop(proc)
         return len(complete_chunk_messages(mcap_file))
 
     def close(self) -> None:
@@ -91,12 +93,18 @@ class Publisher:
 
 
 def numbered(positions: list[float]) -> list[float]:
-    """The positions after the warm-up messages (which must all come first)."""
+    """The positions after the warm-up messages (negative, which must all come first)."""
     k = 0
-    while k < len(positions) and positions[k] == -1.0:
+    while k < len(positions) and positions[k] < 0:
         k += 1
     assert k > 0
     return positions[k:]
+
+
+def on_disk_positions(mcap_file: Path) -> list[float]:
+    """The joint position of every message in a complete chunk (last float64 of the CDR: velocity and
+    effort are empty, so position[0] is followed by their two 4-byte lengths)."""
+    return [struct.unpack_from("<d", m.data, len(m.data) - 16)[0] for m in complete_chunk_messages(mcap_file)]
 
 
 @pytest.fixture
@@ -120,7 +128,9 @@ def stop(proc: subprocess.Popen[str]) -> str:
 
 def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publisher: Publisher) -> None:
     out = tmp_path / "killed"
-    proc = start_recorder(out, "-p", "chunk_size:=1024", "-p", "flush_interval:=0.05", "-p", "fsync:=false")
+    proc = start_recorder(
+        out, "-p", "chunk_size:=1024", "-p", "flush_interval:=0.05", "-p", "fsync:=false", "-p", "custom_data:=[run=k]"
+    )
     mcap_file = out / "killed_0.mcap"
     try:
         warm = publisher.handshake(mcap_file, proc)
@@ -144,12 +154,14 @@ def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publi
     with open_bag(out) as reader:
         positions = [m.message.position[0] for m in reader.read_messages()]
     assert positions == [struct.unpack_from("<d", m.data, len(m.data) - 16)[0] for m in on_disk]
+    assert positions == on_disk_positions(damaged)
     sequence = numbered(positions)  # every message up to the last complete chunk, none missing
     assert sequence == [float(i) for i in range(len(sequence))] and len(sequence) < publisher.sent
     with AnyReader([out]) as ar:
         assert sum(c.msgcount for c in ar.connections) == len(on_disk)
         assert [ar.deserialize(raw, c.msgtype).position[0] for c, _, raw in ar.messages()] == positions
     assert load_metadata(out).message_count == len(on_disk)
+    assert load_metadata(out).custom_data == {"run": "k"}  # from the record written when recording began
 
 
 def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None:
@@ -159,7 +171,7 @@ def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None
         warm = publisher.handshake(out / "term_0.mcap", proc)
         for _ in range(50):
             publisher.publish()
-        assert wait_for(lambda: len(complete_chunk_messages(out / "term_0.mcap")) >= warm + 50), stop(proc)
+        assert wait_for(lambda: 49.0 in on_disk_positions(out / "term_0.mcap")), stop(proc)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0
     finally:
@@ -170,7 +182,8 @@ def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None
     with AnyReader([out]) as ar:
         assert [c.msgcount for c in ar.connections] == [md.message_count]
     with open_bag(out) as reader:
-        assert numbered([m.message.position[0] for m in reader.read_messages()]) == [float(i) for i in range(50)]
+        positions = [m.message.position[0] for m in reader.read_messages()]
+        assert numbered(positions) == [float(i) for i in range(50)], positions
         (m,) = list(reader.messages())[:1]
         assert m.publish_time_ns != m.log_time_ns  # the sender's source timestamp (message info)
 

@@ -7,7 +7,6 @@ No DDS here: messages are built in Python and encoded with ``crs_pbvs.bag.cdr``;
 from __future__ import annotations
 
 import resource
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -154,7 +153,7 @@ def test_every_message_read_back_by_three_readers(tmp_path: Path, compression: s
             assert parse_profiles(ch.metadata["offered_qos_profiles"]) == list(tmd.offered_qos_profiles)
             assert ch.metadata["topic_type_hash"] == tmd.type_description_hash
         assert {ci.compression for ci in summary.chunk_indexes} == {"" if compression == "none" else "zstd"}
-        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]
+        assert [m.name for m in reader.iter_metadata()] == ["crs_pbvs.custom_data", "rosbag2"]
     assert [(d[0], d[1]) for d in decoded2] == [(w[0], w[2]) for w in written]
     for (topic, msg, _, _), (_, _, obj) in zip(written, decoded2, strict=True):
         if topic == "/pbvs/error":
@@ -271,6 +270,36 @@ def test_full_disk_is_an_error_at_the_failing_write(tmp_path: Path) -> None:
     assert 0 < report.message_count <= written
 
 
+def test_an_interrupted_write_is_never_finished_as_if_complete(tmp_path: Path) -> None:
+    """Ctrl-C in the middle of a chunk write: the writer refuses to write a summary that would miss it."""
+    w = BagWriter(tmp_path / "intr", chunk_size=1024, flush_interval_s=None, fsync=False)
+    w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    data = serialize(sample_message("/joint_states", 0, np.random.default_rng(0)), "sensor_msgs/msg/JointState")
+    for i in range(100):
+        w.write("/joint_states", data, i + 1)
+    real_write = w._file.write
+    calls = {"n": 0}
+
+    def interrupted(chunk: bytes) -> int:
+        n = real_write(chunk)  # the chunk reaches the disk, then the interrupt arrives before it is indexed
+        if not n:
+            return n
+        calls["n"] += 1
+        raise KeyboardInterrupt
+
+    w._file.write = interrupted  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):
+        for i in range(100, 200):
+            w.write("/joint_states", data, i + 1)
+    w._file.write = real_write  # type: ignore[method-assign]
+    with pytest.raises(BagWriteError, match="interrupted"):
+        w.close()
+    report = repair_bag(tmp_path / "intr")
+    assert report.message_count >= 100 and calls["n"] == 1  # the chunk written when interrupted is recovered too
+    with open_bag(tmp_path / "intr") as reader:
+        assert [m.log_time_ns for m in reader.messages()] == list(range(1, report.message_count + 1))
+
+
 # -- crash recovery ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("compression", ["none", "zstd"])
 def test_repair_recovers_every_complete_chunk(tmp_path: Path, compression: str) -> None:
@@ -282,10 +311,10 @@ def test_repair_recovers_every_complete_chunk(tmp_path: Path, compression: str) 
     assert len(chunks) > 4
     for cut in (chunks[2].chunk_start_offset + chunks[2].chunk_length, chunks[3].chunk_start_offset + 17):
         bag = tmp_path / f"cut{cut}"
-        shutil.copytree(full, bag, ignore=shutil.ignore_patterns("*.mcap"))
+        bag.mkdir()  # as a crashed recorder leaves it: a cut MCAP file, no metadata.yaml
         (bag / f"{bag.name}_0.mcap").write_bytes(data[:cut])
-        md_yaml = (bag / "metadata.yaml").read_text().replace("full_0.mcap", f"{bag.name}_0.mcap")
-        (bag / "metadata.yaml").write_text(md_yaml)
+        with pytest.raises(BagMetadataError, match="no metadata"):
+            open_bag(bag)
         complete = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
         end_ns = max(c.message_end_time for c in complete)
         n_expected = sum(1 for w in written if w[2] <= end_ns)  # chunks hold consecutive messages
@@ -297,7 +326,7 @@ def test_repair_recovers_every_complete_chunk(tmp_path: Path, compression: str) 
             assert sum(c.msgcount for c in ar.connections) == n_expected
             got = [(c.topic, t, ar.deserialize(raw, c.msgtype)) for c, t, raw in ar.messages()]
         assert [(g[0], g[1]) for g in got] == [(w[0], w[2]) for w in written[:n_expected]]
-        with open_bag(bag) as reader:
+        with open_bag(bag) as reader:  # the custom data survives, from the record written at open
             assert reader.custom_data == {"scenario": "gain: 0.5\nseed: 3\n", "version": "0.1.0"}
             for dec, (topic, msg, _, _) in zip(reader.read_messages(), written, strict=False):
                 assert dec.topic == topic and same_message(dec.message, msg)

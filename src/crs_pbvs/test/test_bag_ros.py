@@ -220,6 +220,9 @@ def test_player_clock_offset_filter_remap_and_loop(ros_threaded: Ros, tmp_path: 
         log_times = [m.log_time_ns for m in reader.messages(["/joint_states"])]
         start, end = reader.start_ns, reader.end_ns
     listener = ros.node("listener")
+    follower = ros.add(
+        Node("follower", context=ros.context, parameter_overrides=[Parameter("use_sim_time", value=True)])
+    )
     clocks: list[int] = []
     received: list[Any] = []
     listener.create_subscription(Clock, "/clock", lambda m: clocks.append(Time.from_msg(m.clock).nanoseconds), 100)
@@ -237,6 +240,7 @@ def test_player_clock_offset_filter_remap_and_loop(ros_threaded: Ros, tmp_path: 
     assert ros.spin_until(lambda: len(received) == 4 and len(clocks) == report.clock_messages)
     assert [m.position[0] for m in received] == [m.position[0] for m in _joint_states(bag)[2:]]
     assert clocks == sorted(clocks) and clocks[0] == log_times[2] and clocks[-1] == log_times[-1]
+    assert ros.spin_until(lambda: follower.get_clock().now().nanoseconds == log_times[-1])  # use_sim_time follows
     assert report.wall_time_s >= (log_times[-1] - log_times[2]) * 1e-9 / 5.0  # never early
     assert end >= log_times[-1]
 

@@ -27,14 +27,16 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from crs_pbvs.bag.errors import BagError, BagWriteError
 from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
@@ -278,20 +280,30 @@ class BagRecorderNode(GraphNode):
 
 
 def main(args: list[str] | None = None) -> int:
-    """``bag_recorder_node``: record until SIGINT/SIGTERM; exit 0, 1 if a write failed, 2 if it cannot start."""
-    rclpy.init(args=sys.argv if args is None else args)
+    """``bag_recorder_node``: record until SIGINT/SIGTERM; exit 0, 1 if a write failed, 2 if it cannot start.
 
-    def on_sigterm(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
+    The signal handlers only set a flag, checked between callbacks: an exception raised by a handler
+    in the middle of a chunk write (as a handler raising ``KeyboardInterrupt`` would) leaves the MCAP
+    writer with a chunk on disk but not in its index, and the finished bag would silently miss it.
+    """
+    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
 
-    signal.signal(signal.SIGTERM, on_sigterm)
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     node: BagRecorderNode | None = None
     code = 0
     logger = rclpy.logging.get_logger("bag_recorder")
     try:
         node = BagRecorderNode(message_info=True)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+    except ExternalShutdownException:
         pass
     except BagWriteError as exc:
         logger.error(f"{'recording failed' if node is not None else 'cannot start'}: {exc}")

@@ -40,7 +40,7 @@ from crs_pbvs.bag.metadata import (
     write_metadata,
 )
 from crs_pbvs.bag.reader import MCAP_MAGIC, read_mcap_summary, topic_metadata_from_channel
-from crs_pbvs.bag.writer import LIBRARY, PROFILE
+from crs_pbvs.bag.writer import CUSTOM_DATA_RECORD, LIBRARY, PROFILE
 
 DAMAGED_SUFFIX = ".damaged"
 _PARSE_ERRORS = (McapError, CRCValidationError, struct.error, zlib.error, EOFError, ValueError, KeyError, IndexError)
@@ -97,6 +97,7 @@ class _Recovered:
     first_ns: int | None = None
     last_ns: int | None = None
     compression: str = ""
+    custom_data: dict[str, str] | None = None
 
 
 def _read_exact(stream: io.BufferedReader, n: int) -> bytes:
@@ -179,6 +180,8 @@ def _scan(path: Path, out: Writer | None, report: FileRepair) -> _Recovered:
                     report.recovered_messages += sum(rec.counts.values()) - n_before
                 elif opcode == Opcode.METADATA:
                     metadata = Metadata.read(record_stream)
+                    if metadata.name == CUSTOM_DATA_RECORD:
+                        rec.custom_data = dict(metadata.metadata)
                     if out is not None and metadata.name != "rosbag2":
                         out.add_metadata(metadata.name, dict(metadata.metadata))
                 elif opcode == Opcode.ATTACHMENT:
@@ -232,15 +235,21 @@ def _mcap_files(bag_dir: Path) -> list[Path]:
     return files
 
 
-def repair_file(path: Path) -> tuple[FileRepair, list[TopicMetadata], int | None, int | None, BagMetadata | None]:
-    """Repair one MCAP file in place (original kept as ``.damaged`` if it had to be rewritten)."""
+def repair_file(
+    path: Path,
+) -> tuple[FileRepair, list[TopicMetadata], int | None, int | None, dict[str, str] | None]:
+    """Repair one MCAP file in place (original kept as ``.damaged`` if it had to be rewritten).
+
+    Returns the report, the recovered topics with counts, first and last log time (ns) and the custom data
+    found in the file (its ``rosbag2`` record, else the ``crs_pbvs.custom_data`` record written at open).
+    """
     report = FileRepair(name=path.name, was_complete=_is_complete(path))
-    rosbag2_md: BagMetadata | None = None
     if report.was_complete:
         rec = _scan(path, None, report)
         with open(path, "rb") as stream:
             rosbag2_md = read_mcap_summary(path, stream)[1].rosbag2_metadata
-        return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, rosbag2_md
+        custom = rosbag2_md.custom_data if rosbag2_md is not None and rosbag2_md.custom_data else rec.custom_data
+        return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, custom
     tmp = path.with_name(path.name + ".repairing")
     try:
         with open(tmp, "wb") as out_stream:
@@ -251,7 +260,7 @@ def repair_file(path: Path) -> tuple[FileRepair, list[TopicMetadata], int | None
             )
             writer.start(profile=PROFILE, library=f"{LIBRARY} (repaired)")
             rec = _scan(path, writer, report)
-            md = _file_metadata(path.name, rec, _topics_of(path, rec), None)
+            md = _file_metadata(path.name, rec, _topics_of(path, rec), rec.custom_data)
             writer.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(md)})
             writer.finish()
             out_stream.flush()
@@ -263,7 +272,7 @@ def repair_file(path: Path) -> tuple[FileRepair, list[TopicMetadata], int | None
     except OSError as exc:
         tmp.unlink(missing_ok=True)
         raise BagWriteError(f"{path}: cannot write the repaired file ({exc.strerror or exc})") from None
-    return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, None
+    return report, _topics_of(path, rec), rec.first_ns, rec.last_ns, rec.custom_data
 
 
 def _file_metadata(
@@ -302,9 +311,9 @@ def repair_bag(path: str | os.PathLike[str]) -> RepairReport:
     first: int | None = None
     last: int | None = None
     for file in files:
-        report, file_topics, f_first, f_last, rosbag2_md = repair_file(file)
-        if custom is None and rosbag2_md is not None:
-            custom = rosbag2_md.custom_data
+        report, file_topics, f_first, f_last, file_custom = repair_file(file)
+        if custom is None:
+            custom = file_custom
         reports.append(report)
         for tmd in file_topics:
             prev = topics.get(tmd.name)

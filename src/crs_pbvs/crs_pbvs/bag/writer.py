@@ -44,6 +44,7 @@ SCHEMA_ENCODING = "ros2msg"
 MESSAGE_ENCODING = "cdr"
 LIBRARY = "crs_pbvs.bag"
 DEFAULT_CHUNK_SIZE = 1024 * 1024
+CUSTOM_DATA_RECORD = "crs_pbvs.custom_data"
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD}
 
 
@@ -113,9 +114,10 @@ class BagWriter:
     """rosbag2 MCAP bag writer (a context manager); see the module docstring for the format.
 
     ``bag_dir`` must not exist or be an empty folder; its parents are created. ``compression`` is
-    ``"none"`` or ``"zstd"`` (per chunk). ``custom_data`` (string to string) goes into ``metadata.yaml``.
-    ``metadata.yaml`` is written at open (no messages yet, so a crashed bag is still recognisable and
-    keeps its custom data) and rewritten at close with the counts.
+    ``"none"`` or ``"zstd"`` (per chunk). ``custom_data`` (string to string) goes into ``metadata.yaml`` and,
+    at open, into an MCAP metadata record ``crs_pbvs.custom_data`` (so that it survives a crash).
+    ``metadata.yaml`` is written at close only, as rosbag2 does: a folder without it is a bag that was not
+    finished, which every reader reports instead of reading it as empty; ``repair_bag`` rebuilds it.
     """
 
     def __init__(
@@ -160,7 +162,8 @@ class BagWriter:
                 compression=COMPRESSIONS[compression],
             )
             self._mcap.start(profile=PROFILE, library=LIBRARY)
-            write_metadata(self.bag_dir, self.metadata())
+            if self.custom_data:  # on disk at once, so that repair_bag finds it after a crash
+                self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self.custom_data))
         except BagWriteError:
             self._file.close()
             raise
@@ -207,8 +210,8 @@ class BagWriter:
                     schema_id,
                     {"offered_qos_profiles": profiles_to_yaml(qos), "topic_type_hash": definition.type_hash},
                 )
-            except BagWriteError as exc:
-                self._failure = exc
+            except BaseException as exc:
+                self._failure = _as_write_failure(exc, self.path)
                 raise
             self._topics[topic] = _Topic(topic, long_type, channel_id, qos, definition.type_hash)
             return channel_id
@@ -245,9 +248,9 @@ class BagWriter:
                     elif now - self._chunk_started >= self._flush_interval_s:
                         self._mcap.flush()
                         self._chunk_started = None
-            except BagWriteError as exc:
+            except BaseException as exc:
+                self._failure = _as_write_failure(exc, self.path)
                 entry.count -= 1
-                self._failure = exc
                 raise
             self._count += 1
             self._first_ns = log_time_ns if self._first_ns is None else min(self._first_ns, log_time_ns)
@@ -259,8 +262,8 @@ class BagWriter:
             self._check_open()
             try:
                 self._mcap.flush()
-            except BagWriteError as exc:
-                self._failure = exc
+            except BaseException as exc:
+                self._failure = _as_write_failure(exc, self.path)
                 raise
             self._chunk_started = None
 
@@ -276,8 +279,8 @@ class BagWriter:
                 return False
             try:
                 self._mcap.flush()
-            except BagWriteError as exc:
-                self._failure = exc
+            except BaseException as exc:
+                self._failure = _as_write_failure(exc, self.path)
                 raise
             self._chunk_started = None
             return True
@@ -337,8 +340,8 @@ class BagWriter:
                 if self._failure is None:
                     self._mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(md)})
                     self._mcap.finish()
-            except BagWriteError as exc:
-                self._failure = exc
+            except BaseException as exc:
+                self._failure = _as_write_failure(exc, self.path)
             finally:
                 try:
                     self._file.close()
@@ -363,6 +366,18 @@ class BagWriter:
             except BagWriteError:
                 if not isinstance(exc, BagWriteError):
                     raise
+
+
+def _as_write_failure(exc: BaseException, path: Path) -> BagWriteError:
+    """The failure a writer keeps after ``exc`` interrupted it inside the MCAP library.
+
+    An exception there (a write error, or ``KeyboardInterrupt`` arriving in the middle of a chunk) can leave
+    a chunk on disk that is not in the writer's index; finishing the file would then write a summary that
+    silently misses it. So the writer stops, and ``close`` leaves the file for ``repair_bag``.
+    """
+    if isinstance(exc, BagWriteError):
+        return exc
+    return BagWriteError(f"{path}: a write was interrupted ({type(exc).__name__}); the bag is incomplete from here on")
 
 
 def _check_custom_data(custom_data: Mapping[str, Any] | None, bag_dir: Path) -> dict[str, str] | None:
