@@ -79,6 +79,18 @@ def test_reestimating_with_the_recorded_estimator_reproduces_it(ekf_bag, tmp_pat
             assert len(a) == len(b) == summary.frames and a == b  # exactly, every float
         posit = [m.message for m in out.read_messages(["/reestimate/posit/object_pose"])]
         assert len(posit) == summary.frames
+    md = load_metadata(tmp_path / "re")  # the new bag, read by both independent readers
+    with AnyReader([tmp_path / "re"]) as ar:
+        assert {c.topic: c.msgcount for c in ar.connections} == {t.name: t.message_count for t in md.topics}
+        poses = [
+            ar.deserialize(raw, c.msgtype) for c, _, raw in ar.messages() if c.topic == "/reestimate/ekf/object_pose"
+        ]
+    with open_bag(tmp_path / "re") as out:
+        ours = [m.message for m in out.read_messages(["/reestimate/ekf/object_pose"])]
+    assert [p.pose.position.z for p in poses] == [m.pose.position.z for m in ours] and len(poses) == summary.frames
+    with open(tmp_path / "re" / "re_0.mcap", "rb") as stream:
+        n = sum(1 for _ in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+    assert n == md.message_count
     for s in summary.estimators.values():  # compared with the truth of the same images
         assert s.rms_translation_m < 0.01 and s.rms_rotation_rad < 0.05
 

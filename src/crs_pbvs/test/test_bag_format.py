@@ -178,6 +178,7 @@ def test_info_counts_and_layout(tmp_path: Path) -> None:
 
 
 # -- a bag written by rosbag2 itself ------------------------------------------------------------------------
+@pytest.mark.skipif(not INTEROP.exists(), reason="the rosbag2 interop bag is not on this machine")
 def test_interop_bag_from_rosbag2() -> None:
     info = bag_info(INTEROP)
     assert info.message_count == 10
