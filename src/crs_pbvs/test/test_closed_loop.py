@@ -257,3 +257,36 @@ def test_bad_arguments_are_rejected(scenario):
         run_closed_loop(scenario, estimate_timeout=0.0)
     with pytest.raises(EstimationError, match="estimator"):
         run_closed_loop(scenario, estimator="bogus")
+
+
+# -- the EKF near gimbal lock (its state's angles live in a local ZYX chart) --------------------------
+
+
+def _euler_alpha(T):
+    return float(np.arcsin(np.clip(-T[2, 0], -1.0, 1.0)))
+
+
+def test_the_ekf_converges_from_a_start_near_gimbal_lock(scenario):
+    # a random start where the object is seen at alpha ~ 87 deg (the EKF with global ZYX angles locked out here)
+    s = scenario.replace(initial_joint_positions=[0.034, 0.015, 1.92, -0.398, -0.037])
+    run = run_closed_loop(s, estimator="ekf", stop_when_converged=True)
+    tr = run.trajectory
+    assert max(abs(_euler_alpha(T)) for T in tr.T_camera_object_true) > np.radians(85)
+    assert_converged(run)
+    assert_safe(run)
+    assert run.result.estimation_failures == 0 and run.result.lyapunov_increases == 0
+    # and the estimate tracked the truth all along (no gated-out stretch where it drifted)
+    err = np.linalg.norm(tr.T_camera_object_estimated[:, :3, 3] - tr.T_camera_object_true[:, :3, 3], axis=1)
+    assert err[5:].max() < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_the_ekf_with_one_pixel_of_noise_settles_for_other_seeds(scenario, seed):
+    run = run_closed_loop(scenario.replace(pixel_noise=1.0, seed=seed), estimator="ekf")
+    assert_safe(run)
+    assert not run.result.left_image and run.result.estimation_failures == 0
+    t_max, r_max, rms, peak = _settled_figures(run, after=18.0)
+    assert t_max < 1e-3 and r_max < np.radians(0.2)
+    assert run.result.true_time_to_converge is not None and run.result.true_time_to_converge < 18.0
+    assert rms < 0.05 * peak and rms < 0.015

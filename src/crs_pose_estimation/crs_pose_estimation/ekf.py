@@ -79,7 +79,10 @@ STATE_NAMES = ("x", "dx", "y", "dy", "z", "dz", "phi", "dphi", "alpha", "dalpha"
 #: Default tuning (physical units); see the module docstring.
 DEFAULT_PIXEL_SIGMA = 1.0  # px
 DEFAULT_TRANSLATION_ACCEL_PSD = 1e-3  # m^2/s^3
-DEFAULT_ROTATION_ACCEL_PSD = 6e-3  # rad^2/s^3 (of the chart's angles, about the camera axes at its centre)
+#: rad^2/s^3, of the chart's angles (about the camera axes at its centre, isotropic). Was 1e-2 on the global ZYX
+#: angles, whose noise E q E^T about the camera axes is anisotropic (eigenvalues q (1, 1 +- sin alpha)); 8.5e-3
+#: keeps the benchmark's noise-free lag and gives equal or lower RMSE at 0.5-2 px (see BENCHMARK.md).
+DEFAULT_ROTATION_ACCEL_PSD = 8.5e-3
 DEFAULT_INITIAL_POSE_SIGMA = (0.05, 0.05, 0.05, 0.2, 0.2, 0.2)  # m, rad (reset from a pose without covariance)
 DEFAULT_INITIAL_RATE_SIGMA = (0.2, 0.2, 0.2, 0.5, 0.5, 0.5)  # m/s, rad/s
 DEFAULT_GATE_PROBABILITY = 1.0 - 1e-6
