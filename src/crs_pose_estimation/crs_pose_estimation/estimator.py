@@ -63,6 +63,9 @@ class PoseEstimate:
     nis: float | None  # EKF normalised innovation squared, else None
     flagged: bool
     message: str
+    #: the same covariance over [x, y, z, w_x, w_y, w_z] (rotations about the fixed camera axes, the
+    #: PoseWithCovariance convention; defined also at gimbal lock, where the ZYX one is not) for the EKF, else None
+    covariance_fixed_axes: FloatArray | None = None
 
 
 @runtime_checkable
@@ -221,6 +224,7 @@ class EkfEstimator:
         return PoseEstimate(
             T, stamp, self.name, rr.n_points, rr.start_iterations + rr.iterations, rr.reprojection_rms,
             self.filter.pose_covariance, None, flagged, note + ("; " + message if message else ""),
+            self.filter.pose_covariance_fixed_axes,
         )  # fmt: skip
 
     def _try_reinitialise(self, image_points: ArrayLike, stamp: float, reason: str) -> PoseEstimate | str:
@@ -268,7 +272,19 @@ class EkfEstimator:
             )
         else:
             flagged, message = _flag(rms, self.flag_reprojection_px)
-        return PoseEstimate(T, s, self.name, f.n_points, 1, rms, f.pose_covariance, f.nis, flagged, message)
+        return PoseEstimate(
+            T,
+            s,
+            self.name,
+            f.n_points,
+            1,
+            rms,
+            f.pose_covariance,
+            f.nis,
+            flagged,
+            message,
+            f.pose_covariance_fixed_axes,
+        )
 
 
 def make_estimator(

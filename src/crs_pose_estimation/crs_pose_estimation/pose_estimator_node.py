@@ -6,7 +6,9 @@ estimator named by the parameter ``estimator`` (one of :data:`crs_pose_estimatio
 made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the image stamp:
 
 - ``/object_pose`` (PoseStamped, frame ``camera_optical_frame``): the estimated ``T_camera_object``;
-- ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF);
+- ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF),
+  rotations about the fixed camera axes (the estimate's ``covariance_fixed_axes``, equal to
+  ``covariance_euler_zyx_to_fixed_axes`` of its ZYX covariance, and defined also at gimbal lock);
 - ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s), and
   ``reinitialisations``: how often the EKF re-initialised itself after a gate lock-out (the estimate's
   message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made); a frame
@@ -125,7 +127,9 @@ class PoseEstimatorNode(GraphNode):
         self._last_estimate = (T_camera_object, stamp * 1e-9)
         self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
-            covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
+            covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
+            if covariance is None:
+                covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
             self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, CAMERA_FRAME))
         values = {
             "estimator": est.estimator,

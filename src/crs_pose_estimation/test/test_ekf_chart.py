@@ -183,3 +183,20 @@ def test_bad_recentre_threshold_is_refused() -> None:
     for bad in (-0.1, 1.5, math.nan):
         with pytest.raises(EstimationError, match="recentre_threshold"):
             PoseEKF(CAM, P_O, recentre_threshold=bad)
+
+
+@pytest.mark.parametrize("alpha", [0.7, 1.5, math.pi / 2])
+def test_the_estimates_fixed_axes_covariance_is_the_messages_and_exists_at_gimbal_lock(alpha: float) -> None:
+    from crs_pose_estimation import make_estimator
+
+    T = pose_to_T([0.01, 0.0, 0.5, 0.4, alpha, -0.3])
+    est = make_estimator("ekf", CAM, P_O)
+    for k in range(5):
+        out = est.estimate(image_features(CAM, T, P_O), k / 30.0)
+        assert out.covariance is not None and out.covariance_fixed_axes is not None
+        C = out.covariance_fixed_axes
+        assert np.array_equal(C, C.T) and np.linalg.eigvalsh(C).min() > 0
+        if alpha < 1.0:  # away from the lock both routes agree
+            C_msg = rc.covariance_euler_zyx_to_fixed_axes(out.covariance, out.T_camera_object)
+            assert np.abs(C_msg - C).max() < 1e-10 * np.abs(C).max()
+    assert make_estimator("posit", CAM, P_O).estimate(image_features(CAM, T, P_O), 0.0).covariance_fixed_axes is None
