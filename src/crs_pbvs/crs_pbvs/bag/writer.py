@@ -52,21 +52,49 @@ class _SyncedFile:
     """A write-only file without a user-space buffer: every ``write`` reaches the kernel at once.
 
     The MCAP writer writes a whole chunk (then its message indexes) per call, so a process killed
-    between calls leaves only complete chunks and at most one partial record at the end.
+    between calls (SIGKILL) leaves only complete chunks and at most one partial record at the end. With
+    ``fsync``, a background thread syncs the file after each write (coalescing writes that come while it
+    syncs), so that a power cut loses at most the chunks of the last sync interval, without making the
+    caller (the executor thread of a recorder) wait for the disk; a failed sync is raised by the next
+    ``write`` and by ``close``, which syncs once more before closing.
     """
 
     def __init__(self, path: Path, fsync: bool) -> None:
         self.path = path
-        self._fsync = fsync
         self._position = 0
+        self._sync_error: OSError | None = None
+        self._pending = threading.Event()
+        self._stopping = False
         try:
             self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         except OSError as exc:
             raise BagWriteError(f"{path}: cannot create the bag file ({exc.strerror or exc})") from None
+        self._syncer: threading.Thread | None = None
+        if fsync:
+            self._syncer = threading.Thread(target=self._sync_loop, args=(self._fd,), name="bag-fsync", daemon=True)
+            self._syncer.start()
+
+    def _sync_loop(self, fd: int) -> None:
+        while True:
+            self._pending.wait()
+            self._pending.clear()
+            if self._stopping:
+                return
+            try:
+                os.fsync(fd)
+            except OSError as exc:
+                self._sync_error = exc
+                return
+
+    def _check_sync(self) -> None:
+        if self._sync_error is not None:
+            exc = self._sync_error
+            raise BagWriteError(f"{self.path}: fsync failed after {self._position} bytes ({exc.strerror or exc})")
 
     def write(self, data: bytes | bytearray | memoryview) -> int:
         if self._fd is None:
             raise BagWriteError(f"{self.path}: write after close")
+        self._check_sync()
         view = memoryview(data)
         total = len(view)
         try:
@@ -74,13 +102,13 @@ class _SyncedFile:
                 n = os.write(self._fd, view)
                 view = view[n:]
                 self._position += n
-            if total and self._fsync:
-                os.fsync(self._fd)
         except OSError as exc:
             raise BagWriteError(
                 f"{self.path}: write failed after {self._position} bytes ({exc.strerror or exc}); "
                 "the bag is incomplete from here on"
             ) from None
+        if total and self._syncer is not None:
+            self._pending.set()
         return total
 
     def tell(self) -> int:
@@ -90,14 +118,21 @@ class _SyncedFile:
         """Nothing is buffered here; present for the stream protocol."""
 
     def close(self) -> None:
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            if self._syncer is not None:
+                self._stopping = True
+                self._pending.set()
+                self._syncer.join()
+            self._check_sync()
             try:
                 os.fsync(fd)
             except OSError as exc:
                 raise BagWriteError(f"{self.path}: sync at close failed ({exc.strerror or exc})") from None
-            finally:
-                os.close(fd)
+        finally:
+            os.close(fd)
 
 
 @dataclass
