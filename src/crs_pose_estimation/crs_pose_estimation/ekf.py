@@ -308,11 +308,7 @@ class PoseEKF:
     @property
     def pose_covariance(self) -> FloatArray:
         """Covariance (6,6) of ``[x, y, z, phi, alpha, psi]`` (m, rad; ZYX Euler angles of ``T_camera_object``)."""
-        phi, alpha, _ = self._global_angles()
-        J = np.eye(6)  # only D = E(theta_g)^-1 E(theta_c) of the chart change acts on the pose
-        J[3:, 3:] = euler_rate_matrix_inverse(phi, alpha) @ euler_rate_matrix(float(self._x[3]), float(self._x[4]))
-        C = J @ self._P[:6, :6] @ J.T
-        return 0.5 * (C + C.T)
+        return self.pose_covariances()[0]
 
     @property
     def pose_covariance_fixed_axes(self) -> FloatArray:
@@ -321,10 +317,34 @@ class PoseEKF:
         The ``geometry_msgs/PoseWithCovariance`` convention (``R -> exp([w]x) R``); ``w = E(theta_c)
         dtheta_c`` from the chart, defined at every attitude (also at gimbal lock).
         """
-        J = np.eye(6)
-        J[3:, 3:] = euler_rate_matrix(float(self._x[3]), float(self._x[4]))
-        C = J @ self._P[:6, :6] @ J.T
-        return 0.5 * (C + C.T)
+        return self.pose_covariances()[1]
+
+    def pose_covariances(self, T_camera_object: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """``(pose_covariance, pose_covariance_fixed_axes)`` in one go (pass the current estimate if known).
+
+        Only the rotation block changes: ``M P_rr M^T`` and ``P_tr M^T`` with ``M = E(theta_c)`` (fixed axes)
+        and then ``E(theta_g)^-1`` (global ZYX angles, ``theta_g`` those of ``T_camera_object``).
+        """
+        P = self._P
+        M = euler_rate_matrix(float(self._x[3]), float(self._x[4]))
+        fixed = np.empty((6, 6))
+        fixed[:3, :3] = P[:3, :3]
+        fixed[:3, 3:] = P[:3, 3:6] @ M.T
+        fixed[3:, :3] = fixed[:3, 3:].T
+        rr = M @ P[3:6, 3:6] @ M.T
+        fixed[3:, 3:] = 0.5 * (rr + rr.T)
+        if T_camera_object is None:
+            phi, alpha, _ = self._global_angles()
+        else:
+            phi, alpha, _ = euler_zyx(T_camera_object[:3, :3])
+        G = euler_rate_matrix_inverse(phi, alpha)
+        euler = np.empty((6, 6))
+        euler[:3, :3] = fixed[:3, :3]
+        euler[:3, 3:] = fixed[:3, 3:] @ G.T
+        euler[3:, :3] = euler[:3, 3:].T
+        rr = G @ fixed[3:, 3:] @ G.T
+        euler[3:, 3:] = 0.5 * (rr + rr.T)
+        return euler, fixed
 
     @property
     def chart_state(self) -> FloatArray:

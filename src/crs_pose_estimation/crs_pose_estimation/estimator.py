@@ -221,10 +221,10 @@ class EkfEstimator:
             self.reinitialisations += 1
             flagged = True
             note = f"re-initialised from posit_refined ({reason}; re-initialisation {self.reinitialisations})"
+        C_euler, C_fixed = self.filter.pose_covariances()
         return PoseEstimate(
             T, stamp, self.name, rr.n_points, rr.start_iterations + rr.iterations, rr.reprojection_rms,
-            self.filter.pose_covariance, None, flagged, note + ("; " + message if message else ""),
-            self.filter.pose_covariance_fixed_axes,
+            C_euler, None, flagged, note + ("; " + message if message else ""), C_fixed,
         )  # fmt: skip
 
     def _try_reinitialise(self, image_points: ArrayLike, stamp: float, reason: str) -> PoseEstimate | str:
@@ -272,19 +272,8 @@ class EkfEstimator:
             )
         else:
             flagged, message = _flag(rms, self.flag_reprojection_px)
-        return PoseEstimate(
-            T,
-            s,
-            self.name,
-            f.n_points,
-            1,
-            rms,
-            f.pose_covariance,
-            f.nis,
-            flagged,
-            message,
-            f.pose_covariance_fixed_axes,
-        )
+        C_euler, C_fixed = f.pose_covariances(T)
+        return PoseEstimate(T, s, self.name, f.n_points, 1, rms, C_euler, f.nis, flagged, message, C_fixed)
 
 
 def make_estimator(
@@ -293,7 +282,8 @@ def make_estimator(
     """The estimator called ``name`` (one of :data:`ESTIMATOR_NAMES`) with its options.
 
     Options: POSIT-based ``tolerance``, ``max_iterations``, ``refine_iterations``; the EKF's
-    :class:`.ekf.PoseEKF` keywords; all: ``flag_reprojection_px``.
+    :class:`.ekf.PoseEKF` keywords and ``max_consecutive_rejections``, ``initial_covariance_scale``
+    (:class:`EkfEstimator`); all: ``flag_reprojection_px``.
     """
     if name not in ESTIMATOR_NAMES:
         raise UnknownEstimatorError(f"estimator: expected one of {ESTIMATOR_NAMES}, got {name!r}")
