@@ -2,7 +2,8 @@
 
 State (eq. (15)), in this order: ``w = [X, dX, Y, dY, Z, dZ, phi, dphi, alpha, dalpha, psi, dpsi]``: the
 translation of ``T_camera_object`` (m) and its ZYX Euler angles of eq. (1), ``R = Rz(phi) Ry(alpha) Rx(psi)``
-(rad), each followed by its rate (m/s, rad/s). ``covariance`` (12,12) is over that vector.
+(rad), each followed by its rate (m/s, rad/s). ``covariance`` (12,12) is over that vector. Inside, the
+filter holds the angles in a local chart (below): the same ZYX angles, of ``R_camera_object R_ref^T``.
 
 Model (eq. (16)): constant velocity, ``A`` block-diagonal with blocks ``[[1, dt], [0, 1]]``, dt from the
 stamps (variable; dt <= 0 is an error). The process noise is white acceleration: per coordinate with a
@@ -39,6 +40,10 @@ chart change keeps the rotation and its camera-frame angular velocity ``w = E(th
 covariance by the Jacobian of the whole map (:func:`chart_change_jacobian`): ``D`` on the angles and on
 the rates, and ``L = d(rates_b)/d(theta_a)`` between them. In the chart, the measurement is eq. (17) of the
 rotated model points ``R_ref P_o``, so the Jacobian and update are those of the paper unchanged.
+The default threshold, 0.3 rad, keeps ``cos(alpha_c) >= 0.95`` and costs a re-centring (about 20 us) only
+every few degrees; with 0 every update re-centres. The model's own motion is then a constant rate of the
+chart's angles: a constant angular velocity ``w`` is tracked with a lag that grows like ``|w|^2`` (1e-5 rad
+at 0.05 rad/s with the default tuning, below 1e-6 at 0.01 rad/s), at any attitude.
 What callers see keeps its meaning: :attr:`PoseEKF.state`, :attr:`PoseEKF.covariance` and
 :attr:`PoseEKF.pose_covariance` are over the global ZYX angles of ``T_camera_object`` (and their rates),
 converted from the chart by the same Jacobian; they are ill-conditioned near gimbal lock (variances of phi
