@@ -12,8 +12,9 @@ every mode sees the same machine load, in three modes:
   (``recorder.record(topic, data)``): same bytes, same log times, no extra reader or event.
 
 It prints the median wall time of each, the real-time factors and the overhead
-``(wall_mode - wall_baseline) / wall_baseline`` (target: below 10 %), and checks that each bag holds
-exactly the messages the graph published. Exit code 1 if the ``--check`` mode is over the limit.
+``(wall_mode - wall_baseline) / wall_baseline`` (target: below 10 %), the same ratio of the process's CPU
+time (less sensitive to other load on the machine), and checks that each bag holds exactly the messages
+the graph published. Exit code 1 if the ``--check`` mode is over the limit.
 
     AMENT_PREFIX_PATH=$PWD/.venv ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python scripts/bench_recorder.py
 """
@@ -87,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
     walls: dict[str, list[float]] = {mode: [] for mode in MODES}
+    cpus: dict[str, list[float]] = {mode: [] for mode in MODES}
     closes: dict[str, list[float]] = {mode: [] for mode in MODES}
     messages = 0
     with tempfile.TemporaryDirectory() as tmp:
@@ -95,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
                 bag = None if mode == "baseline" else Path(tmp) / f"{mode}{i}"
                 graph = graph_class(mode, args.compression, not args.no_fsync)(scenario, bag_dir=bag)
                 try:
+                    cpu0 = time.process_time()
                     result = graph.run(duration=args.duration)
+                    cpus[mode].append(time.process_time() - cpu0)
                 finally:
                     t0 = time.perf_counter()
                     graph.close()
@@ -111,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
                         return 2
                     messages = md.message_count
     median = {mode: statistics.median(w) for mode, w in walls.items()}
+    cpu = {mode: statistics.median(c) for mode, c in cpus.items()}
     base = median["baseline"]
     print(
         f"in-process graph, {args.duration:g} s simulated, median of {args.repeat} interleaved runs, "
@@ -120,9 +125,10 @@ def main(argv: list[str] | None = None) -> int:
     overheads = {}
     for mode in MODES:
         overheads[mode] = (median[mode] - base) / base
+        cpu_overhead = (cpu[mode] - cpu["baseline"]) / cpu["baseline"]
         extra = "" if mode == "baseline" else (
-            f"   overhead {overheads[mode] * 100:5.1f} %   {(median[mode] - base) / messages * 1e6:5.1f} us/message   "
-            f"close {statistics.median(closes[mode]) * 1e3:.0f} ms"
+            f"   overhead {overheads[mode] * 100:5.1f} % ({(median[mode] - base) / messages * 1e6:5.1f} us/message)"
+            f"   CPU time overhead {cpu_overhead * 100:5.1f} %   close {statistics.median(closes[mode]) * 1e3:.0f} ms"
         )  # fmt: skip
         print(f"  {mode:9s} wall {median[mode]:7.3f} s   real-time factor {args.duration / median[mode]:6.2f}{extra}")
     ok = overheads[args.check] < args.limit
