@@ -14,12 +14,14 @@ sender's DDS source timestamp when the node is built with ``message_info=True`` 
 spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
 on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
 takes the message info, and in simulated time the wall-clock source timestamp would mean nothing.
-``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write
-error (full disk) is logged and raised from the callback at once: the recording stops visibly, and the
-bag up to the last complete chunk is recoverable with ``repair_bag``.
+``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write error (full disk) is
+logged and raised from the callback at once: the recording stops visibly, and the bag up to the last
+complete chunk is recoverable with ``repair_bag``.
 
 Usable inside another process's executor (the in-process graph adds it next to its nodes: it is a
-``GraphNode``, so the graph waits until it has written every message of a tick) and on its own as
+``GraphNode``, so the graph waits until it has written every message of a tick), as a tap
+(``subscribe=False``: a process that already takes every message raw hands them to ``record()``, which
+saves the extra DDS reader and executor event per message), and on its own as
 ``bag_recorder_node --ros-args -p output:=bags/run1 -p compression:=zstd``.
 """
 

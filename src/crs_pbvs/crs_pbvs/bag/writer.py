@@ -275,7 +275,8 @@ class BagWriter:
                 )
             entry.count += 1
             try:
-                self._mcap.add_message(entry.channel_id, log_time_ns, bytes(cdr), publish, sequence=entry.count)
+                data = cdr if type(cdr) is bytes else bytes(cdr)
+                self._mcap.add_message(entry.channel_id, log_time_ns, data, publish, sequence=entry.count)
                 if self._flush_interval_s is not None:
                     now = time.monotonic()
                     if self._chunk_started is None:
