@@ -74,6 +74,13 @@ class BagPlayer:
     ) -> None:
         self.options = options or PlaybackOptions()
         self.reader = bag if isinstance(bag, BagReader) else open_bag(bag)
+        try:
+            self._setup(node, context, node_name)
+        except BaseException:
+            self.reader.close()
+            raise
+
+    def _setup(self, node: Node | None, context: Context | None, node_name: str) -> None:
         self._own_node = node is None
         self.node = node if node is not None else Node(node_name, context=context)
         self._stop = threading.Event()
