@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor api clean
+.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder api clean
 
 venv: $(STAMP)
 
@@ -62,7 +62,11 @@ bench-servo: venv
 bench-executor: venv
 	$(BIN)/python scripts/bench_executor.py
 
-bench: bench-estimation bench-servo bench-executor
+# Recording overhead: the in-process graph with and without the bag recorder (target below 10 %).
+bench-recorder: venv
+	$(BIN)/python scripts/bench_recorder.py
+
+bench: bench-estimation bench-servo bench-executor bench-recorder
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

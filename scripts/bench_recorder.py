@@ -5,11 +5,12 @@ Runs the default scenario for ``--duration`` s of simulated time, ``--repeat`` t
 every mode sees the same machine load, in three modes:
 
 - ``baseline``: no recorder;
-- ``recorder``: the graph as ``InProcessGraph(bag_dir=...)`` builds it: ``BagRecorderNode`` with one raw
-  subscription per topic (each recorded message is one more DDS delivery and one more executor event,
-  which the graph's tick bookkeeping pays for as well);
-- ``tap``: ``BagRecorderNode(subscribe=False)`` fed by the graph monitor's existing raw callbacks
-  (``recorder.record(topic, data)``): same bytes, same log times, no extra reader or event.
+- ``recorder``: ``BagRecorderNode`` with one raw subscription per topic, as a recorder in another process
+  would record (each recorded message is one more DDS delivery and one more executor event, which the
+  graph's tick bookkeeping pays for as well);
+- ``tap``: what ``InProcessGraph(bag_dir=...)`` does: ``BagRecorderNode(subscribe=False)`` fed by the graph
+  monitor's existing raw callbacks (``recorder.record(topic, data)``): same bytes, same log times, no extra
+  reader or event.
 
 It prints the median wall time of each, the real-time factors and the overhead
 ``(wall_mode - wall_baseline) / wall_baseline`` (target: below 10 %), the same ratio of the process's CPU
@@ -39,19 +40,8 @@ from crs_pbvs.experiment.scenario import load_scenario
 MODES = ("baseline", "recorder", "tap")
 
 
-class _Sink(list):  # type: ignore[type-arg]
-    """Stands in for one of the monitor's kept-message lists: hands each message to the recorder."""
-
-    def __init__(self, recorder: BagRecorderNode, topic: str) -> None:
-        super().__init__()
-        self.recorder, self.topic = recorder, topic
-
-    def append(self, data: Any) -> None:
-        self.recorder.record(self.topic, data)
-
-
 def graph_class(mode: str, compression: str, fsync: bool) -> type[InProcessGraph]:
-    """The in-process graph with the recorder of ``mode`` (chunk compression set)."""
+    """The in-process graph with the recorder of ``mode`` (chunk compression and fsync set)."""
 
     class Graph(InProcessGraph):
         def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
@@ -63,15 +53,10 @@ def graph_class(mode: str, compression: str, fsync: bool) -> type[InProcessGraph
                 Parameter("compression", value=compression),
                 Parameter("fsync", value=fsync),
             ]
-            return BagRecorderNode(context=self.context, parameter_overrides=overrides, subscribe=mode != "tap")
-
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, keep_messages=mode == "tap", **kwargs)
-            if mode == "tap":  # what the monitor kept while the graph was built (simulated time 0), then the tap
-                for topic, kept in self.monitor.messages.items():
-                    for data in kept:
-                        self.recorder.record(topic, data)
-                self.monitor.messages = {t: _Sink(self.recorder, t) for t in GRAPH_TOPICS}
+            recorder = BagRecorderNode(context=self.context, parameter_overrides=overrides, subscribe=mode != "tap")
+            if mode == "tap":  # what InProcessGraph itself does: the monitor hands every message over
+                self.monitor.tap = recorder.record
+            return recorder
 
     return Graph
 
@@ -84,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenario", default=None, help="scenario YAML (default: the default scenario)")
     parser.add_argument("--limit", type=float, default=0.10, help="largest acceptable overhead (fraction)")
     parser.add_argument("--no-fsync", action="store_true", help="do not fsync each chunk (default: fsync)")
-    parser.add_argument("--check", choices=["recorder", "tap"], default="recorder", help="mode held to the limit")
+    parser.add_argument("--check", choices=["recorder", "tap"], default="tap", help="mode held to the limit")
     args = parser.parse_args(argv)
     scenario = load_scenario(args.scenario)
     walls: dict[str, list[float]] = {mode: [] for mode in MODES}

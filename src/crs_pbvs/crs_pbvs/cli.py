@@ -247,36 +247,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-# -- bag tools --------------------------------------------------------------------------------------------
+# -- bag tools ---------------------------------------------------------------------------------------------
 
-
-def cmd_info(args: argparse.Namespace) -> int:
-    from .bag.info import bag_info, format_bag_info
-
-    print(format_bag_info(bag_info(args.bag)))
-    return 0
-
-
-def cmd_repair(args: argparse.Namespace) -> int:
-    from .bag.repair import repair_bag
-
-    print(repair_bag(args.bag).summary())
-    return 0
-
-
-def cmd_replay(args: argparse.Namespace) -> int:
-    from .bag.player_node import main as player_main
-    from .bag.reader import open_bag
-
-    open_bag(args.bag).close()  # a bad bag is one line here, before any ROS start-up
-    ros_args = ["--ros-args", "-p", f"bag:={args.bag}", "-p", f"rate:={float(args.rate)}"]
-    ros_args += ["-p", f"start_offset:={float(args.start_offset)}", "-p", f"loop:={str(args.loop).lower()}"]
-    ros_args += ["-p", f"clock:={str(args.clock).lower()}"]
-    if args.topics:
-        ros_args += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in args.topics) + "]"]
-    if args.remap:
-        ros_args += ["-p", "remap:=[" + ",".join(f"'{r}'" for r in args.remap) + "]"]
-    return player_main(["crs-pbvs-replay", *ros_args])
+#: Subcommands handled by the bag tool (``crs_pbvs.bag.cli``), with the name they have there.
+BAG_COMMANDS = {"info": "info", "repair": "repair", "replay": "replay", "reestimate": "reestimate"}
 
 
 # -- sweep -------------------------------------------------------------------------------------------------
@@ -413,29 +387,26 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--seed", type=int, default=0, help="seed of the draws and of the noise (default 0)")
     sweep.set_defaults(func=cmd_sweep)
 
-    info = sub.add_parser("info", help="what `ros2 bag info` prints, for a bag folder or .mcap file")
-    info.add_argument("bag")
-    info.set_defaults(func=cmd_info)
-
-    repair = sub.add_parser("repair", help="recover every complete chunk of a damaged bag; rebuild metadata.yaml")
-    repair.add_argument("bag")
-    repair.set_defaults(func=cmd_repair)
-
-    replay = sub.add_parser("replay", help="publish a bag's messages again with their timing")
-    replay.add_argument("bag")
-    replay.add_argument("--rate", type=float, default=1.0, help="rate factor (default 1)")
-    replay.add_argument("--start-offset", type=float, default=0.0, help="seconds of bag time to skip")
-    replay.add_argument("--topics", nargs="+", help="only these topics")
-    replay.add_argument("--remap", nargs="+", metavar="FROM:=TO", help="publish topic FROM on TO")
-    replay.add_argument("--loop", action="store_true", help="start again at the end")
-    replay.add_argument("--clock", action="store_true", help="publish /clock from the bag's time")
-    replay.set_defaults(func=cmd_replay)
+    for name, help_text in (
+        ("info", "what `ros2 bag info` prints, for a bag folder or .mcap file"),
+        ("repair", "recover every complete chunk of a damaged bag; rebuild metadata.yaml"),
+        ("replay", "publish a bag's messages again with their timing (--rate, --start-offset, --topics, "
+                   "--remap FROM:=TO, --loop, --clock [HZ])"),
+        ("reestimate", "run estimators over a bag's recorded features and write a new bag"),
+    ):
+        sub.add_parser(name, help=help_text, add_help=False)  # parsed by crs_pbvs.bag.cli
     return p
 
 
 def main(argv: Sequence[str] | None = None, *, handler: Callable[[argparse.Namespace], int] | None = None) -> int:
+    words = list(sys.argv[1:] if argv is None else argv)
+    if words and words[0] in BAG_COMMANDS:
+        from .bag.cli import main as bag_main
+
+        _ros_environment()
+        return bag_main([BAG_COMMANDS[words[0]], *words[1:]], prog="crs-pbvs")
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(words)
     _ros_environment()
     func = handler or args.func
     try:

@@ -1,8 +1,8 @@
 """Command line of the bag tools: ``python -m crs_pbvs.bag.cli info|repair|play|reestimate ...``.
 
-``crs-pbvs bag ...`` dispatches here (``main(argv)``). Every ``BagError`` (a truncated, corrupt or
-non-bag file, a bad option) is printed as one line ``error: <file>: <what is wrong>`` on stderr with
-exit code 2, never a traceback.
+``crs-pbvs info|repair|replay|reestimate ...`` dispatches here (``main(argv, prog="crs-pbvs")``). Every
+``BagError`` (a truncated, corrupt or non-bag file, a bad option) is printed as one line
+``<prog>: error: <file>: <what is wrong>`` on stderr with exit code 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -15,14 +15,14 @@ from collections.abc import Sequence
 from crs_pbvs.bag.errors import BagError
 
 
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="crs-pbvs bag", description="Inspect, repair, replay and re-estimate bags.")
+def _parser(prog: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description="Inspect, repair, replay and re-estimate bags.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="what `ros2 bag info` prints")
     p.add_argument("bag", help="bag folder or .mcap file")
     p = sub.add_parser("repair", help="recover every complete chunk after a crash; rebuild metadata.yaml")
     p.add_argument("bag", help="bag folder (or .mcap file)")
-    p = sub.add_parser("play", help="publish the bag's messages with their timing")
+    p = sub.add_parser("play", aliases=["replay"], help="publish the bag's messages with their timing")
     p.add_argument("bag")
     p.add_argument("--rate", type=float, default=1.0, help="rate factor; inf: as fast as possible")
     p.add_argument("--start-offset", type=float, default=0.0, help="start this many s into the bag")
@@ -69,9 +69,9 @@ def _play(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, prog: str = "python -m crs_pbvs.bag.cli") -> int:
     """Run one bag command; returns the exit code (0 success, 2 a bag error)."""
-    args = _parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    args = _parser(prog).parse_args(list(sys.argv[1:] if argv is None else argv))
     try:
         if args.command == "info":
             from crs_pbvs.bag.info import bag_info, format_bag_info
@@ -83,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             report = repair_bag(args.bag)
             print(report.summary())
             print(f"metadata: {report.metadata_path or 'not written (bare .mcap)'}; {report.message_count} messages")
-        elif args.command == "play":
+        elif args.command in ("play", "replay"):
             return _play(args)
         elif args.command == "reestimate":
             from crs_pbvs.bag.reestimate import reestimate_bag
@@ -94,7 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{summary.frames} frames of {summary.bag_in} -> {summary.bag_out}")
             print(summary.table())
     except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"{prog.split()[0]}: error: {exc}", file=sys.stderr)
         return 2
     return 0
 

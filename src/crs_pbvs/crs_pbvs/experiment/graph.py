@@ -238,12 +238,16 @@ class GraphMonitor(GraphNode):
         self.keep_messages = keep_messages
         self.messages: dict[str, list[bytes]] = {topic: [] for topic in GRAPH_TOPICS}
         self.latest: dict[str, Any] = {}
+        #: ``tap(topic, data)`` gets every raw message the monitor receives (the bag recorder's ``record``).
+        self.tap: Callable[[str, bytes], object] | None = None
         for topic, msg_type in GRAPH_TOPICS.items():
             qos = _LATCHED if topic == "/camera/camera_info" else 10
             self.counted_subscription(msg_type, topic, self._callback(topic, msg_type), qos, raw=True)
 
     def _callback(self, topic: str, msg_type: Any) -> Callable[[bytes], None]:
         def on_message(data: bytes) -> None:
+            if self.tap is not None:
+                self.tap(topic, data)
             if self.keep_messages:
                 self.messages[topic].append(bytes(data))
             msg = deserialize_message(data, msg_type)
@@ -356,9 +360,15 @@ class InProcessGraph:
     def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
         from ..bag.recorder_node import BagRecorderNode
 
-        overrides = [sim_time, Parameter("output", value=str(bag_dir))]
+        overrides = [sim_time, Parameter("output", value=str(bag_dir)), Parameter("topics", value=list(GRAPH_TOPICS))]
         custom = {"scenario": self.scenario.to_yaml(), "run_mode": "in_process"}
-        return BagRecorderNode(context=self.context, parameter_overrides=overrides, custom_data=custom)
+        # The monitor already takes every data topic raw: it hands each message to the recorder (a tap), so
+        # recording adds no second DDS reader and no executor event per message (scripts/bench_recorder.py).
+        recorder = BagRecorderNode(
+            context=self.context, parameter_overrides=overrides, custom_data=custom, subscribe=False
+        )
+        self.monitor.tap = recorder.record
+        return recorder
 
     # -- clock and progress -------------------------------------------------------------------------------
 

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from crs_robot_sim import kinematics
+import crs_robot_sim.kinematics as kinematics
 from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PROJECTION_MODELS, PinholeCamera
