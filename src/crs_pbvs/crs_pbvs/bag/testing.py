@@ -13,19 +13,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray
 
-GRAPH_TOPICS = {
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/camera/pose": "geometry_msgs/msg/PoseStamped",
-    "/joint_velocity_controller/commands": "std_msgs/msg/Float64MultiArray",
-    "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "/camera/features": "geometry_msgs/msg/PolygonStamped",
-    "/ground_truth/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose_with_covariance": "geometry_msgs/msg/PoseWithCovarianceStamped",
-    "/pbvs/error": "geometry_msgs/msg/TwistStamped",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/clock": "rosgraph_msgs/msg/Clock",
-}
+from crs_pbvs.bag.recording import GRAPH_TOPIC_TYPES
+
+GRAPH_TOPICS = {**GRAPH_TOPIC_TYPES, "/clock": "rosgraph_msgs/msg/Clock"}
 
 
 def stamp(t_ns: int) -> Time:
