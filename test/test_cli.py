@@ -95,3 +95,35 @@ def test_a_corrupt_bag_is_one_line_without_traceback(tmp_path):
     done = run_cli("info", str(bad), cwd=tmp_path)
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and str(bad) in done.stderr and done.stderr.count("\n") == 1
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+@pytest.mark.parametrize("estimator", ["posit", "posit_refined", "epnp", "ekf"])
+def test_run_converges_with_each_estimator_and_one_pixel_of_noise(estimator, tmp_path):
+    done = run_cli(
+        "run",
+        "--estimator",
+        estimator,
+        "--pixel-noise",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "n",
+        "--no-plots",
+        cwd=tmp_path,
+    )
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert f"({estimator}, 601 frames, 0 failed)" in done.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_sweep_counts_and_explains_failures(tmp_path):
+    short = tmp_path / "short.yaml"
+    short.write_text("duration: 2.0\n")  # far too short to converge: every run must fail, with its reason
+    done = run_cli("sweep", str(short), "--runs", "2", "--jobs", "2", cwd=tmp_path)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.count("FAILED (too slow for the scenario duration)") == 2
+    assert "0/2" in done.stdout and "too slow for the scenario duration: 2" in done.stdout
