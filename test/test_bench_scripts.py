@@ -1,0 +1,29 @@
+"""The graph benchmarks run (on small sizes) and report what they measured; speed itself is not asserted."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
+
+
+def run(script: str, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(SCRIPTS / script), *args], capture_output=True, text=True, timeout=600)
+
+
+def test_executor_benchmark_compares_both_executors_on_the_same_messages():
+    done = run("bench_executor.py", "--duration", "0.5", "--repeat", "1")
+    assert done.returncode == 0, done.stdout + done.stderr
+    out = done.stdout.lower()
+    assert "events" in out and "single" in out
+
+
+def test_recorder_benchmark_checks_every_message_is_in_the_bag():
+    # a generous limit: on two tiny runs the ratio is noise; the check that matters here is the bag content
+    done = run("bench_recorder.py", "--duration", "0.5", "--repeat", "1", "--limit", "10")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "MISMATCH" not in done.stderr and "tap overhead" in done.stdout
