@@ -3,15 +3,11 @@
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -21,6 +17,7 @@ from crs_pbvs.control import ControllerConfig, PBVSController, pbvs_error
 from crs_pbvs.controller_node import DEFAULT_DESIRED_POSE, PBVSControllerNode
 from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES
+from crs_robot_sim.testing import NodeHarness
 from crs_robot_sim.transforms import T_to_pose, make_T, pose_to_T
 
 pytestmark = pytest.mark.ros
@@ -28,12 +25,9 @@ Q = np.array([0.24, 0.20, 1.47, -0.16, 0.54])
 T_EST = make_T(np.eye(3), [0.05, -0.02, 0.45]) @ pose_to_T([0, 0, 0, 0.2, -0.1, 0.3])
 
 
-class Harness:
+class Harness(NodeHarness[PBVSControllerNode]):
     def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = PBVSControllerNode(context=self.context)
-        self.probe = Node("probe", context=self.context)
+        super().__init__(lambda context: PBVSControllerNode(context=context))
         self.commands: list[Float64MultiArray] = []
         self.errors: list[TwistStamped] = []
         self.probe.create_subscription(Float64MultiArray, "/joint_velocity_controller/commands",
@@ -42,18 +36,7 @@ class Harness:
         self.estimates = self.probe.create_publisher(PoseStamped, "/object_pose", 10)
         self.joints = self.probe.create_publisher(JointState, "/joint_states", 10)
         self.capture = self.probe.create_client(Trigger, "/pbvs_controller/capture_desired")
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.probe)
         assert self.spin_until(lambda: self.joints.get_subscription_count() == 1 and self.capture.service_is_ready())
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
 
     def estimate(self, T_camera_object: np.ndarray, stamp_ns: int) -> None:
         n = self.node.received["/object_pose"]
@@ -71,12 +54,6 @@ class Harness:
         future = self.capture.call_async(Trigger.Request())
         assert self.spin_until(future.done)
         return future.result()
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

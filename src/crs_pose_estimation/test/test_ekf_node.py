@@ -3,21 +3,16 @@
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
-
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
 from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
 from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.testing import NodeHarness
 from crs_robot_sim.transforms import pose_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -28,27 +23,14 @@ CAMERA = PinholeCamera()
 
 
 def test_reinitialisations_are_counted_in_diagnostics() -> None:
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    node = PoseEstimatorNode(context=context)
-    probe = Node("probe", context=context)
+    harness = NodeHarness(lambda context: PoseEstimatorNode(context=context))
+    node, probe, spin_until = harness.node, harness.probe, harness.spin_until
     diagnostics: list[DiagnosticArray] = []
     probe.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
     features = probe.create_publisher(PolygonStamped, "/camera/features", 10)
     info = probe.create_publisher(
         CameraInfo, "/camera/camera_info", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     )
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    executor.add_node(probe)
-
-    def spin_until(condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            executor.spin_once(timeout_sec=0.01)
-        return True
 
     def frame(pose: list[float], stamp_ns: int) -> tuple[bytes, str, dict[str, str]]:
         n = len(diagnostics)
@@ -75,7 +57,4 @@ def test_reinitialisations_are_counted_in_diagnostics() -> None:
         level, _, values = frame(moved, 11 * 33_000_000)
         assert level == rc.OK and values["reinitialisations"] == "1"
     finally:
-        node.destroy_node()
-        probe.destroy_node()
-        executor.shutdown()
-        rclpy.try_shutdown(context=context)
+        harness.close()

@@ -4,16 +4,12 @@ from the last single-frame solution)."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
@@ -21,6 +17,7 @@ from sensor_msgs.msg import CameraInfo
 from crs_pose_estimation import ESTIMATOR_NAMES
 from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
 from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.testing import NodeHarness
 from crs_robot_sim.transforms import make_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
@@ -30,12 +27,9 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CAMERA = PinholeCamera()
 
 
-class Harness:
+class Harness(NodeHarness[PoseEstimatorNode]):
     def __init__(self) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        self.node = PoseEstimatorNode(context=self.context)
-        self.probe = Node("probe", context=self.context)
+        super().__init__(lambda context: PoseEstimatorNode(context=context))
         self.poses: list[PoseStamped] = []
         self.covariances: list[PoseWithCovarianceStamped] = []
         self.diagnostics: list[DiagnosticArray] = []
@@ -46,18 +40,7 @@ class Harness:
         self.probe.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
         self.features = self.probe.create_publisher(PolygonStamped, "/camera/features", 10)
         self.info = self.probe.create_publisher(CameraInfo, "/camera/camera_info", LATCHED)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.probe)
         assert self.spin_until(lambda: self.features.get_subscription_count() == 1)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
 
     def send_info(self) -> None:
         self.info.publish(rc.camera_info_msg(CAMERA.camera_info(), 0, "camera_optical_frame"))
@@ -68,12 +51,6 @@ class Harness:
         self.features.publish(rc.features_to_polygon(uv, stamp_ns, "camera_optical_frame"))
         assert self.spin_until(lambda: len(self.diagnostics) > n)
         return self.diagnostics[-1]
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

@@ -3,16 +3,12 @@ parameters validated as a whole."""
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import Log
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import JointState
@@ -21,24 +17,18 @@ from std_msgs.msg import Float64MultiArray
 from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 from crs_robot_sim.robot_sim_node import RobotSimNode
+from crs_robot_sim.testing import NodeHarness
 from crs_robot_sim.transforms import pose_to_T
 
 pytestmark = pytest.mark.ros
 SIM = Parameter("use_sim_time", value=True)
 
 
-class Harness:
+class Harness(NodeHarness[RobotSimNode]):
     """The node under test plus a probe node, one executor, and the simulated clock in the test's hands."""
 
     def __init__(self, overrides: list[Parameter]) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        try:
-            self.node = RobotSimNode(context=self.context, parameter_overrides=[SIM, *overrides])
-        except BaseException:
-            rclpy.try_shutdown(context=self.context)
-            raise
-        self.probe = Node("probe", context=self.context, parameter_overrides=[SIM])
+        super().__init__(lambda context: RobotSimNode(context=context, parameter_overrides=[SIM, *overrides]), [SIM])
         self.joint_states: list[JointState] = []
         self.poses: list[Any] = []
         self.logs: list[str] = []
@@ -48,19 +38,8 @@ class Harness:
         self.probe.create_subscription(PoseStamped, "/camera/pose", self.poses.append, 10)
         self.probe.create_subscription(Log, "/rosout", lambda m: self.logs.append(m.msg), 100)
         self.commands = self.probe.create_publisher(Float64MultiArray, "/joint_velocity_controller/commands", 10)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.probe)
         self.now_ns = 0
         assert self.spin_until(lambda: self.commands.get_subscription_count() == 1)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
 
     def tick(self, n: int = 1) -> JointState:
         """Advance n control periods, waiting for each joint state."""
@@ -77,12 +56,6 @@ class Harness:
         received = self.node.received["/joint_velocity_controller/commands"]
         self.commands.publish(Float64MultiArray(data=values))
         assert self.spin_until(lambda: self.node.received["/joint_velocity_controller/commands"] > received)
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

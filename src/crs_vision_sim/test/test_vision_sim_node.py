@@ -3,21 +3,18 @@ OpenCV's projectPoints, NaN for hidden points, ground truth, seeded noise, valid
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PolygonStamped, PoseStamped
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
 from crs_robot_sim import ros_conversions as rc
+from crs_robot_sim.testing import NodeHarness
 from crs_robot_sim.transforms import inverse, make_T, pose_to_T
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.vision_sim_node import VisionSimNode
@@ -26,16 +23,9 @@ pytestmark = pytest.mark.ros
 OBJECT_POSE = [0.1, -0.05, 0.2, 0.3, 0.1, -0.2]
 
 
-class Harness:
+class Harness(NodeHarness[VisionSimNode]):
     def __init__(self, overrides: list[Parameter]) -> None:
-        self.context = rclpy.Context()
-        rclpy.init(args=[], context=self.context)
-        try:
-            self.node = VisionSimNode(context=self.context, parameter_overrides=overrides)
-        except BaseException:
-            rclpy.try_shutdown(context=self.context)
-            raise
-        self.probe = Node("probe", context=self.context)
+        super().__init__(lambda context: VisionSimNode(context=context, parameter_overrides=overrides))
         self.features: list[PolygonStamped] = []
         self.truth: list[PoseStamped] = []
         self.infos: list[CameraInfo] = []
@@ -44,18 +34,7 @@ class Harness:
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.probe.create_subscription(CameraInfo, "/camera/camera_info", self.infos.append, latched)
         self.poses = self.probe.create_publisher(PoseStamped, "/camera/pose", 10)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.executor.add_node(self.probe)
         assert self.spin_until(lambda: self.poses.get_subscription_count() == 1 and len(self.infos) == 1)
-
-    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
 
     def pose(self, T_base_camera: np.ndarray, stamp_ns: int) -> None:
         n = self.node.received["/camera/pose"]
@@ -64,12 +43,6 @@ class Harness:
         pub = self.node.published
         topics = (("/camera/features", self.features), ("/ground_truth/object_pose", self.truth))
         assert self.spin_until(lambda: all(len(got) == pub[topic] for topic, got in topics))
-
-    def close(self) -> None:
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
 
 
 @pytest.fixture

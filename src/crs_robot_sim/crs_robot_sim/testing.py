@@ -1,0 +1,57 @@
+"""Test support shared by every package's node tests: one node under test and a probe node in an isolated
+rclpy Context, spun by one executor, with a wait-for-a-condition helper (a deadline, never a sleep).
+
+Only tests import this module (it imports rclpy); no library or node module may import it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Generic, TypeVar
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+NodeT = TypeVar("NodeT", bound=Node)
+
+
+class NodeHarness(Generic[NodeT]):
+    """A fresh ``rclpy.Context``, the node under test (``self.node``), a node named ``probe`` for the test's
+    own publishers and subscriptions (``self.probe``) and a ``SingleThreadedExecutor`` spinning both.
+
+    ``make_node(context)`` builds the node under test; if it raises, the context is shut down and the error
+    propagates. ``probe_overrides`` are parameter overrides of the probe (e.g. ``use_sim_time``). Entities
+    the subclass creates on the probe after this constructor are picked up by the executor on its next spin.
+    """
+
+    def __init__(self, make_node: Callable[[rclpy.Context], NodeT], probe_overrides: Sequence[Parameter] = ()) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(args=[], context=self.context)
+        try:
+            self.node: NodeT = make_node(self.context)
+        except BaseException:
+            rclpy.try_shutdown(context=self.context)
+            raise
+        self.probe = Node("probe", context=self.context, parameter_overrides=list(probe_overrides))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.probe)
+
+    def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+        """Spin in 10 ms slices until ``condition()`` holds (True) or ``timeout`` seconds pass (False)."""
+        deadline = time.monotonic() + timeout
+        while not condition():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
+    def close(self) -> None:
+        """Destroy both nodes, shut the executor down and shut the context down (safe if already shut)."""
+        self.node.destroy_node()
+        self.probe.destroy_node()
+        self.executor.shutdown()
+        rclpy.try_shutdown(context=self.context)
