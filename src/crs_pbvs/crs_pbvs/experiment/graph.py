@@ -82,6 +82,16 @@ def _floats(values: Iterable[float]) -> list[float]:
     return [float(v) for v in values]
 
 
+def scenario_with_overrides(
+    scenario: Scenario, *, estimator: str | None = None, pixel_noise: float | None = None, seed: int | None = None
+) -> Scenario:
+    """``scenario`` with a run's overrides (``None``: keep the scenario's value), validated by
+    :meth:`Scenario.replace`; the same object when nothing is overridden."""
+    changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
+               if v is not None}
+    return scenario.replace(**changes) if changes else scenario
+
+
 def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
     """The node parameters of a scenario, ``{node name: {parameter: value}}``, for both run modes.
 
@@ -308,9 +318,7 @@ class InProcessGraph:
 
         from ..controller_node import PBVSControllerNode
 
-        changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
-                   if v is not None}
-        self.scenario = scenario.replace(**changes) if changes else scenario
+        self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         if executor not in EXECUTORS:
             raise GraphError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
         self.tick_timeout = float(tick_timeout)

@@ -26,7 +26,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters
+from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -80,9 +80,7 @@ class MultiProcessGraph:
         extra_args: dict[str, list[str]] | None = None,
         start_timeout: float = 30.0,
     ) -> None:
-        changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
-                   if v is not None}
-        self.scenario = scenario.replace(**changes) if changes else scenario
+        self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="crs_graph_")
         self.params_file = write_params_file(scenario_parameters(self.scenario), Path(self._tmp.name) / "params.yaml")
