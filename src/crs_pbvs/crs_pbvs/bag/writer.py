@@ -296,12 +296,7 @@ class BagWriter:
         """Close the current chunk and write it now (it is then recoverable after a crash)."""
         with self._lock:
             self._check_open()
-            try:
-                self._mcap.flush()
-            except BaseException as exc:
-                self._failure = _as_write_failure(exc, self.path)
-                raise
-            self._chunk_started = None
+            self._flush_chunk()
 
     def flush_if_due(self) -> bool:
         """Write the current chunk if its first message is ``flush_interval_s`` or more old; True if written.
@@ -313,12 +308,7 @@ class BagWriter:
                 return False
             if self._chunk_started is None or time.monotonic() - self._chunk_started < self._flush_interval_s:
                 return False
-            try:
-                self._mcap.flush()
-            except BaseException as exc:
-                self._failure = _as_write_failure(exc, self.path)
-                raise
-            self._chunk_started = None
+            self._flush_chunk()
             return True
 
     # -- state -----------------------------------------------------------------------------------------
@@ -354,6 +344,15 @@ class BagWriter:
             message_count=self._count,
             custom_data=self.custom_data,
         )
+
+    def _flush_chunk(self) -> None:
+        """Write the current chunk (lock held); a failure is remembered (the writer then refuses more) and raised."""
+        try:
+            self._mcap.flush()
+        except BaseException as exc:
+            self._failure = _as_write_failure(exc, self.path)
+            raise
+        self._chunk_started = None
 
     def _check_open(self) -> None:
         if self._closed:
