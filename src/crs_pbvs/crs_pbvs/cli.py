@@ -32,9 +32,9 @@ class CliError(CrsValueError):
 
 def _ros_environment() -> None:
     """ament_index (message definitions for bags) needs the environment's prefix; DDS stays on this host."""
-    prefix = os.environ.get("AMENT_PREFIX_PATH", "")
-    if sys.prefix not in prefix.split(os.pathsep):
-        os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join(p for p in (sys.prefix, prefix) if p)
+    from crs_robot_sim.environment import ensure_environment_prefix
+
+    ensure_environment_prefix()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 

@@ -7,7 +7,8 @@ The type hash (``RIHS01_<sha256 hex>``) is read from ``share/pkg/msg/Type.json``
 rosidl_generator_type_description), so it is the hash the middleware itself announces.
 
 Files are found with ``ament_index_python``, so ``AMENT_PREFIX_PATH`` must include the environment's
-prefix (DESIGN.md section 6). No rclpy here.
+prefix (DESIGN.md section 6): the first look-up puts ``sys.prefix`` on it if it is missing
+(``crs_robot_sim.environment``), which is where the PyPI wheels install ``share/``. No rclpy here.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from crs_pbvs.bag.errors import MessageTypeError
+from crs_robot_sim.environment import ensure_environment_prefix
 
 SEPARATOR = "=" * 80
 PRIMITIVE_TYPES = frozenset(
@@ -65,6 +67,7 @@ def _interface_file(type_name: str, suffix: str) -> Path:
     pkg, kind, name = split_type_name(type_name)
     from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
+    ensure_environment_prefix()
     try:
         share = Path(get_package_share_directory(pkg))
     except PackageNotFoundError:

@@ -26,6 +26,8 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
+from crs_robot_sim.environment import with_environment_prefix
+
 from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
 
@@ -53,11 +55,7 @@ def executable(name: str) -> str:
 
 def child_environment() -> dict[str, str]:
     """This process's environment, with the venv's prefix on AMENT_PREFIX_PATH (message definitions for bags)."""
-    env = os.environ.copy()
-    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
-    return env
+    return dict(with_environment_prefix(os.environ.copy()))
 
 
 def write_params_file(params: dict[str, dict[str, Any]], path: Path) -> Path:
