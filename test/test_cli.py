@@ -1,6 +1,7 @@
 """The crs-pbvs command line: the README's run command end to end, plots from a bag, one-line errors."""
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -127,3 +128,33 @@ def test_sweep_counts_and_explains_failures(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.count("FAILED (too slow for the scenario duration)") == 2
     assert "0/2" in done.stdout and "too slow for the scenario duration: 2" in done.stdout
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_run_stopped_by_a_signal_leaves_a_closed_bag(signum, tmp_path):
+    proc = subprocess.Popen(
+        [str(CRS_PBVS), "run", "--out", str(tmp_path), "--name", "cut"],
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=os.environ.copy(),
+    )
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:  # wait for the first progress line past t = 1 s: the run is under way
+            if line.startswith("t = ") and float(line.split()[2]) >= 1.0:
+                break
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == cli.EXIT_INTERRUPTED, err
+    assert "interrupted at t = " in err and "Traceback" not in err
+    from crs_pbvs.bag.reader import open_bag
+
+    with open_bag(tmp_path / "cut") as reader:  # metadata.yaml written, counts checked against the file
+        assert reader.message_counts["/joint_states"] >= 100
+        assert sum(1 for _ in reader.messages(["/pbvs/error"])) == reader.message_counts["/pbvs/error"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -21,6 +22,7 @@ from crs_robot_sim.validation import CrsValueError
 
 EXIT_NOT_CONVERGED = 1
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
 
 
 class CliError(CrsValueError):
@@ -67,16 +69,33 @@ def _estimators(text: str) -> list[str]:
     return names
 
 
+class RunInterrupted(Exception):
+    """Ctrl-C or SIGTERM during a run, raised between two ticks so that the bag is closed cleanly."""
+
+
 class Progress:
-    """One status line, rewritten in place on a terminal and printed every ``period`` s of sim time otherwise."""
+    """One status line, rewritten in place on a terminal and printed every ``period`` s of sim time otherwise.
+
+    It is also where a run stops on Ctrl-C / SIGTERM: the signal handlers only set ``stop_requested``, and the
+    next progress call (between two ticks, never inside a callback or a bag write) raises
+    :class:`RunInterrupted`, so the graph and its recorder close as at the end of a run.
+    """
 
     def __init__(self, out: TextIO, period: float = 1.0) -> None:
         self.out = out
         self.tty = out.isatty()
         self.period = period
         self.next_t = 0.0
+        self.stop_requested = False
+        self.t = 0.0
+
+    def request_stop(self, signum: int, frame: object) -> None:
+        self.stop_requested = True
 
     def __call__(self, t: float, translation_m: float, rotation_rad: float, status: str) -> None:
+        self.t = t
+        if self.stop_requested:
+            raise RunInterrupted(f"interrupted at t = {t:.2f} s")
         line = f"t = {t:6.2f} s   |t| = {_fmt_mm(translation_m):>12}   theta = {_fmt_deg(rotation_rad):>11}   {status}"
         if self.tty:
             print("\r" + line, end="", file=self.out, flush=True)
@@ -121,12 +140,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         flush=True,
     )
     progress = Progress(sys.stdout)
-    if args.realtime:
-        from .experiment.multiprocess import run_multiprocess
+    previous = {sig: signal.signal(sig, progress.request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if args.realtime:
+            from .experiment.multiprocess import run_multiprocess
 
-        result = run_multiprocess(scenario, bag_dir=bag_dir, progress=progress)
-    else:
-        result = run_in_process(scenario, bag_dir=bag_dir, progress=progress)
+            result = run_multiprocess(scenario, bag_dir=bag_dir, progress=progress)
+        else:
+            result = run_in_process(scenario, bag_dir=bag_dir, progress=progress)
+    except RunInterrupted as exc:
+        progress.done()
+        print(f"crs-pbvs: {exc}; the bag is closed and complete up to there: {bag_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     progress.done()
     figures: list[Path] = []
     if not args.no_plots:
@@ -417,7 +445,7 @@ def main(argv: Sequence[str] | None = None, *, handler: Callable[[argparse.Names
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("crs-pbvs: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":
