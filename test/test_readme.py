@@ -114,13 +114,10 @@ def ros_context():
 def test_node_lines_start_and_exit_cleanly_on_sigint(line: str, scratch: Path, ros_context: Context) -> None:
     subprocess.run([str(BIN / "crs-pbvs"), "params", "-o", str(scratch / "pbvs_params.yaml")], check=True, env=_env())
     words = [w.replace("/tmp/", f"{scratch}/") for w in shlex.split(line)]
-    node_name = {
-        "robot_sim_node": "robot_sim",
-        "vision_sim_node": "vision_sim",
-        "pose_estimator_node": "pose_estimator",
-        "pbvs_controller_node": "pbvs_controller",
-        "bag_recorder_node": "bag_recorder",
-    }[words[0]]
+    # A unique node name (appended remap), so that a node of an earlier test still known to DDS discovery
+    # cannot be mistaken for this one while this process is still starting.
+    node_name = f"readme_{words[0].removesuffix('_node')}_{os.getpid()}_{time.monotonic_ns()}"
+    words += ["-r", f"__node:={node_name}"]
     proc = subprocess.Popen(words, cwd=scratch, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert _wait_for_node(ros_context, node_name, 30.0), f"{node_name} never appeared: {line}"
