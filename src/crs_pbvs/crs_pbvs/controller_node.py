@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from crs_robot_sim import ros_conversions as rc
+import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES, VELOCITY_LIMITS
 from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
 from crs_robot_sim.transforms import T_to_pose, pose_to_T

@@ -27,7 +27,7 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
-from crs_robot_sim import ros_conversions as rc
+import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
 from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_robot_sim.validation import FloatArray, as_float_array

@@ -31,10 +31,10 @@ from typing import Any
 
 import numpy as np
 
+import crs_robot_sim.ros_conversions as rc
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.reader import BagMessage, message_class, open_bag
 from crs_pbvs.bag.writer import BagWriter
-from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.transforms import thetau
 from crs_robot_sim.validation import FloatArray
 

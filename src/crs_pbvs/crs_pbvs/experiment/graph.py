@@ -48,7 +48,7 @@ from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray
 
-from crs_robot_sim import ros_conversions as rc
+import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.node_utils import GraphNode
 from crs_robot_sim.transforms import T_to_pose, thetau
 from crs_robot_sim.validation import CrsValueError, FloatArray
