@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 
 from crs_pbvs.bag.metadata import load_metadata
 from crs_pbvs.bag.reader import open_bag
+from crs_pbvs.bag.recording import software_version
 from crs_pbvs.bag.repair import repair_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -161,7 +162,8 @@ def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publi
         assert sum(c.msgcount for c in ar.connections) == len(on_disk)
         assert [ar.deserialize(raw, c.msgtype).position[0] for c, _, raw in ar.messages()] == positions
     assert load_metadata(out).message_count == len(on_disk)
-    assert load_metadata(out).custom_data == {"run": "k"}  # from the record written when recording began
+    # from the record written when recording began
+    assert load_metadata(out).custom_data == {"software_version": software_version(), "run": "k"}
 
 
 def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None:
@@ -178,7 +180,8 @@ def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None
         log = stop(proc)
     md = load_metadata(out)
     assert f"closed: {md.message_count} messages" in log
-    assert md.message_count >= warm + 50 and md.custom_data == {"version": "0.1.0"}
+    assert md.message_count >= warm + 50
+    assert md.custom_data == {"software_version": software_version(), "version": "0.1.0"}
     with AnyReader([out]) as ar:
         assert [c.msgcount for c in ar.connections] == [md.message_count]
     with open_bag(out) as reader:

@@ -40,6 +40,11 @@ def test_run_records_plots_and_summarises_a_converged_run(tmp_path):
 
 def test_reference_bag_data_is_a_converging_run(tmp_path):
     data = load_run_data(REFERENCE_BAG)
+    from crs_pbvs.bag.reader import open_bag
+
+    with open_bag(REFERENCE_BAG) as reader:  # every bag names the scenario and the software that made it
+        assert reader.custom_data is not None and reader.custom_data["software_version"].startswith("crs_pbvs ")
+        assert "initial_joint_positions" in reader.custom_data["scenario"]
     assert len(data.t_error) > 100 and data.features.shape[1:] == (8, 2) and data.q.shape[1] == 5
     assert data.T_desired is not None
     norms = np.linalg.norm(data.error[:, :3], axis=1)

@@ -284,6 +284,7 @@ rosbag2_bagfile_information:
         nanoseconds: 20000000000
       message_count: 11068
   custom_data:
+    software_version: crs_pbvs 0.1.0
     scenario: 'initial_joint_positions:
 
       - 0.24
@@ -357,4 +358,5 @@ rosbag2_bagfile_information:
       convergence_rotation: 0.008726646259971648
 
       '
+    run_mode: in_process
   ros_distro: jazzy

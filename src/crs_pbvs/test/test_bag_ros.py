@@ -36,6 +36,7 @@ from crs_pbvs.bag.playback import PlaybackOptions
 from crs_pbvs.bag.player import BagPlayer, play_bag
 from crs_pbvs.bag.reader import message_class, open_bag
 from crs_pbvs.bag.recorder_node import BagRecorderNode
+from crs_pbvs.bag.recording import software_version
 from crs_pbvs.bag.testing import GRAPH_TOPICS, same_message, sample_message
 
 pytestmark = pytest.mark.ros
@@ -157,7 +158,7 @@ def test_recorded_messages_equal_published_in_three_readers(ros: Ros, tmp_path: 
     rec.close()
     md = load_metadata(out)
     assert {t.name: t.message_count for t in md.topics} == {t: 15 for t in DATA_TOPICS}
-    assert md.custom_data == {"test": "yes"}
+    assert md.custom_data == {"software_version": software_version(), "test": "yes"}
     (camera_info,) = [t for t in md.topics if t.name == "/camera/camera_info"]
     assert camera_info.offered_qos_profiles[0].durability == "transient_local"  # the publisher's QoS
 

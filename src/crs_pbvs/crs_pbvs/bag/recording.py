@@ -69,6 +69,16 @@ def default_output(now: float | None = None, root: str | Path = "bags") -> Path:
     return Path(root) / time.strftime("rosbag2_%Y_%m_%d-%H_%M_%S", time.localtime(now))
 
 
+def software_version() -> str:
+    """``crs_pbvs <version>`` of the installed package, as every bag records it in ``custom_data``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"crs_pbvs {version('crs_pbvs')}"
+    except PackageNotFoundError:
+        return "crs_pbvs (not installed as a distribution)"
+
+
 def parse_custom_data(items: Sequence[str]) -> dict[str, str] | None:
     """``["key=value", ...]`` (split at the first ``=``; the value may hold ``=`` and newlines) -> dict."""
     out: dict[str, str] = {}
@@ -104,6 +114,7 @@ def make_recorder_config(
     custom = parse_custom_data([c for c in values.get("custom_data", ()) if c != ""])
     if extra_custom_data:
         custom = {**(custom or {}), **dict(extra_custom_data)}
+    custom = {"software_version": software_version(), **(custom or {})}
     numbers = {
         "chunk_size": (int, 1024, 2**30),
         "flush_interval": (float, 0.001, 3600.0),
