@@ -157,7 +157,9 @@ def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publi
     assert positions == [struct.unpack_from("<d", m.data, len(m.data) - 16)[0] for m in on_disk]
     assert positions == on_disk_positions(damaged)
     sequence = numbered(positions)  # every message up to the last complete chunk, none missing
-    assert sequence == [float(i) for i in range(len(sequence))] and len(sequence) < publisher.sent
+    # (the kill usually lands with a partial chunk in memory, but the recorder may have flushed everything
+    # just before it: what was sent bounds what is recovered, it does not have to exceed it)
+    assert sequence == [float(i) for i in range(len(sequence))] and len(sequence) <= publisher.sent
     with AnyReader([out]) as ar:
         assert sum(c.msgcount for c in ar.connections) == len(on_disk)
         assert [ar.deserialize(raw, c.msgtype).position[0] for c, _, raw in ar.messages()] == positions
