@@ -12,6 +12,15 @@ not depend on which message the executor delivers first), and publishes
 - ``/diagnostics``: the controller status (converged, servoing, decelerating_singularity,
   halted_singularity, at_joint_limit, no_estimate), on every change and every ``diagnostics_period`` s.
 
+Late estimates (the latency fault, or a slow estimator). The law always uses the estimate's stamp, the
+image time, never its arrival time: the estimate's age ``joint state stamp - image stamp`` is what
+``estimate_timeout`` bounds (and what /diagnostics reports as ``estimate_age_s``); an estimate older than
+that is not used (zero command, ``no_estimate``). Under simulated time (``use_sim_time``) an estimate is
+taken only by joint states stamped after the clock time at which it arrived, so that a late estimate that
+arrives in the same tick as a joint state is used from the next one whatever the callback order (in real
+time it has arrived before any later joint state anyway). The law itself does not predict the pose
+forward: a latency L acts as a delay in the loop, stable for ``gain * L`` well below ``pi / 2`` (README).
+
 The desired pose ``T_cameradesired_object`` is the parameter ``desired_pose`` ([x y z phi alpha psi], m and
 rad, ZYX) and can be captured from the newest estimate with the ``~/capture_desired`` service
 (std_srvs/Trigger), as the paper captures the desired image; the capture sets the parameter.
@@ -128,7 +137,9 @@ class PBVSControllerNode(GraphNode):
         self.config: ControllerNodeConfig = self.watch_parameters(ControllerNodeConfig.from_parameters, self._apply)
         self.controller = PBVSController(self.config.control, self.config.T_cameradesired_object,
                                          self.config.T_tool0_camera)
-        self._estimates: deque[tuple[int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
+        #: (image stamp ns, arrival ns on the node's clock, T_camera_object)
+        self._estimates: deque[tuple[int, int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.last_output: ControlOutput | None = None
         self._last_status: ControlStatus | None = None
         self._last_diag_ns: int | None = None
@@ -155,14 +166,17 @@ class PBVSControllerNode(GraphNode):
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), T_camera_object))
+        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), self.now_ns(), T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
-        """The newest estimate whose image stamp is strictly before ``stamp_ns``."""
+        """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,
+        that arrived strictly before it)."""
         best: tuple[int, FloatArray] | None = None
-        for item in self._estimates:
-            if item[0] < stamp_ns and (best is None or item[0] > best[0]):
-                best = item
+        for image_ns, arrival_ns, T in self._estimates:
+            if image_ns < stamp_ns and (best is None or image_ns > best[0]):
+                if self._sim_time and arrival_ns >= stamp_ns:
+                    continue
+                best = (image_ns, T)
         return best
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -192,7 +206,7 @@ class PBVSControllerNode(GraphNode):
             response.success = False
             response.message = "no estimate on /object_pose yet: nothing to capture"
             return response
-        stamp, T_camera_object = max(self._estimates, key=lambda item: item[0])
+        stamp, _, T_camera_object = max(self._estimates, key=lambda item: item[0])
         pose = [float(v) for v in T_to_pose(T_camera_object)]
         result = self.set_parameters([Parameter("desired_pose", Parameter.Type.DOUBLE_ARRAY, pose)])[0]
         response.success = bool(result.successful)

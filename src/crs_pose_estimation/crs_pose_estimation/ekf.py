@@ -52,12 +52,20 @@ and psi grow like ``1/cos^2 alpha``) and undefined (inf/NaN) exactly there, as t
 ``PoseWithCovariance`` convention) and :attr:`PoseEKF.chart_state` / :attr:`PoseEKF.chart_covariance`
 are defined everywhere.
 
-Health: ``innovation`` (2m,) px is ``z - G(w_pred)`` and ``nis = innovation^T S^-1 innovation``
-(chi-square with 2m degrees of freedom when the filter is consistent, so its mean should be 2m). An
-update whose NIS exceeds the chi-square quantile ``gate_probability`` is rejected (a gross outlier):
-the state stays at the prediction, ``rejected`` is True and ``consecutive_rejections`` counts the
-rejections in a row (0 after an accepted update), so that a caller can tell a single outlier from a lost
-filter (gate lock-out) and re-initialise it (:class:`.estimator.EkfEstimator` does).
+Per-point gate (outliers). Before the update each point j is tested on its own innovation: ``d_j =
+nu_j^T S_jj^-1 nu_j`` with ``S_jj`` the (2,2) block of the innovation covariance ``S = C P C^T + R`` is
+chi-square with 2 degrees of freedom for a point that fits the model, so a point with ``d_j`` above the
+quantile ``point_gate_probability`` (``-2 ln(1 - p)``; 27.6 at the default ``1 - 1e-6``) is an outlier and
+left out of this update (``point_mask`` says which points were used, ``gated_points`` how many were left
+out). The update then uses the remaining points (the sub-blocks of S, one more LU solve); with fewer than
+``min_points`` left the whole frame is rejected. ``point_gate_probability=None`` turns the per-point gate off.
+
+Health: ``innovation`` (2m,) px is ``z - G(w_pred)`` over the points used and ``nis = innovation^T S^-1
+innovation`` (chi-square with 2m degrees of freedom when the filter is consistent, so its mean should be
+2m). An update whose NIS exceeds the chi-square quantile ``gate_probability`` is rejected (the whole
+frame disagrees): the state stays at the prediction, ``rejected`` is True and ``consecutive_rejections``
+counts the rejections in a row (0 after an accepted update), so that a caller can tell a single outlier
+frame from a lost filter (gate lock-out) and re-initialise it (:class:`.estimator.EkfEstimator` does).
 """
 
 from __future__ import annotations
@@ -65,7 +73,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
@@ -91,6 +99,8 @@ DEFAULT_ROTATION_ACCEL_PSD = 8.5e-3
 DEFAULT_INITIAL_POSE_SIGMA = (0.05, 0.05, 0.05, 0.2, 0.2, 0.2)  # m, rad (reset from a pose without covariance)
 DEFAULT_INITIAL_RATE_SIGMA = (0.2, 0.2, 0.2, 0.5, 0.5, 0.5)  # m/s, rad/s
 DEFAULT_GATE_PROBABILITY = 1.0 - 1e-6
+#: Per-point gate: a point whose own innovation is beyond this chi-square (2 dof) quantile is left out.
+DEFAULT_POINT_GATE_PROBABILITY = 1.0 - 1e-6
 #: max|theta_c| (rad) beyond which the chart is re-centred onto the estimate (0: after every update)
 DEFAULT_RECENTRE_THRESHOLD = 0.3
 #: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
@@ -179,6 +189,7 @@ class PoseEKF:
         initial_pose_sigma: ArrayLike = DEFAULT_INITIAL_POSE_SIGMA,
         initial_rate_sigma: ArrayLike = DEFAULT_INITIAL_RATE_SIGMA,
         gate_probability: float | None = DEFAULT_GATE_PROBABILITY,
+        point_gate_probability: float | None = DEFAULT_POINT_GATE_PROBABILITY,
         discrete_process_noise: float | None = None,
         min_points: int = 3,
         recentre_threshold: float = DEFAULT_RECENTRE_THRESHOLD,
@@ -197,6 +208,10 @@ class PoseEKF:
         if gate_probability is not None and not 0.0 < gate_probability < 1.0:
             raise EstimationError(
                 f"PoseEKF gate_probability: expected None or a value in (0, 1), got {gate_probability}"
+            )
+        if point_gate_probability is not None and not 0.0 < point_gate_probability < 1.0:
+            raise EstimationError(
+                f"PoseEKF point_gate_probability: expected None or a value in (0, 1), got {point_gate_probability}"
             )
         if discrete_process_noise is not None and not (
             math.isfinite(discrete_process_noise) and discrete_process_noise >= 0
@@ -217,6 +232,9 @@ class PoseEKF:
         self.initial_pose_sigma = self._sigmas(initial_pose_sigma, "initial_pose_sigma")
         self.initial_rate_sigma = self._sigmas(initial_rate_sigma, "initial_rate_sigma")
         self.gate_probability = gate_probability
+        self.point_gate_probability = point_gate_probability
+        #: d_j threshold of the per-point gate: the chi-square (2 dof) quantile, -2 ln(1 - p)
+        self._point_gate = math.inf if point_gate_probability is None else -2.0 * math.log1p(-point_gate_probability)
         self.discrete_process_noise = discrete_process_noise
         self.min_points = int(min_points)
         self.recentre_threshold = float(recentre_threshold)
@@ -249,6 +267,8 @@ class PoseEKF:
         self.nis: float = math.nan
         self.rejected = False
         self.n_points = 0
+        self.point_mask: NDArray[np.bool_] = np.zeros(n_obj, dtype=bool)  # points used by the last update
+        self.gated_points = 0  # usable points the per-point gate left out of the last update
         self.n_updates = 0
         self.consecutive_rejections = 0
         self.recentres = 0
@@ -444,6 +464,7 @@ class PoseEKF:
             self._stamp = math.nan
             self.innovation, self.nis, self.rejected, self.n_points = np.zeros(0), math.nan, False, 0
             self.consecutive_rejections = 0
+            self.point_mask, self.gated_points = np.zeros(len(self.object_points), dtype=bool), 0
             return
         T = np.asarray(T_camera_object, dtype=np.float64)
         if T.shape != (4, 4) or not np.isfinite(T).all():
@@ -599,12 +620,39 @@ class PoseEKF:
         PHt = P[:, :6] @ Hp.T  # (12, 2m)
         S = Hp @ PHt[:6]
         S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
+        used = mask
+        gated = 0
+        if self._point_gate < math.inf:
+            # d_j = nu_j^T S_jj^-1 nu_j per point, the (2,2) blocks [[a, b], [b, c]] from S's two diagonals
+            diag = np.diagonal(S)
+            a, c, b = diag[0::2], diag[1::2], np.diagonal(S, 1)[0::2]
+            nu_u, nu_v = nu[0::2], nu[1::2]
+            d = (c * nu_u * nu_u - 2.0 * b * nu_u * nu_v + a * nu_v * nu_v) / (a * c - b * b)
+            keep = d <= self._point_gate
+            if not keep.all():
+                gated = m - int(np.count_nonzero(keep))
+                used = mask.copy()
+                used[np.flatnonzero(mask)[~keep]] = False
+                m -= gated
+                if m < self.min_points:  # too few points agree with the prediction: reject the frame
+                    self.innovation, self.nis, self.n_points = nu, math.inf, m
+                    self.point_mask, self.gated_points = used, gated
+                    self._stamp = float(stamp)
+                    self.rejected = True
+                    self.consecutive_rejections += 1
+                    self._x, self._P = x, 0.5 * (P + P.T)
+                    self._maybe_recentre()
+                    return self._pose_T(self._x)
+                rows = np.repeat(keep, 2)
+                nu, Hp, PHt = nu[rows], Hp[rows], PHt[:, rows]
+                S = S[np.ix_(rows, rows)]
         # [K^T | S^-1 nu] in one LAPACK gesv (np.linalg.solve's routine, without its per-call overhead)
         _, _, X, info = dgesv(S, np.concatenate((PHt, nu[None, :])).T)
         if info != 0:
             raise EstimationError("PoseEKF.update: singular innovation covariance")
         nis = float(nu @ X[:, 12])
         self.innovation, self.nis, self.n_points = nu, nis, m
+        self.point_mask, self.gated_points = used, gated
         self._stamp = float(stamp)
         if nis > self._gate(2 * m):
             self.rejected = True

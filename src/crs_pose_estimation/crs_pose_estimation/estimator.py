@@ -3,9 +3,14 @@
 ``make_estimator(name, camera, object_points, **options)`` returns a :class:`PoseEstimator`:
 ``estimate(image_points, stamp) -> PoseEstimate`` (raises an :class:`EstimationError` subclass on failure,
 never returns garbage) and ``reset(T_camera_object=None, stamp=None)``. Single-frame estimators (POSIT,
-refined POSIT, EPnP) are always initialised and ignore ``reset``. The EKF becomes uninitialised on
-``reset()`` and then initialises itself from a refined-POSIT solve of the next image (said so in the
-estimate's message); ``reset(T, stamp)`` starts it at T with zero rates.
+refined POSIT, EPnP, POSIT inside RANSAC) are always initialised and ignore ``reset``. The EKF becomes
+uninitialised on ``reset()`` and then initialises itself from a robust single-frame solve of the next image
+(``posit_ransac``: refined POSIT on the inliers; said so in the estimate's message); ``reset(T, stamp)``
+starts it at T with zero rates.
+
+Outliers: ``posit_ransac`` (:mod:`.ransac`) returns the points it trusts in ``PoseEstimate.inliers``; the
+EKF gates each point by its innovation (per-point chi-square, :class:`.ekf.PoseEKF`) and returns the points
+it used there too. The plain POSIT, refined POSIT and EPnP use every point (``inliers`` None).
 
 An estimate is *flagged* (returned, but marked suspect, with the reason in ``message``) when its
 reprojection RMS exceeds ``flag_reprojection_px`` (a gross outlier pulls a single-frame solve), or, for the
@@ -14,10 +19,11 @@ re-initialised.
 
 No permanent gate lock-out: after ``max_consecutive_rejections`` rejected updates in a row (the prediction
 has drifted away from the images, so every later update would be rejected too), or when the prediction puts
-the object behind the camera, the EKF re-initialises itself from a refined-POSIT solve of the current image
-and counts it in ``EkfEstimator.reinitialisations``. It does so only if that single-frame solve fits the
-image (reprojection RMS at most ``flag_reprojection_px``): during a burst of outlier frames it keeps
-predicting (flagged) and re-initialises on the first clean frame. A single outlier frame is just rejected.
+the object behind the camera, the EKF re-initialises itself from a ``posit_ransac`` solve of the current
+image and counts it in ``EkfEstimator.reinitialisations``. It does so only if that single-frame solve fits
+its inliers (reprojection RMS at most ``flag_reprojection_px``, at least 4 inliers): during a burst of
+outlier frames it keeps predicting (flagged) and re-initialises on the first clean frame. A single outlier
+frame is just rejected; a single outlier point is left out by the per-point gate.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from crs_robot_sim.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
@@ -38,9 +44,11 @@ from .epnp import epnp_solve
 from .errors import BehindCameraError, EstimationError, UnknownEstimatorError
 from .geometry import check_object_points, pose_jacobian, project_pixels, usable_mask
 from .posit import POSIT_MAX_ITERATIONS, POSIT_TOLERANCE, posit_solve
-from .refine import REFINE_MAX_ITERATIONS, RefinementResult, posit_refined_solve
+from .ransac import DEFAULT_THRESHOLD_PX, RansacResult, posit_ransac_solve
+from .refine import REFINE_MAX_ITERATIONS, posit_refined_solve
 
-ESTIMATOR_NAMES: tuple[str, ...] = ("posit", "posit_refined", "epnp", "ekf")
+ESTIMATOR_NAMES: tuple[str, ...] = ("posit", "posit_refined", "epnp", "ekf", "posit_ransac")
+SINGLE_FRAME_NAMES: tuple[str, ...] = ("posit", "posit_refined", "epnp", "posit_ransac")
 
 #: Default reprojection RMS (px) above which an estimate is flagged as suspect.
 DEFAULT_FLAG_REPROJECTION_PX = 5.0
@@ -66,6 +74,12 @@ class PoseEstimate:
     #: the same covariance over [x, y, z, w_x, w_y, w_z] (rotations about the fixed camera axes, the
     #: PoseWithCovariance convention; defined also at gimbal lock, where the ZYX one is not) for the EKF, else None
     covariance_fixed_axes: FloatArray | None = None
+    #: (N,) the points the estimate trusts (posit_ransac's consensus, the EKF's gate), None: every usable point
+    inliers: NDArray[np.bool_] | None = None
+
+    @property
+    def n_inliers(self) -> int:
+        return self.n_points if self.inliers is None else int(np.count_nonzero(self.inliers))
 
 
 @runtime_checkable
@@ -99,7 +113,11 @@ def _flag(rms: float, threshold: float) -> tuple[bool, str]:
 
 
 class SingleFrameEstimator:
-    """POSIT, refined POSIT or EPnP behind :class:`PoseEstimator`; stateless, always initialised."""
+    """POSIT, refined POSIT, EPnP or POSIT in RANSAC behind :class:`PoseEstimator`; always initialised.
+
+    ``posit_ransac`` takes ``ransac_threshold_px`` (the consensus threshold, px) and ``ransac_seed``; its
+    minimal-set order is seeded, so the same image gives the same estimate.
+    """
 
     def __init__(
         self,
@@ -111,9 +129,13 @@ class SingleFrameEstimator:
         max_iterations: int = POSIT_MAX_ITERATIONS,
         refine_iterations: int = REFINE_MAX_ITERATIONS,
         flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX,
+        ransac_threshold_px: float = DEFAULT_THRESHOLD_PX,
+        ransac_seed: int = 0,
     ) -> None:
-        if name not in ("posit", "posit_refined", "epnp"):
-            raise UnknownEstimatorError(f"single-frame estimator: expected posit, posit_refined or epnp, got {name!r}")
+        if name not in SINGLE_FRAME_NAMES:
+            raise UnknownEstimatorError(
+                f"single-frame estimator: expected one of {', '.join(SINGLE_FRAME_NAMES)}, got {name!r}"
+            )
         self.name = name
         self.camera = camera
         self.object_points = check_object_points(object_points)
@@ -121,6 +143,8 @@ class SingleFrameEstimator:
         self.max_iterations = max_iterations
         self.refine_iterations = refine_iterations
         self.flag_reprojection_px = float(flag_reprojection_px)
+        self.ransac_threshold_px = float(ransac_threshold_px)
+        self.ransac_seed = int(ransac_seed)
 
     @property
     def initialised(self) -> bool:
@@ -131,7 +155,14 @@ class SingleFrameEstimator:
 
     def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
         s = _check_stamp(stamp)
-        if self.name == "posit":
+        inliers = None
+        if self.name == "posit_ransac":
+            ra = posit_ransac_solve(
+                self.object_points, image_points, self.camera, threshold_px=self.ransac_threshold_px,
+                seed=self.ransac_seed,
+            )  # fmt: skip
+            T, its, rms, n, inliers = ra.T_camera_object, ra.iterations, ra.reprojection_rms, ra.n_points, ra.inliers
+        elif self.name == "posit":
             r = posit_solve(
                 self.object_points,
                 image_points,
@@ -154,11 +185,13 @@ class SingleFrameEstimator:
             e = epnp_solve(self.object_points, image_points, self.camera)
             T, its, rms, n = e.T_camera_object, 0, e.reprojection_rms, e.n_points
         flagged, message = _flag(rms, self.flag_reprojection_px)
-        return PoseEstimate(T, s, self.name, n, its, rms, None, None, flagged, message)
+        if inliers is not None and not message:
+            message = f"posit_ransac: {int(inliers.sum())} of {n} points agree (inliers)"
+        return PoseEstimate(T, s, self.name, n, its, rms, None, None, flagged, message, inliers=inliers)
 
 
 class EkfEstimator:
-    """:class:`.ekf.PoseEKF` behind :class:`PoseEstimator`, (re-)initialising itself from refined POSIT.
+    """:class:`.ekf.PoseEKF` behind :class:`PoseEstimator`, (re-)initialising itself from ``posit_ransac``.
 
     ``reinitialisations`` counts the re-initialisations after a gate lock-out or a prediction behind the
     camera (not the first initialisation, nor explicit resets); see the module docstring.
@@ -199,38 +232,40 @@ class EkfEstimator:
         self.filter.reset(T_camera_object, stamp)
 
     def _initialise(
-        self, image_points: ArrayLike, stamp: float, reason: str = "", solved: RefinementResult | None = None
+        self, image_points: ArrayLike, stamp: float, reason: str = "", solved: RansacResult | None = None
     ) -> PoseEstimate:
-        """Refined POSIT on this image; the pose covariance from its Fisher information (scaled).
+        """``posit_ransac`` on this image; the pose covariance from the Fisher information of its inliers (scaled).
 
         The covariance ``sigma^2 (J^T J)^-1`` is over the translation and rotations about the fixed camera
         axes (J of :func:`.geometry.pose_jacobian`), defined at every attitude (also at gimbal lock).
         ``reason`` (a re-initialisation) is said in the message and flags the estimate; ``solved`` is this
         image's refined-POSIT result when already computed.
         """
-        rr = posit_refined_solve(self.object_points, image_points, self.camera) if solved is None else solved
+        rr = posit_ransac_solve(self.object_points, image_points, self.camera) if solved is None else solved
         T = rr.T_camera_object
-        _, mask = usable_mask(image_points, len(self.object_points))
-        _, P_c = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
+        _, P_c = project_pixels(T[:3, :3], T[:3, 3], self.object_points[rr.inliers], self.camera)
         J = pose_jacobian(P_c, self.camera, t=T[:3, 3])
         C = self.filter.pixel_sigma**2 * np.linalg.inv(J.T @ J) * self.initial_covariance_scale
         self.filter.reset(T, stamp, pose_covariance=C, covariance_rotation="fixed_axes")
         flagged, message = _flag(rr.reprojection_rms, self.flag_reprojection_px)
-        note = "initialised from posit_refined"
+        note = f"initialised from posit_ransac ({rr.n_inliers} of {rr.n_points} points)"
         if reason:
             self.reinitialisations += 1
             flagged = True
-            note = f"re-initialised from posit_refined ({reason}; re-initialisation {self.reinitialisations})"
+            note = (
+                f"re-initialised from posit_ransac ({reason}; re-initialisation {self.reinitialisations}; "
+                f"{rr.n_inliers} of {rr.n_points} points)"
+            )
         C_euler, C_fixed = self.filter.pose_covariances()
         return PoseEstimate(
-            T, stamp, self.name, rr.n_points, rr.start_iterations + rr.iterations, rr.reprojection_rms,
-            C_euler, None, flagged, note + ("; " + message if message else ""), C_fixed,
+            T, stamp, self.name, rr.n_points, rr.iterations, rr.reprojection_rms,
+            C_euler, None, flagged, note + ("; " + message if message else ""), C_fixed, rr.inliers,
         )  # fmt: skip
 
     def _try_reinitialise(self, image_points: ArrayLike, stamp: float, reason: str) -> PoseEstimate | str:
-        """Re-initialise from this image if its refined-POSIT solve fits it; else why not (filter unchanged)."""
+        """Re-initialise from this image if its posit_ransac solve fits its inliers; else why not (filter unchanged)."""
         try:
-            rr = posit_refined_solve(self.object_points, image_points, self.camera)
+            rr = posit_ransac_solve(self.object_points, image_points, self.camera)
         except EstimationError as exc:
             return f"re-initialisation failed: {exc}"
         if not rr.reprojection_rms <= self.flag_reprojection_px:
@@ -260,20 +295,32 @@ class EkfEstimator:
             if not isinstance(out, str):
                 return out
             note = "; " + out
-        _, mask = usable_mask(image_points, len(self.object_points))
+        _, usable = usable_mask(image_points, len(self.object_points))
+        mask = f.point_mask if f.point_mask.any() else usable  # the points the update used (per-point gate)
         uv_hat, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
         res = uv_hat - np.asarray(image_points, dtype=np.float64)[mask]
-        rms = math.sqrt(float(np.einsum("ij,ij->", res, res)) / f.n_points)
-        if f.rejected:
+        rms = math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(res))
+        n_usable = int(np.count_nonzero(usable))
+        gated = f"; {f.gated_points} of {n_usable} points gated out as outliers" if f.gated_points else ""
+        if f.rejected and math.isinf(f.nis):
+            flagged, message = (
+                True,
+                f"update rejected: only {f.n_points} of {n_usable} points pass the per-point gate; pose predicted"
+                f" ({f.consecutive_rejections} in a row){note}",
+            )
+        elif f.rejected:
             flagged, message = (
                 True,
                 f"update rejected: NIS {f.nis:.3g} above the chi-square gate ({2 * f.n_points} dof); pose predicted"
-                f" ({f.consecutive_rejections} in a row){note}",
+                f" ({f.consecutive_rejections} in a row){gated}{note}",
             )
         else:
             flagged, message = _flag(rms, self.flag_reprojection_px)
+            message = (message + gated).lstrip("; ")
         C_euler, C_fixed = f.pose_covariances(T)
-        return PoseEstimate(T, s, self.name, f.n_points, 1, rms, C_euler, f.nis, flagged, message, C_fixed)
+        return PoseEstimate(
+            T, s, self.name, n_usable, 1, rms, C_euler, f.nis, flagged, message, C_fixed, mask.copy(),
+        )  # fmt: skip
 
 
 def make_estimator(

@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import chi2
 
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
-from crs_pose_estimation.ekf import STATE_NAMES
+from crs_pose_estimation.ekf import DEFAULT_POINT_GATE_PROBABILITY, STATE_NAMES
 from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
 from crs_pose_estimation.geometry import make_transform, rotation_zyx
 from crs_robot_sim.transforms import T_to_pose, pose_to_T
@@ -202,19 +202,27 @@ def test_three_points_are_enough_for_an_update() -> None:
 
 
 def test_huge_outlier_is_gated_not_absorbed() -> None:
+    """The per-point gate leaves the outlier out and updates with the 7 others; with the point gate off the
+    whole frame is rejected by the frame's NIS gate (the earlier behaviour)."""
     T = pose_to_T([0.0, 0.01, 0.6, 0.2, 0.1, 0.0])
-    f = PoseEKF(CAM, P_O)
-    f.reset(T, 0.0)
     uv = image_features(CAM, T, P_O)
-    for k in range(1, 31):
-        f.update(uv, k / 30.0)
     bad = uv.copy()
     bad[5] += [250.0, -180.0]
-    T_est = f.update(bad, 31 / 30.0)
-    assert f.rejected and f.nis > 1000
-    assert pose_errors(T_est, T)[0] < 1e-5
-    f.update(uv, 32 / 30.0)
-    assert not f.rejected
+    for point_gate in (DEFAULT_POINT_GATE_PROBABILITY, None):
+        f = PoseEKF(CAM, P_O, point_gate_probability=point_gate)
+        f.reset(T, 0.0)
+        for k in range(1, 31):
+            f.update(uv, k / 30.0)
+        T_est = f.update(bad, 31 / 30.0)
+        if point_gate is None:
+            assert f.rejected and f.nis > 1000 and f.point_mask.all()
+        else:
+            assert not f.rejected and f.gated_points == 1 and f.n_points == 7
+            assert f.point_mask.tolist() == [j != 5 for j in range(8)] and f.innovation.shape == (14,)
+            assert f.nis < 50  # the NIS over the 7 points used is that of a good update
+        assert pose_errors(T_est, T)[0] < 1e-5
+        f.update(uv, 32 / 30.0)
+        assert not f.rejected and f.gated_points == 0
 
 
 def test_paper_tuning_is_available_and_documented() -> None:

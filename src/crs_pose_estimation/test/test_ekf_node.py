@@ -53,7 +53,7 @@ def test_reinitialisations_are_counted_in_diagnostics() -> None:
         results = [frame(moved, (6 + k) * 33_000_000) for k in range(5)]
         assert [r[2]["reinitialisations"] for r in results] == ["0", "0", "0", "0", "1"]
         level, message, _ = results[-1]
-        assert level == rc.WARN and "re-initialised from posit_refined" in message
+        assert level == rc.WARN and "re-initialised from posit_ransac" in message
         level, _, values = frame(moved, 11 * 33_000_000)
         assert level == rc.OK and values["reinitialisations"] == "1"
     finally:

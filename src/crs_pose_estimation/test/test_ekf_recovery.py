@@ -1,5 +1,6 @@
-"""No permanent gate lock-out: the EKF estimator re-initialises from refined POSIT when its filter is lost,
-says so, counts it, and still just rejects a single outlier frame (or a burst of them)."""
+"""No permanent gate lock-out: the EKF estimator re-initialises from posit_ransac when its filter is lost,
+says so, counts it, and still just rejects a single outlier frame (or a burst of them). An "outlier frame"
+here is one in which every point is wrong (a single wrong point is gated out on its own: test_ekf_gating)."""
 
 from __future__ import annotations
 
@@ -34,10 +35,15 @@ def truth(t: float, jump: np.ndarray | None = None) -> np.ndarray:
     return make_transform(R, p)
 
 
+#: a different gross displacement of every point (px): no pose fits any 4 of them
+FRAME_OUTLIER = np.array(
+    [[220.0, -160.0], [-190.0, 140.0], [170.0, 210.0], [-230.0, -150.0],
+     [150.0, -240.0], [-160.0, 230.0], [240.0, 130.0], [-140.0, -220.0]]
+)  # fmt: skip
+
+
 def outlier(uv: np.ndarray) -> np.ndarray:
-    bad = uv.copy()
-    bad[2] += [220.0, -160.0]
-    return bad
+    return uv + FRAME_OUTLIER
 
 
 def start(n: int = 30) -> tuple[EkfEstimator, int]:
@@ -66,7 +72,7 @@ def test_a_burst_of_outlier_frames_is_ridden_out_by_prediction() -> None:
         out = est.estimate(outlier(image_features(CAM, truth(k / 30.0), P_O)), k / 30.0)
         assert out.flagged and "update rejected" in out.message
         if k - k0 + 1 >= DEFAULT_MAX_CONSECUTIVE_REJECTIONS:
-            assert "re-initialisation refused" in out.message
+            assert "re-initialisation failed: posit_ransac: expected at least 4 inliers" in out.message
     assert est.reinitialisations == 0
     k = k0 + 12
     out = est.estimate(image_features(CAM, truth(k / 30.0), P_O), k / 30.0)
@@ -75,7 +81,7 @@ def test_a_burst_of_outlier_frames_is_ridden_out_by_prediction() -> None:
 
 def test_recovery_after_a_burst_of_outliers_that_hid_a_jump() -> None:
     """During a burst of outlier frames the object is moved (4 cm, 17 deg): every clean frame after it is
-    gated out until max_consecutive_rejections in a row, then the filter re-initialises from refined POSIT,
+    gated out until max_consecutive_rejections in a row, then the filter re-initialises from posit_ransac,
     says so, counts it, and tracks the truth again to 1e-6."""
     jump = np.array([0.04, -0.02, 0.03, 0.2, -0.2, 0.1])
     est, k0 = start()
@@ -91,7 +97,7 @@ def test_recovery_after_a_burst_of_outliers_that_hid_a_jump() -> None:
     assert est.reinitialisations == 1
     # the first clean frame already exceeds the limit (the burst's rejections count): re-initialised at once
     assert len(messages) == 1
-    assert out.flagged and "re-initialised from posit_refined" in out.message and "gate lock-out" in out.message
+    assert out.flagged and "re-initialised from posit_ransac" in out.message and "gate lock-out" in out.message
     assert pose_errors(out.T_camera_object, truth((k - 1) / 30.0, jump))[0] < 1e-9
     for k2 in range(k, k + 150):
         out = est.estimate(image_features(CAM, truth(k2 / 30.0, jump), P_O), k2 / 30.0)

@@ -32,7 +32,7 @@ P_O = np.array(CUBE_POINTS)
 
 
 def test_names_and_exports() -> None:
-    assert ESTIMATOR_NAMES == ("posit", "posit_refined", "epnp", "ekf")
+    assert ESTIMATOR_NAMES == ("posit", "posit_refined", "epnp", "ekf", "posit_ransac")
     for name in ("posit", "posit_refined", "epnp", "PoseEKF", "cramer_rao_bound", "make_estimator", "PoseEstimate"):
         assert hasattr(pe, name)
 
@@ -59,7 +59,7 @@ def test_every_estimator_follows_the_protocol(name: str) -> None:
     dt, dr = pose_errors(out.T_camera_object, T)
     assert dt < 1e-6 and dr < 1e-6
     if name == "ekf":
-        assert "initialised from posit_refined" in out.message
+        assert "initialised from posit_ransac" in out.message
         assert out.covariance is not None and out.covariance.shape == (6, 6)
         second = est.estimate(uv, 12.6)
         assert second.nis is not None and second.covariance is not None
@@ -85,7 +85,12 @@ def test_a_huge_outlier_is_flagged(name: str) -> None:
     bad = uv.copy()
     bad[6] += [300.0, 200.0]
     out = est.estimate(bad, 0.1)
-    assert out.flagged and out.message
+    if name in ("ekf", "posit_ransac"):  # robust: the outlier is left out (and said so), the pose is not suspect
+        assert out.inliers is not None and out.inliers.tolist() == [j != 6 for j in range(8)]
+        assert out.n_inliers == 7 and ("7 of 8" in out.message or "1 of 8 points gated out" in out.message)
+        assert pose_errors(out.T_camera_object, T)[0] < 1e-6
+    else:
+        assert out.flagged and out.message and out.inliers is None
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)

@@ -201,6 +201,7 @@ class ReferenceEKF:
 
     def __init__(self, f: PoseEKF) -> None:
         self.f = f
+        self.gated = 0  # points left out by the per-point gate
         inv = np.argsort(EQ15_FROM_INTERNAL)
         self.x = f.chart_state[inv]  # back to [pose; rates]
         self.P = f.chart_covariance[np.ix_(inv, inv)]
@@ -242,6 +243,20 @@ class ReferenceEKF:
         nu = uv[visible].ravel() - CAM.project(P_c).ravel()
         Rm = f.pixel_sigma**2 * np.eye(len(nu))
         S = H @ P @ H.T + Rm
+        if f.point_gate_probability is not None:  # per-point chi-square (2 dof) gate on each point's innovation
+            gate = chi2.ppf(f.point_gate_probability, 2)
+            keep = np.array([
+                nu[2 * j : 2 * j + 2] @ np.linalg.inv(S[2 * j : 2 * j + 2, 2 * j : 2 * j + 2]) @ nu[2 * j : 2 * j + 2]
+                <= gate for j in range(len(nu) // 2)
+            ])  # fmt: skip
+            self.gated += int((~keep).sum())
+            if keep.sum() < f.min_points:  # too few points agree: the frame is rejected
+                self.stamp = stamp
+                self.x, self.P = x, P
+                self.recentre_if_needed()
+                return math.inf, True
+            rows = np.repeat(keep, 2)
+            nu, H, S, Rm = nu[rows], H[rows], S[np.ix_(rows, rows)], Rm[np.ix_(rows, rows)]
         S_inv = np.linalg.inv(S)
         nis = float(nu @ S_inv @ nu)
         self.stamp = stamp
@@ -262,7 +277,7 @@ class ReferenceEKF:
 @pytest.mark.parametrize("tuning", ["default", "paper"])
 def test_ekf_update_equals_the_textbook_filter(tuning: str, threshold: float) -> None:
     rng = np.random.default_rng(12 if tuning == "default" else 13)
-    rejected = recentres = 0
+    rejected = recentres = gated = 0
     for _ in range(3):
         traj = random_smooth_trajectory(rng, CAM)
         options = {"recentre_threshold": threshold}
@@ -279,10 +294,11 @@ def test_ekf_update_equals_the_textbook_filter(tuning: str, threshold: float) ->
             if k % 40 == 0:
                 uv[np.flatnonzero(~np.isnan(uv[:, 0]))[0]] += 400.0  # a gross outlier: gated
             T = f.update(uv, float(stamps[k]))
+            gated_before = ref.gated
             nis, was_rejected = ref.update(uv, float(stamps[k]))
             rejected += was_rejected
-            assert f.rejected == was_rejected
-            assert f.nis == pytest.approx(nis, rel=1e-8)
+            assert f.rejected == was_rejected and f.gated_points == ref.gated - gated_before
+            assert f.nis == pytest.approx(nis, rel=1e-8) or f.nis == nis == math.inf
             assert np.abs(f.R_ref - ref.R_ref).max() < 1e-9
             assert np.abs(f.chart_state - ref.x[order]).max() < 1e-9
             scale = np.abs(ref.P).max()
@@ -296,7 +312,9 @@ def test_ekf_update_equals_the_textbook_filter(tuning: str, threshold: float) ->
             assert euler_zyx(T[:3, :3]) == pytest.approx(tuple(xg[3:6]), abs=1e-8)
             assert np.abs(f.covariance - Pg[np.ix_(order, order)]).max() < 1e-8 * np.abs(Pg).max()
         recentres += f.recentres
-    assert rejected >= 3 or tuning == "paper"  # the paper's r = 1000 px^2 hardly gates a 400 px outlier
+        gated += ref.gated
+    # the 400 px outliers are gated out point by point (the paper's r = 1000 px^2 hardly gates them)
+    assert gated >= 3 or tuning == "paper"
     assert recentres > (500 if threshold == 0.0 else 0)
 
 

@@ -14,6 +14,17 @@ image stamp:
 - ``/ground_truth/object_pose`` (PoseStamped): the true ``T_camera_object = inv(T_base_camera) @ T_base_object``,
   frame ``camera_optical_frame``, for evaluation only;
 - ``/diagnostics`` every ``diagnostics_period`` s and when the number of visible points changes.
+
+Faults of a real camera (:mod:`crs_vision_sim.faults`; parameters of the same names, all off by default,
+changeable while running, drawn from a generator seeded by ``seed`` apart from the pixel noise): outliers
+(``outlier_probability``, ``outlier_px``), dropped frames (``drop_probability``: no features and no
+camera_info for the frame; the ground truth is still published, so a bag shows which frames were lost),
+occlusion (``occlusion_probability``: NaN rows), latency (``latency`` s: the features and camera_info of a
+frame are published with the first ``/camera/pose`` at or after image time + latency, still stamped with
+the image time; with poses at the control rate the delay is rounded up to that grid), and calibration
+errors (``focal_error``, ``principal_point_error``: the published camera_info is the estimator's,
+erroneous camera; the images are those of the true one). The hand-eye error of a scenario is applied to the
+controller's ``hand_eye`` (the transform it is told about), not here.
 """
 
 from __future__ import annotations
@@ -33,6 +44,7 @@ from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_robot_sim.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
+from .faults import FAULT_DESCRIPTIONS, FAULT_RANGES, DelayLine, FaultError, FaultInjector, Faults, estimator_camera
 from .object_model import CUBE_POINTS
 from .sensor import image_features
 
@@ -57,6 +69,7 @@ class VisionSimConfig:
     seed: int
     T_base_object: FloatArray
     diagnostics_period: float
+    faults: Faults
 
     @classmethod
     def from_parameters(cls, p: dict[str, Any]) -> VisionSimConfig:
@@ -85,7 +98,13 @@ class VisionSimConfig:
             )
         except CameraError as exc:
             raise err(str(exc)) from exc
+        try:
+            faults = Faults.from_dict({name: float(p[name]) for name in FAULT_RANGES})
+            estimator_camera(camera, faults)
+        except (FaultError, CameraError) as exc:
+            raise err(str(exc)) from exc
         return cls(
+            faults=faults,
             camera=camera,
             camera_rate=float(p["camera_rate"]),
             projection_model=str(p["projection_model"]),
@@ -111,6 +130,8 @@ PARAMETERS = (
     ParamSpec("object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
               "T_base_object as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
     ParamSpec("diagnostics_period", 1.0, "period of the /diagnostics status, s", 1e-3, 3600.0),
+    *(ParamSpec(name, float(getattr(Faults(), name)), f"fault: {FAULT_DESCRIPTIONS[name]}", lo, hi)
+      for name, (lo, hi) in FAULT_RANGES.items()),
 )
 
 
@@ -121,6 +142,8 @@ class VisionSimNode(GraphNode):
         super().__init__("vision_sim", PARAMETERS, **kwargs)
         self.config: VisionSimConfig = self.watch_parameters(VisionSimConfig.from_parameters, self._apply)
         self._rng = np.random.default_rng(self.config.seed)
+        self.injector = FaultInjector(self.config.faults, self.config.seed)
+        self._in_flight: DelayLine[tuple[int, FloatArray]] = DelayLine()  # (image stamp ns, image points)
         self._period_ns = max(1, round(1e9 / self.config.camera_rate))
         self._next_frame_ns = 0
         self.frames = 0
@@ -132,13 +155,25 @@ class VisionSimNode(GraphNode):
         self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
         self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
-        self._pub_info.publish(rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), CAMERA_FRAME))
+        self._pub_info.publish(rc.camera_info_msg(self._told_camera().camera_info(), self.now_ns(), CAMERA_FRAME))
 
     def _apply(self, config: VisionSimConfig) -> None:
         self.config = config
+        self.injector.faults = config.faults
+
+    def _told_camera(self) -> PinholeCamera:
+        """The camera the estimator is told about (with the calibration errors)."""
+        return estimator_camera(self.config.camera, self.config.faults)
+
+    def _deliver(self, stamp: int, uv: FloatArray) -> None:
+        """Publish one frame's camera_info and features, stamped with the image time."""
+        self._pub_info.publish(rc.camera_info_msg(self._told_camera().camera_info(), stamp, CAMERA_FRAME))
+        self._pub_features.publish(rc.features_to_polygon(uv, stamp, CAMERA_FRAME))
 
     def _on_camera_pose(self, msg: PoseStamped) -> None:
         stamp = rc.stamp_to_ns(msg.header.stamp)
+        for image_stamp, image_points in self._in_flight.pop_due(stamp):  # frames whose latency has passed
+            self._deliver(image_stamp, image_points)
         if stamp < self._next_frame_ns:
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
@@ -154,8 +189,12 @@ class VisionSimNode(GraphNode):
             cfg.pixel_noise, self._rng,
         )
         self.frames += 1
-        self._pub_info.publish(rc.camera_info_msg(cfg.camera.camera_info(), stamp, CAMERA_FRAME))
-        self._pub_features.publish(rc.features_to_polygon(uv, stamp, CAMERA_FRAME))
+        frame = self.injector.apply(uv)
+        uv = frame.image_points
+        if not frame.dropped:  # through the delay line even at latency 0, so frames leave in order
+            self._in_flight.push(stamp + round(cfg.faults.latency * 1e9), (stamp, uv))
+            for image_stamp, image_points in self._in_flight.pop_due(stamp):
+                self._deliver(image_stamp, image_points)
         self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
@@ -173,6 +212,11 @@ class VisionSimNode(GraphNode):
             "visible_points": visible,
             "projection_model": self.config.projection_model,
             "pixel_noise": self.config.pixel_noise,
+            "dropped_frames": self.injector.dropped,
+            "outlier_points": self.injector.outliers,
+            "occluded_points": self.injector.occluded,
+            "frames_in_flight": len(self._in_flight),
+            **{name: getattr(self.config.faults, name) for name in FAULT_RANGES},
         }
         message = f"{visible} of {n} object points visible"
         status = rc.diagnostic_status("vision_sim", level, message, values, hardware_id="simulated_camera")

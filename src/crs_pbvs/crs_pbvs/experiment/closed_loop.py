@@ -12,10 +12,19 @@ for the Euler step), stamped with that time and estimated at once; the estimate 
 control tick on. An estimator failure (``EstimationError``) is counted and leaves the previous estimate
 in use until it is older than ``estimate_timeout``, after which the controller gets no estimate
 (``NO_ESTIMATE``, zero velocity). ``estimator="exact"`` feeds the true pose (for testing the law alone).
+
+Faults (``scenario.faults``, :mod:`crs_vision_sim.faults`), as in the node graph: the images go through a
+:class:`~crs_vision_sim.faults.FaultInjector` (occlusion, outliers, dropped frames; a dropped frame is not
+estimated: recorded with the features it would have had and a NaN estimate); the estimator is made with the camera it is told
+about (:func:`~crs_vision_sim.faults.estimator_camera`) and the controller with the configured hand-eye
+transform, while the images and the arm use the true ones. With ``latency`` L an estimate of the image of
+time t_img reaches the controller at the first tick t > t_img + L (L = 0: the next tick, as without
+faults); its age, which ``estimate_timeout`` bounds, is counted from the image time (the estimate's stamp).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -27,6 +36,7 @@ import crs_robot_sim.kinematics as kinematics
 from crs_robot_sim.integrator import integrate_joints
 from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.faults import DelayLine, FaultInjector, estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 
@@ -78,6 +88,8 @@ class ClosedLoopResult:
     #: s from the start after which the TRUE error stays within the tolerances to the end (None: never);
     #: with pixel noise the controller's own test may never pass while this does
     true_time_to_converge: float | None = None
+    dropped_frames: int = 0  # frames not delivered (drop fault)
+    outlier_points: int = 0  # points displaced by the outlier fault, over the run
 
 
 @dataclass(frozen=True)
@@ -137,7 +149,12 @@ def run_closed_loop(
     model: Any = scenario.projection_model
     points = np.asarray(object_points, dtype=np.float64)
     T_B_O = scenario.T_base_object
-    T_E_C = scenario.T_tool0_camera
+    T_E_C = scenario.T_tool0_camera  # true: the arm carries it
+    T_E_C_told = scenario.T_tool0_camera_configured  # what the controller is told (hand_eye_error)
+    cam_told = estimator_camera(cam, scenario.faults)  # what the estimator is told (calibration errors)
+    injector = FaultInjector(scenario.faults, scenario.seed)
+    latency = scenario.faults.latency
+    in_flight: DelayLine[tuple[FloatArray, float]] = DelayLine()
 
     def true_pose(q: FloatArray) -> FloatArray:
         return _inverse_rigid(kinematics.forward_kinematics(q) @ T_E_C) @ T_B_O
@@ -145,15 +162,17 @@ def run_closed_loop(
     est: Any = None
     failure: type[Exception] = CrsValueError
     if name != EXACT:
-        est = _make_estimator(name, cam, points, dict(estimator_options or {}))
+        est = _make_estimator(name, cam_told, points, dict(estimator_options or {}))
         failure = _estimation_error()
     T_Cd_O = scenario.T_cameradesired_object
     if desired_from_image:
         if est is None:
             raise ControlError("desired_from_image: needs an estimator, got estimator='exact'")
         uv_d = image_features(cam, T_Cd_O, points, model, noise, rng)
-        T_Cd_O = _make_estimator(name, cam, points, dict(estimator_options or {})).estimate(uv_d, 0.0).T_camera_object
-    controller = PBVSController(cfg, T_Cd_O, T_E_C)
+        T_Cd_O = _make_estimator(name, cam_told, points, dict(estimator_options or {})).estimate(
+            uv_d, 0.0
+        ).T_camera_object
+    controller = PBVSController(cfg, T_Cd_O, T_E_C_told)
     controller.reset(0.0)
     if est is not None:
         est.reset()
@@ -186,6 +205,8 @@ def run_closed_loop(
 
     for n in range(n_ticks):
         t = n * dt
+        for T_arrived, t_arrived in in_flight.pop_due(t - 1e-12, strict=True):
+            latest, latest_t = T_arrived, t_arrived
         usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
         out = controller.step(q, usable, t)
         step = integrate_joints(q, out.joint_velocities, dt, lim, vmax)
@@ -206,7 +227,11 @@ def run_closed_loop(
             q_img = q + (t_img - t) * step.qdot
             T_true = true_pose(q_img)
             uv = image_features(cam, T_true, points, model, noise, rng)
-            if est is None:
+            frame = injector.apply(uv)
+            uv = frame.image_points
+            if frame.dropped:
+                T_est = np.full((4, 4), np.nan)
+            elif est is None:
                 T_est = T_true
             else:
                 try:
@@ -215,7 +240,7 @@ def run_closed_loop(
                     T_est = np.full((4, 4), np.nan)
                     failures += 1
             if np.isfinite(T_est).all():
-                latest, latest_t = T_est, t_img
+                in_flight.push(t_img + latency, (T_est, t_img))
             cam_t.append(t_img)
             cam_true.append(T_true)
             cam_est.append(T_est)
@@ -239,7 +264,11 @@ def run_closed_loop(
         T_camera_object_estimated=np.array(cam_est).reshape(-1, 4, 4),
         features=np.array(cam_uv).reshape(-1, len(points), 2),
     )
-    result = _summarise(traj, controller, failures, max_violation, cfg)
+    result = dataclasses.replace(
+        _summarise(traj, controller, failures, max_violation, cfg),
+        dropped_frames=injector.dropped,
+        outlier_points=injector.outliers,
+    )
     return ClosedLoopRun(traj, result, scenario, T_Cd_O)
 
 

@@ -52,6 +52,7 @@ import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.node_utils import GraphNode
 from crs_robot_sim.transforms import T_to_pose, thetau
 from crs_robot_sim.validation import CrsValueError, FloatArray
+from crs_vision_sim.faults import FAULT_RANGES
 
 from ..control import pbvs_error
 from .scenario import Scenario
@@ -96,7 +97,9 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
     """The node parameters of a scenario, ``{node name: {parameter: value}}``, for both run modes.
 
     The in-process graph passes them as ``parameter_overrides``; the multi-process graph writes them to a
-    ``--params-file``. The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
+    ``--params-file``. The scenario's faults go to vision_sim (image faults, latency, calibration errors of
+    the published camera_info) and, as ``hand_eye + hand_eye_error``, to the controller's ``hand_eye``
+    (robot_sim carries the true one). The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
     the desired joints) as ``desired_pose`` [x y z phi alpha psi].
     """
     return {
@@ -111,12 +114,14 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
             "pixel_noise": float(scenario.pixel_noise),
             "seed": int(scenario.seed),
             "object_pose": _floats(scenario.object_pose),
+            # the camera's faults (crs_vision_sim.faults); the hand-eye error goes to the controller below
+            **{name: float(getattr(scenario.faults, name)) for name in FAULT_RANGES},
         },
         "pose_estimator": {"estimator": scenario.estimator},
         "pbvs_controller": {
             "gain": float(scenario.gain),
             "desired_pose": _floats(T_to_pose(scenario.T_cameradesired_object)),
-            "hand_eye": _floats(scenario.hand_eye),
+            "hand_eye": _floats(scenario.configured_hand_eye),  # what the controller is told (hand_eye_error)
             "convergence_translation": float(scenario.convergence_translation),
             "convergence_rotation": float(scenario.convergence_rotation),
         },

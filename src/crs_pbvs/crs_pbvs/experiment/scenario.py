@@ -21,6 +21,7 @@ import crs_robot_sim.kinematics as kinematics
 from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PROJECTION_MODELS, PinholeCamera
+from crs_vision_sim.faults import NO_FAULTS, FaultError, Faults, configured_hand_eye
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 
 DEFAULT_SCENARIO_PATH = Path(__file__).with_name("scenarios") / "default.yaml"
@@ -55,6 +56,8 @@ class Scenario:
     projection_model: str = "perspective"  # perspective | scaled_orthographic (eq. (2) or (3))
     convergence_translation: float = 0.0005  # m
     convergence_rotation: float = math.radians(0.5)  # rad
+    #: faults of a real camera (crs_vision_sim.faults), all off by default
+    faults: Faults = NO_FAULTS
 
     # -- derived transforms -------------------------------------------------------------------
 
@@ -64,7 +67,17 @@ class Scenario:
 
     @property
     def T_tool0_camera(self) -> FloatArray:
+        """The true hand-eye transform (what the arm carries)."""
         return pose_to_T(self.hand_eye)
+
+    @property
+    def configured_hand_eye(self) -> tuple[float, ...]:
+        """The hand-eye pose vector the controller is told about: ``hand_eye + faults.hand_eye_error``."""
+        return configured_hand_eye(self.hand_eye, self.faults)
+
+    @property
+    def T_tool0_camera_configured(self) -> FloatArray:
+        return pose_to_T(self.configured_hand_eye)
 
     def T_camera_object_at(self, q: Any) -> FloatArray:
         """True ``T_camera_object`` with the arm at joint angles q."""
@@ -83,7 +96,10 @@ class Scenario:
         out: dict[str, Any] = {}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            out[f.name] = [float(v) for v in value] if isinstance(value, tuple) else value
+            if isinstance(value, Faults):
+                out[f.name] = value.to_dict()
+            else:
+                out[f.name] = [float(v) for v in value] if isinstance(value, tuple) else value
         return out
 
     def to_yaml(self) -> str:
@@ -145,6 +161,13 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
 
 
 def _coerce(name: str, value: Any, f: dataclasses.Field[Any]) -> Any:
+    if name == "faults":
+        if isinstance(value, Faults):
+            return value
+        try:
+            return Faults.from_dict(value)
+        except (FaultError, TypeError) as exc:
+            raise ScenarioError(str(exc)) from exc
     length = f.metadata.get("length")
     if length is not None:
         if not isinstance(value, list | tuple) or len(value) != length:

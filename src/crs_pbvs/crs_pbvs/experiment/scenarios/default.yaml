@@ -14,3 +14,12 @@ control_rate: 100.0
 gain: 0.5
 duration: 20.0
 seed: 0
+faults:                                          # all off (crs_vision_sim.faults)
+  outlier_probability: 0.0   # per point and frame
+  outlier_px: 50.0           # size of an outlier's displacement, px
+  drop_probability: 0.0      # per frame
+  latency: 0.0               # s between the image time and the features' publication
+  occlusion_probability: 0.0 # per point and frame
+  focal_error: 0.0           # relative error of the estimator's focal length (0.02 = 2 %)
+  principal_point_error: 0.0 # px
+  hand_eye_error: [0, 0, 0, 0, 0, 0]  # configured minus true T_tool0_camera: x y z (m), ZYX (rad)
