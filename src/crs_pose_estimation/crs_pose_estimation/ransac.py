@@ -1,6 +1,6 @@
 """``posit_ransac``: POSIT inside RANSAC, for images with gross outliers (mismatched features).
 
-Hypotheses: POSIT (:func:`.posit.posit_solve`) on minimal sets of ``min_set`` usable points (4, the fewest
+Hypotheses: POSIT (:func:`.posit.posit_solve`, stopped at a loose tolerance) on minimal sets of ``min_set`` usable points (4, the fewest
 POSIT takes; coplanar sets such as a face of the cube are skipped, POSIT cannot use them). The sets are
 taken in a fixed pseudo-random order (seeded, so a run is reproducible) from all ``C(M, min_set)``
 subsets of the M usable points. Consensus: a point is an inlier of a hypothesis when its reprojection
@@ -37,6 +37,9 @@ DEFAULT_CONFIDENCE = 0.999
 DEFAULT_MAX_HYPOTHESES = 100
 DEFAULT_MIN_SET = 4
 _REFITS = 3
+#: A hypothesis only has to pick the inliers (the refit is exact): a loose POSIT stop test, few iterations.
+_HYPOTHESIS_TOLERANCE = 1e-5
+_HYPOTHESIS_ITERATIONS = 30
 
 
 class NotEnoughInliersError(NotEnoughPointsError):
@@ -132,7 +135,10 @@ def posit_ransac_solve(
         uv_sub = np.full_like(uv, np.nan)
         uv_sub[sel] = uv[sel]
         try:
-            T = posit_solve(P, uv_sub, camera).T_camera_object
+            T = posit_solve(
+                P, uv_sub, camera, tolerance=_HYPOTHESIS_TOLERANCE, max_iterations=_HYPOTHESIS_ITERATIONS,
+                raise_on_failure=False,
+            ).T_camera_object
         except EstimationError:  # coplanar set, no convergence, behind the camera: no hypothesis
             continue
         e = _errors(T, P, uv, camera)

@@ -14,12 +14,13 @@ in use until it is older than ``estimate_timeout``, after which the controller g
 (``NO_ESTIMATE``, zero velocity). ``estimator="exact"`` feeds the true pose (for testing the law alone).
 
 Faults (``scenario.faults``, :mod:`crs_vision_sim.faults`), as in the node graph: the images go through a
-:class:`~crs_vision_sim.faults.FaultInjector` (occlusion, outliers, dropped frames; a dropped frame is not
-estimated: recorded with the features it would have had and a NaN estimate); the estimator is made with the camera it is told
-about (:func:`~crs_vision_sim.faults.estimator_camera`) and the controller with the configured hand-eye
-transform, while the images and the arm use the true ones. With ``latency`` L an estimate of the image of
-time t_img reaches the controller at the first tick t > t_img + L (L = 0: the next tick, as without
-faults); its age, which ``estimate_timeout`` bounds, is counted from the image time (the estimate's stamp).
+:class:`~crs_vision_sim.faults.FaultInjector` (occlusion, outliers, dropped frames; a dropped frame is
+not estimated: recorded with the features it would have had and a NaN estimate); the estimator is made with
+the camera it is told about (:func:`~crs_vision_sim.faults.estimator_camera`) and the controller with the
+configured hand-eye transform, while the images and the arm use the true ones. With ``latency`` L an
+estimate of the image of time t_img reaches the controller at the first tick t > t_img + L (L = 0: the
+next tick, as without faults); its age, which ``estimate_timeout`` bounds, is counted from the image
+time (the estimate's stamp).
 """
 
 from __future__ import annotations
