@@ -18,7 +18,9 @@ CAM = PinholeCamera()
 P_O = np.array(CUBE_POINTS)
 
 
-def _with_outliers(uv: np.ndarray, k: int, rng: np.random.Generator, size: float = 50.0) -> tuple[np.ndarray, np.ndarray]:
+def _with_outliers(
+    uv: np.ndarray, k: int, rng: np.random.Generator, size: float = 50.0
+) -> tuple[np.ndarray, np.ndarray]:
     bad = rng.choice(len(uv), size=k, replace=False)
     out = uv.copy()
     angle = rng.uniform(0, 2 * np.pi, k)
