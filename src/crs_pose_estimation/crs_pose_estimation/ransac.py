@@ -1,13 +1,13 @@
 """``posit_ransac``: POSIT inside RANSAC, for images with gross outliers (mismatched features).
 
-Hypotheses: POSIT (:func:`.posit.posit_solve`, stopped at a loose tolerance) on minimal sets of
-``min_set`` usable points (4, the fewest POSIT takes; coplanar sets such as a face of the cube are skipped, POSIT cannot use them). The sets are
-taken in a fixed pseudo-random order (seeded, so a run is reproducible) from all ``C(M, min_set)``
-subsets of the M usable points. Consensus: a point is an inlier of a hypothesis when its reprojection
-error (eq. (2)) is below ``threshold_px``; hypotheses are ranked by the MSAC cost ``sum_j min(e_j^2,
-threshold^2)`` (fewest outliers first, then the best fit). The number of hypotheses adapts as in Fischler
-& Bolles: with an inlier ratio w it stops after ``log(1 - confidence) / log(1 - w^min_set)`` of them
-(one hypothesis when every point agrees), at most ``max_hypotheses``.
+Hypotheses: POSIT (:func:`.posit.posit_solve`, stopped at a loose tolerance) on minimal sets of ``min_set``
+usable points (4, the fewest POSIT takes; coplanar sets such as a face of the cube are skipped, POSIT cannot
+use them). The sets are taken in a fixed pseudo-random order (seeded, so a run is reproducible) from all
+``C(M, min_set)`` subsets of the M usable points. Consensus: a point is an inlier of a hypothesis when its
+reprojection error (eq. (2)) is below ``threshold_px``; hypotheses are ranked by the MSAC cost ``sum_j
+min(e_j^2, threshold^2)`` (fewest outliers first, then the best fit). The number of hypotheses adapts as in
+Fischler & Bolles: with an inlier ratio w it stops after ``log(1 - confidence) / log(1 - w^min_set)`` of
+them (one hypothesis when every point agrees), at most ``max_hypotheses``.
 
 Refit: refined POSIT (:func:`.refine.posit_refined_solve`, POSIT then Gauss-Newton on the reprojection
 error) on the inliers; the inliers are then re-selected with the refitted pose and the refit repeated while
