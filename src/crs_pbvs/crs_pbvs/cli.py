@@ -381,7 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a scenario on the ROS 2 graph, record it, plot it, summarise it")
     run.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
-    run.add_argument("--estimator", help="override the scenario's estimator (posit, posit_refined, epnp, ekf)")
+    run.add_argument("--estimator", help="override the scenario's estimator (posit, posit_refined, epnp, ekf, "
+                     "posit_ransac)")
     run.add_argument("--pixel-noise", type=float, help="override the pixel noise (standard deviation, px)")
     run.add_argument("--seed", type=int, help="override the noise seed")
     run.add_argument("--realtime", action="store_true", help="separate processes on wall-clock time")

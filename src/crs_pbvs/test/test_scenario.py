@@ -53,7 +53,7 @@ def test_yaml_round_trip(tmp_path):
         ({"gain": "fast"}, "gain: expected a finite number"),
         ({"pixel_noise": -1}, "pixel_noise"),
         ({"seed": 1.5}, "seed: expected an integer"),
-        ({"estimator": "kalman"}, "estimator: expected one of posit, posit_refined, epnp, ekf"),
+        ({"estimator": "kalman"}, "estimator: expected one of posit, posit_refined, epnp, ekf, posit_ransac"),
         ({"projection_model": "fisheye"}, "projection_model"),
         ({"hand_eye": [0, 0, 0]}, "hand_eye: expected a list of 6 numbers"),
         ({"initial_joint_positions": [0.0, 1.0, 1.0, 0.0, 0.0]}, "initial_joint_positions: joint limits: shoulder"),

@@ -1,4 +1,4 @@
-"""pose_estimator node: POSIT, refined POSIT, EPnP or the EKF on the image features (a thin adapter).
+"""pose_estimator node: POSIT, refined POSIT, EPnP, POSIT in RANSAC or the EKF on the features (a thin adapter).
 
 Subscribes ``/camera/features`` (PolygonStamped, point j = (u_j, v_j, 0) px of cube vertex j, NaN where
 not visible) and ``/camera/camera_info`` (the intrinsics; transient-local). Per frame it runs the
@@ -9,7 +9,10 @@ made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the imag
 - ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF),
   rotations about the fixed camera axes (the estimate's ``covariance_fixed_axes``, equal to
   ``covariance_euler_zyx_to_fixed_axes`` of its ZYX covariance, and defined also at gimbal lock);
-- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s), and
+- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s),
+  ``inliers`` (the number of points the estimate trusts: posit_ransac's consensus, the points the EKF's
+  per-point gate let through; all usable points for the others) and ``inlier_mask`` (one character per
+  object point: ``1`` used, ``0`` left out as an outlier, ``-`` not visible), and
   ``reinitialisations``: how often the EKF re-initialised itself after a gate lock-out (the estimate's
   message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made); a frame
   that cannot be solved (too few points, degenerate, no convergence, no intrinsics yet) publishes no
@@ -59,8 +62,15 @@ class PoseEstimatorConfig:
 
 
 PARAMETERS = (
-    ParamSpec("estimator", "posit", "pose estimator, one of posit, posit_refined, epnp, ekf (takes effect next frame)"),
+    ParamSpec("estimator", "posit", f"pose estimator, one of {', '.join(ESTIMATOR_NAMES)} (takes effect next frame)"),
 )
+
+
+def _mask_text(image_points: FloatArray, inliers: Any) -> str:
+    """One character per object point: ``1`` used, ``0`` left out (outlier), ``-`` not visible."""
+    visible = ~np.isnan(np.asarray(image_points)[:, 0])
+    used = visible if inliers is None else np.asarray(inliers, dtype=bool)
+    return "".join("1" if u else ("0" if v else "-") for u, v in zip(used, visible, strict=True))
 
 
 class PoseEstimatorNode(GraphNode):
@@ -136,6 +146,8 @@ class PoseEstimatorNode(GraphNode):
             "n_points": est.n_points,
             "iterations": est.iterations,
             "reprojection_rms_px": est.reprojection_rms,
+            "inliers": est.n_inliers,
+            "inlier_mask": _mask_text(image_points, est.inliers),
             "nis": est.nis,
             "flagged": est.flagged,
             "latency_s": (self.now_ns() - stamp) * 1e-9,

@@ -5,9 +5,9 @@ usable points (4, the fewest POSIT takes; coplanar sets such as a face of the cu
 use them). The sets are taken in a fixed pseudo-random order (seeded, so a run is reproducible) from all
 ``C(M, min_set)`` subsets of the M usable points. Consensus: a point is an inlier of a hypothesis when its
 reprojection error (eq. (2)) is below ``threshold_px``; hypotheses are ranked by the MSAC cost ``sum_j
-min(e_j^2, threshold^2)`` (fewest outliers first, then the best fit). The number of hypotheses adapts as in
-Fischler & Bolles: with an inlier ratio w it stops after ``log(1 - confidence) / log(1 - w^min_set)`` of
-them (one hypothesis when every point agrees), at most ``max_hypotheses``.
+min(e_j^2, threshold^2)`` (an outlier costs threshold^2, an inlier its squared error). The number of
+hypotheses adapts as in Fischler & Bolles: with an inlier ratio w it stops after ``log(1 - confidence) /
+log(1 - w^min_set)`` of them (one hypothesis when every point agrees), at most ``max_hypotheses``.
 
 Refit: refined POSIT (:func:`.refine.posit_refined_solve`, POSIT then Gauss-Newton on the reprojection
 error) on the inliers; the inliers are then re-selected with the refitted pose and the refit repeated while

@@ -46,7 +46,7 @@ class Scenario:
     desired_joint_positions: tuple[float, ...] = _vector(5)  # rad, where the desired image is taken
     object_pose: tuple[float, ...] = _vector(6)  # T_base_object: x y z (m), ZYX Euler angles (rad)
     hand_eye: tuple[float, ...] = _vector(6)  # T_tool0_camera, same form
-    estimator: str = "posit"  # posit | posit_refined | epnp | ekf
+    estimator: str = "posit"  # posit | posit_refined | epnp | ekf | posit_ransac
     pixel_noise: float = 0.0  # px, standard deviation of the feature noise
     camera_rate: float = 30.0  # Hz
     control_rate: float = 100.0  # Hz
