@@ -8,7 +8,8 @@ graph), the random starts drawn with the sweep machinery (:func:`crs_pbvs.experi
 the same starts for every cell). Per case: converged (the *true* error within the scenario's tolerances at
 the end and from ``time_to_converge`` on), the time to converge (s) and the final true error (m, rad).
 Per cell: convergence rate, median time to converge, median and max final error. Writes into ``--out``
-(default ``out/fault_matrix``): ``results.csv`` (one row per case), ``table.md`` and ``fault_matrix.png``.
+(default ``out/fault_matrix``): ``results.csv`` (one row per case, appended as cases finish; a rerun with
+the same ``--out`` runs only the cases missing from it), ``table.md`` and ``fault_matrix.png``.
 
     .venv/bin/python scripts/fault_matrix.py [--matrix FILE] [--out DIR] [--jobs N] [--starts N]
         [--estimators a,b] [--cells a,b] [--duration S]
@@ -96,6 +97,21 @@ def run_case(case: Case) -> dict[str, Any]:
     }
 
 
+def read_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a results.csv written by this script (typed back), [] when there is none."""
+    if not path.exists():
+        return []
+    out = []
+    with path.open(newline="", encoding="utf-8") as fh:
+        for r in csv.DictReader(fh):
+            row: dict[str, Any] = dict(r)
+            row["converged"] = r["converged"] == "True"
+            for key in ("time_to_converge_s", "final_translation_error_m", "final_rotation_error_rad", "wall_s"):
+                row[key] = float(r[key])
+            out.append(row)
+    return out
+
+
 def summarise(rows: list[dict[str, Any]], estimators: list[str], cells: list[str]) -> list[dict[str, Any]]:
     out = []
     for cell in cells:
@@ -111,7 +127,9 @@ def summarise(rows: list[dict[str, Any]], estimators: list[str], cells: list[str
                 "estimator": est,
                 "runs": len(group),
                 "convergence_rate": len(conv) / len(group),
-                "median_time_to_converge_s": float(np.median([r["time_to_converge_s"] for r in conv])) if conv else math.nan,
+                "median_time_to_converge_s": (
+                    float(np.median([r["time_to_converge_s"] for r in conv])) if conv else math.nan
+                ),
                 "median_final_translation_error_m": float(np.median(et)),
                 "max_final_translation_error_m": float(et.max()),
                 "median_final_rotation_error_rad": float(np.median(er)),
@@ -126,8 +144,8 @@ def table(summary: list[dict[str, Any]], matrix: dict[str, Any], wall: float, n:
         "### Fault matrix (scripts/fault_matrix.py, ROS-free closed loop)",
         "",
         f"{n} runs: base {base}, {matrix.get('starts')} random starts per cell (the same for every cell), "
-        f"seed {matrix.get('seed', 0)}; {wall:.0f} s wall. Converged: the true error within 0.5 mm and 0.5 deg "
-        "at the end of the run and from the time to converge on.",
+        f"seed {matrix.get('seed', 0)}; {wall:.0f} s wall for the cases run this time. Converged: the true error "
+        "within 0.5 mm and 0.5 deg at the end of the run and from the time to converge on.",
         "",
         "| fault cell | estimator | converged | median time to converge (s) | final error median / max (mm) "
         "| final error median / max (deg) |",
@@ -208,20 +226,32 @@ def main(argv: list[str] | None = None) -> int:
     print(f"fault matrix: {len(estimators)} estimators x {len(cells)} cells x {matrix['starts']} starts = "
           f"{len(cases)} runs on {args.jobs} worker(s)", flush=True)  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
+    csv_path = args.out / "results.csv"
+    done = read_rows(csv_path)
+    have = {(r["estimator"], r["cell"], int(r["start"]), int(r["seed"])) for r in done}
+    todo = [c for c in cases if (c.estimator, c.cell, c.start, c.scenario.seed) not in have]
+    if done:
+        print(f"{len(cases) - len(todo)} case(s) already in {csv_path}; running the {len(todo)} missing", flush=True)
     t0 = time.perf_counter()
-    rows: list[dict[str, Any]] = []
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(max(1, args.jobs)) as pool:
-        for k, row in enumerate(pool.imap(run_case, cases), start=1):
-            rows.append(row)
-            print(f"[{k}/{len(cases)}] {row['cell']} {row['estimator']} start {row['start']}: "
-                  f"{'converged' if row['converged'] else 'NOT converged'}, "
-                  f"{row['final_translation_error_m'] * 1e3:.3f} mm, {row['wall_s']:.1f} s", flush=True)  # fmt: skip
+    if todo:
+        ctx = multiprocessing.get_context("spawn")
+        jobs = max(1, min(args.jobs, len(todo)))
+        with ctx.Pool(jobs) as pool, csv_path.open("a", newline="", encoding="utf-8") as fh:
+            writer: Any = None
+            for k, row in enumerate(pool.imap_unordered(run_case, todo), start=1):
+                if writer is None:
+                    writer = csv.DictWriter(fh, fieldnames=list(row))
+                    if fh.tell() == 0:
+                        writer.writeheader()
+                writer.writerow(row)
+                fh.flush()
+                print(f"[{k}/{len(todo)}] {row['cell']} {row['estimator']} start {row['start']}: "
+                      f"{'converged' if row['converged'] else 'NOT converged'}, "
+                      f"{row['final_translation_error_m'] * 1e3:.3f} mm, {row['wall_s']:.1f} s",
+                      flush=True)  # fmt: skip
     wall = time.perf_counter() - t0
-    with (args.out / "results.csv").open("w", newline="", encoding="utf-8") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    wanted = {(c.estimator, c.cell, c.start, c.scenario.seed) for c in cases}
+    rows = [r for r in read_rows(csv_path) if (r["estimator"], r["cell"], int(r["start"]), int(r["seed"])) in wanted]
     summary = summarise(rows, estimators, cells)
     text = table(summary, matrix, wall, len(rows))
     (args.out / "table.md").write_text(text, encoding="utf-8")

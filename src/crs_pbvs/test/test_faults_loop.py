@@ -1,0 +1,98 @@
+"""The scenario's ``faults:`` block, where each fault goes in the node graph, and the ROS-free loop under
+faults: latency (the law uses the image stamp; stable up to the latency README claims), calibration errors
+(biased fixed point for the intrinsics, unbiased for the hand-eye transform), dropped frames, outliers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from crs_pbvs.control import ControlStatus
+from crs_pbvs.experiment.closed_loop import run_closed_loop
+from crs_pbvs.experiment.graph import scenario_parameters
+from crs_pbvs.experiment.scenario import ScenarioError, load_scenario, scenario_from_dict
+from crs_vision_sim.faults import FAULT_NAMES, Faults
+
+
+def test_the_faults_block_parses_validates_and_round_trips(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    s = load_scenario()
+    assert s.faults == Faults()  # all off by default
+    path = tmp_path / "s.yaml"
+    path.write_text("faults:\n  outlier_probability: 0.05\n  latency: 0.1\n  hand_eye_error: [0.001, 0, 0, 0, 0, 0.01]\n")
+    f = load_scenario(path).faults
+    assert (f.outlier_probability, f.latency, f.outlier_px, f.hand_eye_error[5]) == (0.05, 0.1, 50.0, 0.01)
+    again = yaml.safe_load(load_scenario(path).to_yaml())  # what the bag's custom_data "scenario" holds
+    assert list(again["faults"]) == list(FAULT_NAMES) and again["faults"]["latency"] == 0.1
+    assert scenario_from_dict(again) == load_scenario(path)
+    with pytest.raises(ScenarioError, match=r"faults: unknown field\(s\) outliers; valid fields: outlier_probability"):
+        scenario_from_dict({"faults": {"outliers": 0.1}})
+    with pytest.raises(ScenarioError, match=r"faults.drop_probability: expected a value in \[0, 1\], got 2"):
+        scenario_from_dict({"faults": {"drop_probability": 2}})
+
+
+def test_each_fault_goes_to_the_node_that_models_it() -> None:
+    he_error = [0.002, 0.0, -0.001, 0.0, 0.01, 0.0]
+    s = load_scenario().replace(faults={"latency": 0.05, "focal_error": 0.01, "hand_eye_error": he_error},
+                                hand_eye=[0.0, 0.0, 0.03, 0.0, 0.0, 0.0])  # fmt: skip
+    p = scenario_parameters(s)
+    assert p["vision_sim"]["latency"] == 0.05 and p["vision_sim"]["focal_error"] == 0.01
+    assert "hand_eye_error" not in p["vision_sim"]
+    assert p["robot_sim"]["hand_eye"] == [0.0, 0.0, 0.03, 0.0, 0.0, 0.0]  # the arm carries the true camera
+    np.testing.assert_allclose(np.subtract(p["pbvs_controller"]["hand_eye"], p["robot_sim"]["hand_eye"]), he_error)
+
+
+@pytest.mark.parametrize("latency", [0.1, 0.2])
+def test_a_late_estimate_is_used_by_its_image_stamp_and_the_loop_stays_stable(latency: float) -> None:
+    """With latency L the first estimate (image of t = 0) reaches the law at the first tick after L; the
+    servo still converges monotonically at the default gain (0.5/s: gain * L << pi/2)."""
+    s = load_scenario().replace(faults={"latency": latency}, duration=25.0)
+    run = run_closed_loop(s, estimator="exact", estimate_timeout=0.25)
+    tr = run.trajectory
+    first = int(np.flatnonzero(np.isfinite(tr.error[:, 0]))[0])
+    assert tr.t[first] == pytest.approx(latency + 0.01)  # available strictly after t_img + L, on the 100 Hz grid
+    assert all(st is ControlStatus.NO_ESTIMATE for st in tr.status[:first])
+    r = run.result
+    assert r.converged and r.true_time_to_converge is not None
+    assert r.final_translation_error < 5e-4 and r.final_rotation_error < math.radians(0.5)
+    assert "no_estimate" not in {k for k, v in r.status_counts.items() if v > first}  # never stale after start
+
+
+def test_a_latency_of_one_second_is_still_stable_with_a_longer_timeout() -> None:
+    """The claim of the README: gain 0.5/s, latency up to 1 s (gain * L = 0.5 < pi/2), given an
+    estimate_timeout above the latency; the delay costs overshoot, not stability."""
+    s = load_scenario().replace(faults={"latency": 1.0}, duration=30.0)
+    r = run_closed_loop(s, estimator="exact", estimate_timeout=1.5).result
+    assert r.converged and r.final_translation_error < 5e-4
+
+
+def test_a_latency_beyond_the_timeout_stops_the_arm() -> None:
+    s = load_scenario().replace(faults={"latency": 0.3}, duration=2.0)
+    run = run_closed_loop(s, estimator="exact", estimate_timeout=0.25)
+    assert set(run.trajectory.status) == {ControlStatus.NO_ESTIMATE}
+    assert np.all(run.trajectory.qdot_command == 0.0)
+
+
+def test_calibration_errors_bias_the_final_pose_by_what_readme_states() -> None:
+    """Noise-free, POSIT: 2 % focal error moves the final camera mainly in depth by about 2 % of the 0.35 m
+    goal distance (README: < 8 mm); 5 px of principal-point error tilts it by about 5/600 rad (README:
+    < 1 deg); a hand-eye error changes the path but not the fixed point (README: converges to 0.5 mm)."""
+    base = load_scenario().replace(duration=25.0)
+    focal = run_closed_loop(base.replace(faults={"focal_error": 0.02})).result
+    assert 4e-3 < focal.final_translation_error < 8e-3 and focal.final_rotation_error < math.radians(0.5)
+    pp = run_closed_loop(base.replace(faults={"principal_point_error": 5.0})).result
+    assert math.radians(0.3) < pp.final_rotation_error < math.radians(1.0)
+    he = run_closed_loop(base.replace(faults={"hand_eye_error": [0.005, -0.005, 0.005, 0.02, -0.02, 0.02]})).result
+    assert he.converged and he.final_translation_error < 5e-4 and he.final_rotation_error < math.radians(0.5)
+
+
+def test_the_ekf_bridges_dropped_frames_and_posit_ransac_outliers() -> None:
+    base = load_scenario().replace(duration=20.0, pixel_noise=1.0)
+    drop = run_closed_loop(base.replace(estimator="ekf", faults={"drop_probability": 0.3})).result
+    assert drop.dropped_frames > 100 and drop.true_time_to_converge is not None
+    out = run_closed_loop(base.replace(estimator="posit_ransac", faults={"outlier_probability": 0.05})).result
+    assert out.outlier_points > 100 and out.true_time_to_converge is not None
+    plain = run_closed_loop(base.replace(estimator="posit", faults={"outlier_probability": 0.05})).result
+    assert plain.true_time_to_converge is None and plain.final_translation_error > 5e-4  # plain POSIT does not
