@@ -21,7 +21,9 @@ def test_the_faults_block_parses_validates_and_round_trips(tmp_path) -> None:  #
     s = load_scenario()
     assert s.faults == Faults()  # all off by default
     path = tmp_path / "s.yaml"
-    path.write_text("faults:\n  outlier_probability: 0.05\n  latency: 0.1\n  hand_eye_error: [0.001, 0, 0, 0, 0, 0.01]\n")
+    path.write_text(
+        "faults:\n  outlier_probability: 0.05\n  latency: 0.1\n  hand_eye_error: [0.001, 0, 0, 0, 0, 0.01]\n"
+    )
     f = load_scenario(path).faults
     assert (f.outlier_probability, f.latency, f.outlier_px, f.hand_eye_error[5]) == (0.05, 0.1, 50.0, 0.01)
     again = yaml.safe_load(load_scenario(path).to_yaml())  # what the bag's custom_data "scenario" holds
@@ -47,8 +49,8 @@ def test_each_fault_goes_to_the_node_that_models_it() -> None:
 @pytest.mark.parametrize("latency", [0.1, 0.2])
 def test_a_late_estimate_is_used_by_its_image_stamp_and_the_loop_stays_stable(latency: float) -> None:
     """With latency L the first estimate (image of t = 0) reaches the law at the first tick after L; the
-    servo still converges monotonically at the default gain (0.5/s: gain * L << pi/2)."""
-    s = load_scenario().replace(faults={"latency": latency}, duration=25.0)
+    servo still converges (gain 1/s here: gain * L <= 0.2 << pi/2)."""
+    s = load_scenario().replace(faults={"latency": latency}, gain=1.0, duration=12.0)
     run = run_closed_loop(s, estimator="exact", estimate_timeout=0.25)
     tr = run.trajectory
     first = int(np.flatnonzero(np.isfinite(tr.error[:, 0]))[0])
@@ -60,6 +62,7 @@ def test_a_late_estimate_is_used_by_its_image_stamp_and_the_loop_stays_stable(la
     assert "no_estimate" not in {k for k, v in r.status_counts.items() if v > first}  # never stale after start
 
 
+@pytest.mark.slow
 def test_a_latency_of_one_second_is_still_stable_with_a_longer_timeout() -> None:
     """The claim of the README: gain 0.5/s, latency up to 1 s (gain * L = 0.5 < pi/2), given an
     estimate_timeout above the latency; the delay costs overshoot, not stability."""
@@ -75,24 +78,27 @@ def test_a_latency_beyond_the_timeout_stops_the_arm() -> None:
     assert np.all(run.trajectory.qdot_command == 0.0)
 
 
+@pytest.mark.slow
 def test_calibration_errors_bias_the_final_pose_by_what_readme_states() -> None:
     """Noise-free, POSIT: 2 % focal error moves the final camera mainly in depth by about 2 % of the 0.35 m
     goal distance (README: < 8 mm); 5 px of principal-point error tilts it by about 5/600 rad (README:
-    < 1 deg); a hand-eye error changes the path but not the fixed point (README: converges to 0.5 mm)."""
-    base = load_scenario().replace(duration=25.0)
+    < 1 deg); a hand-eye error changes the path but not the fixed point (README: within 1 mm and 0.5 deg;
+    the true error is measured with the true hand-eye transform, the law's with the configured one)."""
+    base = load_scenario().replace(gain=1.0, duration=12.0)
     focal = run_closed_loop(base.replace(faults={"focal_error": 0.02})).result
     assert 4e-3 < focal.final_translation_error < 8e-3 and focal.final_rotation_error < math.radians(0.5)
     pp = run_closed_loop(base.replace(faults={"principal_point_error": 5.0})).result
     assert math.radians(0.3) < pp.final_rotation_error < math.radians(1.0)
     he = run_closed_loop(base.replace(faults={"hand_eye_error": [0.005, -0.005, 0.005, 0.02, -0.02, 0.02]})).result
-    assert he.converged and he.final_translation_error < 5e-4 and he.final_rotation_error < math.radians(0.5)
+    assert he.converged and he.final_translation_error < 1e-3 and he.final_rotation_error < math.radians(0.5)
 
 
+@pytest.mark.slow
 def test_the_ekf_bridges_dropped_frames_and_posit_ransac_outliers() -> None:
-    base = load_scenario().replace(duration=20.0, pixel_noise=1.0)
+    base = load_scenario().replace(gain=1.0, duration=12.0, pixel_noise=1.0)
     drop = run_closed_loop(base.replace(estimator="ekf", faults={"drop_probability": 0.3})).result
-    assert drop.dropped_frames > 100 and drop.true_time_to_converge is not None
+    assert drop.dropped_frames > 60 and drop.true_time_to_converge is not None
     out = run_closed_loop(base.replace(estimator="posit_ransac", faults={"outlier_probability": 0.05})).result
-    assert out.outlier_points > 100 and out.true_time_to_converge is not None
+    assert out.outlier_points > 60 and out.true_time_to_converge is not None
     plain = run_closed_loop(base.replace(estimator="posit", faults={"outlier_probability": 0.05})).result
     assert plain.true_time_to_converge is None and plain.final_translation_error > 5e-4  # plain POSIT does not

@@ -620,24 +620,30 @@ class PoseEKF:
         PHt = P[:, :6] @ Hp.T  # (12, 2m)
         S = Hp @ PHt[:6]
         S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
+        # [K^T | S^-1 nu] in one LAPACK gesv (np.linalg.solve's routine, without its per-call overhead)
+        _, _, X, info = dgesv(S, np.concatenate((PHt, nu[None, :])).T)
+        if info != 0:
+            raise EstimationError("PoseEKF.update: singular innovation covariance")
+        nis = float(nu @ X[:, 12])
         used = mask
         gated = 0
-        if self._point_gate < math.inf:
-            # d_j = nu_j^T S_jj^-1 nu_j per point, the (2,2) blocks [[a, b], [b, c]] from S's two diagonals
-            diag = np.diagonal(S)
+        # Per-point gate. A point's d_j = nu_j^T S_jj^-1 nu_j never exceeds the frame's NIS (a marginal
+        # Mahalanobis distance is at most the joint one), so only a frame with NIS above the point gate can
+        # hold an outlier: the usual frame pays one comparison.
+        if nis > self._point_gate:
+            diag = np.diagonal(S)  # the (2,2) blocks [[a, b], [b, c]] from S's two diagonals
             a, c, b = diag[0::2], diag[1::2], np.diagonal(S, 1)[0::2]
             nu_u, nu_v = nu[0::2], nu[1::2]
-            d = (c * nu_u * nu_u - 2.0 * b * nu_u * nu_v + a * nu_v * nu_v) / (a * c - b * b)
-            keep = d <= self._point_gate
+            keep = (c * nu_u * nu_u - 2.0 * b * nu_u * nu_v + a * nu_v * nu_v) <= self._point_gate * (a * c - b * b)
             if not keep.all():
                 gated = m - int(np.count_nonzero(keep))
                 used = mask.copy()
                 used[np.flatnonzero(mask)[~keep]] = False
                 m -= gated
+                self._stamp = float(stamp)
+                self.point_mask, self.gated_points = used, gated
                 if m < self.min_points:  # too few points agree with the prediction: reject the frame
                     self.innovation, self.nis, self.n_points = nu, math.inf, m
-                    self.point_mask, self.gated_points = used, gated
-                    self._stamp = float(stamp)
                     self.rejected = True
                     self.consecutive_rejections += 1
                     self._x, self._P = x, 0.5 * (P + P.T)
@@ -645,12 +651,10 @@ class PoseEKF:
                     return self._pose_T(self._x)
                 rows = np.repeat(keep, 2)
                 nu, Hp, PHt = nu[rows], Hp[rows], PHt[:, rows]
-                S = S[np.ix_(rows, rows)]
-        # [K^T | S^-1 nu] in one LAPACK gesv (np.linalg.solve's routine, without its per-call overhead)
-        _, _, X, info = dgesv(S, np.concatenate((PHt, nu[None, :])).T)
-        if info != 0:
-            raise EstimationError("PoseEKF.update: singular innovation covariance")
-        nis = float(nu @ X[:, 12])
+                _, _, X, info = dgesv(S[np.ix_(rows, rows)], np.concatenate((PHt, nu[None, :])).T)
+                if info != 0:
+                    raise EstimationError("PoseEKF.update: singular innovation covariance")
+                nis = float(nu @ X[:, 12])
         self.innovation, self.nis, self.n_points = nu, nis, m
         self.point_mask, self.gated_points = used, gated
         self._stamp = float(stamp)
