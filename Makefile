@@ -5,7 +5,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := $(CURDIR)/.venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-PKGS := crs_robot_sim crs_vision_sim crs_pose_estimation crs_pbvs
+PKGS := crs_common crs_robot_sim crs_vision_sim crs_pose_estimation crs_pbvs
 # ament_index looks for packages and message definitions under AMENT_PREFIX_PATH; DDS stays on this host.
 export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
