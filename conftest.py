@@ -6,7 +6,7 @@ tests) inherit them, so two test runs on one machine never see each other's part
 
 import os
 
-from crs_robot_sim.environment import ensure_environment_prefix
+from crs_common.environment import ensure_environment_prefix
 
 # A domain from the process id, unless the caller chose one (0..101 are valid for Fast DDS on Linux).
 os.environ["ROS_DOMAIN_ID"] = os.environ.get("CRS_TEST_DOMAIN_ID", str(1 + os.getpid() % 100))

@@ -32,13 +32,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from crs_common.se3 import T_to_pose, tu_to_T
 from crs_pbvs.control import compute_command, pbvs_error
 from crs_pbvs.experiment.closed_loop import ClosedLoopRun, random_initial_configurations, run_closed_loop
 from crs_pbvs.experiment.plots import POSE_LABELS, RunData, make_figures
 from crs_pbvs.experiment.scenario import Scenario, ScenarioError, load_scenario
 from crs_pose_estimation import ESTIMATOR_NAMES
 from crs_robot_sim import kinematics
-from crs_robot_sim.transforms import T_to_pose, tu_to_T
 
 FIGURES = (
     (11, "x", "x axis component of the relative translation vector"),

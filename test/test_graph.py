@@ -18,9 +18,9 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
 
+from crs_common.ros import conversions as rc
 from crs_pbvs.experiment.graph import GRAPH_TOPICS, GraphError, InProcessGraph, run_in_process, scenario_parameters
 from crs_pbvs.experiment.scenario import load_scenario
-from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES
 
 pytestmark = pytest.mark.ros
@@ -52,7 +52,7 @@ def test_scenario_parameters_cover_the_four_nodes(scenario) -> None:  # type: ig
     assert set(params) == {"robot_sim", "vision_sim", "pose_estimator", "pbvs_controller"}
     assert params["pose_estimator"]["estimator"] == scenario.estimator
     # The goal handed to the controller is the view from the desired joints, as a 6-vector round trip.
-    from crs_robot_sim.transforms import pose_to_T
+    from crs_common.se3 import pose_to_T
 
     T_Cd_O = pose_to_T(params["pbvs_controller"]["desired_pose"])
     np.testing.assert_allclose(T_Cd_O, scenario.T_cameradesired_object, atol=1e-12)

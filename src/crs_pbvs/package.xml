@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>crs_common</exec_depend>
   <exec_depend>crs_robot_sim</exec_depend>
   <exec_depend>crs_vision_sim</exec_depend>
   <exec_depend>crs_pose_estimation</exec_depend>

@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, TextIO
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 EXIT_NOT_CONVERGED = 1
 EXIT_USAGE = 2
@@ -34,7 +34,7 @@ class CliError(CrsValueError):
 
 def _ros_environment() -> None:
     """ament_index (message definitions for bags) needs the environment's prefix; DDS stays on this host."""
-    from crs_robot_sim.environment import ensure_environment_prefix
+    from crs_common.environment import ensure_environment_prefix
 
     ensure_environment_prefix()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -223,8 +223,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     import numpy as np
 
-    import crs_robot_sim.ros_conversions as conv
-    from crs_robot_sim.transforms import thetau
+    import crs_common.ros.conversions as conv
+    from crs_common.se3 import thetau
 
     from .bag.reader import open_bag
     from .bag.reestimate import reestimate_bag

@@ -55,8 +55,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 import crs_robot_sim.kinematics as kinematics
-from crs_robot_sim.transforms import TransformError, check_transform, thetau
-from crs_robot_sim.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.se3 import TransformError, check_transform, thetau
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = kinematics.N_JOINTS
 

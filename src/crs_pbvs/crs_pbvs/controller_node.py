@@ -32,11 +32,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-import crs_robot_sim.ros_conversions as rc
+import crs_common.ros.conversions as rc
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.se3 import T_to_pose, pose_to_T
+from crs_common.validation import FloatArray, as_float_array
 from crs_robot_sim.kinematics import JOINT_NAMES, VELOCITY_LIMITS
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
-from crs_robot_sim.transforms import T_to_pose, pose_to_T
-from crs_robot_sim.validation import FloatArray, as_float_array
 
 from .control import ControlError, ControllerConfig, ControlOutput, ControlStatus, PBVSController
 

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from crs_common.se3 import inverse, pose_to_T
 from crs_pbvs.control import (
     ControlError,
     ControllerConfig,
@@ -23,7 +24,6 @@ from crs_pbvs.control import (
 )
 from crs_robot_sim import kinematics
 from crs_robot_sim.kinematics import JOINT_LIMITS, VELOCITY_LIMITS, forward_kinematics
-from crs_robot_sim.transforms import inverse, pose_to_T
 
 Q_DESIRED = np.array([0.04, 0.68, 1.77, -0.05, 0.43])
 Q_INITIAL = np.array([0.24, 0.20, 1.47, -0.16, 0.54])

@@ -13,12 +13,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from crs_common.ros import conversions as rc
+from crs_common.ros.testing import NodeHarness
+from crs_common.se3 import T_to_pose, make_T, pose_to_T
 from crs_pbvs.control import ControllerConfig, PBVSController, pbvs_error
 from crs_pbvs.controller_node import DEFAULT_DESIRED_POSE, PBVSControllerNode
-from crs_robot_sim import ros_conversions as rc
 from crs_robot_sim.kinematics import JOINT_NAMES
-from crs_robot_sim.testing import NodeHarness
-from crs_robot_sim.transforms import T_to_pose, make_T, pose_to_T
 
 pytestmark = pytest.mark.ros
 Q = np.array([0.24, 0.20, 1.47, -0.16, 0.54])

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
+from crs_common.se3 import inverse, pose_to_T
 from crs_pbvs.experiment.scenario import (
     DEFAULT_SCENARIO_PATH,
     Scenario,
@@ -12,7 +13,6 @@ from crs_pbvs.experiment.scenario import (
     scenario_from_dict,
 )
 from crs_robot_sim.kinematics import condition_number, forward_kinematics
-from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 

@@ -69,7 +69,7 @@ from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
-from crs_robot_sim.validation import FloatArray
+from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 

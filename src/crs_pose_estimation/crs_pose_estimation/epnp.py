@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
-from crs_robot_sim.validation import FloatArray
+from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, DegenerateConfigurationError, EstimationError

@@ -6,7 +6,7 @@ entry verbatim.
 
 from __future__ import annotations
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 
 class EstimationError(CrsValueError):

@@ -31,9 +31,9 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceSta
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
-import crs_robot_sim.ros_conversions as rc
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
-from crs_robot_sim.validation import FloatArray
+import crs_common.ros.conversions as rc
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 

@@ -42,7 +42,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crs_robot_sim.validation import FloatArray
+from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, ConvergenceError, DegenerateConfigurationError, EstimationError

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from crs_robot_sim.validation import FloatArray
+from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, ConvergenceError, EstimationError

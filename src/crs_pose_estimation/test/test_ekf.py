@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from crs_common.se3 import T_to_pose, pose_to_T
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
 from crs_pose_estimation.ekf import STATE_NAMES
 from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
 from crs_pose_estimation.geometry import make_transform, rotation_zyx
-from crs_robot_sim.transforms import T_to_pose, pose_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features

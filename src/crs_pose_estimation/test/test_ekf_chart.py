@@ -13,12 +13,12 @@ import math
 import numpy as np
 import pytest
 
+from crs_common.ros import conversions as rc
+from crs_common.se3 import pose_to_T
 from crs_pose_estimation import EstimationError, PoseEKF
 from crs_pose_estimation.ekf import chart_change_jacobian, euler_rate_matrix_inverse
 from crs_pose_estimation.evaluation import pose_errors
 from crs_pose_estimation.geometry import euler_rate_matrix, euler_zyx, make_transform, rotation_zyx, rotvec_to_matrix
-from crs_robot_sim import ros_conversions as rc
-from crs_robot_sim.transforms import pose_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from crs_common.validation import CrsValueError
 from crs_pose_estimation import (
     BehindCameraError,
     ConvergenceError,
@@ -20,7 +21,6 @@ from crs_pose_estimation import (
     refine_pose,
 )
 from crs_pose_estimation.evaluation import pose_errors, random_pose
-from crs_robot_sim.validation import CrsValueError
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 

@@ -1,4 +1,4 @@
-"""CRS Catalyst-5T arm: DH kinematics, Jacobian, spatial transforms and the robot_sim node.
+"""CRS Catalyst-5T arm: DH kinematics, Jacobian, joint integration and the robot_sim node.
 
-The modules ``kinematics``, ``transforms`` and ``validation`` never import rclpy.
+The modules ``kinematics`` and ``integrator`` never import rclpy.
 """

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from crs_common.validation import FloatArray, as_float_array
+
 from .kinematics import JOINT_LIMITS, N_JOINTS, VELOCITY_LIMITS, KinematicsError
-from .validation import FloatArray, as_float_array
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .validation import CrsValueError, FloatArray, as_float_array
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = 5
 JOINT_NAMES: tuple[str, ...] = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")

@@ -28,12 +28,13 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from . import ros_conversions as rc
+import crs_common.ros.conversions as rc
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.se3 import pose_to_T
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
+
 from .integrator import integrate_joints
 from .kinematics import JOINT_LIMITS, JOINT_NAMES, N_JOINTS, VELOCITY_LIMITS, forward_kinematics
-from .node_utils import GraphNode, ParamSpec, run_node
-from .transforms import pose_to_T
-from .validation import CrsValueError, FloatArray, as_float_array
 
 COMMAND_TOPIC = "/joint_velocity_controller/commands"
 DEFAULT_INITIAL_Q = (0.24, 0.20, 1.47, -0.16, 0.54)

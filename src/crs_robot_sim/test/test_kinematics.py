@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from crs_common.validation import CrsValueError
 from crs_robot_sim import kinematics as kin
-from crs_robot_sim.validation import CrsValueError
 
 RNG = np.random.default_rng(20261213)
 

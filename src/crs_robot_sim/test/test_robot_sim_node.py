@@ -14,11 +14,11 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from crs_robot_sim import ros_conversions as rc
+from crs_common.ros import conversions as rc
+from crs_common.ros.testing import NodeHarness
+from crs_common.se3 import pose_to_T
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 from crs_robot_sim.robot_sim_node import RobotSimNode
-from crs_robot_sim.testing import NodeHarness
-from crs_robot_sim.transforms import pose_to_T
 
 pytestmark = pytest.mark.ros
 SIM = Parameter("use_sim_time", value=True)

@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crs_robot_sim.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 ProjectionModel = Literal["perspective", "scaled_orthographic"]
 PROJECTION_MODELS: tuple[str, ...] = ("perspective", "scaled_orthographic")

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from crs_robot_sim.transforms import check_transform
-from crs_robot_sim.validation import FloatArray
+from crs_common.se3 import check_transform
+from crs_common.validation import FloatArray
 
 from .camera import CameraError, PinholeCamera, ProjectionModel
 from .object_model import CUBE_POINTS, transform_points

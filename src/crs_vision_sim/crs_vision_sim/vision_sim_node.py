@@ -27,10 +27,10 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
-import crs_robot_sim.ros_conversions as rc
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
-from crs_robot_sim.transforms import inverse, pose_to_T
-from crs_robot_sim.validation import FloatArray, as_float_array
+import crs_common.ros.conversions as rc
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.se3 import inverse, pose_to_T
+from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
 from .object_model import CUBE_POINTS

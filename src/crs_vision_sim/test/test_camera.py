@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from crs_robot_sim.transforms import pose_to_T
+from crs_common.se3 import pose_to_T
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 

@@ -13,9 +13,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo
 
-from crs_robot_sim import ros_conversions as rc
-from crs_robot_sim.testing import NodeHarness
-from crs_robot_sim.transforms import inverse, make_T, pose_to_T
+from crs_common.ros import conversions as rc
+from crs_common.ros.testing import NodeHarness
+from crs_common.se3 import inverse, make_T, pose_to_T
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.vision_sim_node import VisionSimNode
 

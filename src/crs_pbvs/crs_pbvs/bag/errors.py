@@ -5,7 +5,7 @@ Every message names the file (or folder) and what is wrong with it.
 
 from __future__ import annotations
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 
 class BagError(CrsValueError):

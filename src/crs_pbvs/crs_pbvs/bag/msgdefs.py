@@ -8,7 +8,7 @@ rosidl_generator_type_description), so it is the hash the middleware itself anno
 
 Files are found with ``ament_index_python``, so ``AMENT_PREFIX_PATH`` must include the environment's
 prefix (DESIGN.md section 6): the first look-up puts ``sys.prefix`` on it if it is missing
-(``crs_robot_sim.environment``), which is where the PyPI wheels install ``share/``. No rclpy here.
+(``crs_common.environment``), which is where the PyPI wheels install ``share/``. No rclpy here.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from crs_common.environment import ensure_environment_prefix
 from crs_pbvs.bag.errors import MessageTypeError
-from crs_robot_sim.environment import ensure_environment_prefix
 
 SEPARATOR = "=" * 80
 PRIMITIVE_TYPES = frozenset(

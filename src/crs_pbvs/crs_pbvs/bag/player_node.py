@@ -17,11 +17,11 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 
+from crs_common.ros.node import GraphNode, ParamSpec
+from crs_common.validation import CrsValueError
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
 from crs_pbvs.bag.player import BagPlayer
-from crs_robot_sim.node_utils import GraphNode, ParamSpec
-from crs_robot_sim.validation import CrsValueError
 
 PARAMETERS = (
     ParamSpec("bag", "", "bag folder or .mcap file to play", read_only=True),

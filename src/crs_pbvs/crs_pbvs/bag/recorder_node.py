@@ -40,6 +40,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from crs_common.ros.node import GraphNode, ParamSpec
+from crs_common.validation import CrsValueError
 from crs_pbvs.bag.errors import BagError, BagWriteError
 from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
 from crs_pbvs.bag.reader import message_class
@@ -53,8 +55,6 @@ from crs_pbvs.bag.recording import (
     wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
-from crs_robot_sim.node_utils import GraphNode, ParamSpec
-from crs_robot_sim.validation import CrsValueError
 
 PARAMETERS = (
     ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),

@@ -31,12 +31,12 @@ from typing import Any
 
 import numpy as np
 
-import crs_robot_sim.ros_conversions as rc
+import crs_common.ros.conversions as rc
+from crs_common.se3 import thetau
+from crs_common.validation import FloatArray
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.reader import BagMessage, message_class, open_bag
 from crs_pbvs.bag.writer import BagWriter
-from crs_robot_sim.transforms import thetau
-from crs_robot_sim.validation import FloatArray
 
 FEATURES = "/camera/features"
 CAMERA_INFO = "/camera/camera_info"

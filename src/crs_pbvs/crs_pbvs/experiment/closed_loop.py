@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 import crs_robot_sim.kinematics as kinematics
+from crs_common.validation import CrsValueError, FloatArray
 from crs_robot_sim.integrator import integrate_joints
-from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features

@@ -8,7 +8,7 @@ from one timer event to the next (the earliest ``time_until_next_call`` over all
 
 **Ticks complete before time moves.** After each jump the executor is spun until the graph is quiescent:
 no timer is due and, for every topic, every subscribing node has *finished* the callbacks of every
-message the graph's nodes published (counted by :class:`crs_robot_sim.node_utils.GraphNode`). The nodes
+message the graph's nodes published (counted by :class:`crs_common.ros.node.GraphNode`). The nodes
 are written so that the order of callbacks inside one tick does not change what they compute (the camera
 is triggered by the pose stream, the controller uses the newest estimate older than the joint state), so
 two runs with one seed publish bit-identical messages, with either executor. ("Bit-identical" is about
@@ -48,10 +48,10 @@ from rclpy.time import Time
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray
 
-import crs_robot_sim.ros_conversions as rc
-from crs_robot_sim.node_utils import GraphNode
-from crs_robot_sim.transforms import T_to_pose, thetau
-from crs_robot_sim.validation import CrsValueError, FloatArray
+import crs_common.ros.conversions as rc
+from crs_common.ros.node import GraphNode
+from crs_common.se3 import T_to_pose, thetau
+from crs_common.validation import CrsValueError, FloatArray
 
 from ..control import pbvs_error
 from .scenario import Scenario

@@ -26,7 +26,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from crs_robot_sim.environment import with_environment_prefix
+from crs_common.environment import with_environment_prefix
 
 from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario

@@ -17,9 +17,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
+from crs_common.se3 import T_to_pose
+from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_LIMITS, JOINT_NAMES, condition_number
-from crs_robot_sim.transforms import T_to_pose
-from crs_robot_sim.validation import FloatArray
 
 POSE_LABELS = ("x (mm)", "y (mm)", "z (mm)", "roll phi (deg)", "pitch alpha (deg)", "yaw psi (deg)")
 ERROR_LABELS = ("t_x (mm)", "t_y (mm)", "t_z (mm)", "theta u_x (deg)", "theta u_y (deg)", "theta u_z (deg)")

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-import crs_robot_sim.ros_conversions as conv
+import crs_common.ros.conversions as conv
 from crs_robot_sim.kinematics import JOINT_NAMES
 
 from ..bag.errors import BagError

@@ -18,8 +18,8 @@ import numpy as np
 import yaml
 
 import crs_robot_sim.kinematics as kinematics
-from crs_robot_sim.transforms import inverse, pose_to_T
-from crs_robot_sim.validation import CrsValueError, FloatArray
+from crs_common.se3 import inverse, pose_to_T
+from crs_common.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PROJECTION_MODELS, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from crs_robot_sim import ros_conversions as rc
-from crs_robot_sim.transforms import make_T
+from crs_common.ros import conversions as rc
+from crs_common.se3 import make_T
 
 
 def _random_T(rng: np.random.Generator):  # type: ignore[no-untyped-def]

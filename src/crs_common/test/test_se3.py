@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from crs_robot_sim import transforms as tf
+from crs_common import se3 as tf
 
 RNG = np.random.default_rng(7)
 

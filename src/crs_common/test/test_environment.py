@@ -4,7 +4,7 @@ import os
 import subprocess
 import sys
 
-from crs_robot_sim.environment import with_environment_prefix
+from crs_common.environment import with_environment_prefix
 
 
 def test_prefix_is_added_first_once_and_user_entries_are_kept():

@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 
-from .validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 ConfigT = TypeVar("ConfigT")
 MsgT = TypeVar("MsgT")

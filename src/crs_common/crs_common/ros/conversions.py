@@ -30,8 +30,8 @@ from numpy.typing import ArrayLike
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, Header
 
-from .transforms import T_from_position_quaternion, TransformError, check_transform, quaternion_xyzw
-from .validation import CrsValueError, FloatArray, as_float_array
+from crs_common.se3 import T_from_position_quaternion, TransformError, check_transform, quaternion_xyzw
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 
 class ConversionError(CrsValueError):
