@@ -1,8 +1,7 @@
-"""Shared rclpy helpers of the four nodes: parameter declaration with descriptors, validated parameter
-changes, counted publishers/subscriptions (so that the in-process graph can tell when a tick's message
-chain is complete), and the Jazzy ``main()`` pattern with SIGINT/SIGTERM handling.
-
-This is the only module of crs_robot_sim besides the node itself that imports rclpy; the cores never do.
+"""The node base of every node of the graph: parameter declaration with descriptors, validated parameter
+changes, counted publishers/subscriptions on the topics of :mod:`crs_common.ros.interfaces` (so that the
+in-process graph can tell when a tick's message chain is complete), and the Jazzy ``main()`` pattern with
+SIGINT/SIGTERM handling.
 """
 
 from __future__ import annotations
@@ -20,12 +19,20 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 
+from crs_common.ros.interfaces import Topic, TopicQos
 from crs_common.validation import CrsValueError
 
 ConfigT = TypeVar("ConfigT")
 MsgT = TypeVar("MsgT")
+
+
+def qos_profile(qos: Topic | TopicQos) -> QoSProfile:
+    """The ``rclpy`` profile of a table entry: keep-last, reliable, transient-local when latched."""
+    spec = qos.qos if isinstance(qos, Topic) else qos
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if spec.latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(depth=spec.depth, durability=durability)
 
 
 @dataclass(frozen=True)
@@ -131,6 +138,14 @@ class GraphNode(Node):
         holder["topic"] = sub.topic_name
         self.subscribed_topics.add(sub.topic_name)
         return sub
+
+    def topic_publisher(self, topic: Topic) -> CountedPublisher[Any]:
+        """A counted publisher on a topic of the interface table, with the table's type and QoS."""
+        return self.counted_publisher(topic.msg_type(), topic.name, qos_profile(topic))
+
+    def topic_subscription(self, topic: Topic, callback: Callable[[Any], None], *, raw: bool = False) -> Any:
+        """A counted subscription to a topic of the interface table, with the table's type and QoS."""
+        return self.counted_subscription(topic.msg_type(), topic.name, callback, qos_profile(topic), raw=raw)
 
     def now_ns(self) -> int:
         """The node clock's time in integer nanoseconds (simulated time under ``use_sim_time``)."""
