@@ -28,8 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from crs_common.se3 import euler_zyx, make_T, rotation_zyx
 from crs_pose_estimation import make_estimator, posit
-from crs_pose_estimation.geometry import euler_zyx, make_transform, rotation_zyx
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     ekf = make_estimator("ekf", camera, P_o, pixel_sigma=max(args.sigma, 0.05))
     est_posit, est_ekf = np.empty_like(truth), np.empty_like(truth)
     for k, (stamp, w) in enumerate(zip(stamps, truth, strict=True)):
-        T_true = make_transform(rotation_zyx(*w[3:]), w[:3])
+        T_true = make_T(rotation_zyx(*w[3:]), w[:3])
         uv = image_features(camera, T_true, P_o, pixel_noise=args.sigma, rng=rng)
         est_posit[k] = pose_vector(posit(P_o, uv, camera))
         est_ekf[k] = pose_vector(ekf.estimate(uv, float(stamp)).T_camera_object)

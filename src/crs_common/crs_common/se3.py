@@ -1,13 +1,26 @@
-"""Homogeneous transforms, the paper's ZYX Euler angles and the [t; theta*u] pose vector.
+"""SE(3) and SO(3) of the whole project: homogeneous transforms, the paper's ZYX Euler angles, theta*u.
 
-Naming: ``T_a_b`` is the pose of frame b expressed in frame a (4x4), so ``T_a_c = T_a_b @ T_b_c``.
-Rotations go through ``scipy.spatial.transform.Rotation``; nothing here hand-writes a conversion.
+**Frame naming** (one scheme everywhere, DESIGN.md section 3). ``T_a_b`` is the pose of frame b
+expressed in frame a (4x4), so ``T_a_c = T_a_b @ T_b_c`` reads correctly and ``P_a = R_a_b P_b + t_a_b``.
+Frames are called by their DESIGN names: ``base`` (``base_link``), ``tool0``, ``camera``
+(``camera_optical_frame``), ``object``; a desired frame adds ``desired`` (``T_cameradesired_object``).
+Where a module writes the paper's letters (the control law: ``E`` = tool0, ``C`` = camera, ``O`` = object,
+``Ed``/``Cd`` = desired), its docstring says so. A transform is never called a bare ``T`` or ``pose``.
 
-The paper's eq. (1) writes ``R(phi, alpha, psi) = Rz(phi) Ry(alpha) Rx(psi)``: intrinsic ZYX, which is
-scipy's ``Rotation.from_euler("ZYX", [phi, alpha, psi])``.
+**Euler angles.** The paper's eq. (1) writes ``R(phi, alpha, psi) = Rz(phi) Ry(alpha) Rx(psi)``: intrinsic
+ZYX, which is scipy's ``Rotation.from_euler("ZYX", [phi, alpha, psi])``. A pose 6-vector is
+``[x, y, z, phi, alpha, psi]`` (m, rad).
+
+**Checked and fast forms.** The public conversions validate their input (shape, finiteness, a rigid
+transform) and go through ``scipy.spatial.transform.Rotation``. The closed forms for hot paths
+(:func:`rotation_zyx`, :func:`euler_zyx`, :func:`euler_rate_matrix`, :func:`rotvec_to_matrix`,
+:func:`rotation_angle_between`, ``make_T(..., check=False)``) take trusted arrays (STYLE.md item 13) and
+are tested against scipy and OpenCV (``src/crs_common/test/test_se3.py``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -24,10 +37,16 @@ class TransformError(CrsValueError):
 ORTHONORMAL_TOL = 1e-6
 
 
-def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike) -> FloatArray:
-    """Build ``T_a_b`` from a rotation matrix (3,3) and a translation (3,) (metres)."""
-    R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
-    t = as_float_array(t_a_b, (3,), "translation", TransformError)
+def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike, *, check: bool = True) -> FloatArray:
+    """Build ``T_a_b`` from a rotation matrix (3,3) and a translation (3,) (metres).
+
+    ``check=False`` skips the shape and finiteness checks, for trusted arrays on hot paths.
+    """
+    if check:
+        R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
+        t = as_float_array(t_a_b, (3,), "translation", TransformError)
+    else:
+        R, t = R_a_b, t_a_b  # type: ignore[assignment]
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = t
@@ -115,3 +134,73 @@ def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
             f"det = {np.linalg.det(R):.6f}"
         )
     return T
+
+
+# -- closed forms for hot paths (trusted input, tested against scipy / OpenCV) ----------------------------
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """``[w]x`` (3,3), so that ``[w]x v = w x v``."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def rotvec_to_matrix(w: FloatArray) -> FloatArray:
+    """Rodrigues' formula ``exp([w]x)`` (3,3) for a rotation vector w = theta*u (rad)."""
+    th = math.sqrt(float(w @ w))
+    W = skew(w)
+    if th < 1e-8:
+        return np.eye(3) + W + 0.5 * (W @ W)
+    return np.eye(3) + (math.sin(th) / th) * W + ((1.0 - math.cos(th)) / (th * th)) * (W @ W)
+
+
+def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
+    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp],
+            [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp],
+            [-sa, ca * sp, ca * cp],
+        ]
+    )
+
+
+def euler_zyx(R: FloatArray) -> tuple[float, float, float]:
+    """``(phi, alpha, psi)`` rad of a rotation matrix, the inverse of :func:`rotation_zyx` (alpha in [-pi/2, pi/2])."""
+    sa = -float(R[2, 0])
+    alpha = math.asin(max(-1.0, min(1.0, sa)))
+    phi = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    psi = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    return phi, alpha, psi
+
+
+def euler_rate_matrix(phi: float, alpha: float) -> FloatArray:
+    """E (3,3) with ``w = E [dphi, dalpha, dpsi]``: the angular velocity in the parent frame of ZYX angle rates.
+
+    ``dR/dphi = [z]x R``, ``dR/dalpha = [Rz(phi) y]x R``, ``dR/dpsi = [Rz(phi) Ry(alpha) x]x R``, so the
+    columns are ``z``, ``Rz y`` and ``Rz Ry x``; E is singular at alpha = +-pi/2 (gimbal lock).
+    """
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array([[0.0, -sf, cf * ca], [0.0, cf, sf * ca], [1.0, 0.0, -sa]])
+
+
+def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:
+    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations.
+
+    ``theta = 2 asin(|R_a - R_b|_F / sqrt 8)``, accurate for tiny angles (where ``acos`` of the trace
+    loses half the digits).
+    """
+    d = float(np.linalg.norm(R_a - R_b)) / math.sqrt(8.0)
+    return 2.0 * math.asin(min(1.0, d))
+
+
+def wrap_angle(a: FloatArray | float) -> FloatArray | float:
+    """Angles wrapped into [-pi, pi)."""
+    return (
+        (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else (a + math.pi) % (2.0 * math.pi) - math.pi
+    )

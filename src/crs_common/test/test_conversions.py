@@ -83,14 +83,7 @@ def test_joint_state_and_commands() -> None:
         rc.command_values(cmd, 5)
 
 
-def test_camera_info_and_error_twist_and_diagnostics() -> None:
-    from crs_vision_sim.camera import PinholeCamera
-
-    camera = PinholeCamera()
-    info = rc.camera_info_msg(camera.camera_info(), 3, "camera_optical_frame")
-    np.testing.assert_array_equal(np.asarray(info.k).reshape(3, 3), camera.K)
-    assert (info.width, info.height, info.distortion_model) == (1280, 1024, "plumb_bob")
-    assert PinholeCamera.from_camera_info(np.asarray(info.k), info.width, info.height) == camera
+def test_error_twist_and_diagnostics() -> None:
     e = np.array([0.1, -0.2, 0.3, 0.01, 0.02, -0.03])
     np.testing.assert_array_equal(rc.twist_to_error(rc.error_twist(e, 9, "tool0")), e)
     status = rc.diagnostic_status("n", rc.WARN, "m", {"x": 0.1 + 0.2, "k": 3})

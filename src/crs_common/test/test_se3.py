@@ -3,6 +3,7 @@
 import cv2
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from crs_common import se3 as tf
 
@@ -97,3 +98,62 @@ def test_project_to_so3_returns_the_nearest_rotation():
 def test_check_transform_rejects_non_rigid_matrices(T, match):
     with pytest.raises(tf.TransformError, match=match):
         tf.check_transform(T)
+
+
+# -- the closed forms for hot paths, against the libraries ----------------------------------------
+
+
+def _random_angles(n: int) -> np.ndarray:
+    return np.column_stack([RNG.uniform(-np.pi, np.pi, n), RNG.uniform(-1.5, 1.5, n), RNG.uniform(-np.pi, np.pi, n)])
+
+
+def test_rotation_zyx_is_scipys_intrinsic_zyx_and_euler_zyx_inverts_it():
+    for angles in _random_angles(50):
+        R = tf.rotation_zyx(*angles)
+        assert np.abs(R - Rotation.from_euler("ZYX", angles).as_matrix()).max() < 1e-14
+        assert np.allclose(tf.euler_zyx(R), Rotation.from_matrix(R).as_euler("ZYX"), atol=1e-10)
+        assert np.allclose(tf.euler_zyx(R), angles, atol=1e-10)
+
+
+def test_euler_rate_matrix_maps_angle_rates_to_the_angular_velocity_by_finite_differences():
+    h = 1e-6
+    for phi, alpha, psi in _random_angles(10):
+        E = tf.euler_rate_matrix(phi, alpha)
+        R = Rotation.from_euler("ZYX", [phi, alpha, psi])
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = h
+            # w with R(theta + h e_k) = exp([w]x) R(theta): the angular velocity in the parent frame
+            w = (Rotation.from_euler("ZYX", np.array([phi, alpha, psi]) + d) * R.inv()).as_rotvec() / h
+            assert np.allclose(E[:, k], w, atol=1e-5)
+
+
+def test_rotvec_to_matrix_is_rodrigues_of_opencv_and_scipy_also_for_tiny_angles():
+    for scale in (1e-12, 1e-9, 1e-4, 1.0, 3.0):
+        w = RNG.normal(size=3)
+        w *= scale / np.linalg.norm(w)
+        R = tf.rotvec_to_matrix(w)
+        assert np.abs(R - cv2.Rodrigues(w)[0]).max() < 1e-13
+        assert np.abs(R - Rotation.from_rotvec(w).as_matrix()).max() < 1e-13
+        assert np.abs(tf.skew(w) @ np.array([1.0, -2.0, 0.5]) - np.cross(w, [1.0, -2.0, 0.5])).max() < 1e-15
+
+
+def test_rotation_angle_between_is_the_relative_rotation_angle_down_to_tiny_angles():
+    for scale in (1e-10, 1e-6, 1e-2, 1.0, 3.1):
+        Ra = Rotation.random(random_state=RNG)
+        w = RNG.normal(size=3)
+        w *= scale / np.linalg.norm(w)
+        Rb = Rotation.from_rotvec(w) * Ra
+        angle = tf.rotation_angle_between(Rb.as_matrix(), Ra.as_matrix())
+        assert angle == pytest.approx(scale, rel=1e-6)
+        assert angle == pytest.approx(np.linalg.norm((Ra.inv() * Rb).as_rotvec()), rel=1e-6, abs=1e-15)
+
+
+def test_make_T_unchecked_is_the_checked_transform_and_wrap_angle_lands_in_minus_pi_to_pi():
+    R, t = Rotation.random(random_state=RNG).as_matrix(), RNG.normal(size=3)
+    assert np.array_equal(tf.make_T(R, t, check=False), tf.make_T(R, t))
+    a = np.array([-7.0, -np.pi, 0.0, np.pi, 7.0])
+    wrapped = tf.wrap_angle(a)
+    assert np.all((wrapped >= -np.pi) & (wrapped < np.pi))
+    assert np.allclose(np.exp(1j * wrapped), np.exp(1j * a))
+    assert tf.wrap_angle(7.0) == pytest.approx(7.0 - 2 * np.pi)

@@ -15,7 +15,7 @@ Measurement (eq. (17)): the pixels ``(u_j, v_j)`` of every visible point (any su
 rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sigma^2 I``. The Jacobian
 (eq. (20)) is analytic: ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)`` with ``dP_c/dt = I``
 and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
-to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`.geometry.euler_rate_matrix`). The
+to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
 gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one LU solve (LAPACK ``gesv``, no explicit
 inverse); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
 and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
@@ -36,7 +36,7 @@ R(theta_c) R_ref`` (a left, camera-frame chart), for a reference rotation ``R_re
 estimate (``R_ref <- R(theta_c) R_ref``, ``theta_c <- 0``) whenever ``max|theta_c|`` exceeds
 ``recentre_threshold`` (0: after every update: a multiplicative, error-state EKF in Euler coordinates). A
 chart change keeps the rotation and its camera-frame angular velocity ``w = E(theta_c) dtheta_c``
-(:func:`.geometry.euler_rate_matrix`), so the rates map by ``D = E(theta_b)^-1 E(theta_a)`` and the
+(:func:`crs_common.se3.euler_rate_matrix`), so the rates map by ``D = E(theta_b)^-1 E(theta_a)`` and the
 covariance by the Jacobian of the whole map (:func:`chart_change_jacobian`): ``D`` on the angles and on
 the rates, and ``L = d(rates_b)/d(theta_a)`` between them. In the chart, the measurement is eq. (17) of the
 rotated model points ``R_ref P_o``, so the Jacobian and update are those of the paper unchanged.
@@ -69,12 +69,13 @@ from numpy.typing import ArrayLike
 from scipy.linalg.lapack import dgesv
 from scipy.stats import chi2
 
+from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, rotation_zyx
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
 from .errors import BehindCameraError, EstimationError, NotEnoughPointsError, TimestampError
-from .geometry import check_object_points, euler_rate_matrix, euler_zyx, rotation_zyx, usable_mask
+from .geometry import check_object_points, usable_mask
 
 #: Internal order [pose (6); rates (6)] to eq. (15) order: EQ15_FROM_INTERNAL[k] is the internal index of state k.
 EQ15_FROM_INTERNAL = np.array([0, 6, 1, 7, 2, 8, 3, 9, 4, 10, 5, 11])
@@ -99,7 +100,7 @@ PAPER_Q = 0.01
 
 
 def euler_rate_matrix_inverse(phi: float, alpha: float) -> FloatArray:
-    """``E^-1`` (3,3) of :func:`.geometry.euler_rate_matrix`: ZYX angle rates from the camera-frame angular velocity.
+    """``E^-1`` (3,3) of :func:`crs_common.se3.euler_rate_matrix`: ZYX angle rates from the angular velocity.
 
     ``dalpha = -sin(phi) w_x + cos(phi) w_y``, ``dpsi = (cos(phi) w_x + sin(phi) w_y) / cos(alpha)`` and
     ``dphi = w_z + sin(alpha) dpsi``: infinite at alpha = +-pi/2 (gimbal lock).
@@ -404,17 +405,7 @@ class PoseEKF:
     def _transform(x: FloatArray) -> FloatArray:
         """``T_camera_object`` (4,4) of the pose part of a state (internal order), ``R`` of eq. (1)."""
         tx, ty, tz, phi, alpha, psi = x[:6].tolist()
-        cf, sf = math.cos(phi), math.sin(phi)
-        ca, sa = math.cos(alpha), math.sin(alpha)
-        cp, sp = math.cos(psi), math.sin(psi)
-        return np.array(
-            [
-                [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp, tx],
-                [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp, ty],
-                [-sa, ca * sp, ca * cp, tz],
-                [0.0, 0.0, 0.0, 1.0],
-            ]
-        )
+        return make_T(rotation_zyx(phi, alpha, psi), np.array([tx, ty, tz]), check=False)
 
     def _require_initialised(self) -> None:
         if not self._initialised:

@@ -13,11 +13,12 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crs_common.se3 import make_T
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, DegenerateConfigurationError, EstimationError
-from .geometry import make_transform, prepare, sym3_eigvals
+from .geometry import prepare, sym3_eigvals
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ def solve_pnp_opencv(
         )
     u0, v0 = camera.principal_point
     res = (P_c[:, :2] / P_c[:, 2:] * (camera.fx, camera.fy) + (u0, v0)) - uv
-    return PnPResult(make_transform(R, t), math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(P)), len(P))
+    return PnPResult(make_T(R, t, check=False), math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(P)), len(P))
 
 
 def epnp_solve(object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera) -> PnPResult:

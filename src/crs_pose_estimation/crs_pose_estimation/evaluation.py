@@ -13,12 +13,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
+from crs_common.se3 import make_T, rotation_angle_between, rotation_zyx
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
 from .errors import EstimationError
-from .geometry import make_transform, rotation_angle_between, rotation_zyx
 
 
 def fully_visible(camera: PinholeCamera, T_camera_object: FloatArray, object_points: ArrayLike = CUBE_POINTS) -> bool:
@@ -42,7 +42,7 @@ def random_pose(
         z = rng.uniform(*depth_range)
         x = rng.uniform(-half_u, half_u) * z
         y = rng.uniform(-half_v, half_v) * z
-        T = make_transform(Rotation.random(random_state=rng).as_matrix(), np.array([x, y, z]))
+        T = make_T(Rotation.random(random_state=rng).as_matrix(), np.array([x, y, z]), check=False)
         if fully_visible(camera, T, object_points):
             return T
     raise EstimationError(f"random_pose: no fully visible pose found in {max_tries} draws")
@@ -69,7 +69,7 @@ def sinusoidal_trajectory(
     c, a, f, p = (np.asarray(v, dtype=np.float64).reshape(6) for v in (centre, amplitude, frequency_hz, phase))
     stamps = np.arange(round(duration * rate_hz)) / rate_hz
     poses = c + a * np.sin(2.0 * np.pi * f * stamps[:, None] + p)
-    Ts = np.stack([make_transform(rotation_zyx(*w[3:]), w[:3]) for w in poses])
+    Ts = np.stack([make_T(rotation_zyx(*w[3:]), w[:3], check=False) for w in poses])
     return Trajectory(stamps, poses, Ts)
 
 

@@ -173,68 +173,12 @@ def pose_jacobian(
     return J.reshape(-1, 6)
 
 
-def skew(w: FloatArray) -> FloatArray:
-    """``[w]x`` (3,3), so that ``[w]x v = w x v``."""
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def rotvec_to_matrix(w: FloatArray) -> FloatArray:
-    """Rodrigues' formula ``exp([w]x)`` (3,3) for a rotation vector w (rad)."""
-    th = math.sqrt(float(w @ w))
-    W = skew(w)
-    if th < 1e-8:
-        return np.eye(3) + W + 0.5 * (W @ W)
-    return np.eye(3) + (math.sin(th) / th) * W + ((1.0 - math.cos(th)) / (th * th)) * (W @ W)
-
-
-def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
-    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp],
-            [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp],
-            [-sa, ca * sp, ca * cp],
-        ]
-    )
-
-
-def euler_rate_matrix(phi: float, alpha: float) -> FloatArray:
-    """E (3,3) with ``w = E [dphi, dalpha, dpsi]``: the camera-frame angular velocity of ZYX angle rates.
-
-    ``dR/dphi = [z]x R``, ``dR/dalpha = [Rz(phi) y]x R``, ``dR/dpsi = [Rz(phi) Ry(alpha) x]x R``, so the
-    columns are ``z``, ``Rz y`` and ``Rz Ry x``; E is singular at alpha = +-pi/2 (gimbal lock).
-    """
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    return np.array([[0.0, -sf, cf * ca], [0.0, cf, sf * ca], [1.0, 0.0, -sa]])
-
-
-def euler_zyx(R: FloatArray) -> tuple[float, float, float]:
-    """``(phi, alpha, psi)`` rad of a rotation matrix, the inverse of :func:`rotation_zyx` (alpha in [-pi/2, pi/2])."""
-    sa = -float(R[2, 0])
-    alpha = math.asin(max(-1.0, min(1.0, sa)))
-    phi = math.atan2(float(R[1, 0]), float(R[0, 0]))
-    psi = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    return phi, alpha, psi
-
-
-def so3_project(M: FloatArray) -> FloatArray:
-    """Nearest rotation matrix to M (Frobenius norm): ``U diag(1, 1, det(U V^T)) V^T``."""
-    U, _, Vt = np.linalg.svd(M)
-    if np.linalg.det(U @ Vt) < 0:
-        U[:, 2] = -U[:, 2]
-    return np.asarray(U @ Vt, dtype=np.float64)
-
-
 def orthonormal_rows(i: tuple[float, float, float], j: tuple[float, float, float]) -> FloatArray:
     """The rotation nearest (Frobenius) to ``[i; j; i x j]`` for two unit, non-parallel rows i and j.
 
     The nearest orthonormal pair is symmetric about the bisector: with ``m = (i + j)/|i + j|`` and
     ``d = (i - j)/|i - j|``, ``i' = (m + d)/sqrt 2``, ``j' = (m - d)/sqrt 2``, ``k' = i' x j'``; it equals the
-    SVD projection of :func:`so3_project` (the third row is already orthogonal to the first two).
+    SVD projection of :func:`crs_common.se3.project_to_so3` (the third row is already orthogonal to the first two).
     """
     return np.array(orthonormal_rows_flat(i, j)).reshape(3, 3)
 
@@ -251,30 +195,3 @@ def orthonormal_rows_flat(
     ax, ay, az = mx + dx, my + dy, mz + dz
     bx, by, bz = mx - dx, my - dy, mz - dz
     return ax, ay, az, bx, by, bz, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:
-    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations.
-
-    ``theta = 2 asin(|R_a - R_b|_F / sqrt 8)``, accurate for tiny angles (where ``acos`` of the trace
-    loses half the digits).
-    """
-    d = float(np.linalg.norm(R_a - R_b)) / math.sqrt(8.0)
-    return 2.0 * math.asin(min(1.0, d))
-
-
-def wrap_angle(a: FloatArray | float) -> FloatArray | float:
-    """Angles wrapped into [-pi, pi)."""
-    return (
-        (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
-        if isinstance(a, np.ndarray)
-        else (a + math.pi) % (2.0 * math.pi) - math.pi
-    )
-
-
-def make_transform(R: FloatArray, t: FloatArray) -> FloatArray:
-    """``T_camera_object`` (4,4) from R (3,3) and t (3,)."""
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crs_common.se3 import make_T, rotvec_to_matrix
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, ConvergenceError, EstimationError
-from .geometry import make_transform, pose_jacobian, prepare, rotvec_to_matrix
+from .geometry import pose_jacobian, prepare
 from .posit import POSIT_MAX_ITERATIONS, POSIT_TOLERANCE, posit_solve
 
 #: Stop when a step moves the pose by less than this (m and rad) or lowers the cost by less than 1e-14 of
@@ -116,7 +117,7 @@ def refine_pose(
     R = U @ Vt
     if (P_c[:, 2] <= camera.min_depth).any():
         raise BehindCameraError("refinement: expected every point in front of the camera in the result")
-    return RefinementResult(make_transform(R, t), iterations, math.sqrt(cost / len(P)), initial_rms, len(P))
+    return RefinementResult(make_T(R, t, check=False), iterations, math.sqrt(cost / len(P)), initial_rms, len(P))
 
 
 def posit_refined_solve(

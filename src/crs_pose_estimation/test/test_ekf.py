@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from crs_common.se3 import T_to_pose, pose_to_T
+from crs_common.se3 import T_to_pose, make_T, pose_to_T, rotation_zyx
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
 from crs_pose_estimation.ekf import STATE_NAMES
 from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
-from crs_pose_estimation.geometry import make_transform, rotation_zyx
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -67,7 +66,7 @@ def test_measurement_jacobian_matches_finite_differences() -> None:
             ) / (2 * h)
         assert np.allclose(J, J_fd, rtol=1e-6, atol=1e-4 * np.abs(J).max())
         # and G itself is the camera's perspective projection
-        T = make_transform(rotation_zyx(*pose[3:]), pose[:3])
+        T = make_T(rotation_zyx(*pose[3:]), pose[:3])
         assert np.allclose(g, CAM.project(P_O[visible] @ T[:3, :3].T + T[:3, 3]).ravel(), atol=1e-9)
 
 
@@ -95,7 +94,7 @@ def test_constant_velocity_exact_features_converges_below_1e_6() -> None:
     T = np.eye(4)
     for k in range(1, 181):
         stamp = k / 30.0
-        T = make_transform(rotation_zyx(*(rates[3:] * stamp)) @ R0, start[:3] + rates[:3] * stamp)
+        T = make_T(rotation_zyx(*(rates[3:] * stamp)) @ R0, start[:3] + rates[:3] * stamp)
         T_est = f.update(image_features(CAM, T, P_O), stamp)
     dt, dr = pose_errors(T_est, T)
     assert dt < 1e-6 and dr < 1e-6, (dt, dr)

@@ -14,11 +14,10 @@ import numpy as np
 import pytest
 
 from crs_common.ros import conversions as rc
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, pose_to_T, rotation_zyx, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, PoseEKF
 from crs_pose_estimation.ekf import chart_change_jacobian, euler_rate_matrix_inverse
 from crs_pose_estimation.evaluation import pose_errors
-from crs_pose_estimation.geometry import euler_rate_matrix, euler_zyx, make_transform, rotation_zyx, rotvec_to_matrix
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -78,7 +77,7 @@ def _attitude(alpha_deg: float) -> np.ndarray:
 @pytest.mark.parametrize("alpha_deg", [89.0, 91.0])
 def test_static_pose_at_gimbal_lock_is_tracked_below_1e_6(alpha_deg: float, threshold: float) -> None:
     T = pose_to_T(_attitude(alpha_deg))
-    start = make_transform(rotvec_to_matrix(np.array([0.02, -0.03, 0.01])) @ T[:3, :3], T[:3, 3] + [0.01, 0.0, -0.01])
+    start = make_T(rotvec_to_matrix(np.array([0.02, -0.03, 0.01])) @ T[:3, :3], T[:3, 3] + [0.01, 0.0, -0.01])
     f = PoseEKF(CAM, P_O, recentre_threshold=threshold)
     f.reset(start, 0.0)
     uv = image_features(CAM, T, P_O)
@@ -109,7 +108,7 @@ def test_slowly_rotating_pose_at_gimbal_lock_is_tracked_below_1e_6(
     phis = []
     for k in range(1, 241):
         t = k / 30.0
-        T = make_transform(rotvec_to_matrix(w * t) @ T0[:3, :3], T0[:3, 3])
+        T = make_T(rotvec_to_matrix(w * t) @ T0[:3, :3], T0[:3, 3])
         T_est = f.update(image_features(CAM, T, P_O), t)
         assert not f.rejected
         phis.append(euler_zyx(T[:3, :3])[0])
@@ -131,7 +130,7 @@ def test_what_callers_see_keeps_its_meaning() -> None:
         f.reset(T, 0.0)
         w = rng.normal(0.0, 0.05, 3)
         for k in range(1, 31):
-            Tk = make_transform(rotvec_to_matrix(w * k / 30.0) @ T[:3, :3], T[:3, 3])
+            Tk = make_T(rotvec_to_matrix(w * k / 30.0) @ T[:3, :3], T[:3, 3])
             f.update(image_features(CAM, Tk, P_O, pixel_noise=0.5, rng=rng), k / 30.0)
         T_est = f.T_camera_object
         s = f.state
@@ -172,7 +171,7 @@ def test_chart_is_recentred_and_stays_small() -> None:
     f = PoseEKF(CAM, P_O, recentre_threshold=0.3)
     f.reset(T0, 0.0)
     for k in range(1, 121):
-        T = make_transform(rotvec_to_matrix(w * k / 30.0) @ T0[:3, :3], T0[:3, 3])
+        T = make_T(rotvec_to_matrix(w * k / 30.0) @ T0[:3, :3], T0[:3, 3])
         T_est = f.update(image_features(CAM, T, P_O), k / 30.0)
         assert np.abs(f.chart_state[6::2]).max() <= 0.3
     assert f.recentres >= 4

@@ -8,11 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import make_T, pose_to_T, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, make_estimator
 from crs_pose_estimation.estimator import DEFAULT_MAX_CONSECUTIVE_REJECTIONS, EkfEstimator
 from crs_pose_estimation.evaluation import pose_errors
-from crs_pose_estimation.geometry import make_transform, rotvec_to_matrix
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -31,7 +30,7 @@ def truth(t: float, jump: np.ndarray | None = None) -> np.ndarray:
     if jump is not None:
         R = rotvec_to_matrix(jump[3:]) @ R
         p = p + jump[:3]
-    return make_transform(R, p)
+    return make_T(R, p)
 
 
 def outlier(uv: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import crs_pose_estimation as pe
+from crs_common.se3 import rotvec_to_matrix
 from crs_pose_estimation import (
     ESTIMATOR_NAMES,
     EstimationError,
@@ -22,7 +23,7 @@ from crs_pose_estimation import (
     translation_rmse_bound,
 )
 from crs_pose_estimation.evaluation import pose_errors, random_pose
-from crs_pose_estimation.geometry import pose_jacobian, rotvec_to_matrix
+from crs_pose_estimation.geometry import pose_jacobian
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features

@@ -14,17 +14,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from crs_common.se3 import euler_rate_matrix, euler_zyx, project_to_so3, rotation_zyx
 from crs_pose_estimation import PoseEKF, posit_solve
 from crs_pose_estimation.ekf import DEFAULT_GATE_PROBABILITY, EQ15_FROM_INTERNAL
 from crs_pose_estimation.evaluation import random_pose, random_smooth_trajectory
-from crs_pose_estimation.geometry import (
-    euler_rate_matrix,
-    euler_zyx,
-    orthonormal_rows,
-    pose_jacobian,
-    rotation_zyx,
-    so3_project,
-)
+from crs_pose_estimation.geometry import orthonormal_rows, pose_jacobian
 from crs_pose_estimation.posit import _object_model
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -63,7 +57,7 @@ def reference_posit(
         change = float(np.abs(P @ g).max())
         done = change < tolerance
         if done or iteration == max_iterations:
-            R = so3_project(np.vstack([i, j, np.cross(i, j)]))
+            R = project_to_so3(np.vstack([i, j, np.cross(i, j)]))
             T = np.eye(4)
             T[:3, :3] = R
             T[:3, 3] = z0 * np.array([sol_i[3], sol_j[3], 1.0])  # eq. (9)
@@ -155,7 +149,7 @@ def test_orthonormal_rows_is_the_svd_projection() -> None:
         i, j = rng.normal(size=3), rng.normal(size=3)
         i, j = i / np.linalg.norm(i), j / np.linalg.norm(j)
         R = orthonormal_rows(tuple(i), tuple(j))
-        assert np.abs(R - so3_project(np.vstack([i, j, np.cross(i, j)]))).max() < 1e-12
+        assert np.abs(R - project_to_so3(np.vstack([i, j, np.cross(i, j)]))).max() < 1e-12
 
 
 # -- EKF ------------------------------------------------------------------------------------------

@@ -100,3 +100,13 @@ def test_cube_points_are_the_centred_cube_in_the_agreed_order():
         np.sign(CUBE_POINTS[[0, 2, 4, 6]]), [[-1, -1, -1], [1, 1, -1], [-1, -1, 1], [1, 1, 1]]
     )
     assert len({tuple(p) for p in CUBE_POINTS}) == 8
+
+
+def test_camera_info_message_round_trip() -> None:
+    import crs_common.ros.conversions as rc
+
+    camera = PinholeCamera()
+    info = rc.camera_info_msg(camera.camera_info(), 3, "camera_optical_frame")
+    np.testing.assert_array_equal(np.asarray(info.k).reshape(3, 3), camera.K)
+    assert (info.width, info.height, info.distortion_model) == (1280, 1024, "plumb_bob")
+    assert PinholeCamera.from_camera_info(np.asarray(info.k), info.width, info.height) == camera

@@ -14,6 +14,7 @@ rclpy, so cores and tests can use them without a ROS context. Conventions:
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Protocol
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
@@ -30,7 +31,14 @@ from numpy.typing import ArrayLike
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, Header
 
-from crs_common.se3 import T_from_position_quaternion, TransformError, check_transform, quaternion_xyzw
+from crs_common.se3 import (
+    T_from_position_quaternion,
+    TransformError,
+    check_transform,
+    euler_rate_matrix,
+    euler_zyx,
+    quaternion_xyzw,
+)
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 
@@ -126,15 +134,8 @@ def covariance_euler_zyx_to_fixed_axes(covariance: ArrayLike, T_a_b: ArrayLike) 
     ``z``, ``Rz(phi) y`` and ``Rz(phi) Ry(alpha) x``; so ``C' = J C J^T`` with ``J = blockdiag(I3, E)``.
     """
     C = as_float_array(covariance, (6, 6), "pose covariance (6, 6)", ConversionError)
-    R = check_transform(T_a_b, "T_a_b")[:3, :3]
-    # The Euler angles of R (ZYX): phi about z, alpha about the new y, psi about the newest x.
-    alpha = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    phi = float(np.arctan2(R[1, 0], R[0, 0]))
-    c, s_ = np.cos(phi), np.sin(phi)
-    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    Ry = np.array([[ca, 0.0, sa], [0.0, 1.0, 0.0], [-sa, 0.0, ca]])
-    E = np.column_stack([[0.0, 0.0, 1.0], Rz @ [0.0, 1.0, 0.0], Rz @ Ry @ [1.0, 0.0, 0.0]])
+    phi, alpha, _ = euler_zyx(check_transform(T_a_b, "T_a_b")[:3, :3])
+    E = euler_rate_matrix(phi, alpha)
     J = np.eye(6)
     J[3:, 3:] = E
     return np.asarray(J @ C @ J.T, dtype=np.float64)
@@ -215,20 +216,39 @@ def twist_to_error(msg: TwistStamped) -> FloatArray:
 # -- camera info ----------------------------------------------------------------------------------
 
 
-def camera_info_msg(fields: object, stamp_ns: int, frame_id: str) -> CameraInfo:
-    """``sensor_msgs/CameraInfo`` from a ``crs_vision_sim.camera.CameraInfoFields``.
+class CameraInfoFields(Protocol):
+    """What :func:`camera_info_msg` reads: the ``sensor_msgs/CameraInfo`` fields as plain values (row-major).
 
-    Duck-typed (``width, height, distortion_model, d, k, r, p``) so that this module does not depend on
-    crs_vision_sim (the dependency points the other way).
+    ``crs_vision_sim.camera.PinholeCamera.camera_info()`` returns one; a Protocol, so that this module does
+    not depend on crs_vision_sim (the dependency points the other way).
     """
+
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    @property
+    def distortion_model(self) -> str: ...
+    @property
+    def d(self) -> ArrayLike: ...
+    @property
+    def k(self) -> ArrayLike: ...
+    @property
+    def r(self) -> ArrayLike: ...
+    @property
+    def p(self) -> ArrayLike: ...
+
+
+def camera_info_msg(fields: CameraInfoFields, stamp_ns: int, frame_id: str) -> CameraInfo:
+    """``sensor_msgs/CameraInfo`` from the camera's fields (K, R, P row-major; distortion model and d)."""
     msg = CameraInfo(header=header(stamp_ns, frame_id))
-    msg.width = int(fields.width)  # type: ignore[attr-defined]
-    msg.height = int(fields.height)  # type: ignore[attr-defined]
-    msg.distortion_model = str(fields.distortion_model)  # type: ignore[attr-defined]
-    msg.d = [float(v) for v in fields.d]  # type: ignore[attr-defined]
-    msg.k = as_float_array(fields.k, (9,), "CameraInfo k", ConversionError)  # type: ignore[attr-defined]
-    msg.r = as_float_array(fields.r, (9,), "CameraInfo r", ConversionError)  # type: ignore[attr-defined]
-    msg.p = as_float_array(fields.p, (12,), "CameraInfo p", ConversionError)  # type: ignore[attr-defined]
+    msg.width = int(fields.width)
+    msg.height = int(fields.height)
+    msg.distortion_model = str(fields.distortion_model)
+    msg.d = [float(v) for v in np.asarray(fields.d, dtype=np.float64).reshape(-1)]
+    msg.k = as_float_array(fields.k, (9,), "CameraInfo k", ConversionError)
+    msg.r = as_float_array(fields.r, (9,), "CameraInfo r", ConversionError)
+    msg.p = as_float_array(fields.p, (12,), "CameraInfo p", ConversionError)
     return msg
 
 
