@@ -32,7 +32,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from crs_common.se3 import T_to_pose, tu_to_T
+from crs_common.se3 import T_to_euler, tu_to_T
 from crs_pbvs.control import compute_command, pbvs_error
 from crs_pbvs.experiment.closed_loop import ClosedLoopRun, random_initial_configurations, run_closed_loop
 from crs_pbvs.experiment.plots import POSE_LABELS, RunData, make_figures
@@ -53,7 +53,7 @@ _SCALE = np.array([1000.0, 1000.0, 1000.0, 180 / np.pi, 180 / np.pi, 180 / np.pi
 
 def pose_series(T_camera_object: np.ndarray) -> np.ndarray:
     """(K, 6) [x, y, z (mm), phi, alpha, psi (deg)] of a (K, 4, 4) series, angles unwrapped over time."""
-    w = np.array([T_to_pose(T) for T in T_camera_object]).reshape(-1, 6)
+    w = np.array([T_to_euler(T) for T in T_camera_object]).reshape(-1, 6)
     w[:, 3:] = np.unwrap(w[:, 3:], axis=0)
     return w * _SCALE
 

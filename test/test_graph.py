@@ -52,9 +52,9 @@ def test_scenario_parameters_cover_the_four_nodes(scenario) -> None:  # type: ig
     assert set(params) == {"robot_sim", "vision_sim", "pose_estimator", "pbvs_controller"}
     assert params["pose_estimator"]["estimator"] == scenario.estimator
     # The goal handed to the controller is the view from the desired joints, as a 6-vector round trip.
-    from crs_common.se3 import pose_to_T
+    from crs_common.se3 import euler_to_T
 
-    T_Cd_O = pose_to_T(params["pbvs_controller"]["desired_pose"])
+    T_Cd_O = euler_to_T(params["pbvs_controller"]["desired_pose"])
     np.testing.assert_allclose(T_Cd_O, scenario.T_cameradesired_object, atol=1e-12)
 
 

@@ -53,14 +53,14 @@ def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike, *, check: bool = True) -> FloatAr
     return T
 
 
-def pose_to_T(pose: ArrayLike) -> FloatArray:
+def euler_to_T(pose: ArrayLike) -> FloatArray:
     """``T_a_b`` from ``[x, y, z, phi, alpha, psi]``: translation (m) and ZYX Euler angles (rad), eq. (1)."""
     w = as_float_array(pose, (6,), "pose [x, y, z, phi, alpha, psi]", TransformError)
     return make_T(Rotation.from_euler("ZYX", w[3:]).as_matrix(), w[:3])
 
 
-def T_to_pose(T_a_b: ArrayLike) -> FloatArray:
-    """Inverse of :func:`pose_to_T`: ``[x, y, z, phi, alpha, psi]`` with ZYX Euler angles (rad).
+def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
+    """Inverse of :func:`euler_to_T`: ``[x, y, z, phi, alpha, psi]`` with ZYX Euler angles (rad).
 
     At the Euler singularity (alpha = +-pi/2) scipy picks one of the equivalent angle sets.
     """

@@ -49,7 +49,7 @@ def test_bad_pose_messages_raise() -> None:
     with pytest.raises(rc.ConversionError, match="finite"):
         rc.pose_stamped_to_T(msg)
     with pytest.raises(rc.ConversionError):
-        rc.T_to_pose(np.diag([1.0, 1.0, -1.0, 1.0]))  # a reflection is not a pose
+        rc.T_to_pose_msg(np.diag([1.0, 1.0, -1.0, 1.0]))  # a reflection is not a pose
 
 
 def test_stamps_are_exact_in_nanoseconds() -> None:

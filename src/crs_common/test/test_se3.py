@@ -40,7 +40,7 @@ def random_pose() -> np.ndarray:
 def test_pose_to_T_uses_the_papers_zyx_euler_matrix():
     for _ in range(50):
         w = random_pose()
-        T = tf.pose_to_T(w)
+        T = tf.euler_to_T(w)
         np.testing.assert_allclose(T[:3, :3], paper_rotation(*w[3:]), atol=1e-12)
         np.testing.assert_allclose(T[:3, 3], w[:3])
 
@@ -48,19 +48,19 @@ def test_pose_to_T_uses_the_papers_zyx_euler_matrix():
 def test_pose_round_trip_away_from_the_euler_singularity():
     for _ in range(50):
         w = random_pose()
-        np.testing.assert_allclose(tf.T_to_pose(tf.pose_to_T(w)), w, atol=1e-10)
+        np.testing.assert_allclose(tf.T_to_euler(tf.euler_to_T(w)), w, atol=1e-10)
 
 
 def test_inverse_composes_to_identity():
     for _ in range(20):
-        T_a_b = tf.pose_to_T(random_pose())
+        T_a_b = tf.euler_to_T(random_pose())
         np.testing.assert_allclose(tf.inverse(T_a_b) @ T_a_b, np.eye(4), atol=1e-12)
         np.testing.assert_allclose(T_a_b @ tf.inverse(T_a_b), np.eye(4), atol=1e-12)
 
 
 def test_thetau_matches_opencv_rodrigues_and_round_trips():
     for _ in range(50):
-        T = tf.pose_to_T(random_pose())
+        T = tf.euler_to_T(random_pose())
         rvec, _ = cv2.Rodrigues(T[:3, :3])
         np.testing.assert_allclose(tf.thetau(T[:3, :3]), rvec.ravel(), atol=1e-9)
         np.testing.assert_allclose(tf.tu_to_T(tf.T_to_tu(T)), T, atol=1e-12)
@@ -68,7 +68,7 @@ def test_thetau_matches_opencv_rodrigues_and_round_trips():
 
 
 def test_quaternion_round_trip():
-    T = tf.pose_to_T(random_pose())
+    T = tf.euler_to_T(random_pose())
     q = tf.quaternion_xyzw(T)
     np.testing.assert_allclose(tf.T_from_position_quaternion(T[:3, 3], 3.0 * q), T, atol=1e-12)
     with pytest.raises(tf.TransformError, match="non-zero quaternion"):
@@ -76,7 +76,7 @@ def test_quaternion_round_trip():
 
 
 def test_project_to_so3_returns_the_nearest_rotation():
-    R = tf.pose_to_T(random_pose())[:3, :3]
+    R = tf.euler_to_T(random_pose())[:3, :3]
     noisy = R + 1e-3 * RNG.standard_normal((3, 3))
     P = tf.project_to_so3(noisy)
     np.testing.assert_allclose(P.T @ P, np.eye(3), atol=1e-12)

@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import T_to_pose, pose_to_T
+from crs_common.se3 import T_to_euler, euler_to_T
 from crs_common.validation import FloatArray, as_float_array
 from crs_robot_sim.kinematics import JOINT_NAMES, VELOCITY_LIMITS
 
@@ -89,8 +89,8 @@ class ControllerNodeConfig:
             raise err(str(exc)) from exc
         return cls(
             control=control,
-            T_cameradesired_object=pose_to_T(desired),
-            T_tool0_camera=pose_to_T(hand_eye),
+            T_cameradesired_object=euler_to_T(desired),
+            T_tool0_camera=euler_to_T(hand_eye),
             estimate_timeout=float(p["estimate_timeout"]),
             diagnostics_period=float(p["diagnostics_period"]),
         )
@@ -193,7 +193,7 @@ class PBVSControllerNode(GraphNode):
             response.message = "no estimate on /object_pose yet: nothing to capture"
             return response
         stamp, T_camera_object = max(self._estimates, key=lambda item: item[0])
-        pose = [float(v) for v in T_to_pose(T_camera_object)]
+        pose = [float(v) for v in T_to_euler(T_camera_object)]
         result = self.set_parameters([Parameter("desired_pose", Parameter.Type.DOUBLE_ARRAY, pose)])[0]
         response.success = bool(result.successful)
         response.message = (

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from crs_common.se3 import inverse, pose_to_T
+from crs_common.se3 import euler_to_T, inverse
 from crs_pbvs.control import (
     ControlError,
     ControllerConfig,
@@ -27,7 +27,7 @@ from crs_robot_sim.kinematics import JOINT_LIMITS, VELOCITY_LIMITS, forward_kine
 
 Q_DESIRED = np.array([0.04, 0.68, 1.77, -0.05, 0.43])
 Q_INITIAL = np.array([0.24, 0.20, 1.47, -0.16, 0.54])
-T_BASE_OBJECT = pose_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
+T_BASE_OBJECT = euler_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
 IDENTITY = np.eye(4)
 IDENTITY.setflags(write=False)
 
@@ -42,7 +42,7 @@ def error_at(q, q_desired=Q_DESIRED, T_tool0_camera=IDENTITY):
 
 
 def random_rigid(rng, translation=0.3):
-    return pose_to_T(np.concatenate([rng.uniform(-translation, translation, 3), rng.uniform(-np.pi, np.pi, 3)]))
+    return euler_to_T(np.concatenate([rng.uniform(-translation, translation, 3), rng.uniform(-np.pi, np.pi, 3)]))
 
 
 # -- the error, eqs. (24)-(26) --------------------------------------------------------------------------
@@ -50,12 +50,12 @@ def random_rigid(rng, translation=0.3):
 
 def test_the_error_is_zero_at_the_desired_pose():
     T_C_O = camera_object(Q_DESIRED)
-    T_E_C = pose_to_T([0.01, -0.02, 0.05, 0.1, 0.2, -0.3])
+    T_E_C = euler_to_T([0.01, -0.02, 0.05, 0.1, 0.2, -0.3])
     e = pbvs_error(T_C_O, T_C_O.copy(), T_E_C)
     assert np.all(e == 0.0)
     assert np.all(joint_velocities(Q_DESIRED, e) == 0.0)
     # and continuous there: a pose 1e-9 away gives an error of that size
-    T_near = pose_to_T([1e-9, 0, 0, 0, 0, 0]) @ T_C_O
+    T_near = euler_to_T([1e-9, 0, 0, 0, 0, 0]) @ T_C_O
     assert 0 < np.abs(pbvs_error(T_near, T_C_O, T_E_C)).max() < 1e-8
 
 

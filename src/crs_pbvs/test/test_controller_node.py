@@ -15,14 +15,14 @@ from std_srvs.srv import Trigger
 
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
-from crs_common.se3 import T_to_pose, make_T, pose_to_T
+from crs_common.se3 import T_to_euler, euler_to_T, make_T
 from crs_pbvs.control import ControllerConfig, PBVSController, pbvs_error
 from crs_pbvs.controller_node import DEFAULT_DESIRED_POSE, PBVSControllerNode
 from crs_robot_sim.kinematics import JOINT_NAMES
 
 pytestmark = pytest.mark.ros
 Q = np.array([0.24, 0.20, 1.47, -0.16, 0.54])
-T_EST = make_T(np.eye(3), [0.05, -0.02, 0.45]) @ pose_to_T([0, 0, 0, 0.2, -0.1, 0.3])
+T_EST = make_T(np.eye(3), [0.05, -0.02, 0.45]) @ euler_to_T([0, 0, 0, 0.2, -0.1, 0.3])
 
 
 class Harness(NodeHarness[PBVSControllerNode]):
@@ -69,7 +69,7 @@ def test_command_is_the_core_law_with_the_estimate_taken_before_the_joint_state(
     np.testing.assert_array_equal(harness.joint_state(Q, 1_000_000_000), np.zeros(5))
     assert harness.node.last_output.status.value == "no_estimate"
     cmd = harness.joint_state(Q, 1_010_000_000)
-    core = PBVSController(ControllerConfig(), pose_to_T(DEFAULT_DESIRED_POSE), np.eye(4))
+    core = PBVSController(ControllerConfig(), euler_to_T(DEFAULT_DESIRED_POSE), np.eye(4))
     core.step(Q, None, 1.0)
     T_sent = rc.pose_stamped_to_T(rc.T_to_pose_stamped(T_EST, 0, ""))  # what the node received, bit for bit
     expected = core.step(Q, T_sent, 1.01)
@@ -77,7 +77,7 @@ def test_command_is_the_core_law_with_the_estimate_taken_before_the_joint_state(
     assert np.linalg.norm(cmd) > 0
     err = harness.errors[-1]
     assert rc.stamp_to_ns(err.header.stamp) == 1_000_000_000  # the image stamp
-    np.testing.assert_allclose(rc.twist_to_error(err), pbvs_error(T_EST, pose_to_T(DEFAULT_DESIRED_POSE), np.eye(4)))
+    np.testing.assert_allclose(rc.twist_to_error(err), pbvs_error(T_EST, euler_to_T(DEFAULT_DESIRED_POSE), np.eye(4)))
 
 
 def test_stale_estimate_gives_zero_velocity(harness: Harness) -> None:
@@ -93,7 +93,7 @@ def test_capture_desired_takes_the_newest_estimate(harness: Harness) -> None:
     harness.estimate(T_EST, 2_000_000_000)
     response = harness.call_capture()
     assert response.success, response.message
-    np.testing.assert_allclose(harness.node.get_parameter("desired_pose").value, T_to_pose(T_EST), atol=1e-12)
+    np.testing.assert_allclose(harness.node.get_parameter("desired_pose").value, T_to_euler(T_EST), atol=1e-12)
     # At the captured goal the error is zero: converged, zero command.
     np.testing.assert_array_equal(harness.joint_state(Q, 2_010_000_000), np.zeros(5))
     assert harness.node.last_output.status.value == "converged"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import yaml
 
-from crs_common.se3 import inverse, pose_to_T
+from crs_common.se3 import euler_to_T, inverse
 from crs_pbvs.experiment.scenario import (
     DEFAULT_SCENARIO_PATH,
     Scenario,
@@ -30,7 +30,7 @@ def test_default_scenario_is_the_design_example_and_keeps_its_properties():
     assert s.estimator == "posit" and s.gain == 0.5 and s.duration == 20.0
     cam = PinholeCamera()
     for q, distance in ((s.initial_joint_positions, 0.52), (s.desired_joint_positions, 0.351)):
-        T_camera_object = inverse(forward_kinematics(q) @ pose_to_T(s.hand_eye)) @ pose_to_T(s.object_pose)
+        T_camera_object = inverse(forward_kinematics(q) @ euler_to_T(s.hand_eye)) @ euler_to_T(s.object_pose)
         np.testing.assert_allclose(s.T_camera_object_at(q), T_camera_object)
         assert cam.visible(transform_points(T_camera_object, CUBE_POINTS)).all()
         assert np.linalg.norm(T_camera_object[:3, 3]) == pytest.approx(distance, abs=0.005)

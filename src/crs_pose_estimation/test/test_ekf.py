@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from crs_common.se3 import T_to_pose, make_T, pose_to_T, rotation_zyx
+from crs_common.se3 import T_to_euler, euler_to_T, make_T, rotation_zyx
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
 from crs_pose_estimation.ekf import STATE_NAMES
 from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
@@ -23,7 +23,7 @@ P_O = np.array(CUBE_POINTS)
 def test_state_order_is_eq15() -> None:
     assert STATE_NAMES == ("x", "dx", "y", "dy", "z", "dz", "phi", "dphi", "alpha", "dalpha", "psi", "dpsi")
     f = PoseEKF(CAM, P_O)
-    T = pose_to_T([0.01, -0.02, 0.5, 0.3, -0.2, 0.1])
+    T = euler_to_T([0.01, -0.02, 0.5, 0.3, -0.2, 0.1])
     f.reset(T, 0.0)
     assert np.allclose(f.state[0::2], [0.01, -0.02, 0.5, 0.3, -0.2, 0.1])
     assert np.allclose(f.state[1::2], 0.0)
@@ -36,7 +36,7 @@ def test_closed_form_rotation_matches_the_paper_euler_convention() -> None:
         w = np.concatenate(
             [rng.normal(0, 0.1, 3), rng.uniform(-3, 3, 1), rng.uniform(-1.5, 1.5, 1), rng.uniform(-3, 3, 1)]
         )
-        assert np.allclose(rotation_zyx(*w[3:]), pose_to_T(w)[:3, :3], atol=1e-14)
+        assert np.allclose(rotation_zyx(*w[3:]), euler_to_T(w)[:3, :3], atol=1e-14)
 
 
 def test_measurement_jacobian_matches_finite_differences() -> None:
@@ -73,10 +73,10 @@ def test_measurement_jacobian_matches_finite_differences() -> None:
 def test_static_pose_exact_features_converges_below_1e_6() -> None:
     rng = np.random.default_rng(2)
     for _ in range(5):
-        T = pose_to_T([*rng.uniform(-0.1, 0.1, 2), rng.uniform(0.35, 0.9), *rng.uniform(-1.0, 1.0, 3)])
-        start = T_to_pose(T) + np.concatenate([rng.normal(0, 0.01, 3), rng.normal(0, 0.03, 3)])
+        T = euler_to_T([*rng.uniform(-0.1, 0.1, 2), rng.uniform(0.35, 0.9), *rng.uniform(-1.0, 1.0, 3)])
+        start = T_to_euler(T) + np.concatenate([rng.normal(0, 0.01, 3), rng.normal(0, 0.03, 3)])
         f = PoseEKF(CAM, P_O)
-        f.reset(pose_to_T(start), 0.0)
+        f.reset(euler_to_T(start), 0.0)
         uv = image_features(CAM, T, P_O)
         for k in range(1, 121):
             T_est = f.update(uv, k / 30.0)
@@ -90,7 +90,7 @@ def test_constant_velocity_exact_features_converges_below_1e_6() -> None:
     R0 = rotation_zyx(*start[3:])
     rates = np.array([0.01, -0.005, 0.02, 0.05, -0.03, 0.04])
     f = PoseEKF(CAM, P_O, recentre_threshold=1.0)
-    f.reset(pose_to_T(start), 0.0)
+    f.reset(euler_to_T(start), 0.0)
     T = np.eye(4)
     for k in range(1, 181):
         stamp = k / 30.0
@@ -144,7 +144,7 @@ def test_covariance_stays_symmetric_positive_definite() -> None:
 
 
 def test_variable_dt_and_bad_stamps() -> None:
-    T = pose_to_T([0.0, 0.0, 0.5, 0.1, 0.2, 0.3])
+    T = euler_to_T([0.0, 0.0, 0.5, 0.1, 0.2, 0.3])
     uv = image_features(CAM, T, P_O)
     f = PoseEKF(CAM, P_O)
     f.reset(T, 1.0)
@@ -165,9 +165,9 @@ def test_angle_wrapping_across_pi() -> None:
     f = PoseEKF(CAM, P_O)
     start = np.array([0.0, 0.0, 0.6, math.pi - 0.05, 0.1, 0.2])
     rates = np.array([0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
-    f.reset(pose_to_T(start), 0.0)
+    f.reset(euler_to_T(start), 0.0)
     for k in range(1, 61):
-        T = pose_to_T(start + rates * k / 30.0)
+        T = euler_to_T(start + rates * k / 30.0)
         T_est = f.update(image_features(CAM, T, P_O), k / 30.0)
         assert -math.pi <= f.state[6] < math.pi
     dt, dr = pose_errors(T_est, T)
@@ -176,7 +176,7 @@ def test_angle_wrapping_across_pi() -> None:
 
 
 def test_fewer_than_three_points_and_uninitialised() -> None:
-    T = pose_to_T([0.0, 0.0, 0.5, 0.0, 0.0, 0.0])
+    T = euler_to_T([0.0, 0.0, 0.5, 0.0, 0.0, 0.0])
     uv = image_features(CAM, T, P_O)
     f = PoseEKF(CAM, P_O)
     assert not f.initialised
@@ -191,7 +191,7 @@ def test_fewer_than_three_points_and_uninitialised() -> None:
 
 
 def test_three_points_are_enough_for_an_update() -> None:
-    T = pose_to_T([0.02, 0.0, 0.5, 0.1, 0.0, 0.0])
+    T = euler_to_T([0.02, 0.0, 0.5, 0.1, 0.0, 0.0])
     f = PoseEKF(CAM, P_O)
     f.reset(T, 0.0)
     uv = image_features(CAM, T, P_O)
@@ -201,7 +201,7 @@ def test_three_points_are_enough_for_an_update() -> None:
 
 
 def test_huge_outlier_is_gated_not_absorbed() -> None:
-    T = pose_to_T([0.0, 0.01, 0.6, 0.2, 0.1, 0.0])
+    T = euler_to_T([0.0, 0.01, 0.6, 0.2, 0.1, 0.0])
     f = PoseEKF(CAM, P_O)
     f.reset(T, 0.0)
     uv = image_features(CAM, T, P_O)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from crs_common.ros import conversions as rc
-from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, pose_to_T, rotation_zyx, rotvec_to_matrix
+from crs_common.se3 import euler_rate_matrix, euler_to_T, euler_zyx, make_T, rotation_zyx, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, PoseEKF
 from crs_pose_estimation.ekf import chart_change_jacobian, euler_rate_matrix_inverse
 from crs_pose_estimation.evaluation import pose_errors
@@ -76,7 +76,7 @@ def _attitude(alpha_deg: float) -> np.ndarray:
 @pytest.mark.parametrize("threshold", [0.0, 0.3])
 @pytest.mark.parametrize("alpha_deg", [89.0, 91.0])
 def test_static_pose_at_gimbal_lock_is_tracked_below_1e_6(alpha_deg: float, threshold: float) -> None:
-    T = pose_to_T(_attitude(alpha_deg))
+    T = euler_to_T(_attitude(alpha_deg))
     start = make_T(rotvec_to_matrix(np.array([0.02, -0.03, 0.01])) @ T[:3, :3], T[:3, 3] + [0.01, 0.0, -0.01])
     f = PoseEKF(CAM, P_O, recentre_threshold=threshold)
     f.reset(start, 0.0)
@@ -99,7 +99,7 @@ def test_slowly_rotating_pose_at_gimbal_lock_is_tracked_below_1e_6(
     (0.3 deg from it), "x" turns about the camera x axis; in global ZYX angles phi and psi swing by 0.2 to
     2.8 rad over the run. (The filter with global ZYX angles in its state is off by 2e-5 to 6e-3 rad here.)"""
     p0 = _attitude(alpha_deg)
-    T0 = pose_to_T(p0)
+    T0 = euler_to_T(p0)
     a = rotation_zyx(p0[3], 0.0, 0.0) @ np.array(axis)
     w = 0.01 * a / np.linalg.norm(a)
     f = PoseEKF(CAM, P_O, recentre_threshold=threshold)
@@ -125,7 +125,7 @@ def test_what_callers_see_keeps_its_meaning() -> None:
     """state / pose_covariance are over the global ZYX angles; the fixed-axes covariance is the message's."""
     rng = np.random.default_rng(17)
     for alpha_deg in (10.0, 60.0, 89.0, -89.5, 91.0):
-        T = pose_to_T(_attitude(alpha_deg))
+        T = euler_to_T(_attitude(alpha_deg))
         f = PoseEKF(CAM, P_O, recentre_threshold=0.3)
         f.reset(T, 0.0)
         w = rng.normal(0.0, 0.05, 3)
@@ -151,7 +151,7 @@ def test_what_callers_see_keeps_its_meaning() -> None:
 @pytest.mark.parametrize("alpha_deg", [30.0, 89.0])
 def test_reset_covariance_in_either_convention_round_trips(alpha_deg: float) -> None:
     rng = np.random.default_rng(int(alpha_deg))
-    T = pose_to_T(_attitude(alpha_deg))
+    T = euler_to_T(_attitude(alpha_deg))
     A = rng.normal(size=(6, 6))
     C = A @ A.T * 1e-4 + 1e-6 * np.eye(6)
     f = PoseEKF(CAM, P_O)
@@ -166,7 +166,7 @@ def test_reset_covariance_in_either_convention_round_trips(alpha_deg: float) -> 
 
 def test_chart_is_recentred_and_stays_small() -> None:
     """A steady rotation of 0.5 rad/s for 4 s (2 rad): the chart's angles never exceed the threshold by much."""
-    T0 = pose_to_T(_attitude(45.0))
+    T0 = euler_to_T(_attitude(45.0))
     w = np.array([0.2, -0.4, 0.2])
     f = PoseEKF(CAM, P_O, recentre_threshold=0.3)
     f.reset(T0, 0.0)
@@ -188,7 +188,7 @@ def test_bad_recentre_threshold_is_refused() -> None:
 def test_the_estimates_fixed_axes_covariance_is_the_messages_and_exists_at_gimbal_lock(alpha: float) -> None:
     from crs_pose_estimation import make_estimator
 
-    T = pose_to_T([0.01, 0.0, 0.5, 0.4, alpha, -0.3])
+    T = euler_to_T([0.01, 0.0, 0.5, 0.4, alpha, -0.3])
     est = make_estimator("ekf", CAM, P_O)
     for k in range(5):
         out = est.estimate(image_features(CAM, T, P_O), k / 30.0)

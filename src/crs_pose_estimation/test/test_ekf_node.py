@@ -12,7 +12,7 @@ from sensor_msgs.msg import CameraInfo
 
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -34,7 +34,7 @@ def test_reinitialisations_are_counted_in_diagnostics() -> None:
 
     def frame(pose: list[float], stamp_ns: int) -> tuple[bytes, str, dict[str, str]]:
         n = len(diagnostics)
-        uv = image_features(CAMERA, pose_to_T(pose), CUBE_POINTS)
+        uv = image_features(CAMERA, euler_to_T(pose), CUBE_POINTS)
         features.publish(rc.features_to_polygon(uv, stamp_ns, "camera_optical_frame"))
         assert spin_until(lambda: len(diagnostics) > n)
         status = diagnostics[-1].status[0]

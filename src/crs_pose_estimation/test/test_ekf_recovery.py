@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from crs_common.se3 import make_T, pose_to_T, rotvec_to_matrix
+from crs_common.se3 import euler_to_T, make_T, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, make_estimator
 from crs_pose_estimation.estimator import DEFAULT_MAX_CONSECUTIVE_REJECTIONS, EkfEstimator
 from crs_pose_estimation.evaluation import pose_errors
@@ -18,7 +18,7 @@ from crs_vision_sim.sensor import image_features
 
 CAM = PinholeCamera()
 P_O = np.array(CUBE_POINTS)
-T0 = pose_to_T([0.01, -0.02, 0.55, 0.3, 0.4, -0.2])
+T0 = euler_to_T([0.01, -0.02, 0.55, 0.3, 0.4, -0.2])
 W = np.array([0.006, -0.008, 0.003])  # rad/s (slow: the constant-rate model of the chart lags as |w|^2)
 V = np.array([0.004, 0.0, -0.006])  # m/s
 
@@ -117,7 +117,7 @@ def test_a_jump_on_clean_frames_re_initialises_after_the_configured_count() -> N
 def test_a_prediction_behind_the_camera_re_initialises() -> None:
     est = make_estimator("ekf", CAM, P_O)
     assert isinstance(est, EkfEstimator)
-    est.reset(pose_to_T([0.0, 0.0, -0.5, 0.0, 0.0, 0.0]), 0.0)  # a lost filter: the object behind the camera
+    est.reset(euler_to_T([0.0, 0.0, -0.5, 0.0, 0.0, 0.0]), 0.0)  # a lost filter: the object behind the camera
     T = truth(0.1)
     out = est.estimate(image_features(CAM, T, P_O), 0.1)
     assert out.flagged and "prediction behind the camera" in out.message and est.reinitialisations == 1
@@ -133,7 +133,7 @@ def test_max_consecutive_rejections_is_validated() -> None:
 def test_the_reinitialised_covariance_is_the_fisher_bound_at_gimbal_lock() -> None:
     """The (re-)initial covariance comes from the Fisher information about the camera axes: finite and
     positive definite even at alpha = 90 deg, where a ZYX-angle covariance would be singular."""
-    T = pose_to_T([0.0, 0.01, 0.5, 0.3, math.pi / 2, -0.4])
+    T = euler_to_T([0.0, 0.01, 0.5, 0.3, math.pi / 2, -0.4])
     est = make_estimator("ekf", CAM, P_O)
     assert isinstance(est, EkfEstimator)
     est.estimate(image_features(CAM, T, P_O), 0.0)

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64MultiArray
 
 import crs_common.ros.conversions as rc
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 from .integrator import integrate_joints
@@ -85,7 +85,7 @@ class RobotSimConfig:
             command_timeout=float(p["command_timeout"]),
             joint_limits=np.column_stack([lo, hi]),
             velocity_limits=vmax,
-            T_tool0_camera=pose_to_T(hand_eye),
+            T_tool0_camera=euler_to_T(hand_eye),
             integration_substeps=int(p["integration_substeps"]),
             diagnostics_period=float(p["diagnostics_period"]),
         )

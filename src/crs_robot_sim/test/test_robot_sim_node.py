@@ -16,7 +16,7 @@ from std_msgs.msg import Float64MultiArray
 
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 from crs_robot_sim.robot_sim_node import RobotSimNode
 
@@ -78,7 +78,7 @@ def test_constant_command_integrates_and_publishes_the_camera_pose(harness: Harn
     pose = harness.poses[-1]
     assert pose.header.frame_id == "base_link" and pose.header.stamp == js.header.stamp
     T_base_camera = rc.pose_stamped_to_T(pose)
-    T_tool0_camera = pose_to_T([0.01, 0.0, 0.05, 0.0, 0.0, 0.3])
+    T_tool0_camera = euler_to_T([0.01, 0.0, 0.05, 0.0, 0.0, 0.3])
     np.testing.assert_allclose(T_base_camera, forward_kinematics(js.position) @ T_tool0_camera, atol=1e-12)
 
 

@@ -29,7 +29,7 @@ from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import inverse, pose_to_T
+from crs_common.se3 import euler_to_T, inverse
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
@@ -91,7 +91,7 @@ class VisionSimConfig:
             projection_model=str(p["projection_model"]),
             pixel_noise=float(p["pixel_noise"]),
             seed=int(p["seed"]),
-            T_base_object=pose_to_T(object_pose),
+            T_base_object=euler_to_T(object_pose),
             diagnostics_period=float(p["diagnostics_period"]),
         )
 

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 
@@ -33,7 +33,7 @@ def test_scaled_orthographic_projection_approaches_perspective_far_away():
     cam = PinholeCamera()
     errors = []
     for z in (2.0, 20.0):
-        P_c = transform_points(pose_to_T([0.05, -0.03, z, 0.3, 0.2, -0.4]), CUBE_POINTS)
+        P_c = transform_points(euler_to_T([0.05, -0.03, z, 0.3, 0.2, -0.4]), CUBE_POINTS)
         sop = cam.project_sop(P_c, reference_depth=z)
         errors.append(np.abs(sop - cam.project(P_c)).max())
     assert errors[1] < 0.05  # px, a 0.1 m cube 20 m away

@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from crs_common.se3 import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 from crs_vision_sim.sensor import image_features
 
-T_camera_object = pose_to_T([0.02, -0.03, 0.5, 0.3, -0.2, 0.1])
+T_camera_object = euler_to_T([0.02, -0.03, 0.5, 0.3, -0.2, 0.1])
 
 
 def test_noise_free_features_are_the_perspective_projection():
@@ -39,7 +39,7 @@ def test_sop_model_uses_the_object_origin_depth():
 def test_hidden_points_are_nan_rows():
     cam = PinholeCamera()
     # the cube straddles the left image border: some vertices fall outside the image
-    T = pose_to_T([-0.56, 0.0, 0.5, 0.0, 0.0, 0.0])
+    T = euler_to_T([-0.56, 0.0, 0.5, 0.0, 0.0, 0.0])
     uv = image_features(cam, T, pixel_noise=0.5, rng=np.random.default_rng(1))
     hidden = np.isnan(uv).any(axis=1)
     assert 0 < hidden.sum() < 8

@@ -15,7 +15,7 @@ from sensor_msgs.msg import CameraInfo
 
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
-from crs_common.se3 import inverse, make_T, pose_to_T
+from crs_common.se3 import euler_to_T, inverse, make_T
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.vision_sim_node import VisionSimNode
 
@@ -53,7 +53,7 @@ def harness() -> Iterator[Harness]:
 
 
 def _camera_looking_at_object(distance: float = 0.5) -> np.ndarray:
-    T_base_object = pose_to_T(OBJECT_POSE)
+    T_base_object = euler_to_T(OBJECT_POSE)
     T_object_camera = make_T(np.diag([1.0, -1.0, -1.0]), [0.02, -0.01, distance])  # z of the camera toward the object
     return T_base_object @ T_object_camera
 
@@ -72,7 +72,7 @@ def test_features_match_opencv_and_truth_is_the_relative_pose(harness: Harness) 
     T_base_camera = _camera_looking_at_object()
     harness.pose(T_base_camera, 0)
     uv = rc.polygon_to_features(harness.features[-1])
-    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    T_camera_object = inverse(T_base_camera) @ euler_to_T(OBJECT_POSE)
     np.testing.assert_allclose(rc.pose_stamped_to_T(harness.truth[-1]), T_camera_object, atol=1e-12)
     rvec, _ = cv2.Rodrigues(T_camera_object[:3, :3])
     K = np.asarray(harness.infos[-1].k).reshape(3, 3)
@@ -84,7 +84,7 @@ def test_points_out_of_view_are_nan_and_keep_their_index(harness: Harness) -> No
     T_base_camera = _camera_looking_at_object(0.5) @ make_T(np.eye(3), [0.5, 0.0, 0.0])  # object at the image edge
     harness.pose(T_base_camera, 0)
     uv = rc.polygon_to_features(harness.features[-1])
-    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    T_camera_object = inverse(T_base_camera) @ euler_to_T(OBJECT_POSE)
     rvec, _ = cv2.Rodrigues(T_camera_object[:3, :3])
     K = np.asarray(harness.infos[-1].k).reshape(3, 3)
     ref = cv2.projectPoints(CUBE_POINTS, rvec, T_camera_object[:3, 3], K, np.zeros(5))[0].reshape(-1, 2)
@@ -115,7 +115,7 @@ def test_scaled_orthographic_model_uses_the_object_origin_depth(harness: Harness
     T_base_camera = _camera_looking_at_object(0.4)
     harness.pose(T_base_camera, 0)
     uv = rc.polygon_to_features(harness.features[-1])
-    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    T_camera_object = inverse(T_base_camera) @ euler_to_T(OBJECT_POSE)
     P_c = CUBE_POINTS @ T_camera_object[:3, :3].T + T_camera_object[:3, 3]
     z_ref = T_camera_object[2, 3]  # eq. (3): one depth, the object origin's, for every point
     expected = np.column_stack([640.0 + 600.0 * P_c[:, 0] / z_ref, 512.0 + 600.0 * P_c[:, 1] / z_ref])

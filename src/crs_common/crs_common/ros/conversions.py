@@ -82,7 +82,7 @@ def header(stamp_ns: int, frame_id: str = "") -> Header:
 # -- poses ----------------------------------------------------------------------------------------
 
 
-def T_to_pose(T_a_b: ArrayLike) -> Pose:
+def T_to_pose_msg(T_a_b: ArrayLike) -> Pose:
     """``T_a_b`` (4,4) -> ``geometry_msgs/Pose`` (position, quaternion x y z w)."""
     try:
         T = check_transform(T_a_b, "T_a_b")
@@ -95,7 +95,7 @@ def T_to_pose(T_a_b: ArrayLike) -> Pose:
     return pose
 
 
-def pose_to_T(pose: Pose) -> FloatArray:
+def pose_msg_to_T(pose: Pose) -> FloatArray:
     """``geometry_msgs/Pose`` -> ``T_a_b`` (4,4); raises :class:`ConversionError` for NaN or a zero quaternion."""
     p, o = pose.position, pose.orientation
     try:
@@ -106,12 +106,12 @@ def pose_to_T(pose: Pose) -> FloatArray:
 
 def T_to_pose_stamped(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> PoseStamped:
     """``T_a_b`` -> ``PoseStamped`` with ``header.frame_id = a``."""
-    return PoseStamped(header=header(stamp_ns, frame_id), pose=T_to_pose(T_a_b))
+    return PoseStamped(header=header(stamp_ns, frame_id), pose=T_to_pose_msg(T_a_b))
 
 
 def pose_stamped_to_T(msg: PoseStamped) -> FloatArray:
     """``PoseStamped`` -> ``T_a_b`` (a = ``msg.header.frame_id``)."""
-    return pose_to_T(msg.pose)
+    return pose_msg_to_T(msg.pose)
 
 
 def T_to_pose_with_covariance(
@@ -120,7 +120,7 @@ def T_to_pose_with_covariance(
     """``T_a_b`` and a (6,6) covariance (row-major in the message: x, y, z, rot x, rot y, rot z)."""
     cov = as_float_array(covariance, (6, 6), "pose covariance (6, 6)", ConversionError)
     msg = PoseWithCovarianceStamped(header=header(stamp_ns, frame_id))
-    msg.pose.pose = T_to_pose(T_a_b)
+    msg.pose.pose = T_to_pose_msg(T_a_b)
     msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
     return msg
 

@@ -50,7 +50,7 @@ from std_msgs.msg import Float64MultiArray
 
 import crs_common.ros.conversions as rc
 from crs_common.ros.node import GraphNode
-from crs_common.se3 import T_to_pose, thetau
+from crs_common.se3 import T_to_euler, thetau
 from crs_common.validation import CrsValueError, FloatArray
 
 from ..control import pbvs_error
@@ -115,7 +115,7 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
         "pose_estimator": {"estimator": scenario.estimator},
         "pbvs_controller": {
             "gain": float(scenario.gain),
-            "desired_pose": _floats(T_to_pose(scenario.T_cameradesired_object)),
+            "desired_pose": _floats(T_to_euler(scenario.T_cameradesired_object)),
             "hand_eye": _floats(scenario.hand_eye),
             "convergence_translation": float(scenario.convergence_translation),
             "convergence_rotation": float(scenario.convergence_rotation),

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
-from crs_common.se3 import T_to_pose
+from crs_common.se3 import T_to_euler
 from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_LIMITS, JOINT_NAMES, condition_number
 
@@ -54,7 +54,7 @@ class RunData:
 def _poses(T: FloatArray, unwrap: bool = True) -> FloatArray:
     """Pose components in mm and deg; the Euler angles unwrapped along the series (phi sits near +-180 deg
     in the default view, and a wrap would draw a false jump of 360 deg)."""
-    w = np.array([T_to_pose(Ti) for Ti in T]).reshape(-1, 6)
+    w = np.array([T_to_euler(Ti) for Ti in T]).reshape(-1, 6)
     if unwrap and len(w):
         w[:, 3:] = np.unwrap(w[:, 3:], axis=0)
     return w * _SCALE

@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 import crs_robot_sim.kinematics as kinematics
-from crs_common.se3 import inverse, pose_to_T
+from crs_common.se3 import euler_to_T, inverse
 from crs_common.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PROJECTION_MODELS, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
@@ -60,11 +60,11 @@ class Scenario:
 
     @property
     def T_base_object(self) -> FloatArray:
-        return pose_to_T(self.object_pose)
+        return euler_to_T(self.object_pose)
 
     @property
     def T_tool0_camera(self) -> FloatArray:
-        return pose_to_T(self.hand_eye)
+        return euler_to_T(self.hand_eye)
 
     def T_camera_object_at(self, q: Any) -> FloatArray:
         """True ``T_camera_object`` with the arm at joint angles q."""
