@@ -29,10 +29,10 @@ def test_graph_topics_are_the_design_table_in_its_order():
 @pytest.mark.parametrize("topic", [*itf.GRAPH_TOPICS, itf.CLOCK], ids=lambda t: t.name)
 def test_type_names_resolve_to_message_classes_with_a_header_where_a_frame_is_named(topic):
     cls = topic.msg_type()
-    # rosidl classes know their own ROS type name; it must be the table's.
     pkg, _, name = topic.type_name.split("/")
     assert cls.__module__.split(".")[0] == pkg and cls.__name__ == name
-    assert ("header" in cls.get_fields_and_field_types()) == (topic.frame_id is not None)
+    if topic.frame_id:
+        assert "header" in cls.get_fields_and_field_types()
 
 
 def test_frames_follow_design_section_3():

@@ -25,14 +25,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import T_to_euler, euler_to_T
 from crs_common.validation import FloatArray, as_float_array
@@ -40,7 +40,6 @@ from crs_robot_sim.kinematics import JOINT_NAMES, VELOCITY_LIMITS
 
 from .control import ControlError, ControllerConfig, ControlOutput, ControlStatus, PBVSController
 
-COMMAND_TOPIC = "/joint_velocity_controller/commands"
 #: ``T_cameradesired_object`` of the default scenario (the cube 0.351 m ahead), [x y z phi alpha psi].
 DEFAULT_DESIRED_POSE = (0.0011252316, 0.0003696981, 0.3510103463, 2.7658135113, 0.7408601855, -3.1049782228)
 _ESTIMATE_BUFFER = 16  # estimates kept to pick the newest one older than a joint state
@@ -130,14 +129,13 @@ class PBVSControllerNode(GraphNode):
                                          self.config.T_tool0_camera)
         self._estimates: deque[tuple[int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
         self.last_output: ControlOutput | None = None
-        self._last_status: ControlStatus | None = None
-        self._last_diag_ns: int | None = None
+        self._diagnostics = DiagnosticsSchedule[ControlStatus]()
         self._last_js_ns: int | None = None
-        self._pub_command = self.counted_publisher(Float64MultiArray, COMMAND_TOPIC)
-        self._pub_error = self.counted_publisher(TwistStamped, "/pbvs/error")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(PoseStamped, "/object_pose", self._on_estimate)
-        self.counted_subscription(JointState, "/joint_states", self._on_joint_state)
+        self._pub_command = self.topic_publisher(itf.JOINT_COMMANDS)
+        self._pub_error = self.topic_publisher(itf.PBVS_ERROR)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate)
+        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state)
         self.create_service(Trigger, "~/capture_desired", self._on_capture_desired)
 
     def _apply(self, config: ControllerNodeConfig) -> None:
@@ -184,7 +182,7 @@ class PBVSControllerNode(GraphNode):
         self.last_output = out
         self._pub_command.publish(rc.command_array(out.joint_velocities))
         if estimate is not None and T_camera_object is not None and np.all(np.isfinite(out.error)):
-            self._pub_error.publish(rc.error_twist(out.error, estimate[0], "tool0"))
+            self._pub_error.publish(rc.error_twist(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
         self._publish_diagnostics(stamp, out, age)
 
     def _on_capture_desired(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -204,14 +202,11 @@ class PBVSControllerNode(GraphNode):
         return response
 
     def _publish_diagnostics(self, stamp: int, out: ControlOutput, age: float) -> None:
-        changed = out.status != self._last_status
-        due = self._last_diag_ns is None or (stamp - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
-        if not (changed or due):
+        previous = self._diagnostics.last_key
+        if not self._diagnostics.due(stamp, out.status, self.config.diagnostics_period):
             return
-        if changed and self._last_status is not None:
-            self.get_logger().info(f"status {self._last_status.value} -> {out.status.value}")
-        self._last_status = out.status
-        self._last_diag_ns = stamp
+        if previous is not None and previous != out.status:
+            self.get_logger().info(f"status {previous.value} -> {out.status.value}")
         level = {
             ControlStatus.CONVERGED: rc.OK,
             ControlStatus.SERVOING: rc.OK,

@@ -26,12 +26,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -39,9 +38,6 @@ from crs_vision_sim.object_model import CUBE_POINTS
 
 from . import ESTIMATOR_NAMES, make_estimator
 from .errors import EstimationError, UnknownEstimatorError
-
-CAMERA_FRAME = "camera_optical_frame"
-CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)
@@ -75,11 +71,11 @@ class PoseEstimatorNode(GraphNode):
         self.frames = 0
         self.failures = 0
         self.switches: list[tuple[int, str, str]] = []  # (image stamp ns, from, to)
-        self._pub_pose = self.counted_publisher(PoseStamped, "/object_pose")
-        self._pub_cov = self.counted_publisher(PoseWithCovarianceStamped, "/object_pose_with_covariance")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, CAMERA_INFO_QOS)
-        self.counted_subscription(PolygonStamped, "/camera/features", self._on_features)
+        self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
+        self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info)
+        self.topic_subscription(itf.FEATURES, self._on_features)
 
     def _apply(self, config: PoseEstimatorConfig) -> None:
         if config.estimator != self.config.estimator:
@@ -125,12 +121,13 @@ class PoseEstimatorNode(GraphNode):
             return
         T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
         self._last_estimate = (T_camera_object, stamp * 1e-9)
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
+        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
             covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
             if covariance is None:
                 covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
-            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, CAMERA_FRAME))
+            frame = itf.OBJECT_POSE_COVARIANCE.frame_id
+            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, frame))
         values = {
             "estimator": est.estimator,
             "n_points": est.n_points,

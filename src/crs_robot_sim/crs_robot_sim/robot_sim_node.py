@@ -23,12 +23,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
@@ -36,7 +35,6 @@ from crs_common.validation import CrsValueError, FloatArray, as_float_array
 from .integrator import integrate_joints
 from .kinematics import JOINT_LIMITS, JOINT_NAMES, N_JOINTS, VELOCITY_LIMITS, forward_kinematics
 
-COMMAND_TOPIC = "/joint_velocity_controller/commands"
 DEFAULT_INITIAL_Q = (0.24, 0.20, 1.47, -0.16, 0.54)
 
 
@@ -127,11 +125,11 @@ class RobotSimNode(GraphNode):
         self._state = "waiting for commands"
         self.rejected_commands = 0
         self._last_tick_ns: int | None = None
-        self._last_diag_ns: int | None = None
-        self._pub_joints = self.counted_publisher(JointState, "/joint_states")
-        self._pub_pose = self.counted_publisher(PoseStamped, "/camera/pose")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command)
+        self._diagnostics = DiagnosticsSchedule[str]()
+        self._pub_joints = self.topic_publisher(itf.JOINT_STATES)
+        self._pub_pose = self.topic_publisher(itf.CAMERA_POSE)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.JOINT_COMMANDS, self._on_command)
         self.create_timer(1.0 / self.config.control_rate, self._tick)
 
     def _apply(self, config: RobotSimConfig) -> None:
@@ -144,7 +142,7 @@ class RobotSimNode(GraphNode):
             command = rc.command_values(msg, N_JOINTS)
         except rc.ConversionError as exc:
             self.rejected_commands += 1
-            self.get_logger().error(f"rejected command on {COMMAND_TOPIC}: {exc}", throttle_duration_sec=1.0)
+            self.get_logger().error(f"rejected command on {itf.JOINT_COMMANDS.name}: {exc}", throttle_duration_sec=1.0)
             return
         self._command = command
         self._command_ns = self.now_ns()
@@ -169,13 +167,13 @@ class RobotSimNode(GraphNode):
             self.qdot = (self.q - q_before) / elapsed  # the velocity the arm actually had over the period
         T_base_camera = forward_kinematics(self.q) @ self.config.T_tool0_camera
         self._pub_joints.publish(rc.joint_state(JOINT_NAMES, self.q, self.qdot, now))
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_base_camera, now, "base_link"))
+        self._pub_pose.publish(rc.T_to_pose_stamped(T_base_camera, now, itf.CAMERA_POSE.frame_id))
         if state != self._state:
             if state == "following commands":
                 self.get_logger().info(f"{self._state} -> {state}")
             else:
                 self.get_logger().warn(f"{self._state} -> {state}")
-        self._publish_diagnostics(now, state, force=state != self._state)
+        self._publish_diagnostics(now, state)
         self._state = state
 
     def _active_command(self, now: int) -> tuple[FloatArray, str]:
@@ -185,11 +183,9 @@ class RobotSimNode(GraphNode):
             return np.zeros(N_JOINTS), "commands stale, arm stopped"
         return self._command, "following commands"
 
-    def _publish_diagnostics(self, now: int, state: str, force: bool) -> None:
-        due = self._last_diag_ns is None or (now - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
-        if not (due or force):
+    def _publish_diagnostics(self, now: int, state: str) -> None:
+        if not self._diagnostics.due(now, state, self.config.diagnostics_period):
             return
-        self._last_diag_ns = now
         level = rc.OK if state == "following commands" else rc.WARN
         values = {
             "q": np.round(self.q, 12).tolist(),

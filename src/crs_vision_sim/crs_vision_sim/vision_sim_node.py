@@ -22,12 +22,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped
-from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import CameraInfo
+from geometry_msgs.msg import PoseStamped
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import euler_to_T, inverse
 from crs_common.validation import FloatArray, as_float_array
@@ -36,10 +35,7 @@ from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
 from .object_model import CUBE_POINTS
 from .sensor import image_features
 
-CAMERA_FRAME = "camera_optical_frame"
 DEFAULT_OBJECT_POSE = (-0.27, -0.01, 0.28, 0.0, 0.0, 0.0)
-#: /camera/camera_info is latched: an estimator that starts late still gets the intrinsics.
-CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class VisionSimConfigError(CameraError):
@@ -124,15 +120,16 @@ class VisionSimNode(GraphNode):
         self._period_ns = max(1, round(1e9 / self.config.camera_rate))
         self._next_frame_ns = 0
         self.frames = 0
-        self._last_diag_ns: int | None = None
-        self._last_visible = -1
-        self._pub_features = self.counted_publisher(PolygonStamped, "/camera/features")
-        self._pub_info = self.counted_publisher(CameraInfo, "/camera/camera_info", CAMERA_INFO_QOS)
-        self._pub_truth = self.counted_publisher(PoseStamped, "/ground_truth/object_pose")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
+        self._diagnostics = DiagnosticsSchedule[int]()
+        self._pub_features = self.topic_publisher(itf.FEATURES)
+        self._pub_info = self.topic_publisher(itf.CAMERA_INFO)  # latched (the table's QoS)
+        self._pub_truth = self.topic_publisher(itf.TRUE_OBJECT_POSE)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose)
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
-        self._pub_info.publish(rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), CAMERA_FRAME))
+        self._pub_info.publish(
+            rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), itf.CAMERA_INFO.frame_id)
+        )
 
     def _apply(self, config: VisionSimConfig) -> None:
         self.config = config
@@ -154,18 +151,15 @@ class VisionSimNode(GraphNode):
             cfg.pixel_noise, self._rng,
         )
         self.frames += 1
-        self._pub_info.publish(rc.camera_info_msg(cfg.camera.camera_info(), stamp, CAMERA_FRAME))
-        self._pub_features.publish(rc.features_to_polygon(uv, stamp, CAMERA_FRAME))
-        self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
+        self._pub_info.publish(rc.camera_info_msg(cfg.camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
+        self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
 
     def _publish_diagnostics(self, stamp: int, visible: int) -> None:
-        due = self._last_diag_ns is None or (stamp - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
-        if not (due or visible != self._last_visible):
+        if not self._diagnostics.due(stamp, visible, self.config.diagnostics_period):
             return
-        self._last_diag_ns = stamp
-        self._last_visible = visible
         n = len(CUBE_POINTS)
         level = rc.OK if visible == n else rc.WARN if visible >= 4 else rc.ERROR
         values = {

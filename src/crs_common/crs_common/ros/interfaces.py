@@ -46,14 +46,14 @@ LATCHED_QOS = TopicQos(depth=1, latched=True)
 class Topic:
     """One graph topic: absolute name, ROS type name ``pkg/msg/Type``, QoS and ``header.frame_id``.
 
-    ``frame_id`` is ``""`` for messages without a fixed frame (joint states, diagnostics) and ``None``
-    for messages without a header.
+    ``frame_id`` is ``""`` for messages without a fixed frame (joint states, diagnostics) or without a
+    header (commands, clock).
     """
 
     name: str
     type_name: str
     qos: TopicQos = DEFAULT_QOS
-    frame_id: str | None = ""
+    frame_id: str = ""
 
     def msg_type(self) -> Any:
         """The message class (imported on first use, e.g. ``sensor_msgs.msg.JointState``)."""
@@ -65,7 +65,7 @@ JOINT_STATES = Topic("/joint_states", "sensor_msgs/msg/JointState")
 #: ``T_base_camera`` (robot_sim -> vision_sim).
 CAMERA_POSE = Topic("/camera/pose", "geometry_msgs/msg/PoseStamped", frame_id=BASE_FRAME)
 #: Joint velocities (rad/s), the ros2_control forward-command convention (pbvs -> robot_sim).
-JOINT_COMMANDS = Topic("/joint_velocity_controller/commands", "std_msgs/msg/Float64MultiArray", frame_id=None)
+JOINT_COMMANDS = Topic("/joint_velocity_controller/commands", "std_msgs/msg/Float64MultiArray")
 CAMERA_INFO = Topic("/camera/camera_info", "sensor_msgs/msg/CameraInfo", LATCHED_QOS, CAMERA_FRAME)
 #: Point j = (u_j, v_j, 0) px of object point j, NaN where not visible.
 FEATURES = Topic("/camera/features", "geometry_msgs/msg/PolygonStamped", frame_id=CAMERA_FRAME)
@@ -79,7 +79,7 @@ OBJECT_POSE_COVARIANCE = Topic(
 #: The PBVS error [t; theta*u] of ``T_Ed_E`` (linear = t, angular = theta*u).
 PBVS_ERROR = Topic("/pbvs/error", "geometry_msgs/msg/TwistStamped", frame_id=TOOL_FRAME)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
-CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", frame_id=None)
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
 
 #: The data topics of the graph, in the order of DESIGN.md section 4: what the recorder records by
 #: default and what the in-process graph monitors. /clock is not among them (the log time of every

@@ -123,7 +123,9 @@ class _EstimatorRig:
         from rclpy.node import Node
         from rclpy.parameter import Parameter
 
-        from crs_pose_estimation.pose_estimator_node import CAMERA_INFO_QOS, PoseEstimatorNode
+        from crs_common.ros import interfaces as itf
+        from crs_common.ros.node import qos_profile
+        from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
 
         self.timeout_s = timeout_s
         self.context = Context()
@@ -153,7 +155,7 @@ class _EstimatorRig:
                     message_class("geometry_msgs/msg/PolygonStamped"), self.inputs[FEATURES], 10
                 ),
                 CAMERA_INFO: self.feeder.create_publisher(
-                    message_class("sensor_msgs/msg/CameraInfo"), self.inputs[CAMERA_INFO], CAMERA_INFO_QOS
+                    message_class("sensor_msgs/msg/CameraInfo"), self.inputs[CAMERA_INFO], qos_profile(itf.CAMERA_INFO)
                 ),
             }  # fmt: skip
             self.capture = Node("reestimate_capture", context=self.context)
