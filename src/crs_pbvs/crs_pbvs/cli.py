@@ -227,7 +227,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from crs_common.se3 import thetau
 
     from .bag.reader import open_bag
-    from .bag.reestimate import reestimate_bag
+    from .experiment.reestimate import reestimate_bag
     from .experiment.plots import EstimatorErrors, plot_estimator_comparison
 
     names = _estimators(args.estimators)

@@ -86,7 +86,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m crs_pbvs.bag.
         elif args.command in ("play", "replay"):
             return _play(args)
         elif args.command == "reestimate":
-            from crs_pbvs.bag.reestimate import reestimate_bag
+            from crs_pbvs.experiment.reestimate import reestimate_bag
 
             summary = reestimate_bag(
                 args.bag_in, args.bag_out, args.estimators, args.namespace, compression=args.compression
