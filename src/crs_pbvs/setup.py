@@ -21,9 +21,9 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "pbvs_controller_node = crs_pbvs.controller_node:main",
-            "bag_recorder_node = crs_pbvs.bag.recorder_node:main",
-            "bag_player_node = crs_pbvs.bag.player_node:main",
+            "pbvs_controller_node = crs_robot_sim.entry_points:pbvs_controller_node",
+            "bag_recorder_node = crs_robot_sim.entry_points:bag_recorder_node",
+            "bag_player_node = crs_robot_sim.entry_points:bag_player_node",
             "crs-pbvs = crs_pbvs.cli:main",
         ],
     },

@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "pose_estimator_node = crs_pose_estimation.pose_estimator_node:main",
+            "pose_estimator_node = crs_robot_sim.entry_points:pose_estimator_node",
         ],
     },
 )

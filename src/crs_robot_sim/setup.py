@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "robot_sim_node = crs_robot_sim.robot_sim_node:main",
+            "robot_sim_node = crs_robot_sim.entry_points:robot_sim_node",
         ],
     },
 )

@@ -20,7 +20,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "vision_sim_node = crs_vision_sim.vision_sim_node:main",
+            "vision_sim_node = crs_robot_sim.entry_points:vision_sim_node",
         ],
     },
 )

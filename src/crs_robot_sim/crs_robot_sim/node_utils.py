@@ -1,13 +1,46 @@
-"""Shared rclpy helpers of the four nodes: parameter declaration with descriptors, validated parameter
+"""Shared rclpy helpers of the nodes: parameter declaration with descriptors, validated parameter
 changes, counted publishers/subscriptions (so that the in-process graph can tell when a tick's message
-chain is complete), and the Jazzy ``main()`` pattern with SIGINT/SIGTERM handling.
+chain is complete), and the one shutdown path of every executable.
+
+Shutdown (DESIGN.md section 5). Every executable's ``main()`` is ``run_node(NodeClass, args)``, or
+``run_node(factory, args, run=...)`` when the node does something else than spin (the bag player plays,
+the recorder maps a write failure to exit 1). ``run_node``:
+
+1. routes SIGINT and SIGTERM to a :class:`ShutdownRequest` (:func:`install_shutdown_handlers`): the
+   Python handlers do nothing but exist; the signal number reaches a watcher thread through
+   ``signal.set_wakeup_fd`` at once (even while the main thread waits inside rcl), and the watcher sets
+   the request and runs its wake-up callbacks. No handler raises, so no ``KeyboardInterrupt`` can land in
+   the middle of a callback, a bag write or an rclpy ``Task`` constructor (the cause of the
+   ``'Task' object has no attribute '_exception'`` message of ``Task.__del__``);
+2. initialises rclpy with ``SignalHandlerOptions.NO``, so that rclpy never shuts the context down
+   under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
+   wait set``);
+3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
+   ``run(node, request)``, by default :func:`spin_until_shutdown`: a SingleThreadedExecutor spun until the
+   request, woken by a guard condition of the node;
+4. tears down in order: the executor is shut down first (no callback runs after it), then the node is
+   destroyed (the recorder closes its bag there), then the context is shut down.
+
+Exit codes: 0 on SIGINT/SIGTERM or when ``run`` returns; 2 when the node cannot start (invalid
+parameters: the reason is logged as one line, no traceback); 1 when a ``CrsValueError`` ends the run or
+the teardown fails (logged as one line). A second SIGINT/SIGTERM while shutting down ends the process at
+once with 128 + the signal number (130 / 143). A signal before ``run_node`` starts, while the console
+script still imports the node module, ends it with 130 / 143 as well (``entry_points``).
+
+A new executable: ``def main(args=None) -> int: return run_node(MyNode, args)``, plus its line in
+``crs_robot_sim.entry_points.EXECUTABLES`` and a console_scripts line pointing at that module, so that a
+signal during its imports is clean too (see there).
 
 This is the only module of crs_robot_sim besides the node itself that imports rclpy; the cores never do.
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import socket
 import sys
+import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -16,16 +49,18 @@ from typing import Any, Generic, TypeVar
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.signals import SignalHandlerOptions
 
 from .validation import CrsValueError
 
 ConfigT = TypeVar("ConfigT")
 MsgT = TypeVar("MsgT")
+NodeT = TypeVar("NodeT", bound=Node)
 
 
 @dataclass(frozen=True)
@@ -150,27 +185,167 @@ class CountedPublisher(Generic[MsgT]):
         self._node.published[self.topic_name] += 1
 
 
-def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy ``main()`` (STYLE.md item 3): SIGINT and SIGTERM end it cleanly; returns the exit code.
+SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    Exit code 0 on SIGINT/SIGTERM/shutdown, 2 when the node cannot start (invalid parameters: the reason
-    is logged, no traceback).
+
+class ShutdownRequest:
+    """A request to stop, set by the first SIGINT/SIGTERM (or by :meth:`request`); thread-safe.
+
+    ``on_request(callback)`` registers a wake-up: called once, from the thread that sets the request (the
+    signal watcher), or at once if the request is already set. Callbacks must be quick and must not
+    raise (trigger a guard condition, set an event). ``remove(callback)`` returns only when the callback
+    is not running, so what it wakes can be destroyed afterwards.
     """
-    # rclpy installs its SIGINT and SIGTERM handlers here (SignalHandlerOptions.ALL): either signal shuts
-    # the context down, which wakes the executor and ends spin() with ExternalShutdownException.
-    rclpy.init(args=sys.argv if args is None else args)
-    node: Node | None = None
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._event = threading.Event()
+        self._callbacks: list[Callable[[], None]] = []
+        self.signum: int | None = None
+        self.signals_received = 0
+
+    @property
+    def requested(self) -> bool:
+        return self._event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the request is set (or ``timeout`` s); True if it is set."""
+        return self._event.wait(timeout)
+
+    def request(self, signum: int | None = None) -> None:
+        """Set the request (idempotent) and run the wake-up callbacks."""
+        with self._lock:
+            if self._event.is_set():
+                return
+            self.signum = signum
+            self._event.set()
+            for callback in self._callbacks:
+                callback()
+
+    def on_request(self, callback: Callable[[], None]) -> None:
+        with self._lock:
+            self._callbacks.append(callback)
+            if self._event.is_set():
+                callback()
+
+    def remove(self, callback: Callable[[], None]) -> None:
+        with self._lock:
+            if callback in self._callbacks:
+                self._callbacks.remove(callback)
+
+    def _on_signal(self, signum: int) -> None:
+        """The watcher's action: the first signal requests the shutdown, a second one exits at once."""
+        self.signals_received += 1
+        if self.signals_received == 1:
+            self.request(signum)
+            return
+        name = signal.Signals(signum).name
+        os.write(2, f"[crs] second signal ({name}) while shutting down: exiting at once\n".encode())
+        os._exit(128 + signum)
+
+
+_installed: ShutdownRequest | None = None
+_installed_sockets: list[socket.socket] = []  # the wake-up socket pair, open for the life of the process
+
+
+def _ignore_signal(signum: int, frame: object) -> None:
+    """The Python-level handler: the work is done by the watcher thread (see the module docstring)."""
+
+
+def install_shutdown_handlers() -> ShutdownRequest:
+    """Route SIGINT and SIGTERM of this process to a :class:`ShutdownRequest` (main thread only).
+
+    Installed once per process (later calls return the same request). The C-level signal handler writes
+    the signal number to a socket (``signal.set_wakeup_fd``), read by a daemon thread that calls
+    ``ShutdownRequest._on_signal``: the request is set within microseconds, whatever the main thread is
+    doing (waiting in rcl, sleeping, writing a bag chunk), and nothing is raised in the main thread.
+    """
+    global _installed
+    if _installed is not None:
+        return _installed
+    request = ShutdownRequest()
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+
+    def watch() -> None:
+        while True:
+            data = reader.recv(64)
+            if not data:
+                return
+            for signum in data:
+                request._on_signal(signum)
+
+    threading.Thread(target=watch, name="crs-signal-watcher", daemon=True).start()
+    # The wake-up fd first, then the handlers: a signal that arrives in between is still seen (by the
+    # previous handler, or by the watcher), never lost.
+    signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
+    for sig in SHUTDOWN_SIGNALS:
+        signal.signal(sig, _ignore_signal)
+    _installed = request
+    _installed_sockets.extend((reader, writer))
+    return request
+
+
+def spin_until_shutdown(node: Node, request: ShutdownRequest, executor: Executor | None = None) -> None:
+    """Spin ``node`` until ``request`` is set, then shut the executor down (step 1 of the teardown).
+
+    A guard condition of the node, triggered by the request, wakes the executor, so a signal ends the
+    spin after the callback in progress returns; no callback runs after this function returns.
+    """
+    executor = executor if executor is not None else SingleThreadedExecutor(context=node.context)
+    wake = node.create_guard_condition(_no_op)
+    request.on_request(wake.trigger)
+    executor.add_node(node)
+    try:
+        while not request.requested:
+            executor.spin_once()
+    except ExternalShutdownException:  # the context was shut down by someone else: stop as well
+        pass
+    finally:
+        request.remove(wake.trigger)
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_guard_condition(wake)
+
+
+def _no_op() -> None:
+    """The wake-up guard condition's callback: waking the executor is all it is for."""
+
+
+def run_node(
+    node_factory: Callable[[], NodeT],
+    args: list[str] | None = None,
+    *,
+    run: Callable[[NodeT, ShutdownRequest], int | None] | None = None,
+    logger_name: str = "crs",
+) -> int:
+    """The ``main()`` of every executable: build the node, run it until SIGINT/SIGTERM, tear down in order.
+
+    ``run(node, request)`` (default :func:`spin_until_shutdown`) returns the exit code (None: 0) and must
+    return soon after ``request`` is set. See the module docstring for the order and the exit codes.
+    """
+    request = install_shutdown_handlers()
+    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
+    logger = rclpy.logging.get_logger(logger_name)
+    node: NodeT | None = None
     code = 0
     try:
         node = node_factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        if not request.requested:
+            code = (run or spin_until_shutdown)(node, request) or 0
+    except ExternalShutdownException:
         pass
     except (CrsValueError, ParameterException) as exc:
-        rclpy.logging.get_logger("crs").error(f"cannot start: {exc}")
-        code = 2
+        logger.error(f"{'cannot start' if node is None else 'stopped'}: {exc}")
+        code = 2 if node is None else 1
     finally:
         if node is not None:
-            node.destroy_node()
+            if isinstance(node, GraphNode) and node.published:
+                node.get_logger().info(f"published {dict(sorted(node.published.items()))}")
+            try:
+                node.destroy_node()
+            except CrsValueError as exc:
+                logger.error(f"shutdown: {exc}")
+                code = code or 1
         rclpy.try_shutdown()
     return code

@@ -3,24 +3,20 @@
 Parameters (read once, at start): ``bag`` (folder or .mcap), ``rate`` (factor, > 0), ``start_offset``
 (s of bag time), ``topics`` (empty: all), ``remap`` (``/from:=/to`` strings), ``loop``, ``clock``
 (publish ``/clock``), ``clock_rate`` (Hz), ``wait_for_subscribers`` (readers each publisher waits for).
-Exit code 0 when the bag has been played (or on SIGINT/SIGTERM), 2 when it cannot be played: the
-reason (a bad or missing bag, a bad option) is logged as one line, without a traceback.
+Exit code 0 when the bag has been played (or on SIGINT/SIGTERM: the player stops between two messages,
+then the publishers, the node and the context go, in that order; ``run_node``), 2 when it cannot be
+played: the reason (a bad or missing bag, a bad option) is logged as one line, without a traceback.
 """
 
 from __future__ import annotations
 
-import signal
 import sys
 from typing import Any
-
-import rclpy
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
 from crs_pbvs.bag.player import BagPlayer
-from crs_robot_sim.node_utils import GraphNode, ParamSpec
+from crs_robot_sim.node_utils import GraphNode, ParamSpec, ShutdownRequest, run_node
 from crs_robot_sim.validation import CrsValueError
 
 PARAMETERS = (
@@ -57,37 +53,36 @@ class BagPlayerNode(GraphNode):
         )
         self.player = BagPlayer(v["bag"], self.options, node=self)
 
+    def destroy_node(self) -> None:
+        """Destroy the player's publishers and close the bag, then the node."""
+        try:
+            self.player.close()
+        finally:
+            super().destroy_node()
+
+
+def _play(node: BagPlayerNode, request: ShutdownRequest) -> int:
+    """Play the bag; SIGINT/SIGTERM stop it between two messages."""
+    logger = node.get_logger()
+    request.on_request(node.player.stop)
+    try:
+        report = node.player.play()
+    except CrsValueError as exc:
+        logger.error(f"cannot play: {exc}")
+        return 2
+    finally:
+        request.remove(node.player.stop)
+    logger.info(
+        f"{'stopped after' if report.stopped else 'played'} {report.message_count} messages of {report.bag} "
+        f"in {report.wall_time_s:.3f} s"
+        + (f"; skipped types not installed: {sorted(report.skipped_types)}" if report.skipped_types else "")
+    )
+    return 0
+
 
 def main(args: list[str] | None = None) -> int:
     """Play the bag once (or until SIGINT/SIGTERM with ``loop``); see the module docstring for exit codes."""
-    rclpy.init(args=sys.argv if args is None else args)
-
-    def on_sigterm(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_sigterm)
-    logger = rclpy.logging.get_logger("bag_player")
-    node: BagPlayerNode | None = None
-    code = 0
-    try:
-        node = BagPlayerNode()
-        report = node.player.play()
-        logger.info(
-            f"played {report.message_count} messages of {report.bag} in {report.wall_time_s:.3f} s"
-            + (f"; skipped types not installed: {sorted(report.skipped_types)}" if report.skipped_types else "")
-        )
-    except (KeyboardInterrupt, ExternalShutdownException):
-        if node is not None:
-            node.player.stop()
-    except (CrsValueError, ParameterException) as exc:
-        logger.error(f"cannot play: {exc}")
-        code = 2
-    finally:
-        if node is not None:
-            node.player.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node(BagPlayerNode, args, run=_play, logger_name="bag_player")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ sender's DDS source timestamp when the node is built with ``message_info=True`` 
 spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
 on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
 takes the message info, and in simulated time the wall-clock source timestamp would mean nothing.
-``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write error (full disk) is
+``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do (exit 0, bag complete). A write error (full disk) is
 logged and raised from the callback at once: the recording stops visibly, and the bag up to the last
 complete chunk is recoverable with ``repair_bag``.
 
@@ -27,18 +27,13 @@ saves the extra DDS reader and executor event per message), and on its own as
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from crs_pbvs.bag.errors import BagError, BagWriteError
 from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
@@ -53,8 +48,7 @@ from crs_pbvs.bag.recording import (
     wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
-from crs_robot_sim.node_utils import GraphNode, ParamSpec
-from crs_robot_sim.validation import CrsValueError
+from crs_robot_sim.node_utils import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
 
 PARAMETERS = (
     ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),
@@ -281,47 +275,24 @@ class BagRecorderNode(GraphNode):
             super().destroy_node()
 
 
+def _record(node: BagRecorderNode, request: ShutdownRequest) -> int:
+    """Spin the recorder until SIGINT/SIGTERM; a write failure ends it with exit code 1."""
+    try:
+        spin_until_shutdown(node, request)
+    except BagWriteError as exc:
+        rclpy.logging.get_logger("bag_recorder").error(f"recording failed: {exc}")
+        return 1
+    return 0
+
+
 def main(args: list[str] | None = None) -> int:
     """``bag_recorder_node``: record until SIGINT/SIGTERM; exit 0, 1 if a write failed, 2 if it cannot start.
 
-    The signal handlers only set a flag, checked between callbacks: an exception raised by a handler
-    in the middle of a chunk write (as a handler raising ``KeyboardInterrupt`` would) leaves the MCAP
-    writer with a chunk on disk but not in its index, and the finished bag would silently miss it.
+    The shutdown path of every executable (``run_node``): the signal handlers raise nothing, so a signal
+    never lands inside a chunk write (which would leave a chunk on disk but not in the MCAP index); the
+    executor stops, then ``destroy_node`` closes the bag, then the context is shut down.
     """
-    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    node: BagRecorderNode | None = None
-    code = 0
-    logger = rclpy.logging.get_logger("bag_recorder")
-    try:
-        node = BagRecorderNode(message_info=True)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-    except ExternalShutdownException:
-        pass
-    except BagWriteError as exc:
-        logger.error(f"{'recording failed' if node is not None else 'cannot start'}: {exc}")
-        code = 1 if node is not None else 2
-    except (CrsValueError, ParameterException) as exc:
-        logger.error(f"cannot start: {exc}")
-        code = 2
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except BagError as exc:
-                logger.error(f"{exc}")
-                code = code or 1
-        rclpy.try_shutdown()
-    return code
+    return run_node(lambda: BagRecorderNode(message_info=True), args, run=_record, logger_name="bag_recorder")
 
 
 if __name__ == "__main__":

@@ -120,7 +120,11 @@ class MultiProcessGraph:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()
         self._logs[name] = log
-        self.processes[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment())
+        # A process group of its own: a Ctrl-C in the terminal reaches only this process, which then stops the
+        # nodes in order (a second SIGINT from the terminal would make a node exit at once, unclean).
+        self.processes[name] = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment(), process_group=0
+        )
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -193,9 +197,7 @@ class MultiProcessGraph:
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
             if proc.poll() is None:
-                # The recorder gets SIGTERM: on SIGINT its main() finalises the bag after rclpy has shut the
-                # context down and fails (reported to the bag room); SIGTERM lets it close the bag first.
-                proc.send_signal(signal.SIGTERM if name == "bag_recorder" else signal.SIGINT)
+                proc.send_signal(signal.SIGINT)
         deadline = time.monotonic() + timeout
         for name, proc in self.processes.items():
             try:
