@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder api clean
+.PHONY: venv test lint pytest stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder api clean
 
 venv: $(STAMP)
 
@@ -32,6 +32,19 @@ pytest: venv
 # The test command of the README and of CI: lint, type-check, the public-API check, then every test
 # (slow multi-process tests included).
 test: lint pytest
+
+# Shutdown stress test, long form: 100 cycles of the six executables stopped by SIGINT/SIGTERM at random
+# moments beside two busy processes (600 stops; the suite runs 12 cycles). STRESS_SEED picks the moments.
+STRESS_CYCLES ?= 100
+STRESS_SEED ?= 0
+stress: venv
+	CRS_STRESS_CYCLES=$(STRESS_CYCLES) CRS_STRESS_SEED=$(STRESS_SEED) $(BIN)/python -m pytest test/test_shutdown_stress.py -x -q -s
+
+# Soak: the in-process graph + bag for 1 h of simulated time, then the multi-process graph + recorder for
+# 10 min of wall time; memory, descriptors, bag counts and log warnings (figures in the README).
+SOAK_ARGS ?= --camera-rate 5 --control-rate 10
+soak: venv
+	$(BIN)/python scripts/soak.py $(SOAK_ARGS)
 
 # The main job: the paper's servo experiment on the ROS 2 graph, recorded to bags/, with figures and a summary.
 # Extra arguments: make run ARGS="--estimator ekf --pixel-noise 1".
