@@ -34,6 +34,9 @@ from crs_pbvs.bag.recording import software_version
 from crs_pbvs.bag.repair import repair_bag
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+#: Deadlines: long enough for a recorder start (imports alone can take 25 s on a loaded two-core machine);
+#: they only bound how long a failure takes to show, every wait ends when its condition holds.
+START_S = 120.0
 RECORDER = str(Path(sys.executable).with_name("bag_recorder_node"))
 TOPIC = "/joint_states"
 
@@ -53,7 +56,7 @@ def complete_chunk_messages(path: Path) -> list[Message]:
     return out
 
 
-def wait_for(condition: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+def wait_for(condition: Callable[[], bool], timeout_s: float = START_S) -> bool:
     deadline = time.monotonic() + timeout_s
     while not condition():
         if time.monotonic() > deadline:
@@ -80,10 +83,11 @@ class Publisher:
         reader has matched it) and nothing older is in flight. Returns the messages on disk."""
         assert wait_for(lambda: self.pub.get_subscription_count() >= 1), stop(proc)
         n = 0
+        deadline = time.monotonic() + START_S
         while not complete_chunk_messages(mcap_file):
             n += 1
             self.pub.publish(JointState(name=["waist"], position=[-float(n)]))
-            assert n < 2000 and proc.poll() is None, "no warm-up message reached the bag"
+            assert time.monotonic() < deadline and proc.poll() is None, "no warm-up message reached the bag"
             time.sleep(0.01)  # pace the warm-up messages
         assert wait_for(lambda: -float(n) in on_disk_positions(mcap_file)), stop(proc)
         return len(complete_chunk_messages(mcap_file))
@@ -123,7 +127,7 @@ def start_recorder(out: Path, *extra: str, preexec: Callable[[], None] | None = 
 def stop(proc: subprocess.Popen[str]) -> str:
     if proc.poll() is None:
         proc.kill()
-    out, _ = proc.communicate(timeout=20)
+    out, _ = proc.communicate(timeout=60)
     return out
 
 
@@ -135,13 +139,14 @@ def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publi
     mcap_file = out / "killed_0.mcap"
     try:
         warm = publisher.handshake(mcap_file, proc)
+        deadline = time.monotonic() + START_S
         while len(complete_chunk_messages(mcap_file)) < warm + 100:
             for _ in range(10):
                 publisher.publish()
             time.sleep(0.002)  # pace the publisher (≈ 5 kHz) so the recorder's queue never overflows
-            assert publisher.sent < 20_000, "the recorder never wrote chunks"
+            assert time.monotonic() < deadline, f"the recorder wrote no 100 messages of {publisher.sent} sent"
         proc.send_signal(signal.SIGKILL)  # in the middle of recording: a partial chunk is in memory
-        proc.wait(timeout=20)
+        proc.wait(timeout=60)
     finally:
         stop(proc)
     on_disk = complete_chunk_messages(mcap_file)
@@ -177,7 +182,7 @@ def test_sigterm_finalises_the_bag(tmp_path: Path, publisher: Publisher) -> None
             publisher.publish()
         assert wait_for(lambda: 49.0 in on_disk_positions(out / "term_0.mcap")), stop(proc)
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=20) == 0
+        assert proc.wait(timeout=60) == 0
     finally:
         log = stop(proc)
     md = load_metadata(out)
@@ -204,11 +209,12 @@ def test_full_disk_stops_the_recorder_with_a_clear_error(tmp_path: Path, publish
     )
     try:
         publisher.handshake(out / "full_0.mcap", proc)
+        deadline = time.monotonic() + START_S
         while proc.poll() is None:
             publisher.publish()
-            time.sleep(0.0005)
-            assert publisher.sent < 50_000
-        code = proc.wait(timeout=20)
+            time.sleep(0.0005)  # pace the publisher until the 24 kB file limit stops the recorder
+            assert time.monotonic() < deadline, f"the recorder still runs after {publisher.sent} messages"
+        code = proc.wait(timeout=60)
     finally:
         log = stop(proc)
     assert code == 1, log
@@ -224,7 +230,7 @@ def test_full_disk_stops_the_recorder_with_a_clear_error(tmp_path: Path, publish
 def test_unwritable_output_is_an_error_at_start(tmp_path: Path) -> None:
     (tmp_path / "a_file").write_text("in the way")
     proc = start_recorder(tmp_path / "a_file" / "bag")
-    code = proc.wait(timeout=30)
+    code = proc.wait(timeout=START_S)
     log = stop(proc)
     assert code == 2
     assert "cannot start" in log and str(tmp_path / "a_file" / "bag") in log and "Traceback" not in log
@@ -232,5 +238,5 @@ def test_unwritable_output_is_an_error_at_start(tmp_path: Path) -> None:
         locked = tmp_path / "locked"
         locked.mkdir(mode=0o500)
         proc = start_recorder(locked / "bag")
-        assert proc.wait(timeout=30) == 2
+        assert proc.wait(timeout=START_S) == 2
         assert "cannot start" in stop(proc)

@@ -26,6 +26,10 @@ from rclpy.context import Context
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 BIN = Path(sys.executable).parent
+#: Deadlines: a node's start (imports alone can take 25 s on a loaded two-core machine) and a signalled
+#: process's exit. They only bound how long a failure takes to show; every wait ends at its condition.
+START_S = 120.0
+EXIT_S = 60.0
 
 
 def code_blocks(language: str) -> list[str]:
@@ -120,9 +124,9 @@ def test_node_lines_start_and_exit_cleanly_on_sigint(line: str, scratch: Path, r
     words += ["-r", f"__node:={node_name}"]
     proc = subprocess.Popen(words, cwd=scratch, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        assert _wait_for_node(ros_context, node_name, 30.0), f"{node_name} never appeared: {line}"
+        assert _wait_for_node(ros_context, node_name, START_S), f"{node_name} never appeared: {line}"
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=EXIT_S)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -139,21 +143,22 @@ def test_estimator_swap_example_against_a_live_node(scratch: Path) -> None:
     try:
         script = str(ROOT / "scripts" / "examples" / "set_estimator.py")
         ok = subprocess.run(
-            [sys.executable, script, "ekf", "--timeout", "30"], env=_env(), capture_output=True, text=True, timeout=120
-        )
+            [sys.executable, script, "ekf", "--timeout", str(START_S)],
+            env=_env(), capture_output=True, text=True, timeout=2 * START_S,
+        )  # fmt: skip
         assert ok.returncode == 0, ok.stdout + ok.stderr
         assert "estimator = ekf" in ok.stdout
         bad = subprocess.run(
-            [sys.executable, script, "kalman", "--timeout", "30"],
+            [sys.executable, script, "kalman", "--timeout", str(START_S)],
             env=_env(),
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=2 * START_S,
         )
         assert bad.returncode == 1
         assert "rejected" in bad.stderr and all(n in bad.stderr for n in ("posit", "posit_refined", "epnp", "ekf"))
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=30)
+        proc.communicate(timeout=EXIT_S)
     finally:
         if proc.poll() is None:
             proc.kill()

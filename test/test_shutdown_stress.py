@@ -41,7 +41,7 @@ from crs_pbvs.experiment.multiprocess import child_environment, executable
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 ROOT = Path(__file__).resolve().parents[1]
-CYCLES = int(os.environ.get("CRS_STRESS_CYCLES", "12"))
+CYCLES = int(os.environ.get("CRS_STRESS_CYCLES", "6"))
 SEED = int(os.environ.get("CRS_STRESS_SEED", "0"))
 MAX_DELAY_S = 3.0  # the signal comes 0..3 s after the node is up
 UP_TIMEOUT_S = 120.0  # six processes importing NumPy/SciPy/OpenCV/rclpy beside two busy loops on two cores

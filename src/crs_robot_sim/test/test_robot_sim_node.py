@@ -107,7 +107,7 @@ def test_stale_command_stops_the_arm(harness: Harness) -> None:
     # Stopped on the first tick at which the command was older than command_timeout.
     assert ticks * 0.01 == pytest.approx(timeout, abs=0.011)
     assert any("stale" in text for text in harness.logs) or harness.spin_until(
-        lambda: any("stale" in text for text in harness.logs), 2.0
+        lambda: any("stale" in text for text in harness.logs)
     )
 
 
@@ -115,7 +115,7 @@ def test_wrong_length_command_is_rejected_with_a_reason(harness: Harness) -> Non
     harness.tick()
     harness.command([0.1, 0.2, 0.3])
     assert harness.node.rejected_commands == 1
-    assert harness.spin_until(lambda: any("expected shape (5,), got (3,)" in text for text in harness.logs), 2.0)
+    assert harness.spin_until(lambda: any("expected shape (5,), got (3,)" in text for text in harness.logs))
     harness.command([0.1, 0.2, float("nan"), 0.0, 0.0])
     assert harness.node.rejected_commands == 2
     js = harness.tick()

@@ -76,7 +76,7 @@ class MultiProcessGraph:
         seed: int | None = None,
         bag_dir: str | Path | None = None,
         extra_args: dict[str, list[str]] | None = None,
-        start_timeout: float = 30.0,
+        start_timeout: float = 120.0,
     ) -> None:
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
@@ -192,7 +192,7 @@ class MultiProcessGraph:
             res = self.accumulator.result(duration, wall, bag_dir=self.bag_dir)
         return replace(res, exit_codes=dict(self.exit_codes))
 
-    def stop(self, timeout: float = 15.0) -> dict[str, int]:
+    def stop(self, timeout: float = 60.0) -> dict[str, int]:
         """SIGINT every process (robot first, so that the arm stops), wait, return the exit codes."""
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
