@@ -309,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.part == "inprocess-child":
         return inprocess_child(args)
-    from crs_robot_sim.environment import ensure_environment_prefix
+    from crs_common.environment import ensure_environment_prefix
 
     ensure_environment_prefix()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -13,11 +13,11 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, run_node
+from crs_common.validation import CrsValueError
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
 from crs_pbvs.bag.player import BagPlayer
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, ShutdownRequest, run_node
-from crs_robot_sim.validation import CrsValueError
 
 PARAMETERS = (
     ParamSpec("bag", "", "bag folder or .mcap file to play", read_only=True),

@@ -14,9 +14,9 @@ sender's DDS source timestamp when the node is built with ``message_info=True`` 
 spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
 on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
 takes the message info, and in simulated time the wall-clock source timestamp would mean nothing.
-``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do (exit 0, bag complete). A write error (full disk) is
-logged and raised from the callback at once: the recording stops visibly, and the bag up to the last
-complete chunk is recoverable with ``repair_bag``.
+``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do (exit 0, bag complete). A write error
+(full disk) is logged and raised from the callback at once: the recording stops visibly, and the bag up to
+the last complete chunk is recoverable with ``repair_bag``.
 
 Usable inside another process's executor (the in-process graph adds it next to its nodes: it is a
 ``GraphNode``, so the graph waits until it has written every message of a tick), as a tap
@@ -35,6 +35,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
 from crs_pbvs.bag.errors import BagError, BagWriteError
 from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
 from crs_pbvs.bag.reader import message_class
@@ -48,7 +49,6 @@ from crs_pbvs.bag.recording import (
     wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
 
 PARAMETERS = (
     ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),

@@ -6,10 +6,10 @@ handler would turn a Ctrl-C into a ``KeyboardInterrupt`` traceback. So every con
 This module imports only the standard library; :func:`launch` installs handlers that end the process at
 once with exit code 128 + the signal number (130 for SIGINT, 143 for SIGTERM; nothing to clean up yet, no
 traceback), then imports the node module and calls its ``main()``, whose ``run_node`` replaces them with
-the orderly shutdown path (exit 0; ``crs_robot_sim.node_utils``).
+the orderly shutdown path (exit 0; ``crs_common.ros.node``).
 
 A new executable: one line in :data:`EXECUTABLES`, one function below, and in its package's setup.py
-``"<name> = crs_robot_sim.entry_points:<name>"``. Only names are listed here, nothing is imported until
+``"<name> = crs_common.ros.entry_points:<name>"``. Only names are listed here, nothing is imported until
 the executable runs, so the table adds no dependency between the packages.
 """
 
