@@ -52,10 +52,10 @@ from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
+from scipy.linalg.lapack import dgesdd
 
 import crs_robot_sim.kinematics as kinematics
-from crs_robot_sim.transforms import TransformError, check_transform, thetau
+from crs_robot_sim.transforms import TransformError, check_transform, rotation_from_thetau_values, thetau_values
 from crs_robot_sim.validation import CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = kinematics.N_JOINTS
@@ -113,8 +113,12 @@ class ControllerConfig:
     singularity_leaving_factor: float = 2.0  # thresholds are multiplied by this when leaving a singularity
     convergence_translation: float = 0.0005  # m, ||t_Ed_E||
     convergence_rotation: float = math.radians(0.5)  # rad, theta of R_Ed_E
-    hold_at_convergence: bool = True  # PBVSController: command zero while converged
-    resume_factor: float = 2.0  # PBVSController: leave the hold when an error exceeds factor * tolerance
+    #: PBVSController: command zero inside the dead band ``min(tolerance, hold_sigmas * sigma)`` of each error
+    #: part, sigma the estimate's noise (so without noise the error keeps decaying to the floor)
+    hold_at_convergence: bool = True
+    resume_factor: float = 2.0  # PBVSController: leave the hold when an error exceeds factor * the band
+    hold_sigmas: float = 3.0  # width of the dead band in standard deviations of the estimate's noise
+    noise_smoothing: float = 0.05  # weight of each new estimate in the running noise variance, (0, 1]
 
     def __post_init__(self) -> None:
         for name, unit in (("gain", "1/s"), ("gain_at_zero", "1/s"), ("gain_at_infinity", "1/s")):
@@ -138,6 +142,9 @@ class ControllerConfig:
             raise ControlError(
                 f"singularity_leaving_factor: expected a value >= 1, got {self.singularity_leaving_factor}"
             )
+        _positive("hold_sigmas", self.hold_sigmas, "standard deviations", allow_zero=True)
+        if not (math.isfinite(self.noise_smoothing) and 0 < self.noise_smoothing <= 1):
+            raise ControlError(f"noise_smoothing: expected a weight in (0, 1], got {self.noise_smoothing}")
         if not (math.isfinite(self.resume_factor) and self.resume_factor >= 1.0):
             raise ControlError(f"resume_factor: expected a value >= 1, got {self.resume_factor}")
         if (self.damping_threshold > 0) != (self.damping > 0):
@@ -160,6 +167,19 @@ class ControllerConfig:
         # normalise to tuples of floats (so that configs compare and hash by value)
         object.__setattr__(self, "velocity_limits", tuple(float(v) for v in vmax))
         object.__setattr__(self, "joint_limits", tuple((float(a), float(b)) for a, b in lim))
+        # read-only arrays for the hot path (not fields: equality and hashing stay on the values above)
+        for attr, value in (
+            ("vmax", vmax),
+            ("limits", lim),
+            ("weights", np.array([1.0, 1.0, 1.0, *(3 * [self.rotation_weight])])),
+        ):
+            value.setflags(write=False)
+            object.__setattr__(self, attr, value)
+
+    #: the arrays set in __post_init__: velocity limits (5,) rad/s, joint limits (5, 2) rad, diag of W (6,)
+    vmax: FloatArray = field(init=False, repr=False, compare=False)
+    limits: FloatArray = field(init=False, repr=False, compare=False)
+    weights: FloatArray = field(init=False, repr=False, compare=False)
 
     @property
     def velocity_limits_array(self) -> FloatArray:
@@ -181,10 +201,10 @@ class ControllerConfig:
 
     def is_converged(self, error: ArrayLike, factor: float = 1.0) -> bool:
         """True when ``||t|| <= factor * convergence_translation`` and ``theta <= factor * convergence_rotation``."""
-        e = np.asarray(error, dtype=np.float64)
-        return bool(
-            np.linalg.norm(e[:3]) <= factor * self.convergence_translation
-            and np.linalg.norm(e[3:]) <= factor * self.convergence_rotation
+        x, y, z, a, b, c = np.asarray(error, dtype=np.float64).tolist()
+        return (
+            math.sqrt(x * x + y * y + z * z) <= factor * self.convergence_translation
+            and math.sqrt(a * a + b * b + c * c) <= factor * self.convergence_rotation
         )
 
 
@@ -225,10 +245,10 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
     """The 6-vector ``[t; theta*u]`` of ``T_Ed_E = (T_E_C T_Cd_O)(T_E_C T_C_O)^-1`` (eqs. (24)-(26)).
 
     ``t`` (m) is the position of the current ``tool0`` origin in the desired ``tool0`` frame and
-    ``theta*u`` (rad) the rotation vector of ``R_Ed_E`` from scipy, with theta in [0, pi] (the shorter
-    way round). At exactly theta = pi, u and -u describe the same rotation and scipy's deterministic
-    choice is kept; the law then turns either way, both of which reduce theta. When the current pose
-    equals the desired one the error is exactly zero.
+    ``theta*u`` (rad) the rotation vector of ``R_Ed_E`` (scipy's convention, closed form), with theta in
+    [0, pi] (the shorter way round). At exactly theta = pi, u and -u describe the same rotation and scipy's
+    deterministic choice is kept; the law then turns either way, both of which reduce theta. When the
+    current pose equals the desired one the error is exactly zero.
     """
     try:
         T_C_O = check_transform(T_camera_object, "T_camera_object")
@@ -246,25 +266,91 @@ def _inverse_rigid(T_a_b: FloatArray) -> FloatArray:
     return T_b_a
 
 
+def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(e, R_Ed_E)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal)."""
+    T_E_O = T_E_C @ T_C_O
+    R_E_O = T_E_O[:3, :3]
+    R_Ed_E = T_Ed_O[:3, :3] @ R_E_O.T  # T_Ed_E = T_Ed_O T_O_E
+    t_Ed_E = T_Ed_O[:3, 3] - R_Ed_E @ T_E_O[:3, 3]
+    x, y, z = thetau_values(*R_Ed_E.ravel().tolist())
+    e = np.array([*t_Ed_E.tolist(), x, y, z])
+    return e, R_Ed_E
+
+
 def _pbvs_error(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
     """:func:`pbvs_error` on transforms already checked."""
     if np.array_equal(T_C_O, T_Cd_O):
         return np.zeros(6)  # exactly at the goal: exactly zero (the product below rounds to ~1e-16)
-    T_Ed_E = (T_E_C @ T_Cd_O) @ _inverse_rigid(T_E_C @ T_C_O)
-    return np.concatenate([T_Ed_E[:3, 3], thetau(T_Ed_E[:3, :3])])
+    return _error_and_rotation(T_C_O, T_E_C @ T_Cd_O, T_E_C)[0]
 
 
-# -- the law, eqs. (27)-(28) ------------------------------------------------------------------------
+# -- the law, eqs. (27)-(28), as a sequence of named stages ----------------------------------------------
+#
+# compute_command = task_jacobian -> damped_weighted_least_squares -> joint_limit_penalty -> scale_to_limits
+# -> singularity_stage. Each stage is a plain function on trusted arrays (tested on its own in
+# test/test_control_stages.py); the public functions validate their inputs once and call them.
 
 
-def _weights(config: ControllerConfig) -> FloatArray:
-    return np.array([1.0, 1.0, 1.0, *(3 * [config.rotation_weight])])
+def task_jacobian(R_Ed_B: FloatArray, J: FloatArray) -> FloatArray:
+    """Stage 1: ``A = blockdiag(R_Ed_B, R_Ed_B) J`` (6x5), the derivative of ``e`` w.r.t. q (eq. (28)).
+
+    ``d/dt t_Ed_E = R_Ed_B v_B`` and (with ``L_w theta*u = theta*u``) the rotation rows likewise, so
+    ``de/dt = A qdot`` along the error's own direction.
+    """
+    A = np.empty((6, J.shape[1]))
+    A[:3] = R_Ed_B @ J[:3]
+    A[3:] = R_Ed_B @ J[3:]
+    return A
 
 
-def _weighted_condition(J: FloatArray, w: FloatArray) -> tuple[float, FloatArray]:
-    s = np.asarray(np.linalg.svd(w[:, None] * J, compute_uv=False), dtype=np.float64)
-    cond = float(s[0] / s[-1]) if s[-1] > 1e-12 * max(1.0, float(s[0])) else math.inf
-    return cond, s
+@dataclass(frozen=True)
+class DampedLeastSquares:
+    """Stage 2: the weighted, damped least-squares problem ``min ||W A x - b||^2 + mu^2 ||x||^2`` by one SVD.
+
+    ``W A = U diag(s) V^T``; ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` below the threshold,
+    else 0. Since ``W`` is a multiple of I on each 3-block it commutes with ``blockdiag(R, R)``, so ``s``
+    are also the singular values of ``W J`` and ``condition_number`` is the one of ``W J`` (inf when
+    ``s_min <= 1e-12 s_max``). :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U^T b`` and the diagonal of
+    ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15 (s_max^2 + mu^2)`` dropped, as ``pinv``).
+    """
+
+    Aw: FloatArray  # (6,5) W A
+    U: FloatArray  # (6,5)
+    s: FloatArray  # (5,) descending
+    Vt: FloatArray  # (5,5)
+    mu: float
+    condition_number: float
+
+    def solve(self, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(x, diag)`` of the problem without joint-limit penalty (all joints active)."""
+        s = self.s
+        d = s * s + self.mu * self.mu
+        keep = d > 1e-15 * float(d[0])
+        inv = np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
+        x = self.Vt.T @ (s * inv * (self.U.T @ b))
+        diag = (self.Vt * self.Vt).T @ inv
+        return x, diag
+
+
+def damped_weighted_least_squares(
+    J: FloatArray, R_Ed_B: FloatArray, w: FloatArray, damping: float, damping_threshold: float
+) -> DampedLeastSquares:
+    """Stage 2 set-up: one SVD, of ``W J`` (``w`` the diagonal of W); the condition number and the damping.
+
+    ``W A = blockdiag(R_Ed_B, R_Ed_B) W J``, so ``W A = (blockdiag(R) U) diag(s) V^T`` from the SVD of ``W J``:
+    the condition number depends on q only, exactly, whatever the error.
+    """
+    WJ = w[:, None] * J
+    U_J, s, Vt, info = dgesdd(WJ, compute_uv=1, full_matrices=0)  # LAPACK directly: a third of np.linalg.svd
+    if info != 0:
+        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
+    U = task_jacobian(R_Ed_B, U_J)  # blockdiag(R_Ed_B) U_J, still orthonormal columns
+    s0, s_min = float(s[0]), float(s[-1])
+    cond = s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
+    mu = 0.0
+    if damping > 0 and s_min < damping_threshold:
+        mu = damping * math.sqrt(1.0 - (s_min / damping_threshold) ** 2)
+    return DampedLeastSquares(task_jacobian(R_Ed_B, WJ), U, s, Vt, mu, cond)
 
 
 def _damped_solve(
@@ -301,6 +387,107 @@ def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
+@dataclass(frozen=True)
+class JointLimitResult:
+    """Stage 3's outcome: the joint rates, the penalties raised and the joints removed (at a limit)."""
+
+    qdot: FloatArray  # (5,) rad/s, before the whole-vector scaling
+    penalty: FloatArray  # (5,) H_i >= 0
+    active: NDArray[np.bool_]  # (5,) False: at its limit, removed from the problem (rate 0)
+
+
+def joint_limit_penalty(
+    dls: DampedLeastSquares,
+    b: FloatArray,
+    q: FloatArray,
+    lim: FloatArray,
+    vmax: FloatArray,
+    margin: float,
+) -> JointLimitResult:
+    """Stage 3: the joint-limit penalty ``H`` of the least-squares problem (module docstring, Safety).
+
+    Inside ``margin`` of a limit the speed toward it (after the velocity scaling of stage 4) is capped at
+    ``vmax d / margin``; a joint over its cap gets its penalty raised so that it just meets it
+    (Sherman-Morrison on the diagonal of the inverse), a joint at its limit moving toward it is removed.
+    Away from every margin (the common case) this is the unpenalised solution of stage 2, unchanged.
+    """
+    qdot, diag = dls.solve(b)
+    penalty = np.zeros(N_JOINTS)
+    active = np.ones(N_JOINTS, dtype=bool)
+    if float(np.min(np.minimum(q - lim[:, 0], lim[:, 1] - q))) >= margin > 0:
+        return JointLimitResult(qdot, penalty, active)  # every cap is infinite: nothing to do
+    Aw = dls.Aw
+    mu = dls.mu
+    for _ in range(4 * N_JOINTS):
+        toward = np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0])  # distance to the limit ahead
+        moving = active & (qdot != 0.0)
+        at_limit = moving & (toward <= 1e-12)
+        if at_limit.any():
+            active &= ~at_limit
+            qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
+            continue
+        cap = _approach_caps(toward, vmax, margin)
+        speed = np.abs(qdot) * _velocity_scale(qdot, vmax)  # what the joint will do after the scaling below
+        excess = np.where(moving & (speed > cap * (1 + 1e-9)), speed / np.maximum(cap, 1e-300), 0.0)
+        if not excess.any():
+            break
+        i = int(np.argmax(excess))
+        if diag[i] <= 0:
+            active[i] = False
+        else:
+            penalty[i] += (excess[i] - 1.0) / diag[i]
+        qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
+    return JointLimitResult(qdot, penalty, active)
+
+
+def scale_to_limits(
+    qdot: FloatArray, q: FloatArray, lim: FloatArray, vmax: FloatArray, margin: float
+) -> tuple[FloatArray, float, NDArray[np.bool_]]:
+    """Stage 4: whole-vector scaling into the per-joint speed limits, then into the joint-limit caps.
+
+    Returns ``(qdot scaled, velocity_scale, over)`` with ``over`` the joints whose cap forced a further
+    scaling (what joint interactions left over after stage 3). Both scalings keep the direction.
+    """
+    velocity_scale = _velocity_scale(qdot, vmax)
+    qdot = qdot * velocity_scale
+    if float(np.min(np.minimum(q - lim[:, 0], lim[:, 1] - q))) >= margin > 0:
+        return qdot, velocity_scale, np.zeros(N_JOINTS, dtype=bool)
+    cap = _approach_caps(np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0]), vmax, margin)
+    over = np.abs(qdot) > cap
+    if over.any():
+        qdot = qdot * float(np.min(cap[over] / np.abs(qdot[over])))
+    return qdot, velocity_scale, over
+
+
+def _weighted_condition(J: FloatArray, w: FloatArray) -> float:
+    s = np.linalg.svd(w[:, None] * J, compute_uv=False)  # off the hot path (no estimate, near singularities)
+    return float(s[0] / s[-1]) if s[-1] > 1e-12 * max(1.0, float(s[0])) else math.inf
+
+
+def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, w: FloatArray,
+                      cfg: ControllerConfig) -> float:
+    """Stage 5: the factor in [0, 1] of the singularity deceleration on the condition number of ``W J``.
+
+    1 up to ``singularity_decelerate``, falling linearly to 0 at ``singularity_halt``; both thresholds times
+    ``singularity_leaving_factor`` when a small step along ``qdot`` lowers the condition number (leaving).
+    """
+    cond = condition_number
+    if cond <= cfg.singularity_decelerate:
+        return 1.0  # below both thresholds whatever the direction (the leaving factor is >= 1)
+    approaching = True
+    norm = float(np.linalg.norm(qdot))
+    if cond < math.inf and norm > 0:
+        ahead = q + (1e-4 / norm) * qdot
+        approaching = _weighted_condition(kinematics.jacobian(ahead), w) > cond
+    factor = 1.0 if approaching else cfg.singularity_leaving_factor
+    lo, hi = factor * cfg.singularity_decelerate, factor * cfg.singularity_halt
+    if cond >= hi:
+        return 0.0
+    if cond > lo:
+        return (hi - cond) / (hi - lo)
+    return 1.0
+
+
 def _check_error(error: ArrayLike, name: str = "error") -> FloatArray:
     e = as_float_array(error, (6,), f"{name} [t (m); theta*u (rad)]", ControlError)
     theta = float(np.linalg.norm(e[3:]))
@@ -330,75 +517,24 @@ def compute_command(
     e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
     lam = cfg.gain_for(e) if gain is None else float(gain)
     _positive("gain", lam, "1/s")
+    R_Ed_E = np.array(rotation_from_thetau_values(*e[3:].tolist()))
+    return _command(qv, e, R_Ed_E, e_task, lam, cfg)
 
-    T_B_E = kinematics.forward_kinematics(qv)
-    R_Ed_E = Rotation.from_rotvec(e[3:]).as_matrix()
+
+def _command(
+    qv: FloatArray, e: FloatArray, R_Ed_E: FloatArray, e_task: FloatArray, lam: float, cfg: ControllerConfig
+) -> ControlOutput:
+    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda)."""
+    T_B_E, J = kinematics.forward_kinematics_and_jacobian(qv)
     R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T  # = (R_B_E R_Ed_E^T)^T
-    J = kinematics.jacobian(qv)
-    w = _weights(cfg)
-    A = np.vstack([R_Ed_B @ J[:3], R_Ed_B @ J[3:]])  # d e / d q (rotation rows up to L_w)
-    Aw = w[:, None] * A
-    b = -lam * w * e_task
-    cond, s = _weighted_condition(J, w)
-    sigma_min = float(s[-1])
-    mu = 0.0
-    if cfg.damping > 0 and sigma_min < cfg.damping_threshold:
-        mu = cfg.damping * math.sqrt(1.0 - (sigma_min / cfg.damping_threshold) ** 2)
-
-    # joint-limit margins: inside the margin the speed toward the limit is capped at vmax * d / margin
-    # (zero at the limit) by raising that joint's penalty; a joint at its limit is removed from the problem.
-    lim = cfg.joint_limits_array
-    vmax = cfg.velocity_limits_array
-    margin = cfg.joint_limit_margin
-    penalty = np.zeros(N_JOINTS)
-    active = np.ones(N_JOINTS, dtype=bool)
-    qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
-    for _ in range(4 * N_JOINTS):
-        toward = np.where(qdot > 0, lim[:, 1] - qv, qv - lim[:, 0])  # distance to the limit ahead
-        moving = active & (qdot != 0.0)
-        at_limit = moving & (toward <= 1e-12)
-        if at_limit.any():
-            active &= ~at_limit
-            qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
-            continue
-        cap = _approach_caps(toward, vmax, margin)
-        speed = np.abs(qdot) * _velocity_scale(qdot, vmax)  # what the joint will do after the scaling below
-        excess = np.where(moving & (speed > cap * (1 + 1e-9)), speed / np.maximum(cap, 1e-300), 0.0)
-        if not excess.any():
-            break
-        i = int(np.argmax(excess))
-        if diag[i] <= 0:
-            active[i] = False
-        else:
-            penalty[i] += (excess[i] - 1.0) / diag[i]
-        qdot, diag = _damped_solve(Aw, b, mu, penalty, active)
-    limited = (penalty > 0) | ~active
-
-    # per-joint velocity limits: scale the whole vector (direction kept)
-    velocity_scale = _velocity_scale(qdot, vmax)
-    qdot = qdot * velocity_scale
-    # whatever the interactions between joints left, no joint exceeds its cap (whole-vector scaling)
-    cap = _approach_caps(np.where(qdot > 0, lim[:, 1] - qv, qv - lim[:, 0]), vmax, margin)
-    over = np.abs(qdot) > cap
-    if over.any():
-        qdot = qdot * float(np.min(cap[over] / np.abs(qdot[over])))
-        limited |= over
-
-    # singularity: decelerate / halt on the condition number of W J
-    singularity_scale = 1.0
-    approaching = True
-    norm = float(np.linalg.norm(qdot))
-    if cfg.singularity_decelerate < cond < math.inf and norm > 0:
-        ahead = qv + (1e-4 / norm) * qdot
-        approaching = _weighted_condition(kinematics.jacobian(ahead), w)[0] > cond
-    factor = 1.0 if approaching else cfg.singularity_leaving_factor
-    lo, hi = factor * cfg.singularity_decelerate, factor * cfg.singularity_halt
-    if cond >= hi:
-        singularity_scale = 0.0
-    elif cond > lo:
-        singularity_scale = (hi - cond) / (hi - lo)
-
+    w = cfg.weights
+    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
+    lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
+    limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin)
+    qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin)
+    singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
     qdot = qdot * singularity_scale
+    limited = (limits.penalty > 0) | ~limits.active | over
     converged = cfg.is_converged(e)
     if converged:
         status = ControlStatus.CONVERGED
@@ -414,14 +550,14 @@ def compute_command(
         joint_velocities=qdot + 0.0,  # no negative zeros
         status=status,
         error=e,
-        condition_number=cond,
+        condition_number=dls.condition_number,
         gain=lam,
         converged=converged,
         velocity_scale=velocity_scale,
         singularity_scale=singularity_scale,
-        damping=mu,
-        limited_joints=tuple(bool(x) for x in limited),
-        blocked_joints=tuple(bool(not x) for x in active),
+        damping=dls.mu,
+        limited_joints=tuple(limited.tolist()),
+        blocked_joints=tuple((~limits.active).tolist()),
     )
 
 
@@ -445,9 +581,21 @@ class PBVSController:
 
     ``step(q, T_camera_object, t)`` computes the error of the latest estimate (``None``: no estimate,
     zero velocity; also while no goal has been set) and the command. ``t`` is the time in seconds (the
-    image stamp or the clock); it may not go back. While converged (and ``hold_at_convergence``) the
-    command is zero until an error exceeds ``resume_factor`` times its tolerance, so that estimation
-    noise does not make it chatter.
+    image stamp or the clock); it may not go back. ``converged`` means "within the tolerances"; it does
+    not stop the servo by itself, so without estimation noise the error keeps decaying exponentially at
+    the gain's rate down to the estimator's floor.
+
+    The dead band (``hold_at_convergence``) keeps noise from making the arm chatter: with ``sigma_t``,
+    ``sigma_r`` the RMS norms of the estimate's noise seen in the error's translation (m) and rotation
+    (rad) parts, the command is zero from the step where ``||t|| <= b_t = min(tol_t, hold_sigmas sigma_t)``
+    and ``theta <= b_r = min(tol_r, hold_sigmas sigma_r)`` until an error exceeds ``resume_factor`` times
+    its band. sigma comes from the estimate's covariance when ``step`` is given one (the EKF's, over
+    ``[x y z w_x w_y w_z]`` of ``T_camera_object`` with rotations about the camera axes, propagated to the
+    error at first order); otherwise it is measured from the estimates themselves: ``sigma^2 =
+    E|e_k - e_(k-1)|^2 / 2`` over successive new estimates (white noise), a running mean with weight
+    ``noise_smoothing``. Motion makes that an over-estimate by about ``lambda |e| / camera rate``, a few
+    percent of ``|e|``, so it never holds a moving noise-free servo; with noise larger than the tolerances
+    the band is the tolerance itself.
     """
 
     def __init__(
@@ -494,6 +642,60 @@ class PBVSController:
         self._t0 = 0.0
         self._holding = False
         self.converged_at = None
+        self._last_T_C_O: FloatArray | None = None
+        self._last_e: FloatArray | None = None
+        self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
+
+    @property
+    def noise_sigma(self) -> tuple[float, float]:
+        """(sigma_t m, sigma_r rad) measured from successive estimates so far (NaN before two estimates)."""
+        return math.sqrt(self._noise_var[0]), math.sqrt(self._noise_var[1])
+
+    def hold_band(self, covariance: FloatArray | None = None) -> tuple[float, float]:
+        """The dead band (m, rad): ``min(tolerance, hold_sigmas * sigma)`` per part (0 while sigma is unknown)."""
+        cfg = self.config
+        if covariance is not None:
+            sigma_t, sigma_r = self._error_sigma(covariance)
+        else:
+            sigma_t, sigma_r = self.noise_sigma
+        band_t = min(cfg.convergence_translation, cfg.hold_sigmas * sigma_t) if math.isfinite(sigma_t) else 0.0
+        band_r = min(cfg.convergence_rotation, cfg.hold_sigmas * sigma_r) if math.isfinite(sigma_r) else 0.0
+        return band_t, band_r
+
+    def _error_sigma(self, covariance: FloatArray) -> tuple[float, float]:
+        """RMS norms of the error's translation and rotation noise for a covariance of ``T_camera_object``.
+
+        A perturbation ``[dt; dw]`` of ``T_C_O`` (translation added, rotation ``exp([dw]x) R`` about the
+        camera axes) is the left twist ``xi = [dt - dw x t_C_O; dw]``; then
+        ``T_Ed_E' = T_Ed_E exp(-Ad(T_E_C) xi)``, and near the goal (``R_Ed_E ~ I``) the error moves by
+        ``-Ad(T_E_C) xi``. ``Ad(T) = [[R, [t]x R], [0, R]]``.
+        """
+        T_E_C = self.T_tool0_camera
+        t_C_O = self._last_T_C_O[:3, 3] if self._last_T_C_O is not None else np.zeros(3)
+        M = np.eye(6)
+        M[:3, 3:] = _skew(t_C_O)  # xi = M [dt; dw]
+        Ad = np.zeros((6, 6))
+        R, t = T_E_C[:3, :3], T_E_C[:3, 3]
+        Ad[:3, :3] = R
+        Ad[3:, 3:] = R
+        Ad[:3, 3:] = _skew(t) @ R
+        G = Ad @ M
+        S = G @ covariance @ G.T
+        return math.sqrt(max(float(np.trace(S[:3, :3])), 0.0)), math.sqrt(max(float(np.trace(S[3:, 3:])), 0.0))
+
+    def _update_noise(self, T_C_O: FloatArray, e: FloatArray) -> None:
+        """Running variance of the error between successive *new* estimates (an estimate reused is skipped)."""
+        if self._last_T_C_O is not None and np.array_equal(T_C_O, self._last_T_C_O):
+            return
+        if self._last_e is not None:
+            dx, dy, dz, da, db, dc = (e - self._last_e).tolist()
+            samples = (0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc))
+            k = self.config.noise_smoothing
+            self._noise_var = [
+                v if math.isnan(old) else old + k * (v - old) for old, v in zip(self._noise_var, samples, strict=True)
+            ]
+        self._last_T_C_O = T_C_O
+        self._last_e = e
 
     @property
     def time_to_converge(self) -> float | None:
@@ -502,8 +704,14 @@ class PBVSController:
             return None
         return self.converged_at - self.start_time
 
-    def step(self, q: ArrayLike, T_camera_object: ArrayLike | None, t: float) -> ControlOutput:
-        """One control step at time t (s) with the arm at q (rad) and the estimated ``T_camera_object``."""
+    def step(
+        self, q: ArrayLike, T_camera_object: ArrayLike | None, t: float, covariance: ArrayLike | None = None
+    ) -> ControlOutput:
+        """One control step at time t (s) with the arm at q (rad) and the estimated ``T_camera_object``.
+
+        ``covariance`` (6x6, optional): the estimate's covariance over ``[x y z w_x w_y w_z]`` (m, rad,
+        rotations about the camera axes), which then sizes the dead band instead of the measured noise.
+        """
         if not math.isfinite(t):
             raise ControlError(f"t: expected a finite time in s, got {t!r}")
         if self._last_t is not None and t < self._last_t:
@@ -514,12 +722,12 @@ class PBVSController:
             self.start_time = float(t)
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
-            w = _weights(cfg)
+            J = kinematics.jacobian(qv)
             return ControlOutput(
                 joint_velocities=np.zeros(N_JOINTS),
                 status=ControlStatus.NO_ESTIMATE,
                 error=np.full(6, np.nan),
-                condition_number=_weighted_condition(kinematics.jacobian(qv), w)[0],
+                condition_number=_weighted_condition(J, cfg.weights),
                 gain=0.0,
                 converged=False,
             )
@@ -527,22 +735,39 @@ class PBVSController:
             T_C_O = check_transform(T_camera_object, "T_camera_object")
         except TransformError as exc:
             raise ControlError(str(exc)) from exc
-        e = _pbvs_error(T_C_O, self._T_Cd_O, self.T_tool0_camera)
+        if np.array_equal(T_C_O, self._T_Cd_O):
+            e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+        else:
+            e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+        cov = None
+        if covariance is not None:
+            cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
+        self._update_noise(T_C_O, e)
         task = None
         if cfg.smooth_start_time > 0:
             if self._e0 is None:
                 self._e0 = e.copy()
                 self._t0 = float(t)
             task = e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)
-        out = compute_command(qv, e, cfg, task_error=task)
+        lam = cfg.gain_for(e)
+        out = _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg)
+        if out.converged and self.converged_at is None:
+            self.converged_at = float(t)
+        elif not out.converged and not self._holding:
+            self.converged_at = None
         if cfg.hold_at_convergence:
-            if self._holding and not cfg.is_converged(e, cfg.resume_factor):
+            band_t, band_r = self.hold_band(cov)
+            x, y, z, a, b, c = e.tolist()
+            err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
+            if self._holding and (err_t > cfg.resume_factor * band_t or err_r > cfg.resume_factor * band_r):
                 self._holding = False
-                self.converged_at = None
-            if not self._holding and out.converged:
+                if not out.converged:
+                    self.converged_at = None
+            elif not self._holding and err_t <= band_t and err_r <= band_r and (band_t > 0 or band_r > 0):
                 self._holding = True
-                self.converged_at = float(t)
             if self._holding:
+                if self.converged_at is None:
+                    self.converged_at = float(t)
                 out = ControlOutput(
                     joint_velocities=np.zeros(N_JOINTS),
                     status=ControlStatus.CONVERGED,
@@ -551,9 +776,10 @@ class PBVSController:
                     gain=out.gain,
                     converged=True,
                 )
-        else:
-            if out.converged and self.converged_at is None:
-                self.converged_at = float(t)
-            elif not out.converged:
-                self.converged_at = None
         return out
+
+
+def _skew(v: FloatArray) -> FloatArray:
+    """``[v]x`` (3x3), so that ``[v]x w = v x w``."""
+    x, y, z = v.tolist()
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

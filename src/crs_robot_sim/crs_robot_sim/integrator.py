@@ -42,7 +42,14 @@ def integrate_joints(
         raise KinematicsError(f"dt: expected a finite time step > 0 s, got {dt}")
     if np.any(vmax < 0):
         raise KinematicsError(f"velocity limits: expected values >= 0 rad/s, got {vmax.tolist()}")
-    target = qv + dt * np.clip(cmd, -vmax, vmax)
+    return euler_step(qv, cmd, dt, lim, vmax)
+
+
+def euler_step(q: FloatArray, qdot_command: FloatArray, dt: float, lim: FloatArray, vmax: FloatArray) -> JointStep:
+    """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks."""
+    target = q + dt * np.clip(qdot_command, -vmax, vmax)
     q_next = np.clip(target, lim[:, 0], lim[:, 1])
-    at_limit = (q_next != target) | (q_next <= lim[:, 0]) & (cmd < 0) | (q_next >= lim[:, 1]) & (cmd > 0)
-    return JointStep(q_next, (q_next - qv) / dt, np.asarray(at_limit))
+    at_limit = (q_next != target) | (q_next <= lim[:, 0]) & (qdot_command < 0) | (q_next >= lim[:, 1]) & (
+        qdot_command > 0
+    )
+    return JointStep(q_next, (q_next - q) / dt, np.asarray(at_limit))

@@ -7,6 +7,7 @@ metres. No rclpy here: arrays in, arrays out.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,21 @@ def _joints(q: ArrayLike, name: str = "q") -> FloatArray:
     return as_float_array(q, (N_JOINTS,), f"{name} (joint angles, rad)", KinematicsError)
 
 
+def joint_values(q: ArrayLike) -> list[float]:
+    """The five joint angles (rad) as Python floats, after the boundary check of :func:`_joints`.
+
+    The common case (a float64 array of shape (5,)) costs well under a microsecond; anything else goes
+    through :func:`crs_robot_sim.validation.as_float_array` and its error message.
+    """
+    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype == np.float64:
+        values: list[float] = q.tolist()
+    else:
+        values = _joints(q).tolist()
+    if not all(map(math.isfinite, values)):
+        _joints(q)  # raises, naming the bad entries
+    return values
+
+
 def dh_transform(theta: float, d: float, a: float, alpha: float) -> FloatArray:
     """``A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha)``: pose of link frame i in frame i-1."""
     ct, st = np.cos(theta), np.sin(theta)
@@ -63,7 +79,11 @@ def dh_transform(theta: float, d: float, a: float, alpha: float) -> FloatArray:
 
 
 def link_frames(q: ArrayLike) -> FloatArray:
-    """All link frames ``T_base_i`` for i = 0..5, shape (6, 4, 4); ``[0]`` is identity, ``[5]`` is tool0."""
+    """All link frames ``T_base_i`` for i = 0..5, shape (6, 4, 4); ``[0]`` is identity, ``[5]`` is tool0.
+
+    The textbook product of the DH transforms of :data:`DH_TABLE`: the reference the closed forms below
+    are tested against.
+    """
     qv = _joints(q)
     frames = np.empty((N_JOINTS + 1, 4, 4))
     frames[0] = np.eye(4)
@@ -72,9 +92,66 @@ def link_frames(q: ArrayLike) -> FloatArray:
     return frames
 
 
+# -- closed forms of Table 1 (the hot path) -----------------------------------------------------------------
+#
+# Table 1 has the structure: joint 0 a waist (alpha = 90 deg, offset d0), joints 1-3 a planar chain about
+# one axis (links a1, a2, then alpha = -90 deg), joint 4 a roll with flange offset d4. In link frame 1 the
+# arm is planar: with s123 = sin(q1 + q2 + q3) etc., the flange origin is (X, Y, 0) with
+#     X = a1 c1 + a2 c12 - d4 s123,   Y = a1 s1 + a2 s12 + d4 c123,
+# and a vector (x, y, z) of frame 1 is (c0 x + s0 z, s0 x - c0 z, y) in base_link (R_base_1 of joint 0).
+# The joint axes are z_0 = (0, 0, 1), z_1 = z_2 = z_3 = (s0, -c0, 0) and z_4 = R_base_1 (-s123, c123, 0).
+_D0 = float(DH_TABLE[0, 2])
+_A1 = float(DH_TABLE[1, 1])
+_A2 = float(DH_TABLE[2, 1])
+_D4 = float(DH_TABLE[4, 2])
+_ALPHAS = np.round(np.degrees(DH_TABLE[:, 0]), 9).tolist()
+if _ALPHAS != [90.0, 0.0, 0.0, -90.0, 0.0] or DH_TABLE[[0, 3, 4], 1].any() or DH_TABLE[1:4, 2].any():
+    raise ImportError("kinematics: the closed forms are derived for the structure of Table 1; DH_TABLE differs")
+
+
+def _fk_jacobian_values(q: list[float], with_jacobian: bool) -> tuple[list[list[float]], list[list[float]]]:
+    """Closed-form ``T_base_tool0`` rows (4 x 4) and, if asked, the Jacobian rows (6 x 5; else []) as floats."""
+    q0, q1, q2, q3, q4 = q
+    cos, sin = math.cos, math.sin
+    c0, s0 = cos(q0), sin(q0)
+    q12 = q1 + q2
+    q123 = q12 + q3
+    c1, s1 = cos(q1), sin(q1)
+    c12, s12 = cos(q12), sin(q12)
+    c123, s123 = cos(q123), sin(q123)
+    c4, s4 = cos(q4), sin(q4)
+    u1, v1 = _A1 * c1, _A1 * s1  # o_2 in frame 1
+    u2, v2 = u1 + _A2 * c12, v1 + _A2 * s12  # o_3 = o_4 in frame 1
+    X, Y = u2 - _D4 * s123, v2 + _D4 * c123  # o_5 in frame 1
+    c4c, c4s, s4c, s4s = c4 * c123, c4 * s123, s4 * c123, s4 * s123
+    T = [
+        [c0 * c4c - s0 * s4, -c0 * s4c - s0 * c4, -c0 * s123, c0 * X],
+        [s0 * c4c + c0 * s4, -s0 * s4c + c0 * c4, -s0 * s123, s0 * X],
+        [c4s, -s4s, c123, Y + _D0],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
+    if not with_jacobian:
+        return T, []
+    # columns 1-3: z_1 x (o_5 - o_i) = R_base_1 (-dy, dx, 0) with (dx, dy) = o_5 - o_i in frame 1
+    dy2, dx2 = Y - v1, X - u1
+    dy3, dx3 = Y - v2, X - u2
+    J = [
+        [-s0 * X, -c0 * Y, -c0 * dy2, -c0 * dy3, 0.0],
+        [c0 * X, -s0 * Y, -s0 * dy2, -s0 * dy3, 0.0],
+        [0.0, X, dx2, dx3, 0.0],
+        [0.0, s0, s0, s0, -c0 * s123],
+        [0.0, -c0, -c0, -c0, -s0 * s123],
+        [1.0, 0.0, 0.0, 0.0, c123],
+    ]
+    return T, J
+
+
 def forward_kinematics(q: ArrayLike) -> FloatArray:
-    """``T_base_tool0`` (4x4) for joint angles q (5,) in rad: the paper's H = H_4^0 of eq. (3)."""
-    return link_frames(q)[-1]
+    """``T_base_tool0`` (4x4) for joint angles q (5,) in rad: the paper's H = H_4^0 of eq. (3).
+
+    Closed form of the DH product of Table 1 (equal to ``link_frames(q)[-1]`` to rounding).
+    """
+    return np.array(_fk_jacobian_values(joint_values(q), False)[0])
 
 
 def jacobian(q: ArrayLike) -> FloatArray:
@@ -83,7 +160,19 @@ def jacobian(q: ArrayLike) -> FloatArray:
     Column i is ``[z_i x (o_5 - o_i); z_i]`` with ``z_i``, ``o_i`` the z axis and origin of link frame
     i (the axis of joint i). The paper's eq. (6) prints ``O_i - O_0``; the lever arm from the joint
     axis to the end effector, ``o_5 - o_i``, is the standard form and the one finite differences confirm.
+    Closed form for Table 1 (see :func:`jacobian_from_frames` for the textbook product).
     """
+    return np.array(_fk_jacobian_values(joint_values(q), True)[1])
+
+
+def forward_kinematics_and_jacobian(q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``(T_base_tool0, J)`` together, sharing the trigonometry (what a control step needs)."""
+    T, J = _fk_jacobian_values(joint_values(q), True)
+    return np.array(T), np.array(J)
+
+
+def jacobian_from_frames(q: ArrayLike) -> FloatArray:
+    """The geometric Jacobian from the textbook product :func:`link_frames` (the reference form)."""
     frames = link_frames(q)
     o_n = frames[-1, :3, 3]
     J = np.empty((6, N_JOINTS))

@@ -1,13 +1,16 @@
 """Homogeneous transforms, the paper's ZYX Euler angles and the [t; theta*u] pose vector.
 
 Naming: ``T_a_b`` is the pose of frame b expressed in frame a (4x4), so ``T_a_c = T_a_b @ T_b_c``.
-Rotations go through ``scipy.spatial.transform.Rotation``; nothing here hand-writes a conversion.
+Rotations go through ``scipy.spatial.transform.Rotation``, except theta*u, which the control law needs at
+every step: its closed form (:func:`thetau_values`) is tested against scipy.
 
 The paper's eq. (1) writes ``R(phi, alpha, psi) = Rz(phi) Ry(alpha) Rx(psi)``: intrinsic ZYX, which is
 scipy's ``Rotation.from_euler("ZYX", [phi, alpha, psi])``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -57,14 +60,88 @@ def inverse(T_a_b: ArrayLike) -> FloatArray:
     return make_T(R_t, -R_t @ T[:3, 3])
 
 
+def thetau_values(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> tuple[float, float, float]:
+    """theta*u (rad) of an orthonormal rotation matrix given by its entries: the hot-path form of :func:`thetau`.
+
+    The unit quaternion by Shepperd/Markley's method (the largest of ``1 + tr R`` and ``1 + 2 R_ii - tr R``
+    picks the stable formula, as scipy's ``Rotation.from_matrix``), made canonical (w >= 0, then the first
+    non-zero of x, y, z positive, as scipy), then ``theta = 2 atan2(|v|, w)`` and
+    ``theta*u = theta / sin(theta/2) v`` (series ``2 + theta^2/12 + 7 theta^4/2880`` below 1e-3 rad, as
+    scipy). No checks: the caller passes a rotation it trusts (orthonormal to rounding).
+    """
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:
+        x, y, z, w = r21 - r12, r02 - r20, r10 - r01, 1.0 + tr
+    elif r00 >= r11 and r00 >= r22:
+        x, y, z, w = 1.0 - tr + 2.0 * r00, r10 + r01, r20 + r02, r21 - r12
+    elif r11 >= r22:
+        x, y, z, w = r10 + r01, 1.0 - tr + 2.0 * r11, r21 + r12, r02 - r20
+    else:
+        x, y, z, w = r20 + r02, r21 + r12, 1.0 - tr + 2.0 * r22, r10 - r01
+    if w < 0 or (w == 0 and (x < 0 or (x == 0 and (y < 0 or (y == 0 and z < 0))))):
+        x, y, z, w = -x, -y, -z, -w
+    v = math.sqrt(x * x + y * y + z * z)
+    n = math.sqrt(v * v + w * w)  # the quaternion's norm (it was not normalised above)
+    angle = 2.0 * math.atan2(v, w)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = (2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0) / n
+    else:
+        scale = angle / (v if v > 0 else 1.0)  # angle / sin(angle/2) of the unit quaternion, times 1/n
+    return x * scale, y * scale, z * scale
+
+
+def rotation_from_thetau_values(x: float, y: float, z: float) -> list[list[float]]:
+    """Rows of the rotation matrix of theta*u = (x, y, z) rad: the hot-path form of ``tu_to_T``'s rotation.
+
+    Rodrigues' formula ``R = I + a [u]x + b [u]x^2`` on ``v = theta u`` with ``a = sin(theta)/theta`` and
+    ``b = (1 - cos(theta))/theta^2`` (their Taylor series below 1e-4 rad), tested against ``cv2.Rodrigues``
+    and scipy's ``Rotation.from_rotvec``. No checks.
+    """
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-8:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        theta = math.sqrt(t2)
+        a = math.sin(theta) / theta
+        b = (1.0 - math.cos(theta)) / t2
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return [
+        [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y],
+        [b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x],
+        [b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)],
+    ]
+
+
+#: ``|R R^T - I|`` up to which :func:`thetau` trusts a matrix as orthonormal (scipy's own threshold; above
+#: it scipy first projects the matrix onto SO(3), and so does :func:`thetau`, through scipy).
+_ORTHONORMAL_EXACT = 1e-12
+
+
 def thetau(R_a_b: ArrayLike) -> FloatArray:
     """The rotation vector theta*u (rad) of a rotation matrix, with theta in [0, pi].
 
     At exactly theta = pi both u and -u describe the rotation; scipy's choice is kept (it is
     deterministic for a given matrix), so the error's norm is still pi and the law turns either way.
+    Closed form (:func:`thetau_values`, tested against scipy's ``Rotation.as_rotvec``); a matrix that is
+    not orthonormal to 1e-12 goes through scipy, which first projects it onto SO(3).
     """
     R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
-    return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    gram = (
+        abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
+        abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
+        abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
+        abs(r00 * r10 + r01 * r11 + r02 * r12),
+        abs(r00 * r20 + r01 * r21 + r02 * r22),
+        abs(r10 * r20 + r11 * r21 + r12 * r22),
+    )
+    if max(gram) > _ORTHONORMAL_EXACT:
+        return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
+    return np.array(thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
 
 
 def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
@@ -103,15 +180,27 @@ def project_to_so3(M: ArrayLike) -> FloatArray:
 
 
 def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
-    """Return ``T_a_b`` as a float array after checking it is a finite rigid 4x4 transform."""
+    """Return ``T_a_b`` as a float array after checking it is a finite rigid 4x4 transform.
+
+    Last row ``[0, 0, 0, 1]`` (to ``np.allclose``'s default tolerances), ``|R^T R - I| <= ORTHONORMAL_TOL``
+    and ``det R > 0``; evaluated on Python floats (a few microseconds: it runs on every estimate).
+    """
     T = as_float_array(T_a_b, (4, 4), name, TransformError)
-    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
-        raise TransformError(f"{name}: expected last row [0, 0, 0, 1], got {T[3].tolist()}")
-    R = T[:3, :3]
-    err = float(np.abs(R.T @ R - np.eye(3)).max())
-    if err > ORTHONORMAL_TOL or np.linalg.det(R) < 0:
+    (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = T.tolist()
+    if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)):
+        raise TransformError(f"{name}: expected last row [0, 0, 0, 1], got {last}")
+    err = max(
+        abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
+        abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
+        abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
+        abs(r00 * r01 + r10 * r11 + r20 * r21),
+        abs(r00 * r02 + r10 * r12 + r20 * r22),
+        abs(r01 * r02 + r11 * r12 + r21 * r22),
+    )
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    if err > ORTHONORMAL_TOL or det < 0:
         raise TransformError(
             f"{name}: expected an orthonormal rotation block with det +1, got |R^T R - I| = {err:.2e}, "
-            f"det = {np.linalg.det(R):.6f}"
+            f"det = {det:.6f}"
         )
     return T

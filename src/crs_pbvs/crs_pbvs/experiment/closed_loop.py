@@ -1,8 +1,9 @@
 """The ROS-free closed-loop check: arm kinematics + camera + an estimator + the PBVS law, at fixed rates.
 
-A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.integrate_joints``,
-``crs_vision_sim.sensor.image_features``, the estimators of ``crs_pose_estimation`` and
-:class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
+A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step``, the
+Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features``, the
+estimators of ``crs_pose_estimation`` and :class:`crs_pbvs.control.PBVSController`), so that the law
+is tested in seconds without DDS.
 
 Timing. Control ticks are ``t_n = n / control_rate``. At each tick the controller sees the latest pose
 estimate, its command is integrated over one control period (saturation and joint-limit clamping in the
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 
 import crs_robot_sim.kinematics as kinematics
-from crs_robot_sim.integrator import integrate_joints
+from crs_robot_sim.integrator import euler_step
 from crs_robot_sim.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -161,8 +162,8 @@ def run_closed_loop(
     dt = 1.0 / scenario.control_rate
     n_ticks = math.floor(scenario.duration * scenario.control_rate + 1e-9) + 1
     dt_cam = 1.0 / scenario.camera_rate
-    lim = cfg.joint_limits_array
-    vmax = cfg.velocity_limits_array
+    lim = cfg.limits
+    vmax = cfg.vmax
 
     q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
     rec_t: list[float] = []
@@ -179,6 +180,7 @@ def run_closed_loop(
     cam_est: list[FloatArray] = []
     cam_uv: list[FloatArray] = []
     latest: FloatArray | None = None
+    latest_cov: FloatArray | None = None  # the estimate's covariance over [x y z w_x w_y w_z], where it has one
     latest_t = -math.inf
     failures = 0
     k_cam = 0
@@ -187,8 +189,8 @@ def run_closed_loop(
     for n in range(n_ticks):
         t = n * dt
         usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
-        out = controller.step(q, usable, t)
-        step = integrate_joints(q, out.joint_velocities, dt, lim, vmax)
+        out = controller.step(q, usable, t, latest_cov if usable is not None else None)
+        step = euler_step(q, out.joint_velocities, dt, lim, vmax)  # limits checked by the config
         rec_t.append(t)
         rec_q.append(q.copy())
         rec_cmd.append(out.joint_velocities)
@@ -206,16 +208,19 @@ def run_closed_loop(
             q_img = q + (t_img - t) * step.qdot
             T_true = true_pose(q_img)
             uv = image_features(cam, T_true, points, model, noise, rng)
+            cov = None
             if est is None:
                 T_est = T_true
             else:
                 try:
-                    T_est = np.asarray(est.estimate(uv, t_img).T_camera_object, dtype=np.float64)
+                    estimate = est.estimate(uv, t_img)
+                    T_est = np.asarray(estimate.T_camera_object, dtype=np.float64)
+                    cov = estimate.covariance_fixed_axes
                 except failure:
                     T_est = np.full((4, 4), np.nan)
                     failures += 1
             if np.isfinite(T_est).all():
-                latest, latest_t = T_est, t_img
+                latest, latest_t, latest_cov = T_est, t_img, cov
             cam_t.append(t_img)
             cam_true.append(T_true)
             cam_est.append(T_est)

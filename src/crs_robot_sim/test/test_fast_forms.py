@@ -1,0 +1,172 @@
+"""The hot-path closed forms against the textbook and library forms, over many random inputs.
+
+Forward kinematics and Jacobian against the DH product of Table 1 and finite differences; theta*u against
+scipy's ``Rotation.as_rotvec`` and OpenCV's ``Rodrigues`` (also near 0 and at pi); Rodrigues' formula
+against both; the transform check against the definition it implements.
+"""
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from crs_robot_sim import kinematics as kin
+from crs_robot_sim.transforms import (
+    ORTHONORMAL_TOL,
+    TransformError,
+    check_transform,
+    rotation_from_thetau_values,
+    thetau,
+    thetau_values,
+)
+
+RNG = np.random.default_rng(20261216)
+N = 500
+
+
+def configurations(n: int, wide: bool = False) -> np.ndarray:
+    """n random configurations inside the joint limits (``wide``: anywhere in [-2 pi, 2 pi])."""
+    if wide:
+        return RNG.uniform(-2 * np.pi, 2 * np.pi, (n, 5))
+    lo, hi = kin.JOINT_LIMITS[:, 0], kin.JOINT_LIMITS[:, 1]
+    return lo + RNG.random((n, 5)) * (hi - lo)
+
+
+@pytest.mark.parametrize("wide", [False, True])
+def test_closed_form_kinematics_equals_the_dh_product(wide):
+    for q in configurations(N, wide):
+        frames = kin.link_frames(q)
+        T, J = kin.forward_kinematics_and_jacobian(q)
+        np.testing.assert_allclose(kin.forward_kinematics(q), frames[-1], atol=1e-14)
+        np.testing.assert_allclose(T, frames[-1], atol=1e-14)
+        np.testing.assert_allclose(kin.jacobian(q), kin.jacobian_from_frames(q), atol=1e-14)
+        np.testing.assert_allclose(J, kin.jacobian(q), atol=0)
+
+
+def test_closed_form_jacobian_equals_finite_differences():
+    h = 1e-6
+    for q in configurations(100, wide=True):
+        J = kin.jacobian(q)
+        for i in range(5):
+            dq = np.zeros(5)
+            dq[i] = h
+            Tp, Tm = kin.link_frames(q + dq)[-1], kin.link_frames(q - dq)[-1]
+            np.testing.assert_allclose(J[:3, i], (Tp[:3, 3] - Tm[:3, 3]) / (2 * h), atol=1e-8)
+            w = Rotation.from_matrix(Tp[:3, :3] @ Tm[:3, :3].T).as_rotvec() / (2 * h)
+            np.testing.assert_allclose(J[3:, i], w, atol=1e-8)
+
+
+def test_fast_kinematics_rejects_bad_input_like_the_checked_path():
+    for bad, match in (
+        ([0.0] * 4, r"expected shape \(5,\), got \(4,\)"),
+        ([0.0, np.nan, 0.0, 0.0, 0.0], "expected finite values"),
+        (np.array([0.0, np.inf, 0.0, 0.0, 0.0]), "expected finite values"),
+        ("abc", "expected a numeric array"),
+    ):
+        for fn in (kin.forward_kinematics, kin.jacobian, kin.forward_kinematics_and_jacobian):
+            with pytest.raises(kin.KinematicsError, match=match):
+                fn(bad)
+    # lists, ints and float32 go through the general conversion and give the same result
+    q = [0.1, 0.2, 0.3, 0.4, 0.5]
+    np.testing.assert_array_equal(kin.forward_kinematics(q), kin.forward_kinematics(np.array(q)))
+    np.testing.assert_allclose(kin.jacobian(np.array(q, np.float32)), kin.jacobian(q), atol=1e-7)
+    np.testing.assert_array_equal(kin.forward_kinematics([0, 0, 0, 0, 0]), kin.forward_kinematics(np.zeros(5)))
+
+
+def random_rotations(n: int) -> np.ndarray:
+    return Rotation.random(n, random_state=RNG).as_matrix()
+
+
+def special_rotations() -> list[np.ndarray]:
+    """Rotations where the formulas switch branches: identity, tiny angles, angles near and at pi."""
+    out = [np.eye(3)]
+    for axis in [*np.eye(3), *(-np.eye(3)), *RNG.normal(size=(20, 3))]:
+        u = axis / np.linalg.norm(axis)
+        for theta in (1e-12, 1e-8, 1e-5, 9.99e-4, 1e-3, 1.001e-3, 0.5, 3.0, np.pi - 1e-6, np.pi - 1e-9, np.pi):
+            out.append(Rotation.from_rotvec(theta * u).as_matrix())
+    return out
+
+
+def same_rotation_vector(a: np.ndarray, b: np.ndarray, atol: float) -> bool:
+    """Equal, or (at theta = pi) the two equivalent vectors u pi and -u pi."""
+    if np.allclose(a, b, atol=atol):
+        return True
+    return bool(abs(np.linalg.norm(a) - np.pi) < 1e-5 and np.allclose(a, -b, atol=atol))
+
+
+def test_thetau_equals_scipy_and_opencv_over_random_rotations():
+    for R in [*random_rotations(N), *special_rotations()]:
+        ours = np.array(thetau_values(*R.ravel().tolist()))
+        np.testing.assert_allclose(ours, Rotation.from_matrix(R).as_rotvec(), atol=2e-15 + 1e-12 * np.pi)
+        np.testing.assert_array_equal(thetau(R), ours)
+        assert np.linalg.norm(ours) <= np.pi * (1 + 1e-15)
+        if np.linalg.norm(ours) > 1e-4:  # OpenCV's acos-based form rounds smaller angles to zero
+            rvec = cv2.Rodrigues(R)[0].ravel()
+            assert same_rotation_vector(ours, rvec, atol=1e-5), (ours, rvec)  # OpenCV: ~1e-6 near pi
+
+
+def test_thetau_at_exactly_pi_keeps_scipys_choice():
+    for axis in [*np.eye(3), np.array([1.0, 1.0, 0.0]), np.array([0.0, -1.0, 1.0]), np.array([1.0, -2.0, 2.0])]:
+        u = axis / np.linalg.norm(axis)
+        R = 2 * np.outer(u, u) - np.eye(3)  # exactly theta = pi
+        np.testing.assert_allclose(thetau(R), Rotation.from_matrix(R).as_rotvec(), atol=1e-15)
+        assert np.linalg.norm(thetau(R)) == pytest.approx(np.pi)
+
+
+def test_thetau_of_a_slightly_non_orthonormal_matrix_is_scipys():
+    R = random_rotations(1)[0] + 1e-9 * RNG.normal(size=(3, 3))
+    np.testing.assert_allclose(thetau(R), Rotation.from_matrix(R).as_rotvec(), atol=1e-15)
+
+
+def test_rodrigues_equals_opencv_and_scipy():
+    vectors = [
+        *(Rotation.random(N, random_state=RNG).as_rotvec()),
+        *(t * v / np.linalg.norm(v) for v in RNG.normal(size=(50, 3)) for t in (0.0, 1e-9, 1e-4, 2e-4, np.pi)),
+    ]
+    for v in vectors:
+        R = np.array(rotation_from_thetau_values(*v.tolist()))
+        np.testing.assert_allclose(R, cv2.Rodrigues(v.reshape(3, 1))[0], atol=1e-14)
+        np.testing.assert_allclose(R, Rotation.from_rotvec(v).as_matrix(), atol=1e-14)
+        np.testing.assert_allclose(thetau_values(*R.ravel().tolist()), v if np.linalg.norm(v) < np.pi else
+                                   Rotation.from_matrix(R).as_rotvec(), atol=1e-12)
+
+
+def reference_check(T: np.ndarray) -> bool:
+    """The definition check_transform implements, written with NumPy."""
+    R = T[:3, :3]
+    return bool(
+        np.allclose(T[3], [0, 0, 0, 1])
+        and np.abs(R.T @ R - np.eye(3)).max() <= ORTHONORMAL_TOL
+        and np.linalg.det(R) >= 0
+    )
+
+
+def test_check_transform_accepts_and_rejects_as_its_definition():
+    cases = []
+    for R in random_rotations(100):
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = RNG.normal(size=3)
+        cases.append(T)
+        for scale in (1e-8, 1e-7, 1e-6, 1e-5, 1e-3):
+            bad = T.copy()
+            bad[:3, :3] += scale * RNG.normal(size=(3, 3))
+            cases.append(bad)
+        flipped = T.copy()
+        flipped[:3, 0] *= -1
+        cases.append(flipped)
+        last = T.copy()
+        last[3, RNG.integers(4)] += RNG.choice([1e-9, 1e-3])
+        cases.append(last)
+    accepted = 0
+    for T in cases:
+        if reference_check(T):
+            np.testing.assert_array_equal(check_transform(T), T)
+            accepted += 1
+        else:
+            with pytest.raises(TransformError, match="expected"):
+                check_transform(T)
+    assert 0 < accepted < len(cases)
+    assert math.isfinite(accepted)
