@@ -54,9 +54,27 @@ def test_the_default_scenario_converges_with_every_estimator(scenario, estimator
     # and it really moved: from about 0.2 m and 52 deg away
     e0 = run.trajectory.true_error[0]
     assert np.linalg.norm(e0[:3]) > 0.1 and np.linalg.norm(e0[3:]) > np.radians(30)
-    # once converged it holds still
-    held = run.trajectory.t > r.time_to_converge
-    assert np.all(run.trajectory.qdot_command[held] == 0.0)
+    # once converged it stays converged and the command never exceeds its size at convergence: it holds
+    # still (EKF: its covariance sizes the dead band) or keeps servoing toward zero error (no noise: no dead
+    # band, issue 14)
+    after = run.trajectory.t >= r.time_to_converge
+    assert all(s is ControlStatus.CONVERGED for s, a in zip(run.trajectory.status, after, strict=True) if a)
+    speed = np.linalg.norm(run.trajectory.qdot_command[after], axis=1)
+    assert np.all(speed <= speed[0] * (1 + 1e-3)) and speed[-1] <= 0.5 * speed[0] + 1e-15
+
+
+def test_without_noise_the_error_keeps_decaying_at_the_gain_to_the_floor(scenario):
+    # issue 14, item 4: converged means "within tolerance", not "stop there"; 40 s of the default scenario
+    run = run_closed_loop(scenario.replace(duration=40.0))
+    r = run.result
+    assert r.converged and r.time_to_converge is not None and r.time_to_converge < 15.0
+    assert r.final_translation_error <= 1e-6 and r.final_rotation_error <= 1e-6
+    tr = run.trajectory
+    V = np.linalg.norm(tr.true_error, axis=1)
+    i1, i2 = np.searchsorted(tr.t, [r.time_to_converge + 2.0, r.time_to_converge + 12.0])
+    rate = np.log(V[i1] / V[i2]) / (tr.t[i2] - tr.t[i1])
+    assert rate == pytest.approx(scenario.gain, rel=0.05)
+    assert r.lyapunov_increases == 0
 
 
 def test_the_error_decays_exponentially_at_the_gain(scenario):
@@ -160,8 +178,17 @@ def test_many_random_initial_configurations_converge_with_the_ekf_without_its_ga
     _assert_many_converge(scenario, "ekf", {"gate_probability": None})
 
 
-def _noisy_run(scenario, estimator, options=None):
-    return run_closed_loop(scenario.replace(pixel_noise=1.0, seed=0), estimator=estimator, estimator_options=options)
+_NOISY_RUNS: dict = {}
+
+
+def _noisy_run(scenario, estimator, options=None, config=None):
+    """The 1 px run of an estimator, shared by the tests of this module (each run costs a few seconds)."""
+    key = (estimator, repr(options), repr(config))
+    if key not in _NOISY_RUNS:
+        _NOISY_RUNS[key] = run_closed_loop(
+            scenario.replace(pixel_noise=1.0, seed=0), config, estimator=estimator, estimator_options=options
+        )
+    return _NOISY_RUNS[key]
 
 
 def _settled_figures(run, after=15.0):
@@ -290,3 +317,19 @@ def test_the_ekf_with_one_pixel_of_noise_settles_for_other_seeds(scenario, seed)
     assert t_max < 1e-3 and r_max < np.radians(0.2)
     assert run.result.true_time_to_converge is not None and run.result.true_time_to_converge < 18.0
     assert rms < 0.05 * peak and rms < 0.015
+
+
+@pytest.mark.parametrize("estimator", ["posit", "ekf"])
+def test_with_noise_the_dead_band_does_not_chatter_more_than_the_hold_at_the_tolerance(scenario, estimator):
+    # issue 14, item 4: the band sized from the noise; the baseline is the former hold at the tolerance
+    # (hold_sigmas huge: the band is the tolerance whatever the noise), run on the same images
+    cfg = ControllerConfig(
+        gain=scenario.gain,
+        convergence_translation=scenario.convergence_translation,
+        convergence_rotation=scenario.convergence_rotation,
+    )
+    band = _noisy_run(scenario, estimator).result  # run_closed_loop builds cfg itself: the shared run
+    hold = _noisy_run(scenario, estimator, config=dataclasses.replace(cfg, hold_sigmas=1e9)).result
+    assert band.command_rms_after_convergence <= hold.command_rms_after_convergence * (1 + 1e-9)
+    assert band.true_time_to_converge is not None
+    assert band.final_translation_error <= TOL_T and band.final_rotation_error <= TOL_R

@@ -1,0 +1,226 @@
+"""Each stage of the control law on its own (issue 11), against an independent form of what it computes.
+
+task Jacobian: finite differences of the true error along each joint; damped weighted least squares: the
+normal equations solved by ``np.linalg.lstsq`` / ``solve``; joint-limit penalty: the caps it promises;
+scaling: the limits and the direction; singularity stage: its piecewise-linear definition. Then the
+noise-sized dead band of the controller (issue 14, item 4).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from crs_pbvs.control import (
+    ControlError,
+    ControllerConfig,
+    PBVSController,
+    damped_weighted_least_squares,
+    joint_limit_penalty,
+    pbvs_error,
+    scale_to_limits,
+    singularity_stage,
+    task_jacobian,
+)
+from crs_robot_sim import kinematics
+from crs_robot_sim.transforms import inverse, pose_to_T, rotation_from_thetau_values
+
+RNG = np.random.default_rng(11)
+T_BASE_OBJECT = pose_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
+Q_DESIRED = np.array([0.04, 0.68, 1.77, -0.05, 0.43])
+LIM = kinematics.JOINT_LIMITS
+VMAX = kinematics.VELOCITY_LIMITS
+
+
+def camera_object(q):
+    return inverse(kinematics.forward_kinematics(q)) @ T_BASE_OBJECT
+
+
+def interior(n):
+    lo, hi = LIM[:, 0] + 0.1, LIM[:, 1] - 0.1
+    return lo + RNG.random((n, 5)) * (hi - lo)
+
+
+def stage_inputs(q, q_desired=Q_DESIRED):
+    e = pbvs_error(camera_object(q), camera_object(q_desired), np.eye(4))
+    R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
+    T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
+    return e, R_Ed_E @ T_B_E[:3, :3].T, J
+
+
+def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
+    h = 1e-7
+    for q in interior(20):
+        q_desired = q + RNG.normal(0, 0.02, 5)  # near the goal, where L_w ~ I
+        _, R_Ed_B, J = stage_inputs(q, q_desired)
+        A = task_jacobian(R_Ed_B, J)
+        for i in range(5):
+            dq = np.zeros(5)
+            dq[i] = h
+            ep = pbvs_error(camera_object(q + dq), camera_object(q_desired), np.eye(4))
+            em = pbvs_error(camera_object(q - dq), camera_object(q_desired), np.eye(4))
+            fd = (ep - em) / (2 * h)
+            np.testing.assert_allclose(A[:3, i], fd[:3], atol=1e-6)  # translation rows exactly
+            np.testing.assert_allclose(A[3:, i], fd[3:], atol=0.05 * np.linalg.norm(fd[3:]) + 1e-6)  # up to L_w
+
+
+@pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
+def test_damped_least_squares_solves_the_normal_equations(rotation_weight):
+    w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
+    for q in [*interior(30), np.array([0.0, 0.3, 1e-4, 0.2, 0.0]), np.zeros(5)]:
+        e, R_Ed_B, J = stage_inputs(q)
+        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        A = task_jacobian(R_Ed_B, J)
+        b = -0.5 * w * e
+        x, diag = dls.solve(b)
+        Aw = w[:, None] * A
+        s_ref = np.linalg.svd(w[:, None] * J, compute_uv=False)
+        np.testing.assert_allclose(dls.s, s_ref, atol=1e-12)
+        if s_ref[-1] > 1e-9:
+            assert dls.condition_number == pytest.approx(s_ref[0] / s_ref[-1], rel=1e-9)
+        else:
+            assert dls.condition_number == math.inf
+        N = Aw.T @ Aw + dls.mu**2 * np.eye(5)
+        if dls.mu > 0:
+            np.testing.assert_allclose(x, np.linalg.solve(N, Aw.T @ b), atol=1e-10)
+            np.testing.assert_allclose(diag, np.diag(np.linalg.inv(N)), rtol=1e-8)
+            assert s_ref[-1] < 0.03  # damping only below the threshold
+        else:
+            np.testing.assert_allclose(x, np.linalg.lstsq(Aw, b, rcond=None)[0], atol=1e-10)
+            assert s_ref[-1] >= 0.03
+
+
+def test_joint_limit_penalty_meets_every_cap_and_blocks_joints_at_their_limit():
+    w = np.ones(6)
+    margin = 0.05
+    seen_penalty = seen_block = False
+    for q in interior(200):
+        k = RNG.integers(5)
+        q[k] = LIM[k, RNG.integers(2)] + RNG.choice([0.0, 0.01, -0.01, 0.03]) * np.sign(np.mean(LIM[k]) - q[k])
+        q = np.clip(q, LIM[:, 0], LIM[:, 1])
+        e, R_Ed_B, J = stage_inputs(q)
+        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        out = joint_limit_penalty(dls, -0.5 * e, q, LIM, VMAX, margin)
+        assert np.all(out.penalty >= 0)
+        assert np.all(out.qdot[~out.active] == 0.0)
+        qdot, _, _ = scale_to_limits(out.qdot, q, LIM, VMAX, margin)
+        toward = np.where(qdot > 0, LIM[:, 1] - q, q - LIM[:, 0])
+        cap = np.where(toward < margin, VMAX * np.clip(toward, 0, None) / margin, np.inf)
+        assert np.all(np.abs(qdot) <= cap * (1 + 1e-9) + 1e-15)
+        seen_penalty |= bool(out.penalty.any())
+        seen_block |= bool((~out.active).any())
+    assert seen_penalty and seen_block
+
+
+def test_joint_limit_penalty_is_the_plain_solution_away_from_the_limits():
+    w = np.ones(6)
+    for q in interior(20):
+        e, R_Ed_B, J = stage_inputs(q)
+        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        out = joint_limit_penalty(dls, -0.5 * e, q, LIM, VMAX, 0.05)
+        np.testing.assert_array_equal(out.qdot, dls.solve(-0.5 * e)[0])
+        assert not out.penalty.any() and out.active.all()
+
+
+def test_scaling_keeps_the_direction_and_the_speed_limits():
+    for _ in range(200):
+        qdot = RNG.normal(0, 2, 5)
+        q = interior(1)[0]
+        scaled, factor, over = scale_to_limits(qdot, q, LIM, VMAX, 0.05)
+        assert 0 < factor <= 1 and not over.any()
+        np.testing.assert_allclose(scaled, factor * qdot)
+        assert np.max(np.abs(scaled) / VMAX) <= 1 + 1e-12
+        if np.max(np.abs(qdot) / VMAX) <= 1:
+            assert factor == 1.0
+
+
+def test_singularity_stage_follows_its_piecewise_linear_definition():
+    cfg = ControllerConfig()
+    w = cfg.weights
+    lo, hi = cfg.singularity_decelerate, cfg.singularity_halt
+    seen = set()
+    for elbow in (0.5, 0.2, 0.15, 0.12, 0.1, 0.08, 0.06, 0.04, 0.0):
+        q = np.array([0.0, 0.3, elbow, 0.2, 0.0])
+        s = np.linalg.svd(w[:, None] * kinematics.jacobian(q), compute_uv=False)
+        cond = s[0] / s[-1] if s[-1] > 1e-12 else math.inf
+        for direction, factor in ((-1.0, 1.0), (1.0, cfg.singularity_leaving_factor)):  # closing / opening
+            qdot = np.array([0.0, 0.0, direction * 0.1, 0.0, 0.0])
+            scale = singularity_stage(q, qdot, cond, w, cfg)
+            if cond <= lo:
+                expected = 1.0
+            elif cond == math.inf:
+                expected = 0.0
+            else:
+                flo, fhi = factor * lo, factor * hi
+                expected = 1.0 if cond <= flo else 0.0 if cond >= fhi else (fhi - cond) / (fhi - flo)
+            assert scale == pytest.approx(expected), (elbow, direction, cond)
+            seen.add(round(expected, 6) if expected in (0.0, 1.0) else "between")
+    assert seen == {0.0, 1.0, "between"}
+
+
+# -- the dead band sized from the estimate's noise (issue 14, item 4) ----------------------------------------
+
+
+def test_without_noise_converged_does_not_stop_the_servo():
+    ctl = PBVSController(ControllerConfig(), camera_object(Q_DESIRED), np.eye(4))
+    q = Q_DESIRED + np.array([0, 0, 1e-3, 0, 0])  # inside the tolerance
+    for k in range(5):
+        out = ctl.step(q, camera_object(q), 0.1 * k)
+        assert out.converged
+        assert np.linalg.norm(out.joint_velocities) > 0  # still servoing toward zero error
+        assert out.joint_velocities[2] < 0  # the elbow straight back
+        q = q + 0.1 * out.joint_velocities
+    assert ctl.converged_at == 0.0
+
+
+def test_with_noise_the_band_is_sized_from_the_measured_noise_and_holds():
+    cfg = ControllerConfig()
+    ctl = PBVSController(cfg, camera_object(Q_DESIRED), np.eye(4))
+    T = camera_object(Q_DESIRED)
+    sigma = 1e-4  # m, per axis
+    outs = []
+    for k in range(200):
+        noisy = T.copy()
+        noisy[:3, 3] += RNG.normal(0, sigma, 3)
+        outs.append(ctl.step(Q_DESIRED, noisy, 0.01 * k))
+    sigma_t, sigma_r = ctl.noise_sigma
+    assert sigma_r < 1e-12  # translation noise only
+    assert sigma_t == pytest.approx(math.sqrt(3) * sigma, rel=0.35)  # RMS norm of 3-D noise
+    band_t, _ = ctl.hold_band()
+    assert band_t == pytest.approx(min(cfg.convergence_translation, cfg.hold_sigmas * sigma_t))
+    held = [np.all(o.joint_velocities == 0.0) for o in outs[100:]]
+    assert np.mean(held) > 0.9  # no chattering once the noise is known
+
+
+def test_a_covariance_sizes_the_band_through_the_hand_eye_transform():
+    T_E_C = pose_to_T([0.01, 0.02, 0.03, 0.1, 0.2, 0.3])
+    ctl = PBVSController(ControllerConfig(), camera_object(Q_DESIRED), T_E_C)
+    cov = np.diag([1e-8, 2e-8, 3e-8, 0.0, 0.0, 0.0])  # translation noise only, camera axes
+    sigma_t, sigma_r = ctl._error_sigma(cov)
+    assert sigma_t == pytest.approx(math.sqrt(6e-8)) and sigma_r == 0.0  # a rotation keeps the trace
+    cov_r = np.diag([0.0, 0.0, 0.0, 1e-6, 1e-6, 1e-6])
+    _, sigma_r = ctl._error_sigma(cov_r)
+    assert sigma_r == pytest.approx(math.sqrt(3e-6))
+    # Monte Carlo of the error under that covariance agrees with the first-order propagation
+    T = camera_object(Q_DESIRED)
+    ctl.step(Q_DESIRED, T, 0.0)
+    errs = []
+    for _ in range(2000):
+        d = RNG.multivariate_normal(np.zeros(6), cov + cov_r)
+        Tn = T.copy()
+        Tn[:3, :3] = np.array(rotation_from_thetau_values(*d[3:])) @ T[:3, :3]
+        Tn[:3, 3] = T[:3, 3] + d[:3]
+        errs.append(pbvs_error(Tn, T, T_E_C))
+    errs = np.array(errs)
+    st, sr = ctl._error_sigma(cov + cov_r)
+    assert np.sqrt(np.mean(np.sum(errs[:, :3] ** 2, axis=1))) == pytest.approx(st, rel=0.1)
+    assert np.sqrt(np.mean(np.sum(errs[:, 3:] ** 2, axis=1))) == pytest.approx(sr, rel=0.1)
+    with pytest.raises(ControlError, match="covariance"):
+        ctl.step(Q_DESIRED, T, 1.0, covariance=np.eye(3))
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [({"hold_sigmas": -1.0}, "hold_sigmas"),
+                                                ({"noise_smoothing": 0.0}, "noise_smoothing")])
+def test_bad_band_settings_are_rejected(kwargs, match):
+    with pytest.raises(ControlError, match=match):
+        ControllerConfig(**kwargs)
