@@ -34,12 +34,12 @@ import cv2
 import numpy as np
 
 import crs_robot_sim.kinematics as kin
+from crs_common.se3 import thetau, thetau_values
 from crs_pbvs.control import ControllerConfig, PBVSController, joint_velocities, pbvs_error
 from crs_pbvs.experiment.closed_loop import run_closed_loop
 from crs_pbvs.experiment.scenario import load_scenario
 from crs_pose_estimation import PoseEKF, posit
 from crs_pose_estimation.evaluation import random_pose, random_smooth_trajectory
-from crs_robot_sim.transforms import thetau, thetau_values
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features

@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from crs_common.se3 import euler_to_T, inverse, rotation_from_thetau_values
 from crs_pbvs.control import (
     ControlError,
     ControllerConfig,
@@ -23,10 +24,9 @@ from crs_pbvs.control import (
     task_jacobian,
 )
 from crs_robot_sim import kinematics
-from crs_robot_sim.transforms import inverse, pose_to_T, rotation_from_thetau_values
 
 RNG = np.random.default_rng(11)
-T_BASE_OBJECT = pose_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
+T_BASE_OBJECT = euler_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
 Q_DESIRED = np.array([0.04, 0.68, 1.77, -0.05, 0.43])
 LIM = kinematics.JOINT_LIMITS
 VMAX = kinematics.VELOCITY_LIMITS
@@ -193,7 +193,7 @@ def test_with_noise_the_band_is_sized_from_the_measured_noise_and_holds():
 
 
 def test_a_covariance_sizes_the_band_through_the_hand_eye_transform():
-    T_E_C = pose_to_T([0.01, 0.02, 0.03, 0.1, 0.2, 0.3])
+    T_E_C = euler_to_T([0.01, 0.02, 0.03, 0.1, 0.2, 0.3])
     ctl = PBVSController(ControllerConfig(), camera_object(Q_DESIRED), T_E_C)
     cov = np.diag([1e-8, 2e-8, 3e-8, 0.0, 0.0, 0.0])  # translation noise only, camera axes
     sigma_t, sigma_r = ctl._error_sigma(cov)
