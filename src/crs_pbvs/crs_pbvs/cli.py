@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TextIO
 
 from crs_robot_sim.validation import CrsValueError
 
@@ -284,91 +284,50 @@ BAG_COMMANDS = {"info": "info", "repair": "repair", "replay": "replay", "reestim
 # -- sweep -------------------------------------------------------------------------------------------------
 
 
-def _sweep_worker_init(base_domain: int, counter: Any) -> None:
-    with counter.get_lock():
-        counter.value += 1
-        index = counter.value
-    os.environ["ROS_DOMAIN_ID"] = str((base_domain + index) % 100 + 1)
-
-
-def _sweep_one(case: Any) -> Any:
-    from .experiment.graph import run_in_process
-    from .experiment.sweep import CaseOutcome
-
-    try:
-        r = run_in_process(case.scenario)
-    except CrsValueError as exc:
-        return CaseOutcome(case.index, case.scenario.estimator, False, None, math.inf, math.inf, f"error: {exc}")
-    failure = ""
-    if not r.converged:
-        reasons = [
-            s
-            for s in ("halted_singularity", "decelerating_singularity", "at_joint_limit", "no_estimate")
-            if r.status_time.get(s, 0.0) > 0.5
-        ]
-        if r.estimate_failures > 0 and "no_estimate" in reasons:
-            failure = "object out of view or estimator failed"
-        elif "halted_singularity" in reasons or "decelerating_singularity" in reasons:
-            failure = "singularity"
-        elif "at_joint_limit" in reasons:
-            failure = "joint limit"
-        else:
-            failure = "too slow for the scenario duration"
-    return CaseOutcome(
-        case.index,
-        case.scenario.estimator,
-        r.converged,
-        r.time_to_converge,
-        r.final_translation_error_m,
-        r.final_rotation_error_rad,
-        failure,
-    )
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
-    import multiprocessing
-
     from .experiment.scenario import load_scenario
-    from .experiment.sweep import draw_cases, summarise
+    from .experiment.sweep import SweepCaseError, SweepInterrupted, load_sweep, run_sweep, shorthand_spec
+    from .experiment.sweep_progress import ProgressPrinter
 
-    base = load_scenario(args.scenario)
-    names = _estimators(args.estimators) if args.estimators else [base.estimator]
-    if args.runs < 1 or args.jobs < 1:
-        raise CliError(f"--runs and --jobs: expected at least 1, got {args.runs} and {args.jobs}")
-    cases = draw_cases(base, args.runs, estimators=names, seed=args.seed)
-    print(
-        f"sweep: {args.runs} initial configurations x {len(names)} estimator(s) = {len(cases)} runs, "
-        f"{args.jobs} job(s)",
-        flush=True,
-    )
+    if args.sweep is not None:
+        given = [f for f, v in (("--scenario", args.scenario), ("--runs", args.runs), ("--estimators", args.estimators),
+                                ("--seed", args.seed)) if v is not None]
+        if given:
+            raise CliError(f"{', '.join(given)}: the sweep file {args.sweep} defines the grid; drop the option(s)")
+        spec = load_sweep(args.sweep)
+        stem = Path(args.sweep).stem
+    else:
+        base = load_scenario(args.scenario)
+        names = _estimators(args.estimators) if args.estimators else None
+        spec = shorthand_spec(base, 20 if args.runs is None else args.runs, estimators=names, seed=args.seed or 0)
+        stem = Path(args.scenario).stem if args.scenario else "sweep"
+    out = Path(args.out) if args.out else Path("sweeps") / f"{stem}_{datetime.now():%Y%m%d_%H%M%S}"
+    local = f"a local cluster of {args.jobs or os.cpu_count()} worker(s)"
+    where = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or local
+    print(f"sweep {stem}: results in {out}/results.parquet; running on {where}", flush=True)
+    printer = ProgressPrinter(sys.stdout)
     t0 = time.perf_counter()
-    outcomes = []
-    ctx = multiprocessing.get_context("spawn")
-    counter = ctx.Value("i", 0)
-    base_domain = int(os.environ.get("ROS_DOMAIN_ID", "0")) + 7 * (os.getpid() % 13)
-    with ctx.Pool(args.jobs, initializer=_sweep_worker_init, initargs=(base_domain, counter)) as pool:
-        for k, outcome in enumerate(pool.imap(_sweep_one, cases), start=1):
-            outcomes.append(outcome)
-            bar = "#" * (30 * k // len(cases))
-            tag = "ok" if outcome.converged else f"FAILED ({outcome.failure})"
-            line = f"[{bar:<30}] {k}/{len(cases)}  run {outcome.index} {outcome.estimator}: {tag}"
-            print(("\r" + line) if sys.stdout.isatty() else line, end="" if sys.stdout.isatty() else "\n", flush=True)
-    if sys.stdout.isatty():
-        print()
-    print(f"done in {time.perf_counter() - t0:.1f} s")
-    header = (
-        f"{'estimator':<14} {'converged':>11} {'t_conv p50':>11} {'|t| p50':>10} {'|t| max':>10} "
-        f"{'theta p50':>10} {'theta max':>10}  failures"
-    )
-    print(header)
-    for s in summarise(outcomes):
-        failures = ", ".join(f"{k}: {v}" for k, v in sorted(s.failures.items())) or "none"
-        t_conv = "n/a" if s.median_time_to_converge is None else f"{s.median_time_to_converge:.2f} s"
-        print(
-            f"{s.estimator:<14} {s.converged:>4}/{s.runs:<3} {100 * s.convergence_rate:3.0f}% {t_conv:>11} "
-            f"{s.translation_error_p50 * 1000:>7.3f} mm {s.translation_error_max * 1000:>7.3f} mm "
-            f"{math.degrees(s.rotation_error_p50):>6.3f} deg {math.degrees(s.rotation_error_max):>6.3f} deg  {failures}"
-        )
+    try:
+        report = run_sweep(spec, out, scheduler=args.scheduler, workers=args.jobs, bags=args.bags,
+                           connect_timeout=args.connect_timeout, progress=printer, title=stem)
+    except SweepInterrupted as exc:
+        printer.done()
+        print(f"crs-pbvs: {exc}; run the same command again to finish it", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except SweepCaseError as exc:
+        printer.done()
+        print(f"crs-pbvs: sweep stopped: {exc}; the finished cases are in {out}", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    printer.done()
+    print(f"{report.ran} case(s) run, {report.already_done} found in {out}, in {time.perf_counter() - t0:.1f} s"
+          + (f" on {report.workers} worker(s), efficiency {report.efficiency:.2f}" if report.ran else ""))
+    print(report.summary)
+    for path in report.figures:
+        print(f"figure: {path}")
+    if report.lost:
+        print(f"crs-pbvs: {len(report.lost)} case(s) lost (their workers kept dying): {report.lost[:20]}; "
+              "run the same command again to retry them", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
     return 0
 
 
@@ -407,12 +366,20 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--out", help="output bag (default: <bag>_compare beside the bag)")
     compare.set_defaults(func=cmd_compare)
 
-    sweep = sub.add_parser("sweep", help="Monte Carlo over random initial configurations and seeds")
-    sweep.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
-    sweep.add_argument("--runs", type=int, default=20, help="initial configurations per estimator (default 20)")
-    sweep.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: cores)")
-    sweep.add_argument("--estimators", help="comma-separated estimators (default: the scenario's)")
-    sweep.add_argument("--seed", type=int, default=0, help="seed of the draws and of the noise (default 0)")
+    sweep = sub.add_parser("sweep", help="a grid of servo cases on Dask (local or --scheduler); Parquet results")
+    sweep.add_argument("sweep", nargs="?", help="sweep YAML file (axes, start poses, base scenario); "
+                       "without it, --runs/--estimators/--seed make the grid")
+    sweep.add_argument("--out", help="results folder; a rerun with the same folder runs only the missing cases "
+                       "(default: sweeps/<name>_<date>_<time>)")
+    sweep.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT "
+                       "(default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
+    sweep.add_argument("--jobs", type=int, help="local cluster: worker processes (default: one per core)")
+    sweep.add_argument("--bags", action="store_true", help="a bag per case in <out>/bags (on the worker's disk)")
+    sweep.add_argument("--connect-timeout", type=float, default=10.0, help="seconds to reach a scheduler (default 10)")
+    sweep.add_argument("--scenario", help="shorthand grid: base scenario YAML (default: the paper's experiment)")
+    sweep.add_argument("--runs", type=int, help="shorthand grid: random start poses per estimator (default 20)")
+    sweep.add_argument("--estimators", help="shorthand grid: comma-separated estimators (default: the scenario's)")
+    sweep.add_argument("--seed", type=int, help="shorthand grid: seed of the start poses (default 0)")
     sweep.set_defaults(func=cmd_sweep)
 
     for name, help_text in (
