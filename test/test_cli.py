@@ -129,7 +129,7 @@ def test_run_converges_with_each_estimator_and_one_pixel_of_noise(estimator, tmp
 def test_sweep_counts_and_explains_failures(tmp_path):
     short = tmp_path / "short.yaml"
     short.write_text("duration: 2.0\n")  # far too short to converge: every run must fail, with its reason
-    done = run_cli("sweep", str(short), "--runs", "2", "--jobs", "2", cwd=tmp_path)
+    done = run_cli("sweep", "--scenario", str(short), "--runs", "2", "--jobs", "2", "--out", "s", cwd=tmp_path)
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.count("FAILED (too slow for the scenario duration)") == 2
     assert "0/2" in done.stdout and "too slow for the scenario duration: 2" in done.stdout

@@ -206,7 +206,7 @@ def test_versions_and_domains(monkeypatch):
     monkeypatch.setenv("CRS_SWEEP_DOMAIN_COUNT", "7")
     assert domain_range() == range(43, 50)
     monkeypatch.setenv("CRS_SWEEP_DOMAIN_COUNT", "70")
-    with pytest.raises(ValueError, match="expected domains within 0..101, got 43..112"):
+    with pytest.raises(ValueError, match=r"expected domains within 0\.\.101, got 43\.\.112"):
         domain_range()
 
 
