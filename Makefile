@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder api clean
+.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep api clean
 
 venv: $(STAMP)
 
@@ -66,7 +66,11 @@ bench-executor: venv
 bench-recorder: venv
 	$(BIN)/python scripts/bench_recorder.py
 
-bench: bench-estimation bench-servo bench-executor bench-recorder
+# Sweep parallel efficiency on a local Dask cluster of 2 workers, 40 cases (target >= 0.9; table in out/).
+bench-sweep: venv
+	$(BIN)/python scripts/bench_sweep.py --cases 40 --workers 2
+
+bench: bench-estimation bench-servo bench-executor bench-recorder bench-sweep
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -27,3 +27,11 @@ def test_recorder_benchmark_checks_every_message_is_in_the_bag():
     done = run("bench_recorder.py", "--duration", "0.5", "--repeat", "1", "--limit", "10")
     assert done.returncode == 0, done.stdout + done.stderr
     assert "MISMATCH" not in done.stderr and "tap overhead" in done.stdout
+
+
+def test_sweep_benchmark_reports_its_efficiency(tmp_path):
+    out = tmp_path / "bench_sweep.txt"
+    done = run("bench_sweep.py", "--cases", "4", "--workers", "2", "--duration", "0.2", "--limit", "0",
+               "--out", str(out))  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "efficiency" in done.stdout and out.read_text() in done.stdout + "\n"

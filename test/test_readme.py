@@ -54,6 +54,9 @@ def test_every_bash_line_is_covered_by_a_test_below() -> None:
         "make ",
         "crs-pbvs ",
         "python scripts/examples/set_estimator.py",
+        "python scripts/examples/load_sweep.py",
+        "dask scheduler ",
+        "dask worker ",
         "robot_sim_node",
         "vision_sim_node",
         "pose_estimator_node",
@@ -69,6 +72,9 @@ def test_every_bash_line_is_covered_by_a_test_below() -> None:
 def scratch(tmp_path: Path) -> Path:
     (tmp_path / "bags").mkdir()
     shutil.copytree(ROOT / "bags" / "reference", tmp_path / "bags" / "reference")
+    (tmp_path / "scripts" / "examples").mkdir(parents=True)
+    for example in (ROOT / "scripts" / "examples").glob("*sweep*"):  # sweep files and the pandas example
+        shutil.copy(example, tmp_path / "scripts" / "examples" / example.name)
     return tmp_path
 
 
@@ -80,7 +86,9 @@ def _env() -> dict[str, str]:
 
 @pytest.mark.slow
 @pytest.mark.ros
-@pytest.mark.parametrize("line", [line for line in bash_lines() if line.startswith("crs-pbvs ")])
+@pytest.mark.parametrize(
+    "line", [line for line in bash_lines() if line.startswith("crs-pbvs ") and "--scheduler" not in line]
+)
 def test_crs_pbvs_lines_run(line: str, scratch: Path) -> None:
     words = [w.replace("/tmp/", f"{scratch}/") for w in shlex.split(line)]
     done = subprocess.run(words, cwd=scratch, env=_env(), capture_output=True, text=True, timeout=600)
@@ -174,3 +182,55 @@ def test_make_run(scratch: Path) -> None:
     assert "converged                          yes" in done.stdout
     assert (scratch / "bags" / "make_run" / "metadata.yaml").is_file()
     assert (scratch / "bags" / "make_run_figures" / "overview.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Path) -> None:
+    """The README's scheduler and worker lines on 127.0.0.1 (a free port for 8786), its sweep against them,
+    and the pandas example on the results; the servers are stopped at the end."""
+    import socket
+
+    from distributed import Client
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    lines = [line.replace("8786", port).replace("/tmp/", f"{scratch}/") for line in bash_lines()]
+    servers = [line for line in lines if line.startswith(("dask scheduler ", "dask worker "))]
+    sweeps = [line for line in lines if line.startswith("crs-pbvs ") and "--scheduler" in line]
+    loads = [line for line in lines if line.startswith("python scripts/examples/load_sweep.py")]
+    assert [w.split()[1] for w in servers] == ["scheduler", "worker"] and len(sweeps) == 1 and len(loads) == 1
+    log = (scratch / "dask.log").open("w")
+    procs = []
+    try:
+        for line in servers:
+            words = shlex.split(line)
+            procs.append(subprocess.Popen([str(BIN / words[0]), *words[1:]], cwd=scratch, env=_env(), stdout=log,
+                                          stderr=subprocess.STDOUT))  # fmt: skip
+        deadline = time.monotonic() + 120
+        while True:  # the scheduler takes a moment to listen
+            try:
+                client = Client(f"tcp://127.0.0.1:{port}", timeout=5)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the README's scheduler never listened"
+        with client:
+            client.wait_for_workers(2, timeout=180)
+        done = subprocess.run(shlex.split(sweeps[0]), cwd=scratch, env=_env(), capture_output=True, text=True,
+                              timeout=900)  # fmt: skip
+        assert done.returncode == 0, f"{sweeps[0]}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        log.close()
+    words = shlex.split(loads[0])
+    shown = subprocess.run([sys.executable, *words[1:]], cwd=scratch, env=_env(), capture_output=True, text=True,
+                           timeout=120)  # fmt: skip
+    assert shown.returncode == 0, shown.stderr
+    assert "posit" in shown.stdout and "ekf" in shown.stdout and "converged" in shown.stdout
