@@ -8,7 +8,9 @@ configuration outside the joint limits or one from which the cube is not fully i
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -95,6 +97,12 @@ class Scenario:
 
 
 def _defaults() -> dict[str, Any]:
+    return copy.deepcopy(_default_fields())
+
+
+@functools.cache
+def _default_fields() -> dict[str, Any]:
+    """The default scenario file, parsed once (sweeps validate thousands of scenarios)."""
     with DEFAULT_SCENARIO_PATH.open(encoding="utf-8") as fh:
         data = yaml.safe_load(fh)
     return dict(data)

@@ -242,18 +242,17 @@ def build_cases(spec: SweepSpec, *, source: str = "sweep") -> list[SweepCase]:
                 data = set_field(data, name, value)
             scenario = scenario_from_dict(data) if not spec.starts else None
             if spec.starts:
+                # validated once at the desired joints; each start was validated with this geometry when
+                # drawn, so the cases only swap the start (and its noise seed) in
+                probe = scenario_from_dict({**data, "initial_joint_positions": data["desired_joint_positions"]})
                 geometry = json.dumps({k: _plain(data.get(k)) for k in _GEOMETRY})
                 if geometry not in starts_cache:
-                    # validated at the desired joints: the start is replaced below
-                    probe = scenario_from_dict({**data, "initial_joint_positions": data["desired_joint_positions"]})
                     starts_cache[geometry] = draw_starts(probe, spec.starts, seed=spec.seed, spread=spec.start_spread)
                 for i, q0 in enumerate(starts_cache[geometry]):
-                    case_data = {**data, "initial_joint_positions": q0}
-                    if "seed" not in spec.axes:
-                        case_data["seed"] = int(spec.scenario["seed"]) + i
+                    seed = probe.seed if "seed" in spec.axes else int(spec.scenario["seed"]) + i
                     case_values = {**values, START_AXIS: i}
-                    case = SweepCase(len(cases), case_key(case_values), case_values, scenario_from_dict(case_data))
-                    cases.append(case)
+                    start = dataclasses.replace(probe, initial_joint_positions=tuple(q0), seed=seed)
+                    cases.append(SweepCase(len(cases), case_key(case_values), case_values, start))
             else:
                 assert scenario is not None
                 cases.append(SweepCase(len(cases), case_key(values), values, scenario))
