@@ -219,3 +219,11 @@ def test_a_sweep_file_in_the_docs_parses(tmp_path):
     yaml_text = textwrap.dedent(block).replace("faults.outlier_probability: [0.0, 0.05]", "gain: [0.4, 0.6]")
     (tmp_path / "doc.yaml").write_text(yaml_text)
     assert len(build_cases(load_sweep(tmp_path / "doc.yaml"))) == 2 * 2 * 2 * 10
+
+
+def test_a_case_refuses_to_run_on_other_software():
+    from crs_pbvs.experiment.sweep_case import SweepVersionError, run_case
+
+    expected = {**software_versions(), "crs_pbvs": "9.9.9"}
+    with pytest.raises(SweepVersionError, match=r"runs other software: crs_pbvs 9\.9\.9 here, .* there"):
+        run_case(0, load_scenario().to_dict(), expected)

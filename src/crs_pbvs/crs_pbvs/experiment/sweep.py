@@ -303,11 +303,11 @@ def _run_cases(
         report.interrupted = True
         if _main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the clean-up short
-        client.cancel(list(futures), force=True)
     finally:
+        unfinished = [f for f in futures if not f.done()]
+        if unfinished:  # interrupted or failed: nothing of this sweep keeps running on the cluster
+            client.cancel(unfinished, force=True)
         store.flush()
-        if report.ran:
-            report.busy_s = max(report.busy_s, 1e-9)
 
 
 def _main_thread() -> bool:
