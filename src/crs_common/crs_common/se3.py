@@ -1,0 +1,206 @@
+"""SE(3) and SO(3) of the whole project: homogeneous transforms, the paper's ZYX Euler angles, theta*u.
+
+**Frame naming** (one scheme everywhere, DESIGN.md section 3). ``T_a_b`` is the pose of frame b
+expressed in frame a (4x4), so ``T_a_c = T_a_b @ T_b_c`` reads correctly and ``P_a = R_a_b P_b + t_a_b``.
+Frames are called by their DESIGN names: ``base`` (``base_link``), ``tool0``, ``camera``
+(``camera_optical_frame``), ``object``; a desired frame adds ``desired`` (``T_cameradesired_object``).
+Where a module writes the paper's letters (the control law: ``E`` = tool0, ``C`` = camera, ``O`` = object,
+``Ed``/``Cd`` = desired), its docstring says so. A transform is never called a bare ``T`` or ``pose``.
+
+**Euler angles.** The paper's eq. (1) writes ``R(phi, alpha, psi) = Rz(phi) Ry(alpha) Rx(psi)``: intrinsic
+ZYX, which is scipy's ``Rotation.from_euler("ZYX", [phi, alpha, psi])``. A pose 6-vector is
+``[x, y, z, phi, alpha, psi]`` (m, rad).
+
+**Checked and fast forms.** The public conversions validate their input (shape, finiteness, a rigid
+transform) and go through ``scipy.spatial.transform.Rotation``. The closed forms for hot paths
+(:func:`rotation_zyx`, :func:`euler_zyx`, :func:`euler_rate_matrix`, :func:`rotvec_to_matrix`,
+:func:`rotation_angle_between`, ``make_T(..., check=False)``) take trusted arrays (STYLE.md item 13) and
+are tested against scipy and OpenCV (``src/crs_common/test/test_se3.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
+
+from .validation import CrsValueError, FloatArray, as_float_array
+
+
+class TransformError(CrsValueError):
+    """A matrix that should be a rigid transform or rotation is not one."""
+
+
+#: Tolerance on ``R^T R = I`` and ``det R = 1`` for :func:`check_transform`.
+ORTHONORMAL_TOL = 1e-6
+
+
+def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike, *, check: bool = True) -> FloatArray:
+    """Build ``T_a_b`` from a rotation matrix (3,3) and a translation (3,) (metres).
+
+    ``check=False`` skips the shape and finiteness checks, for trusted arrays on hot paths.
+    """
+    if check:
+        R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
+        t = as_float_array(t_a_b, (3,), "translation", TransformError)
+    else:
+        R, t = R_a_b, t_a_b  # type: ignore[assignment]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def euler_to_T(pose: ArrayLike) -> FloatArray:
+    """``T_a_b`` from ``[x, y, z, phi, alpha, psi]``: translation (m) and ZYX Euler angles (rad), eq. (1)."""
+    w = as_float_array(pose, (6,), "pose [x, y, z, phi, alpha, psi]", TransformError)
+    return make_T(Rotation.from_euler("ZYX", w[3:]).as_matrix(), w[:3])
+
+
+def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
+    """Inverse of :func:`euler_to_T`: ``[x, y, z, phi, alpha, psi]`` with ZYX Euler angles (rad).
+
+    At the Euler singularity (alpha = +-pi/2) scipy picks one of the equivalent angle sets.
+    """
+    T = check_transform(T_a_b)
+    euler = Rotation.from_matrix(T[:3, :3]).as_euler("ZYX")
+    return np.concatenate([T[:3, 3], euler])
+
+
+def inverse(T_a_b: ArrayLike) -> FloatArray:
+    """``T_b_a`` from ``T_a_b``, using ``R^T`` (exact for a rigid transform)."""
+    T = check_transform(T_a_b)
+    R_t = T[:3, :3].T
+    return make_T(R_t, -R_t @ T[:3, 3])
+
+
+def thetau(R_a_b: ArrayLike) -> FloatArray:
+    """The rotation vector theta*u (rad) of a rotation matrix, with theta in [0, pi].
+
+    At exactly theta = pi both u and -u describe the rotation; scipy's choice is kept (it is
+    deterministic for a given matrix), so the error's norm is still pi and the law turns either way.
+    """
+    R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
+    return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
+
+
+def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
+    """The 6-vector ``[t; theta*u]`` of ``T_a_b``: translation (m) then rotation vector (rad)."""
+    T = check_transform(T_a_b)
+    return np.concatenate([T[:3, 3], thetau(T[:3, :3])])
+
+
+def tu_to_T(tu: ArrayLike) -> FloatArray:
+    """Inverse of :func:`T_to_tu`."""
+    v = as_float_array(tu, (6,), "[t; theta*u]", TransformError)
+    return make_T(Rotation.from_rotvec(v[3:]).as_matrix(), v[:3])
+
+
+def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
+    """Unit quaternion (x, y, z, w) of the rotation of ``T_a_b``, as geometry_msgs/Quaternion orders it."""
+    T = check_transform(T_a_b)
+    return np.asarray(Rotation.from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
+
+
+def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
+    """``T_a_b`` from a position (3,) and a quaternion (x, y, z, w); the quaternion need not be unit."""
+    q = as_float_array(quat_xyzw, (4,), "quaternion (x, y, z, w)", TransformError)
+    norm = float(np.linalg.norm(q))
+    if not norm > 1e-9:
+        raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {q.tolist()}")
+    return make_T(Rotation.from_quat(q / norm).as_matrix(), position)
+
+
+def project_to_so3(M: ArrayLike) -> FloatArray:
+    """The rotation matrix nearest to M in the Frobenius norm (SVD, with det = +1)."""
+    A = as_float_array(M, (3, 3), "matrix", TransformError)
+    U, _, Vt = np.linalg.svd(A)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
+    return np.asarray(U @ D @ Vt, dtype=np.float64)
+
+
+def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
+    """Return ``T_a_b`` as a float array after checking it is a finite rigid 4x4 transform."""
+    T = as_float_array(T_a_b, (4, 4), name, TransformError)
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise TransformError(f"{name}: expected last row [0, 0, 0, 1], got {T[3].tolist()}")
+    R = T[:3, :3]
+    err = float(np.abs(R.T @ R - np.eye(3)).max())
+    if err > ORTHONORMAL_TOL or np.linalg.det(R) < 0:
+        raise TransformError(
+            f"{name}: expected an orthonormal rotation block with det +1, got |R^T R - I| = {err:.2e}, "
+            f"det = {np.linalg.det(R):.6f}"
+        )
+    return T
+
+
+# -- closed forms for hot paths (trusted input, tested against scipy / OpenCV) ----------------------------
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """``[w]x`` (3,3), so that ``[w]x v = w x v``."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def rotvec_to_matrix(w: FloatArray) -> FloatArray:
+    """Rodrigues' formula ``exp([w]x)`` (3,3) for a rotation vector w = theta*u (rad)."""
+    th = math.sqrt(float(w @ w))
+    W = skew(w)
+    if th < 1e-8:
+        return np.eye(3) + W + 0.5 * (W @ W)
+    return np.eye(3) + (math.sin(th) / th) * W + ((1.0 - math.cos(th)) / (th * th)) * (W @ W)
+
+
+def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
+    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp],
+            [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp],
+            [-sa, ca * sp, ca * cp],
+        ]
+    )
+
+
+def euler_zyx(R: FloatArray) -> tuple[float, float, float]:
+    """``(phi, alpha, psi)`` rad of a rotation matrix, the inverse of :func:`rotation_zyx` (alpha in [-pi/2, pi/2])."""
+    sa = -float(R[2, 0])
+    alpha = math.asin(max(-1.0, min(1.0, sa)))
+    phi = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    psi = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    return phi, alpha, psi
+
+
+def euler_rate_matrix(phi: float, alpha: float) -> FloatArray:
+    """E (3,3) with ``w = E [dphi, dalpha, dpsi]``: the angular velocity in the parent frame of ZYX angle rates.
+
+    ``dR/dphi = [z]x R``, ``dR/dalpha = [Rz(phi) y]x R``, ``dR/dpsi = [Rz(phi) Ry(alpha) x]x R``, so the
+    columns are ``z``, ``Rz y`` and ``Rz Ry x``; E is singular at alpha = +-pi/2 (gimbal lock).
+    """
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array([[0.0, -sf, cf * ca], [0.0, cf, sf * ca], [1.0, 0.0, -sa]])
+
+
+def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:
+    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations.
+
+    ``theta = 2 asin(|R_a - R_b|_F / sqrt 8)``, accurate for tiny angles (where ``acos`` of the trace
+    loses half the digits).
+    """
+    d = float(np.linalg.norm(R_a - R_b)) / math.sqrt(8.0)
+    return 2.0 * math.asin(min(1.0, d))
+
+
+def wrap_angle(a: FloatArray | float) -> FloatArray | float:
+    """Angles wrapped into [-pi, pi)."""
+    return (
+        (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else (a + math.pi) % (2.0 * math.pi) - math.pi
+    )
