@@ -1,26 +1,30 @@
 #!/usr/bin/env python3
 """The fault matrix: which estimator should a PBVS loop trust under which camera fault?
 
-Runs estimator x fault cell x random start (the cells and estimators of ``--matrix``, default
-``scripts/fault_matrix.yaml``) through the ROS-free closed loop
-(:func:`crs_pbvs.experiment.closed_loop.run_closed_loop`, the same cores and the same faults as the node
-graph), the random starts drawn with the sweep machinery (:func:`crs_pbvs.experiment.sweep.draw_cases`,
-the same starts for every cell). Per case: converged (the *true* error within the scenario's tolerances at
-the end and from ``time_to_converge`` on), the time to converge (s) and the final true error (m, rad).
-Per cell: convergence rate, median time to converge, median and max final error. Writes into ``--out``
-(default ``out/fault_matrix``): ``results.csv`` (one row per case, appended as cases finish; a rerun with
-the same ``--out`` runs only the cases missing from it), ``table.md`` and ``fault_matrix.png``.
+The matrix is the sweep files of ``--matrix`` (default ``sweeps/fault_matrix/``: one file per fault kind,
+``crs-pbvs sweep`` format: estimator x fault level x random starts, the same starts in every file). Their
+cases (built by :func:`crs_pbvs.experiment.sweep_grid.build_cases`, exactly the cases ``crs-pbvs sweep``
+runs) are run here on the ROS-free closed loop (:func:`crs_pbvs.experiment.closed_loop.run_closed_loop`,
+the same cores and faults as the node graph, several times faster), or with ``--cli`` through
+``crs-pbvs sweep FILE --out DIR/<file>`` on the in-process graph (then tabulated from its
+``results.parquet``). Per case: converged (the *true* error within the scenario's tolerances at the end of
+the run and from ``time_to_converge`` on), the time to converge (s) and the final true error (m, rad). Per
+cell: convergence rate, median time to converge, median and max final error. Writes into ``--out`` (default
+``out/fault_matrix``): ``results.csv`` (one row per case, appended as cases finish; a rerun with the same
+``--out`` runs only the missing cases), ``table.md`` and ``fault_matrix.png``.
 
-    .venv/bin/python scripts/fault_matrix.py [--matrix FILE] [--out DIR] [--jobs N] [--starts N]
-        [--estimators a,b] [--cells a,b] [--duration S]
+    .venv/bin/python scripts/fault_matrix.py [--matrix DIR] [--out DIR] [--jobs N] [--starts N]
+        [--estimators a,b] [--cells a,b] [--duration S] [--cli]
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 import multiprocessing
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -28,16 +32,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from crs_pbvs.experiment.closed_loop import run_closed_loop
-from crs_pbvs.experiment.scenario import Scenario, load_scenario
-from crs_pbvs.experiment.sweep import draw_cases
-from crs_pose_estimation import ESTIMATOR_NAMES
-from crs_vision_sim.faults import Faults
+from crs_pbvs.experiment.scenario import Scenario
+from crs_pbvs.experiment.sweep_grid import build_cases as build_sweep_cases
+from crs_pbvs.experiment.sweep_grid import load_sweep
 
-DEFAULT_MATRIX = Path(__file__).with_name("fault_matrix.yaml")
-MATRIX_KEYS = ("base", "estimators", "starts", "spread", "seed", "cells")
+DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "sweeps" / "fault_matrix"
 
 
 @dataclass(frozen=True)
@@ -48,32 +49,41 @@ class Case:
     scenario: Scenario
 
 
-def load_matrix(path: Path) -> dict[str, Any]:
-    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    unknown = sorted(set(data) - set(MATRIX_KEYS))
-    if unknown:
-        raise SystemExit(f"{path}: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(MATRIX_KEYS)}")
-    bad = [e for e in data.get("estimators", []) if e not in ESTIMATOR_NAMES]
-    if bad:
-        raise SystemExit(f"{path}: estimators: expected names from {', '.join(ESTIMATOR_NAMES)}, got {bad}")
-    for name, faults in (data.get("cells") or {}).items():
-        Faults.from_dict(faults or {})  # a bad fault name or value fails here, naming it
-        if not isinstance(name, str):
-            raise SystemExit(f"{path}: cells: expected names, got {name!r}")
-    return data
+#: The order of the cells in the table and figure (other files follow, by name).
+CELL_ORDER = ("none", "outliers", "drops", "latency", "focal")
 
 
-def build_cases(matrix: dict[str, Any]) -> list[Case]:
-    base = load_scenario().replace(**(matrix.get("base") or {}))
-    starts = draw_cases(base, int(matrix.get("starts", 4)), seed=int(matrix.get("seed", 0)),
-                        spread=float(matrix.get("spread", 0.25)))  # fmt: skip
-    cases = []
-    for estimator in matrix["estimators"]:
-        for cell, faults in matrix["cells"].items():
-            for i, start in enumerate(starts):
-                s = start.scenario.replace(estimator=estimator, faults=Faults.from_dict(faults or {}).to_dict())
-                cases.append(Case(estimator, cell, i, s))
-    return cases
+def _files(matrix: Path) -> list[Path]:
+    if not matrix.is_dir():
+        return [matrix]
+    files = sorted(matrix.glob("*.yaml"))
+    return sorted(files, key=lambda f: CELL_ORDER.index(f.stem) if f.stem in CELL_ORDER else len(CELL_ORDER))
+
+
+def _cell_name(stem: str, values: dict[str, Any]) -> str:
+    levels = [f"{v:g}" for k, v in values.items() if k.startswith("faults.") and stem != "none"]
+    return " ".join([stem, *levels])
+
+
+def build_cases(matrix: Path, *, starts: int | None = None, duration: float | None = None,
+                estimators: list[str] | None = None, cells: list[str] | None = None) -> list[Case]:
+    """The cases of every sweep file in ``matrix`` (a folder of sweep YAMLs, or one file), filtered."""
+    files = _files(matrix)
+    if not files:
+        raise SystemExit(f"--matrix: expected sweep YAML files in {matrix}, found none")
+    out = []
+    for path in files:
+        spec = load_sweep(path)
+        if starts is not None:
+            spec = dataclasses.replace(spec, starts=starts)
+        if duration is not None:
+            spec = dataclasses.replace(spec, scenario={**spec.scenario, "duration": duration})
+        for c in build_sweep_cases(spec, source=str(path)):
+            name = _cell_name(path.stem, c.values)
+            if (estimators and c.scenario.estimator not in estimators) or (cells and path.stem not in cells):
+                continue
+            out.append(Case(c.scenario.estimator, name, int(c.values.get("start", 0)), c.scenario))
+    return out
 
 
 def run_case(case: Case) -> dict[str, Any]:
@@ -138,14 +148,17 @@ def summarise(rows: list[dict[str, Any]], estimators: list[str], cells: list[str
     return out
 
 
-def table(summary: list[dict[str, Any]], matrix: dict[str, Any], wall: float, n: int) -> str:
-    base = matrix.get("base") or {}
+def table(summary: list[dict[str, Any]], runner: str, wall: float, n: int, cases: list[Case]) -> str:
+    base = cases[0].scenario
+    setting = (
+        f"gain {base.gain:g}/s, {base.duration:g} s runs, {base.pixel_noise:g} px noise, "
+        f"{1 + max(c.start for c in cases)} random starts per cell (the same in every cell)"
+    )
     lines = [
-        "### Fault matrix (scripts/fault_matrix.py, ROS-free closed loop)",
+        f"### Fault matrix (scripts/fault_matrix.py, {runner})",
         "",
-        f"{n} runs: base {base}, {matrix.get('starts')} random starts per cell (the same for every cell), "
-        f"seed {matrix.get('seed', 0)}; {wall:.0f} s wall for the cases run this time. Converged: the true error "
-        "within 0.5 mm and 0.5 deg at the end of the run and from the time to converge on.",
+        f"{n} runs: {setting}; {wall:.0f} s wall for the cases run this time. Converged: the true error within "
+        "0.5 mm and 0.5 deg at the end of the run and from the time to converge on.",
         "",
         "| fault cell | estimator | converged | median time to converge (s) | final error median / max (mm) "
         "| final error median / max (deg) |",
@@ -198,45 +211,21 @@ def figure(summary: list[dict[str, Any]], estimators: list[str], cells: list[str
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--matrix", type=Path, default=DEFAULT_MATRIX, help="matrix YAML (default: %(default)s)")
-    ap.add_argument("--out", type=Path, default=Path("out/fault_matrix"))
-    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2: the machine is shared)")
-    ap.add_argument("--starts", type=int, help="override the matrix's number of random starts")
-    ap.add_argument("--estimators", help="comma-separated subset of the matrix's estimators")
-    ap.add_argument("--cells", help="comma-separated subset of the matrix's cells")
-    ap.add_argument("--duration", type=float, help="override the base scenario's duration, s")
-    args = ap.parse_args(argv)
-    matrix = load_matrix(args.matrix)
-    if args.starts is not None:
-        matrix["starts"] = args.starts
-    if args.duration is not None:
-        matrix["base"] = {**(matrix.get("base") or {}), "duration": args.duration}
-    for key, opt in (("estimators", args.estimators), ("cells", args.cells)):
-        if opt:
-            wanted = opt.split(",")
-            have = list(matrix[key])
-            missing = [w for w in wanted if w not in have]
-            if missing:
-                raise SystemExit(f"--{key}: expected names from {', '.join(have)}, got {missing}")
-            matrix[key] = wanted if key == "estimators" else {w: matrix[key][w] for w in wanted}
-    cases = build_cases(matrix)
-    estimators, cells = list(matrix["estimators"]), list(matrix["cells"])
-    print(f"fault matrix: {len(estimators)} estimators x {len(cells)} cells x {matrix['starts']} starts = "
-          f"{len(cases)} runs on {args.jobs} worker(s)", flush=True)  # fmt: skip
-    args.out.mkdir(parents=True, exist_ok=True)
-    csv_path = args.out / "results.csv"
+def _key(r: dict[str, Any]) -> tuple[str, str, int, int]:
+    return (str(r["estimator"]), str(r["cell"]), int(r["start"]), int(r["seed"]))
+
+
+def _run_loop(cases: list[Case], out: Path, jobs: int) -> tuple[list[dict[str, Any]], float]:
+    csv_path = out / "results.csv"
     done = read_rows(csv_path)
-    have = {(r["estimator"], r["cell"], int(r["start"]), int(r["seed"])) for r in done}
+    have = {_key(r) for r in done}
     todo = [c for c in cases if (c.estimator, c.cell, c.start, c.scenario.seed) not in have]
     if done:
         print(f"{len(cases) - len(todo)} case(s) already in {csv_path}; running the {len(todo)} missing", flush=True)
     t0 = time.perf_counter()
     if todo:
         ctx = multiprocessing.get_context("spawn")
-        jobs = max(1, min(args.jobs, len(todo)))
-        with ctx.Pool(jobs) as pool, csv_path.open("a", newline="", encoding="utf-8") as fh:
+        with ctx.Pool(max(1, min(jobs, len(todo)))) as pool, csv_path.open("a", newline="", encoding="utf-8") as fh:
             writer: Any = None
             for k, row in enumerate(pool.imap_unordered(run_case, todo), start=1):
                 if writer is None:
@@ -249,15 +238,74 @@ def main(argv: list[str] | None = None) -> int:
                       f"{'converged' if row['converged'] else 'NOT converged'}, "
                       f"{row['final_translation_error_m'] * 1e3:.3f} mm, {row['wall_s']:.1f} s",
                       flush=True)  # fmt: skip
-    wall = time.perf_counter() - t0
     wanted = {(c.estimator, c.cell, c.start, c.scenario.seed) for c in cases}
-    rows = [r for r in read_rows(csv_path) if (r["estimator"], r["cell"], int(r["start"]), int(r["seed"])) in wanted]
-    summary = summarise(rows, estimators, cells)
-    text = table(summary, matrix, wall, len(rows))
+    rows = [r for r in read_rows(csv_path) if _key(r) in wanted]
+    return rows, time.perf_counter() - t0
+
+
+def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None) -> tuple[list[dict[str, Any]], float]:
+    """Each sweep file through ``crs-pbvs sweep FILE --out OUT/sweep_<name>`` (resumable), read back."""
+    import pandas as pd
+
+    files = _files(matrix)
+    t0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+    for path in files:
+        if cells and path.stem not in cells:
+            continue
+        folder = out / f"sweep_{path.stem}"
+        cmd = [str(Path(sys.executable).with_name("crs-pbvs")), "sweep", str(path), "--out", str(folder),
+               "--jobs", str(jobs)]  # fmt: skip
+        print("$", " ".join(cmd), flush=True)
+        subprocess.run(cmd, check=True)
+        for rec in pd.read_parquet(folder / "results.parquet").to_dict("records"):
+            values = {str(k): v for k, v in rec.items() if str(k).startswith("faults.")}
+            rows.append({
+                "estimator": rec["estimator"],
+                "cell": _cell_name(path.stem, values),
+                "start": int(rec.get("start", 0)),
+                "converged": bool(rec["converged"]),
+                "time_to_converge_s": float(rec["time_to_converge_s"]) if rec["converged"] else math.nan,
+                "final_translation_error_m": float(rec["final_translation_error_m"]),
+                "final_rotation_error_rad": float(rec["final_rotation_error_rad"]),
+            })  # fmt: skip
+    return rows, time.perf_counter() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--matrix", type=Path, default=DEFAULT_MATRIX, help="sweep file or folder (default: %(default)s)")
+    ap.add_argument("--out", type=Path, default=Path("out/fault_matrix"))
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2: the machine is shared)")
+    ap.add_argument("--starts", type=int, help="override the sweep files' number of random starts")
+    ap.add_argument("--estimators", help="comma-separated subset of the estimators")
+    ap.add_argument("--cells", help="comma-separated subset of the sweep files (by name, e.g. none,outliers)")
+    ap.add_argument("--duration", type=float, help="override the base scenario's duration, s")
+    ap.add_argument("--cli", action="store_true", help="run through crs-pbvs sweep (in-process graph) instead")
+    args = ap.parse_args(argv)
+    estimators = args.estimators.split(",") if args.estimators else None
+    cells = args.cells.split(",") if args.cells else None
+    cases = build_cases(args.matrix, starts=args.starts, duration=args.duration, estimators=estimators, cells=cells)
+    if not cases:
+        raise SystemExit("no case left after --estimators/--cells")
+    est_order = list(dict.fromkeys(c.estimator for c in cases))
+    cell_order = list(dict.fromkeys(c.cell for c in cases))
+    print(f"fault matrix: {len(est_order)} estimators x {len(cell_order)} cells = {len(cases)} runs "
+          f"on {args.jobs} worker(s)", flush=True)  # fmt: skip
+    args.out.mkdir(parents=True, exist_ok=True)
+    if args.cli:
+        rows, wall = _run_cli(args.matrix, args.out, args.jobs, cells)
+        runner = "crs-pbvs sweep, in-process graph"
+    else:
+        rows, wall = _run_loop(cases, args.out, args.jobs)
+        runner = "ROS-free closed loop"
+    summary = summarise(rows, est_order, cell_order)
+    text = table(summary, runner, wall, len(rows), cases)
     (args.out / "table.md").write_text(text, encoding="utf-8")
-    figure(summary, estimators, cells, args.out / "fault_matrix.png")
+    figure(summary, est_order, cell_order, args.out / "fault_matrix.png")
     print(text)
-    print(f"wrote {args.out / 'results.csv'}, {args.out / 'table.md'}, {args.out / 'fault_matrix.png'}")
+    print(f"wrote {args.out / 'table.md'}, {args.out / 'fault_matrix.png'}"
+          + ("" if args.cli else f", {args.out / 'results.csv'}"))  # fmt: skip
     return 0
 
 

@@ -26,6 +26,10 @@ from rclpy.context import Context
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 BIN = Path(sys.executable).parent
+#: Deadlines: a node's start (imports alone can take 25 s on a loaded two-core machine) and a signalled
+#: process's exit. They only bound how long a failure takes to show; every wait ends at its condition.
+START_S = 120.0
+EXIT_S = 60.0
 
 
 def code_blocks(language: str) -> list[str]:
@@ -54,6 +58,9 @@ def test_every_bash_line_is_covered_by_a_test_below() -> None:
         "make ",
         "crs-pbvs ",
         "python scripts/examples/set_estimator.py",
+        "python scripts/examples/load_sweep.py",
+        "dask scheduler ",
+        "dask worker ",
         "robot_sim_node",
         "vision_sim_node",
         "pose_estimator_node",
@@ -69,6 +76,9 @@ def test_every_bash_line_is_covered_by_a_test_below() -> None:
 def scratch(tmp_path: Path) -> Path:
     (tmp_path / "bags").mkdir()
     shutil.copytree(ROOT / "bags" / "reference", tmp_path / "bags" / "reference")
+    (tmp_path / "scripts" / "examples").mkdir(parents=True)
+    for example in (ROOT / "scripts" / "examples").glob("*sweep*"):  # sweep files and the pandas example
+        shutil.copy(example, tmp_path / "scripts" / "examples" / example.name)
     return tmp_path
 
 
@@ -80,7 +90,9 @@ def _env() -> dict[str, str]:
 
 @pytest.mark.slow
 @pytest.mark.ros
-@pytest.mark.parametrize("line", [line for line in bash_lines() if line.startswith("crs-pbvs ")])
+@pytest.mark.parametrize(
+    "line", [line for line in bash_lines() if line.startswith("crs-pbvs ") and "--scheduler" not in line]
+)
 def test_crs_pbvs_lines_run(line: str, scratch: Path) -> None:
     words = [w.replace("/tmp/", f"{scratch}/") for w in shlex.split(line)]
     done = subprocess.run(words, cwd=scratch, env=_env(), capture_output=True, text=True, timeout=600)
@@ -120,9 +132,9 @@ def test_node_lines_start_and_exit_cleanly_on_sigint(line: str, scratch: Path, r
     words += ["-r", f"__node:={node_name}"]
     proc = subprocess.Popen(words, cwd=scratch, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        assert _wait_for_node(ros_context, node_name, 30.0), f"{node_name} never appeared: {line}"
+        assert _wait_for_node(ros_context, node_name, START_S), f"{node_name} never appeared: {line}"
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=EXIT_S)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -139,21 +151,22 @@ def test_estimator_swap_example_against_a_live_node(scratch: Path) -> None:
     try:
         script = str(ROOT / "scripts" / "examples" / "set_estimator.py")
         ok = subprocess.run(
-            [sys.executable, script, "ekf", "--timeout", "30"], env=_env(), capture_output=True, text=True, timeout=120
-        )
+            [sys.executable, script, "ekf", "--timeout", str(START_S)],
+            env=_env(), capture_output=True, text=True, timeout=2 * START_S,
+        )  # fmt: skip
         assert ok.returncode == 0, ok.stdout + ok.stderr
         assert "estimator = ekf" in ok.stdout
         bad = subprocess.run(
-            [sys.executable, script, "kalman", "--timeout", "30"],
+            [sys.executable, script, "kalman", "--timeout", str(START_S)],
             env=_env(),
             capture_output=True,
             text=True,
-            timeout=120,
+            timeout=2 * START_S,
         )
         assert bad.returncode == 1
         assert "rejected" in bad.stderr and all(n in bad.stderr for n in ("posit", "posit_refined", "epnp", "ekf"))
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=30)
+        proc.communicate(timeout=EXIT_S)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -174,3 +187,55 @@ def test_make_run(scratch: Path) -> None:
     assert "converged                          yes" in done.stdout
     assert (scratch / "bags" / "make_run" / "metadata.yaml").is_file()
     assert (scratch / "bags" / "make_run_figures" / "overview.png").is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Path) -> None:
+    """The README's scheduler and worker lines on 127.0.0.1 (a free port for 8786), its sweep against them,
+    and the pandas example on the results; the servers are stopped at the end."""
+    import socket
+
+    from distributed import Client
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = str(s.getsockname()[1])
+    lines = [line.replace("8786", port).replace("/tmp/", f"{scratch}/") for line in bash_lines()]
+    servers = [line for line in lines if line.startswith(("dask scheduler ", "dask worker "))]
+    sweeps = [line for line in lines if line.startswith("crs-pbvs ") and "--scheduler" in line]
+    loads = [line for line in lines if line.startswith("python scripts/examples/load_sweep.py")]
+    assert [w.split()[1] for w in servers] == ["scheduler", "worker"] and len(sweeps) == 1 and len(loads) == 1
+    log = (scratch / "dask.log").open("w")
+    procs = []
+    try:
+        for line in servers:
+            words = shlex.split(line)
+            procs.append(subprocess.Popen([str(BIN / words[0]), *words[1:]], cwd=scratch, env=_env(), stdout=log,
+                                          stderr=subprocess.STDOUT))  # fmt: skip
+        deadline = time.monotonic() + 120
+        while True:  # the scheduler takes a moment to listen
+            try:
+                client = Client(f"tcp://127.0.0.1:{port}", timeout=5)
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the README's scheduler never listened"
+        with client:
+            client.wait_for_workers(2, timeout=180)
+        done = subprocess.run(shlex.split(sweeps[0]), cwd=scratch, env=_env(), capture_output=True, text=True,
+                              timeout=900)  # fmt: skip
+        assert done.returncode == 0, f"{sweeps[0]}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        log.close()
+    words = shlex.split(loads[0])
+    shown = subprocess.run([sys.executable, *words[1:]], cwd=scratch, env=_env(), capture_output=True, text=True,
+                           timeout=120)  # fmt: skip
+    assert shown.returncode == 0, shown.stderr
+    assert "posit" in shown.stdout and "ekf" in shown.stdout and "converged" in shown.stdout

@@ -14,11 +14,11 @@ from rclpy.time import Time
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from crs_robot_sim import ros_conversions as rc
+from crs_common.ros import conversions as rc
+from crs_common.ros.testing import NodeHarness
+from crs_common.se3 import euler_to_T
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 from crs_robot_sim.robot_sim_node import RobotSimNode
-from crs_robot_sim.testing import NodeHarness
-from crs_robot_sim.transforms import pose_to_T
 
 pytestmark = pytest.mark.ros
 SIM = Parameter("use_sim_time", value=True)
@@ -78,7 +78,7 @@ def test_constant_command_integrates_and_publishes_the_camera_pose(harness: Harn
     pose = harness.poses[-1]
     assert pose.header.frame_id == "base_link" and pose.header.stamp == js.header.stamp
     T_base_camera = rc.pose_stamped_to_T(pose)
-    T_tool0_camera = pose_to_T([0.01, 0.0, 0.05, 0.0, 0.0, 0.3])
+    T_tool0_camera = euler_to_T([0.01, 0.0, 0.05, 0.0, 0.0, 0.3])
     np.testing.assert_allclose(T_base_camera, forward_kinematics(js.position) @ T_tool0_camera, atol=1e-12)
 
 
@@ -107,7 +107,7 @@ def test_stale_command_stops_the_arm(harness: Harness) -> None:
     # Stopped on the first tick at which the command was older than command_timeout.
     assert ticks * 0.01 == pytest.approx(timeout, abs=0.011)
     assert any("stale" in text for text in harness.logs) or harness.spin_until(
-        lambda: any("stale" in text for text in harness.logs), 2.0
+        lambda: any("stale" in text for text in harness.logs)
     )
 
 
@@ -115,7 +115,7 @@ def test_wrong_length_command_is_rejected_with_a_reason(harness: Harness) -> Non
     harness.tick()
     harness.command([0.1, 0.2, 0.3])
     assert harness.node.rejected_commands == 1
-    assert harness.spin_until(lambda: any("expected shape (5,), got (3,)" in text for text in harness.logs), 2.0)
+    assert harness.spin_until(lambda: any("expected shape (5,), got (3,)" in text for text in harness.logs))
     harness.command([0.1, 0.2, float("nan"), 0.0, 0.0])
     assert harness.node.rejected_commands == 2
     js = harness.tick()

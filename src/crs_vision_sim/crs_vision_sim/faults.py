@@ -34,7 +34,7 @@ from typing import Any, Generic, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from crs_robot_sim.validation import FloatArray
+from crs_common.validation import FloatArray
 
 from .camera import CameraError, PinholeCamera
 

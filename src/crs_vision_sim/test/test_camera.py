@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from crs_robot_sim.transforms import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
 
@@ -33,7 +33,7 @@ def test_scaled_orthographic_projection_approaches_perspective_far_away():
     cam = PinholeCamera()
     errors = []
     for z in (2.0, 20.0):
-        P_c = transform_points(pose_to_T([0.05, -0.03, z, 0.3, 0.2, -0.4]), CUBE_POINTS)
+        P_c = transform_points(euler_to_T([0.05, -0.03, z, 0.3, 0.2, -0.4]), CUBE_POINTS)
         sop = cam.project_sop(P_c, reference_depth=z)
         errors.append(np.abs(sop - cam.project(P_c)).max())
     assert errors[1] < 0.05  # px, a 0.1 m cube 20 m away
@@ -100,3 +100,13 @@ def test_cube_points_are_the_centred_cube_in_the_agreed_order():
         np.sign(CUBE_POINTS[[0, 2, 4, 6]]), [[-1, -1, -1], [1, 1, -1], [-1, -1, 1], [1, 1, 1]]
     )
     assert len({tuple(p) for p in CUBE_POINTS}) == 8
+
+
+def test_camera_info_message_round_trip() -> None:
+    import crs_common.ros.conversions as rc
+
+    camera = PinholeCamera()
+    info = rc.camera_info_msg(camera.camera_info(), 3, "camera_optical_frame")
+    np.testing.assert_array_equal(np.asarray(info.k).reshape(3, 3), camera.K)
+    assert (info.width, info.height, info.distortion_model) == (1280, 1024, "plumb_bob")
+    assert PinholeCamera.from_camera_info(np.asarray(info.k), info.width, info.height) == camera

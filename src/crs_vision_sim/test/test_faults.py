@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import binomtest
 
-from crs_robot_sim.transforms import pose_to_T
+from crs_common.se3 import euler_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.faults import (
     FAULT_NAMES,
@@ -23,7 +23,7 @@ from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 
 CAM = PinholeCamera()
-T_C_O = pose_to_T([0.01, -0.02, 0.45, 0.2, -0.1, 0.3])
+T_C_O = euler_to_T([0.01, -0.02, 0.45, 0.2, -0.1, 0.3])
 UV = image_features(CAM, T_C_O, CUBE_POINTS)
 
 

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 
-from crs_robot_sim import ros_conversions as rc
-from crs_robot_sim.transforms import inverse, pose_to_T
+import crs_common.ros.conversions as rc
+from crs_common.se3 import euler_to_T, inverse
 from crs_vision_sim.faults import FAULT_RANGES
 from crs_vision_sim.object_model import CUBE_POINTS
 
@@ -19,7 +19,7 @@ pytestmark = pytest.mark.ros
 
 
 def _true_pixels(T_base_camera: np.ndarray) -> np.ndarray:
-    T_camera_object = inverse(T_base_camera) @ pose_to_T(OBJECT_POSE)
+    T_camera_object = inverse(T_base_camera) @ euler_to_T(OBJECT_POSE)
     rvec, _ = cv2.Rodrigues(T_camera_object[:3, :3])
     K = np.array([[600.0, 0.0, 640.0], [0.0, 600.0, 512.0], [0.0, 0.0, 1.0]])  # the simulated (true) camera
     uv, _ = cv2.projectPoints(CUBE_POINTS, rvec, T_camera_object[:3, 3], K, np.zeros(5))

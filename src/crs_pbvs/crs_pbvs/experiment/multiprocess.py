@@ -26,7 +26,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
-from crs_robot_sim.environment import with_environment_prefix
+from crs_common.environment import with_environment_prefix
 
 from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
@@ -76,7 +76,7 @@ class MultiProcessGraph:
         seed: int | None = None,
         bag_dir: str | Path | None = None,
         extra_args: dict[str, list[str]] | None = None,
-        start_timeout: float = 30.0,
+        start_timeout: float = 120.0,
     ) -> None:
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
@@ -120,7 +120,11 @@ class MultiProcessGraph:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()
         self._logs[name] = log
-        self.processes[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment())
+        # A process group of its own: a Ctrl-C in the terminal reaches only this process, which then stops the
+        # nodes in order (a second SIGINT from the terminal would make a node exit at once, unclean).
+        self.processes[name] = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment(), process_group=0
+        )
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -188,14 +192,12 @@ class MultiProcessGraph:
             res = self.accumulator.result(duration, wall, bag_dir=self.bag_dir)
         return replace(res, exit_codes=dict(self.exit_codes))
 
-    def stop(self, timeout: float = 15.0) -> dict[str, int]:
+    def stop(self, timeout: float = 60.0) -> dict[str, int]:
         """SIGINT every process (robot first, so that the arm stops), wait, return the exit codes."""
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
             if proc.poll() is None:
-                # The recorder gets SIGTERM: on SIGINT its main() finalises the bag after rclpy has shut the
-                # context down and fails (reported to the bag room); SIGTERM lets it close the bag first.
-                proc.send_signal(signal.SIGTERM if name == "bag_recorder" else signal.SIGINT)
+                proc.send_signal(signal.SIGINT)
         deadline = time.monotonic() + timeout
         for name, proc in self.processes.items():
             try:

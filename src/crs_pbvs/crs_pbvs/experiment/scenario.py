@@ -8,7 +8,9 @@ configuration outside the joint limits or one from which the cube is not fully i
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,8 +20,8 @@ import numpy as np
 import yaml
 
 import crs_robot_sim.kinematics as kinematics
-from crs_robot_sim.transforms import inverse, pose_to_T
-from crs_robot_sim.validation import CrsValueError, FloatArray
+from crs_common.se3 import euler_to_T, inverse
+from crs_common.validation import CrsValueError, FloatArray
 from crs_vision_sim.camera import PROJECTION_MODELS, PinholeCamera
 from crs_vision_sim.faults import NO_FAULTS, FaultError, Faults, configured_hand_eye
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
@@ -63,12 +65,12 @@ class Scenario:
 
     @property
     def T_base_object(self) -> FloatArray:
-        return pose_to_T(self.object_pose)
+        return euler_to_T(self.object_pose)
 
     @property
     def T_tool0_camera(self) -> FloatArray:
         """The true hand-eye transform (what the arm carries)."""
-        return pose_to_T(self.hand_eye)
+        return euler_to_T(self.hand_eye)
 
     @property
     def configured_hand_eye(self) -> tuple[float, ...]:
@@ -77,7 +79,7 @@ class Scenario:
 
     @property
     def T_tool0_camera_configured(self) -> FloatArray:
-        return pose_to_T(self.configured_hand_eye)
+        return euler_to_T(self.configured_hand_eye)
 
     def T_camera_object_at(self, q: Any) -> FloatArray:
         """True ``T_camera_object`` with the arm at joint angles q."""
@@ -111,6 +113,12 @@ class Scenario:
 
 
 def _defaults() -> dict[str, Any]:
+    return copy.deepcopy(_default_fields())
+
+
+@functools.cache
+def _default_fields() -> dict[str, Any]:
+    """The default scenario file, parsed once (sweeps validate thousands of scenarios)."""
     with DEFAULT_SCENARIO_PATH.open(encoding="utf-8") as fh:
         data = yaml.safe_load(fh)
     return dict(data)

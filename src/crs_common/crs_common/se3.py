@@ -1,0 +1,292 @@
+"""SE(3) and SO(3) of the whole project: homogeneous transforms, the paper's ZYX Euler angles, theta*u.
+
+**Frame naming** (one scheme everywhere, DESIGN.md section 3). ``T_a_b`` is the pose of frame b
+expressed in frame a (4x4), so ``T_a_c = T_a_b @ T_b_c`` reads correctly and ``P_a = R_a_b P_b + t_a_b``.
+Frames are called by their DESIGN names: ``base`` (``base_link``), ``tool0``, ``camera``
+(``camera_optical_frame``), ``object``; a desired frame adds ``desired`` (``T_cameradesired_object``).
+Where a module writes the paper's letters (the control law: ``E`` = tool0, ``C`` = camera, ``O`` = object,
+``Ed``/``Cd`` = desired), its docstring says so. A transform is never called a bare ``T`` or ``pose``.
+
+**Euler angles.** The paper's eq. (1) writes ``R(phi, alpha, psi) = Rz(phi) Ry(alpha) Rx(psi)``: intrinsic
+ZYX, which is scipy's ``Rotation.from_euler("ZYX", [phi, alpha, psi])``. A pose 6-vector is
+``[x, y, z, phi, alpha, psi]`` (m, rad).
+
+**Checked and fast forms.** The public conversions validate their input (shape, finiteness, a rigid
+transform) and go through ``scipy.spatial.transform.Rotation``. The closed forms for hot paths
+(:func:`rotation_zyx`, :func:`euler_zyx`, :func:`euler_rate_matrix`, :func:`rotvec_to_matrix`,
+:func:`rotation_angle_between`, ``make_T(..., check=False)``, and on Python floats :func:`thetau_values` and
+:func:`rotation_from_thetau_values`, the theta*u pair of the control law) take trusted arrays (STYLE.md item
+13) and are tested against scipy and OpenCV (``src/crs_common/test/test_se3.py``,
+``test_fast_forms.py``). :func:`thetau` and :func:`check_transform` are checked and still fast (closed
+form on floats; they run on every estimate).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
+
+from .validation import CrsValueError, FloatArray, as_float_array
+
+
+class TransformError(CrsValueError):
+    """A matrix that should be a rigid transform or rotation is not one."""
+
+
+#: Tolerance on ``R^T R = I`` and ``det R = 1`` for :func:`check_transform`.
+ORTHONORMAL_TOL = 1e-6
+
+
+def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike, *, check: bool = True) -> FloatArray:
+    """Build ``T_a_b`` from a rotation matrix (3,3) and a translation (3,) (metres).
+
+    ``check=False`` skips the shape and finiteness checks, for trusted arrays on hot paths.
+    """
+    if check:
+        R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
+        t = as_float_array(t_a_b, (3,), "translation", TransformError)
+    else:
+        R, t = R_a_b, t_a_b  # type: ignore[assignment]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def euler_to_T(pose: ArrayLike) -> FloatArray:
+    """``T_a_b`` from ``[x, y, z, phi, alpha, psi]``: translation (m) and ZYX Euler angles (rad), eq. (1)."""
+    w = as_float_array(pose, (6,), "pose [x, y, z, phi, alpha, psi]", TransformError)
+    return make_T(Rotation.from_euler("ZYX", w[3:]).as_matrix(), w[:3])
+
+
+def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
+    """Inverse of :func:`euler_to_T`: ``[x, y, z, phi, alpha, psi]`` with ZYX Euler angles (rad).
+
+    At the Euler singularity (alpha = +-pi/2) scipy picks one of the equivalent angle sets.
+    """
+    T = check_transform(T_a_b)
+    euler = Rotation.from_matrix(T[:3, :3]).as_euler("ZYX")
+    return np.concatenate([T[:3, 3], euler])
+
+
+def inverse(T_a_b: ArrayLike) -> FloatArray:
+    """``T_b_a`` from ``T_a_b``, using ``R^T`` (exact for a rigid transform)."""
+    T = check_transform(T_a_b)
+    R_t = T[:3, :3].T
+    return make_T(R_t, -R_t @ T[:3, 3])
+
+
+def thetau_values(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> tuple[float, float, float]:
+    """theta*u (rad) of an orthonormal rotation matrix given by its entries: the hot-path form of :func:`thetau`.
+
+    The unit quaternion by Shepperd/Markley's method (the largest of ``1 + tr R`` and ``1 + 2 R_ii - tr R``
+    picks the stable formula, as scipy's ``Rotation.from_matrix``), made canonical (w >= 0, then the first
+    non-zero of x, y, z positive, as scipy), then ``theta = 2 atan2(|v|, w)`` and
+    ``theta*u = theta / sin(theta/2) v`` (series ``2 + theta^2/12 + 7 theta^4/2880`` below 1e-3 rad, as
+    scipy). No checks: the caller passes a rotation it trusts (orthonormal to rounding).
+    """
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:
+        x, y, z, w = r21 - r12, r02 - r20, r10 - r01, 1.0 + tr
+    elif r00 >= r11 and r00 >= r22:
+        x, y, z, w = 1.0 - tr + 2.0 * r00, r10 + r01, r20 + r02, r21 - r12
+    elif r11 >= r22:
+        x, y, z, w = r10 + r01, 1.0 - tr + 2.0 * r11, r21 + r12, r02 - r20
+    else:
+        x, y, z, w = r20 + r02, r21 + r12, 1.0 - tr + 2.0 * r22, r10 - r01
+    if w < 0 or (w == 0 and (x < 0 or (x == 0 and (y < 0 or (y == 0 and z < 0))))):
+        x, y, z, w = -x, -y, -z, -w
+    v = math.sqrt(x * x + y * y + z * z)
+    n = math.sqrt(v * v + w * w)  # the quaternion's norm (it was not normalised above)
+    angle = 2.0 * math.atan2(v, w)
+    if angle <= 1e-3:
+        a2 = angle * angle
+        scale = (2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0) / n
+    else:
+        scale = angle / (v if v > 0 else 1.0)  # angle / sin(angle/2) of the unit quaternion, times 1/n
+    return x * scale, y * scale, z * scale
+
+
+def rotation_from_thetau_values(x: float, y: float, z: float) -> list[list[float]]:
+    """Rows of the rotation matrix of theta*u = (x, y, z) rad: the hot-path form of ``tu_to_T``'s rotation.
+
+    Rodrigues' formula ``R = I + a [u]x + b [u]x^2`` on ``v = theta u`` with ``a = sin(theta)/theta`` and
+    ``b = (1 - cos(theta))/theta^2`` (their Taylor series below 1e-4 rad), tested against ``cv2.Rodrigues``
+    and scipy's ``Rotation.from_rotvec``. No checks.
+    """
+    t2 = x * x + y * y + z * z
+    if t2 < 1e-8:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        theta = math.sqrt(t2)
+        a = math.sin(theta) / theta
+        b = (1.0 - math.cos(theta)) / t2
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return [
+        [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y],
+        [b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x],
+        [b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)],
+    ]
+
+
+#: ``|R R^T - I|`` up to which :func:`thetau` trusts a matrix as orthonormal (scipy's own threshold; above
+#: it scipy first projects the matrix onto SO(3), and so does :func:`thetau`, through scipy).
+_ORTHONORMAL_EXACT = 1e-12
+
+
+def thetau(R_a_b: ArrayLike) -> FloatArray:
+    """The rotation vector theta*u (rad) of a rotation matrix, with theta in [0, pi].
+
+    At exactly theta = pi both u and -u describe the rotation; scipy's choice is kept (it is
+    deterministic for a given matrix), so the error's norm is still pi and the law turns either way.
+    Closed form (:func:`thetau_values`, tested against scipy's ``Rotation.as_rotvec``); a matrix that is
+    not orthonormal to 1e-12 goes through scipy, which first projects it onto SO(3).
+    """
+    R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    gram = (
+        abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
+        abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
+        abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
+        abs(r00 * r10 + r01 * r11 + r02 * r12),
+        abs(r00 * r20 + r01 * r21 + r02 * r22),
+        abs(r10 * r20 + r11 * r21 + r12 * r22),
+    )
+    if max(gram) > _ORTHONORMAL_EXACT:
+        return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
+    return np.array(thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
+
+
+def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
+    """The 6-vector ``[t; theta*u]`` of ``T_a_b``: translation (m) then rotation vector (rad)."""
+    T = check_transform(T_a_b)
+    return np.concatenate([T[:3, 3], thetau(T[:3, :3])])
+
+
+def tu_to_T(tu: ArrayLike) -> FloatArray:
+    """Inverse of :func:`T_to_tu`."""
+    v = as_float_array(tu, (6,), "[t; theta*u]", TransformError)
+    return make_T(Rotation.from_rotvec(v[3:]).as_matrix(), v[:3])
+
+
+def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
+    """Unit quaternion (x, y, z, w) of the rotation of ``T_a_b``, as geometry_msgs/Quaternion orders it."""
+    T = check_transform(T_a_b)
+    return np.asarray(Rotation.from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
+
+
+def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
+    """``T_a_b`` from a position (3,) and a quaternion (x, y, z, w); the quaternion need not be unit."""
+    q = as_float_array(quat_xyzw, (4,), "quaternion (x, y, z, w)", TransformError)
+    norm = float(np.linalg.norm(q))
+    if not norm > 1e-9:
+        raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {q.tolist()}")
+    return make_T(Rotation.from_quat(q / norm).as_matrix(), position)
+
+
+def project_to_so3(M: ArrayLike) -> FloatArray:
+    """The rotation matrix nearest to M in the Frobenius norm (SVD, with det = +1)."""
+    A = as_float_array(M, (3, 3), "matrix", TransformError)
+    U, _, Vt = np.linalg.svd(A)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt))) or 1.0])
+    return np.asarray(U @ D @ Vt, dtype=np.float64)
+
+
+def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
+    """Return ``T_a_b`` as a float array after checking it is a finite rigid 4x4 transform.
+
+    Last row ``[0, 0, 0, 1]`` (to ``np.allclose``'s default tolerances), ``|R^T R - I| <= ORTHONORMAL_TOL``
+    and ``det R > 0``; evaluated on Python floats (a few microseconds: it runs on every estimate).
+    """
+    T = as_float_array(T_a_b, (4, 4), name, TransformError)
+    (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = T.tolist()
+    if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)):
+        raise TransformError(f"{name}: expected last row [0, 0, 0, 1], got {last}")
+    err = max(
+        abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
+        abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
+        abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
+        abs(r00 * r01 + r10 * r11 + r20 * r21),
+        abs(r00 * r02 + r10 * r12 + r20 * r22),
+        abs(r01 * r02 + r11 * r12 + r21 * r22),
+    )
+    det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
+    if err > ORTHONORMAL_TOL or det < 0:
+        raise TransformError(
+            f"{name}: expected an orthonormal rotation block with det +1, got |R^T R - I| = {err:.2e}, "
+            f"det = {det:.6f}"
+        )
+    return T
+
+
+# -- closed forms for hot paths (trusted input, tested against scipy / OpenCV) ----------------------------
+
+
+def skew(w: FloatArray) -> FloatArray:
+    """``[w]x`` (3,3), so that ``[w]x v = w x v``."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def rotvec_to_matrix(w: FloatArray) -> FloatArray:
+    """Rodrigues' formula ``exp([w]x)`` (3,3) for a rotation vector w = theta*u (rad), on floats."""
+    x, y, z = np.asarray(w, dtype=np.float64).tolist()
+    return np.array(rotation_from_thetau_values(x, y, z))
+
+
+def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
+    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp],
+            [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp],
+            [-sa, ca * sp, ca * cp],
+        ]
+    )
+
+
+def euler_zyx(R: FloatArray) -> tuple[float, float, float]:
+    """``(phi, alpha, psi)`` rad of a rotation matrix, the inverse of :func:`rotation_zyx` (alpha in [-pi/2, pi/2])."""
+    sa = -float(R[2, 0])
+    alpha = math.asin(max(-1.0, min(1.0, sa)))
+    phi = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    psi = math.atan2(float(R[2, 1]), float(R[2, 2]))
+    return phi, alpha, psi
+
+
+def euler_rate_matrix(phi: float, alpha: float) -> FloatArray:
+    """E (3,3) with ``w = E [dphi, dalpha, dpsi]``: the angular velocity in the parent frame of ZYX angle rates.
+
+    ``dR/dphi = [z]x R``, ``dR/dalpha = [Rz(phi) y]x R``, ``dR/dpsi = [Rz(phi) Ry(alpha) x]x R``, so the
+    columns are ``z``, ``Rz y`` and ``Rz Ry x``; E is singular at alpha = +-pi/2 (gimbal lock).
+    """
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array([[0.0, -sf, cf * ca], [0.0, cf, sf * ca], [1.0, 0.0, -sa]])
+
+
+def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:
+    """The angle (rad, in [0, pi]) of ``R_a R_b^T``: the geodesic distance between two rotations.
+
+    ``theta = 2 asin(|R_a - R_b|_F / sqrt 8)``, accurate for tiny angles (where ``acos`` of the trace
+    loses half the digits).
+    """
+    d = float(np.linalg.norm(R_a - R_b)) / math.sqrt(8.0)
+    return 2.0 * math.asin(min(1.0, d))
+
+
+def wrap_angle(a: FloatArray | float) -> FloatArray | float:
+    """Angles wrapped into [-pi, pi)."""
+    return (
+        (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+        if isinstance(a, np.ndarray)
+        else (a + math.pi) % (2.0 * math.pi) - math.pi
+    )
