@@ -260,6 +260,7 @@ class PoseEKF:
         self._f = np.array([camera.fx, camera.fy])
         self._pp = np.array(camera.principal_point, dtype=np.float64)
         self._gates: dict[int, float] = {}
+        self._transition: tuple[float, FloatArray, FloatArray, FloatArray] | None = None  # (dt, A, A^T, Q)
         self._x = np.zeros(12)
         self._P = np.eye(12)
         self._stamp = math.nan
@@ -504,14 +505,19 @@ class PoseEKF:
         [dt^2/2, dt]]`` (or the discrete ``q I``). ``A P A^T`` is made exactly symmetric again by
         :meth:`update` (a rejected update keeps the prediction: symmetrised there).
         """
-        A = self._eye12.copy()
-        A.reshape(-1)[6:72:13] = dt  # the (pose, rate) diagonal of the upper-right block
-        x = A @ self._x
-        if self._q_discrete is None:
-            Q = (self._q_basis @ (dt**3 / 3.0, dt * dt / 2.0, dt)).reshape(12, 12)
+        cached = self._transition
+        if cached is not None and cached[0] == dt:  # the usual case: frames at a fixed rate
+            _, A, At, Q = cached
         else:
-            Q = self._q_discrete
-        return x, A @ self._P @ A.T + Q
+            A = self._eye12.copy()
+            A.reshape(-1)[6:72:13] = dt  # the (pose, rate) diagonal of the upper-right block
+            At = A.T.copy()
+            if self._q_discrete is None:
+                Q = (self._q_basis @ (dt**3 / 3.0, dt * dt / 2.0, dt)).reshape(12, 12)
+            else:
+                Q = self._q_discrete
+            self._transition = (dt, A, At, Q)
+        return A @ self._x, A @ self._P @ At + Q
 
     def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20).
