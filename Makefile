@@ -15,11 +15,13 @@ export PATH := $(BIN):$(PATH)
 
 venv: $(STAMP)
 
+# Editable installs in compat mode (a path in a .pth file): the default mode's import hooks cost every
+# Python start-up ~1 s on a loaded machine, a window in which a Ctrl-C is Python's own KeyboardInterrupt.
 $(STAMP): requirements.txt $(foreach p,$(PKGS),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
-	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e src/$(p))
+	$(BIN)/python -m pip install --quiet --no-deps --config-settings editable_mode=compat $(foreach p,$(PKGS),-e src/$(p))
 	@touch $@
 
 lint: venv
