@@ -8,10 +8,13 @@ gets SIGINT or SIGTERM at its own random moment 0-3 s later (seeded: ``CRS_STRES
 of every cycle must exit 0, print no ``Traceback``/``Error``/``ERROR``/``exception``, and the bag must be
 closed (its summary and metadata.yaml agree with an independent reader).
 
-``CRS_STRESS_CYCLES`` cycles (default 12: 72 process stops; a race that hits 1 % of stops is caught with
-probability 1 - 0.99**72 = 51 % per CI run, and at least once in three CI runs with 89 %); ``make stress``
-runs 100 cycles (600 stops: 99.8 %). A signal during start-up is tested separately: it exits 0 or with
-128 + the signal number (130 / 143), never with a traceback.
+``CRS_STRESS_CYCLES`` cycles, default 6: 36 process stops, about 60-90 s beside the two busy loops on an
+otherwise idle two-core machine (each start costs 1-2 CPU-s of imports, so the stops per CI second are
+bounded by the machine, not by the test). A race that hits 1 % of stops is caught with probability
+1 - 0.99**36 = 30 % per CI run; one that hits 5 %, 84 %. The issue's race hit 10 of 48 (21 %): caught in
+cycle 0 when the test was run against the old code. ``make stress`` runs 100 cycles (600 stops: a 1 % race
+is caught with 99.8 %). A signal during start-up is tested separately: it exits 0 or with 128 + the
+signal number (130 / 143), never with a traceback.
 """
 
 from __future__ import annotations
