@@ -24,6 +24,8 @@ setup(
             "pbvs_controller_node = crs_pbvs.controller_node:main",
             "bag_recorder_node = crs_pbvs.bag.recorder_node:main",
             "bag_player_node = crs_pbvs.bag.player_node:main",
+            "scene_node = crs_pbvs.scene.scene_node:main",
+            "foxglove_bridge_node = crs_pbvs.live.bridge_node:main",
             "crs-pbvs = crs_pbvs.cli:main",
         ],
     },

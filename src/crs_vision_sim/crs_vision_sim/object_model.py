@@ -15,6 +15,8 @@ from crs_robot_sim.validation import FloatArray, as_float_array
 from .camera import CameraError
 
 CUBE_SIDE = 0.1  # m
+#: The default placement T_base_object [x y z (m), phi alpha psi (rad, ZYX Euler)] (DESIGN.md section 9).
+DEFAULT_OBJECT_POSE = (-0.27, -0.01, 0.28, 0.0, 0.0, 0.0)
 
 _SIGNS = np.array(
     [[-1, -1, -1], [-1, 1, -1], [1, 1, -1], [1, -1, -1], [-1, -1, 1], [-1, 1, 1], [1, 1, 1], [1, -1, 1]],
@@ -23,6 +25,10 @@ _SIGNS = np.array(
 #: The object's vertices in the object frame (8,3), metres.
 CUBE_POINTS: FloatArray = _SIGNS * (CUBE_SIDE / 2)
 CUBE_POINTS.setflags(write=False)
+#: The cube's 12 edges as index pairs into :data:`CUBE_POINTS` (bottom face, top face, verticals).
+CUBE_EDGES: tuple[tuple[int, int], ...] = (
+    (0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7),
+)  # fmt: skip
 
 
 def transform_points(T_a_b: ArrayLike, points_b: ArrayLike) -> FloatArray:

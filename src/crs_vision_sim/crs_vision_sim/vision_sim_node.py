@@ -13,7 +13,11 @@ image stamp:
 - ``/camera/camera_info`` (sensor_msgs/CameraInfo, transient-local so a late estimator gets it);
 - ``/ground_truth/object_pose`` (PoseStamped): the true ``T_camera_object = inv(T_base_camera) @ T_base_object``,
   frame ``camera_optical_frame``, for evaluation only;
-- ``/diagnostics`` every ``diagnostics_period`` s and when the number of visible points changes.
+- ``/diagnostics`` every ``diagnostics_period`` s and when the number of visible points changes;
+- opt-in (``image_rate`` > 0), at most ``image_rate`` Hz: ``/camera/image/compressed``
+  (sensor_msgs/CompressedImage, ``image_format`` jpeg or png), the view rendered by ``render.render_view``
+  from the same projection: true cube edges, the published features, the desired features (of
+  ``image_desired_pose`` = ``T_cameradesired_object``; all zeros: none drawn) and the features' traces.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, CompressedImage
 
 import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
@@ -33,11 +37,11 @@ from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_robot_sim.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
-from .object_model import CUBE_POINTS
+from .object_model import CUBE_POINTS, DEFAULT_OBJECT_POSE
+from .render import IMAGE_FORMATS, FeatureTraces, encode_image, render_view
 from .sensor import image_features
 
 CAMERA_FRAME = "camera_optical_frame"
-DEFAULT_OBJECT_POSE = (-0.27, -0.01, 0.28, 0.0, 0.0, 0.0)
 #: /camera/camera_info is latched: an estimator that starts late still gets the intrinsics.
 CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -57,6 +61,10 @@ class VisionSimConfig:
     seed: int
     T_base_object: FloatArray
     diagnostics_period: float
+    image_rate: float = 0.0
+    image_format: str = "jpeg"
+    image_scale: float = 0.5
+    desired_features: FloatArray | None = None
 
     @classmethod
     def from_parameters(cls, p: dict[str, Any]) -> VisionSimConfig:
@@ -71,6 +79,9 @@ class VisionSimConfig:
             raise err(
                 f"projection_model: expected one of {', '.join(PROJECTION_MODELS)}, got {p['projection_model']!r}"
             )
+        if p["image_format"] not in IMAGE_FORMATS:
+            raise err(f"image_format: expected one of {', '.join(IMAGE_FORMATS)}, got {p['image_format']!r}")
+        desired_pose = as_float_array(p["image_desired_pose"], (6,), "image_desired_pose [x y z phi alpha psi]", err)
         for name in ("camera_rate", "diagnostics_period"):
             if not float(p[name]) > 0:
                 raise err(f"{name}: expected a value > 0, got {p[name]}")
@@ -93,6 +104,10 @@ class VisionSimConfig:
             seed=int(p["seed"]),
             T_base_object=pose_to_T(object_pose),
             diagnostics_period=float(p["diagnostics_period"]),
+            image_rate=float(p["image_rate"]),
+            image_format=str(p["image_format"]),
+            image_scale=float(p["image_scale"]),
+            desired_features=None if not desired_pose.any() else image_features(camera, pose_to_T(desired_pose)),
         )
 
 
@@ -111,6 +126,13 @@ PARAMETERS = (
     ParamSpec("object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
               "T_base_object as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
     ParamSpec("diagnostics_period", 1.0, "period of the /diagnostics status, s", 1e-3, 3600.0),
+    ParamSpec("image_rate", 0.0, "rate of the rendered /camera/image/compressed (0: not published), Hz",
+              0.0, 10000.0),
+    ParamSpec("image_format", "jpeg", f"compression of the rendered image, one of {', '.join(IMAGE_FORMATS)}"),
+    ParamSpec("image_scale", 0.5, "size of the rendered image relative to the camera's, ratio", 0.05, 4.0),
+    ParamSpec("image_desired_pose", [0.0] * 6,
+              "T_cameradesired_object whose features the image shows as rings, [x y z (m), phi alpha psi (rad)]; "
+              "all zeros: none"),
 )
 
 
@@ -130,6 +152,9 @@ class VisionSimNode(GraphNode):
         self._pub_info = self.counted_publisher(CameraInfo, "/camera/camera_info", CAMERA_INFO_QOS)
         self._pub_truth = self.counted_publisher(PoseStamped, "/ground_truth/object_pose")
         self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
+        self._pub_image = self.counted_publisher(CompressedImage, "/camera/image/compressed")
+        self._traces = FeatureTraces()
+        self._next_image_ns = 0
         self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
         self._pub_info.publish(rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), CAMERA_FRAME))
@@ -159,6 +184,19 @@ class VisionSimNode(GraphNode):
         self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
+        if cfg.image_rate > 0:
+            self._traces.add(uv)
+            if stamp >= self._next_image_ns:
+                self._next_image_ns = stamp + round(1e9 / cfg.image_rate)
+                self._publish_image(stamp, T_camera_object, uv)
+
+    def _publish_image(self, stamp: int, T_camera_object: FloatArray, uv: FloatArray) -> None:
+        cfg = self.config
+        image = render_view(cfg.camera, T_camera_object, uv, cfg.desired_features, self._traces.frames,
+                            scale=cfg.image_scale)
+        msg = CompressedImage(header=rc.header(stamp, CAMERA_FRAME), format=cfg.image_format)
+        msg.data = encode_image(image, cfg.image_format)
+        self._pub_image.publish(msg)
 
     def _publish_diagnostics(self, stamp: int, visible: int) -> None:
         due = self._last_diag_ns is None or (stamp - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period

@@ -6,6 +6,11 @@ message's dependencies in sorted order, each as ``"\\n" + "=" * 80 + "\\nMSG: de
 The type hash (``RIHS01_<sha256 hex>``) is read from ``share/pkg/msg/Type.json`` (written by
 rosidl_generator_type_description), so it is the hash the middleware itself announces.
 
+Types without wheels here (:data:`TYPESTORE_TYPES`: ``tf2_msgs/msg/TFMessage``, which the recorder writes as
+``/tf``) take both from ``rosbags``' Jazzy type store instead: its generated definition (same format,
+comments stripped) and its RIHS01 hash of the type description (REP 2011), which the tests check against
+the installed ``.json`` hashes of types that have one.
+
 Files are found with ``ament_index_python``, so ``AMENT_PREFIX_PATH`` must include the environment's
 prefix (DESIGN.md section 6): the first look-up puts ``sys.prefix`` on it if it is missing
 (``crs_robot_sim.environment``), which is where the PyPI wheels install ``share/``. No rclpy here.
@@ -29,6 +34,8 @@ PRIMITIVE_TYPES = frozenset(
         "int32", "uint32", "int64", "uint64", "string", "wstring",
     }
 )  # fmt: skip
+#: Types whose definition and hash come from rosbags' Jazzy type store (no wheels, no share/ files).
+TYPESTORE_TYPES = frozenset({"tf2_msgs/msg/TFMessage"})
 _TYPE_NAME = re.compile(r"^([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)$")
 _FIELD_TYPE = re.compile(r"^([A-Za-z][A-Za-z0-9_/]*)")
 
@@ -152,4 +159,19 @@ def type_hash(type_name: str) -> str:
 def message_definition(type_name: str) -> MessageDefinition:
     """Definition text and type hash of an installed message type (``pkg/msg/Type`` or ``pkg/Type``)."""
     long_name = normalise_type_name(type_name)
+    if long_name in TYPESTORE_TYPES:
+        return typestore_definition(long_name)
     return MessageDefinition(name=long_name, text=definition_text(long_name), type_hash=type_hash(long_name))
+
+
+@lru_cache(maxsize=64)
+def typestore_definition(type_name: str) -> MessageDefinition:
+    """Definition text and RIHS01 hash of ``pkg/msg/Type`` from rosbags' ROS 2 Jazzy type store."""
+    from rosbags.typesys import Stores, get_typestore
+
+    long_name = normalise_type_name(type_name)
+    store = get_typestore(Stores.ROS2_JAZZY)
+    if long_name not in store.fielddefs:
+        raise MessageTypeError(f"message type {type_name!r}: not in rosbags' ROS 2 Jazzy type store")
+    text, _ = store.generate_msgdef(long_name, ros_version=2)
+    return MessageDefinition(name=long_name, text=text, type_hash=store.hash_rihs01(long_name))

@@ -14,6 +14,10 @@ sender's DDS source timestamp when the node is built with ``message_info=True`` 
 spins a SingleThreadedExecutor); otherwise the log time, because ``rclpy.experimental.EventsExecutor``
 on these wheels fails ("SystemError: null argument to internal routine") on subscriptions whose callback
 takes the message info, and in simulated time the wall-clock source timestamp would mean nothing.
+With ``tf:=true`` each recorded ``/joint_states`` message also yields a ``/tf`` message
+(``tf2_msgs/msg/TFMessage`` of the same stamp and log time: ``base_link -> tool0 -> camera_optical_frame``,
+``base_link -> object`` from ``tf_hand_eye`` and ``tf_object_pose``; ``crs_pbvs.scene.tf``), written into
+the bag only (there are no tf2 wheels, and nothing else here subscribes to /tf).
 ``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write error (full disk) is
 logged and raised from the callback at once: the recording stops visibly, and the bag up to the last
 complete chunk is recoverable with ``repair_bag``.
@@ -53,8 +57,11 @@ from crs_pbvs.bag.recording import (
     wanted,
 )
 from crs_pbvs.bag.writer import BagWriter
+from crs_pbvs.scene.tf import TF_TOPIC, TF_TYPE, JointStateTf
 from crs_robot_sim.node_utils import GraphNode, ParamSpec
-from crs_robot_sim.validation import CrsValueError
+from crs_robot_sim.transforms import pose_to_T
+from crs_robot_sim.validation import CrsValueError, as_float_array
+from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 PARAMETERS = (
     ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),
@@ -69,7 +76,25 @@ PARAMETERS = (
     ParamSpec("fsync", True, "fsync every written chunk (survives a power cut)", read_only=True),
     ParamSpec("discovery_period", 0.5, "period of the graph poll for new topics, wall-clock s", 0.01, 60.0, True),
     ParamSpec("queue_depth", 1000, "subscription queue depth, messages", 1, 100_000, read_only=True),
+    ParamSpec("tf", False, "also write /tf from each /joint_states (base_link, tool0, camera_optical_frame, object)",
+              read_only=True),
+    ParamSpec("tf_hand_eye", [0.0] * 6, "/tf: T_tool0_camera as [x y z (m), phi alpha psi (rad, ZYX Euler)]",
+              read_only=True),
+    ParamSpec("tf_object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
+              "/tf: T_base_object as [x y z (m), phi alpha psi (rad, ZYX Euler)]", read_only=True),
+    ParamSpec("tf_period", 0.0, "/tf: shortest time between two messages (0: one per joint state), s", 0.0, 60.0,
+              read_only=True),
 )
+#: /tf as tf2 offers it (reliable, volatile, depth 100).
+TF_QOS = QosProfile(depth=100)
+
+
+def _joint_state_tf(values: dict[str, Any]) -> JointStateTf | None:
+    if not values["tf"]:
+        return None
+    hand_eye = as_float_array(values["tf_hand_eye"], (6,), "tf_hand_eye [x y z phi alpha psi]", BagError)
+    object_pose = as_float_array(values["tf_object_pose"], (6,), "tf_object_pose [x y z phi alpha psi]", BagError)
+    return JointStateTf(pose_to_T(hand_eye), pose_to_T(object_pose), round(float(values["tf_period"]) * 1e9))
 
 
 def _subscription_qos(offered: list[QosProfile], topic: str, depth: int) -> QoSProfile:
@@ -104,6 +129,7 @@ class BagRecorderNode(GraphNode):
         self._subscribe_enabled = subscribe
         self._taps: dict[str, Callable[..., None]] = {}
         self.config: RecorderConfig = make_recorder_config(self.parameter_values(), custom_data)
+        self._tf = _joint_state_tf(self.parameter_values())
         self.writer = BagWriter(
             self.config.output,
             compression=self.config.compression,
@@ -223,6 +249,7 @@ class BagRecorderNode(GraphNode):
         clock = self.get_clock()
         writer = self.writer
         received = self.received
+        tf = self._tf if topic == "/joint_states" else None
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
             try:
@@ -230,6 +257,8 @@ class BagRecorderNode(GraphNode):
                     self._register(topic)
                 log_ns = clock.now().nanoseconds
                 writer.write(topic, data, log_ns, publish_ns or log_ns)
+                if tf is not None:
+                    self._write_tf(tf, data, log_ns)
             except BagWriteError as exc:
                 if self._closed:
                     return  # a message still queued when the bag was closed on shutdown
@@ -241,6 +270,19 @@ class BagRecorderNode(GraphNode):
                 received[topic] += 1
 
         return on_message
+
+    def _write_tf(self, tf: JointStateTf, joint_state_cdr: bytes, log_ns: int) -> None:
+        try:
+            item = tf(joint_state_cdr)
+        except CrsValueError as exc:
+            self.get_logger().error(f"no /tf for a /joint_states message: {exc}", throttle_duration_sec=1.0)
+            return
+        if item is None:
+            return
+        if TF_TOPIC not in self._registered:
+            self.writer.add_topic(TF_TOPIC, TF_TYPE, [TF_QOS])
+            self._registered.add(TF_TOPIC)
+        self.writer.write(TF_TOPIC, item[1], log_ns, item[0])
 
     # -- state and closing -----------------------------------------------------------------------------
     @property

@@ -31,6 +31,8 @@ GRAPH_TOPIC_TYPES: dict[str, str] = {
     "/object_pose_with_covariance": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "/pbvs/error": "geometry_msgs/msg/TwistStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/scene/markers": "visualization_msgs/msg/MarkerArray",
+    "/camera/image/compressed": "sensor_msgs/msg/CompressedImage",
 }
 #: Topics whose publishers are transient-local (latched) in our graph.
 LATCHED_TOPICS = frozenset({"/camera/camera_info"})

@@ -8,10 +8,11 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped, PoseWithCovarianceStamped, TwistStamped
+from geometry_msgs.msg import Point, Point32, PolygonStamped, PoseStamped, PoseWithCovarianceStamped, TwistStamped
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, JointState
+from sensor_msgs.msg import CameraInfo, CompressedImage, JointState
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from crs_pbvs.bag.recording import GRAPH_TOPIC_TYPES
 
@@ -65,6 +66,19 @@ def sample_message(topic: str, i: int, rng: np.random.Generator) -> Any:
                 values=[KeyValue(key="estimator", value="posit"), KeyValue(key="iterations", value=str(i))],
             )
         ]  # fmt: skip
+    elif topic == "/scene/markers":
+        marker = Marker(ns=f"part{i}", type=Marker.LINE_STRIP, action=Marker.ADD)
+        marker.header.stamp = t
+        marker.header.frame_id = "base_link"
+        marker.pose.orientation.w = 1.0
+        marker.scale.x = 0.01
+        marker.color.r, marker.color.a = 1.0, 1.0
+        marker.points = [Point(x=x, y=y, z=z) for x, y, z in rng.normal(size=(3 + i % 4, 3)).tolist()]
+        return MarkerArray(markers=[Marker(action=Marker.DELETEALL), marker])
+    elif topic == "/camera/image/compressed":
+        m = CompressedImage(format="png")
+        m.header.frame_id = "camera_optical_frame"
+        m.data = rng.integers(0, 256, size=100 + 7 * i, dtype=np.uint8).tobytes()
     elif topic == "/clock":
         return Clock(clock=t)
     else:

@@ -45,8 +45,9 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.time import Time
-from sensor_msgs.msg import CameraInfo, JointState
+from sensor_msgs.msg import CameraInfo, CompressedImage, JointState
 from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import MarkerArray
 
 import crs_robot_sim.ros_conversions as rc
 from crs_robot_sim.node_utils import GraphNode
@@ -68,8 +69,11 @@ GRAPH_TOPICS: dict[str, Any] = {
     "/object_pose_with_covariance": PoseWithCovarianceStamped,
     "/pbvs/error": TwistStamped,
     "/diagnostics": DiagnosticArray,
+    "/scene/markers": MarkerArray,
 }
-NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller")
+#: Opt-in topics: the rendered camera image (vision_sim's ``image_rate`` > 0).
+IMAGE_TOPICS: dict[str, Any] = {"/camera/image/compressed": CompressedImage}
+NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller", "scene")
 EXECUTORS = ("events", "single_threaded")
 _LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -111,6 +115,7 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
             "pixel_noise": float(scenario.pixel_noise),
             "seed": int(scenario.seed),
             "object_pose": _floats(scenario.object_pose),
+            "image_desired_pose": _floats(T_to_pose(scenario.T_cameradesired_object)),
         },
         "pose_estimator": {"estimator": scenario.estimator},
         "pbvs_controller": {
@@ -120,7 +125,17 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
             "convergence_translation": float(scenario.convergence_translation),
             "convergence_rotation": float(scenario.convergence_rotation),
         },
+        "scene": {
+            "object_pose": _floats(scenario.object_pose),
+            "desired_pose": _floats(T_to_pose(scenario.T_cameradesired_object)),
+            "hand_eye": _floats(scenario.hand_eye),
+        },
     }
+
+
+def recorder_tf_parameters(scenario: Scenario) -> dict[str, Any]:
+    """The bag recorder's parameters that make it write /tf from /joint_states for ``scenario``."""
+    return {"tf": True, "tf_hand_eye": _floats(scenario.hand_eye), "tf_object_pose": _floats(scenario.object_pose)}
 
 
 # -- the run's outcome (plain arrays; no rclpy) ---------------------------------------------------------------
@@ -242,15 +257,23 @@ class RunAccumulator:
 class GraphMonitor(GraphNode):
     """Subscribes (raw) to every data topic: feeds a :class:`RunAccumulator` and optionally keeps the bytes."""
 
-    def __init__(self, accumulator: RunAccumulator, *, keep_messages: bool = False, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        accumulator: RunAccumulator,
+        *,
+        keep_messages: bool = False,
+        topics: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         super().__init__("graph_monitor", (), **kwargs)
         self.accumulator = accumulator
         self.keep_messages = keep_messages
-        self.messages: dict[str, list[bytes]] = {topic: [] for topic in GRAPH_TOPICS}
+        self.topics: dict[str, Any] = dict(GRAPH_TOPICS if topics is None else topics)
+        self.messages: dict[str, list[bytes]] = {topic: [] for topic in self.topics}
         self.latest: dict[str, Any] = {}
         #: ``tap(topic, data)`` gets every raw message the monitor receives (the bag recorder's ``record``).
         self.tap: Callable[[str, bytes], object] | None = None
-        for topic, msg_type in GRAPH_TOPICS.items():
+        for topic, msg_type in self.topics.items():
             qos = _LATCHED if topic == "/camera/camera_info" else 10
             self.counted_subscription(msg_type, topic, self._callback(topic, msg_type), qos, raw=True)
 
@@ -311,12 +334,14 @@ class InProcessGraph:
         keep_messages: bool = False,
         domain_id: int | None = None,
         tick_timeout: float = 10.0,
+        image_rate: float = 0.0,
     ) -> None:
         from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
         from crs_robot_sim.robot_sim_node import RobotSimNode
         from crs_vision_sim.vision_sim_node import VisionSimNode
 
         from ..controller_node import PBVSControllerNode
+        from ..scene.scene_node import SceneNode
 
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         if executor not in EXECUTORS:
@@ -338,7 +363,11 @@ class InProcessGraph:
                 "vision_sim": VisionSimNode,
                 "pose_estimator": PoseEstimatorNode,
                 "pbvs_controller": PBVSControllerNode,
+                "scene": SceneNode,
             }
+            if image_rate > 0:
+                params["vision_sim"]["image_rate"] = float(image_rate)
+            self.topics: dict[str, Any] = {**GRAPH_TOPICS, **(IMAGE_TOPICS if image_rate > 0 else {})}
             sim_time = Parameter("use_sim_time", value=True)
             self._classes: dict[str, Any] = classes
             self._overrides = {
@@ -347,8 +376,8 @@ class InProcessGraph:
             for name, cls in classes.items():
                 self.nodes[name] = cls(context=self.context, parameter_overrides=self._overrides[name])
             self.accumulator = RunAccumulator(self.scenario)
-            self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, context=self.context,
-                                        parameter_overrides=[sim_time])
+            self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, topics=self.topics,
+                                        context=self.context, parameter_overrides=[sim_time])
             self.nodes["graph_monitor"] = self.monitor
             self.recorder: Any = None
             if self.bag_dir is not None:
@@ -368,7 +397,8 @@ class InProcessGraph:
     def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
         from ..bag.recorder_node import BagRecorderNode
 
-        overrides = [sim_time, Parameter("output", value=str(bag_dir)), Parameter("topics", value=list(GRAPH_TOPICS))]
+        overrides = [sim_time, Parameter("output", value=str(bag_dir)), Parameter("topics", value=list(self.topics)),
+                     *(Parameter(k, value=v) for k, v in recorder_tf_parameters(self.scenario).items())]
         custom = {"scenario": self.scenario.to_yaml(), "run_mode": "in_process"}
         # The monitor already takes every data topic raw: it hands each message to the recorder (a tap), so
         # recording adds no second DDS reader and no executor event per message (scripts/bench_recorder.py).
@@ -377,6 +407,19 @@ class InProcessGraph:
         )
         self.monitor.tap = recorder.record
         return recorder
+
+    def add_tap(self, tap: Callable[[str, bytes], object]) -> None:
+        """Hand every raw message the monitor receives also to ``tap(topic, data)`` (after the recorder)."""
+        previous = self.monitor.tap
+        if previous is None:
+            self.monitor.tap = tap
+            return
+
+        def both(topic: str, data: bytes) -> None:
+            previous(topic, data)
+            tap(topic, data)
+
+        self.monitor.tap = both
 
     # -- clock and progress -------------------------------------------------------------------------------
 
@@ -571,7 +614,7 @@ class InProcessGraph:
         """The run so far as a :class:`RunResult`."""
         wall = time.perf_counter() - self._wall_start
         published = self._published()
-        counts = {t: int(published[t]) for t in GRAPH_TOPICS}
+        counts = {t: int(published[t]) for t in self.topics}
         return self.accumulator.result(self.now, wall, bag_dir=self.bag_dir, message_counts=counts)
 
     # -- teardown -----------------------------------------------------------------------------------------

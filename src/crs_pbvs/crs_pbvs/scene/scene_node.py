@@ -1,0 +1,149 @@
+"""scene node: publishes the 3D scene of the run as ``/scene/markers`` (a thin adapter over ``geometry``).
+
+Subscribes ``/joint_states`` (the arm and the current camera frustum), ``/camera/pose`` (the camera path,
+and the camera pose of each image) and ``/object_pose`` (the estimate ``T_camera_object``, placed in
+base_link with the camera pose of the same image stamp). The true cube is the parameter ``object_pose``
+(``T_base_object``), the ghosted desired frustum ``T_base_cameradesired = T_base_object @
+inv(T_cameradesired_object)`` from ``desired_pose`` (the controller's parameter), the current frustum
+``T_base_tool0 @ T_tool0_camera`` from ``hand_eye``. Every ``1 / publish_rate`` s of the node clock it
+publishes a ``visualization_msgs/MarkerArray`` in ``base_link`` stamped with the newest joint state.
+
+``scene_node --ros-args --params-file params.yaml`` (the scenario's parameters, ``crs-pbvs params``).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+import crs_robot_sim.ros_conversions as rc
+from crs_robot_sim.kinematics import JOINT_NAMES
+from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
+from crs_robot_sim.transforms import inverse, pose_to_T
+from crs_robot_sim.validation import FloatArray, as_float_array
+from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
+
+from ..controller_node import DEFAULT_DESIRED_POSE
+from .geometry import CameraPath, SceneError, SceneState, scene_primitives
+from .markers import marker_array
+
+SCENE_TOPIC = "/scene/markers"
+_CAMERA_POSES_KEPT = 256  # camera poses kept to place an estimate of a recent image
+
+PARAMETERS = (
+    ParamSpec("publish_rate", 10.0, "rate of /scene/markers on the node clock, Hz", 0.01, 1000.0, read_only=True),
+    ParamSpec("object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
+              "T_base_object (the true cube) as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
+    ParamSpec("desired_pose", list(DEFAULT_DESIRED_POSE),
+              "T_cameradesired_object (the ghosted desired frustum) as [x y z (m), phi alpha psi (rad)]"),
+    ParamSpec("hand_eye", [0.0] * 6, "T_tool0_camera as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
+    ParamSpec("path_min_step", 0.001, "camera path: a point every this much camera motion, m", 0.0, 1.0),
+    ParamSpec("path_max_points", 5000, "camera path: the most points kept, count", 2, 1_000_000, read_only=True),
+)
+
+
+class SceneConfigError(SceneError):
+    """An invalid scene parameter value."""
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    publish_rate: float
+    T_base_object: FloatArray
+    T_base_cameradesired: FloatArray
+    T_tool0_camera: FloatArray
+    path_min_step: float
+    path_max_points: int
+
+    @classmethod
+    def from_parameters(cls, p: dict[str, Any]) -> SceneConfig:
+        err = SceneConfigError
+        T_base_object = pose_to_T(as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi]", err))
+        T_cd_o = pose_to_T(as_float_array(p["desired_pose"], (6,), "desired_pose [x y z phi alpha psi]", err))
+        hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
+        return cls(
+            publish_rate=float(p["publish_rate"]),
+            T_base_object=T_base_object,
+            T_base_cameradesired=T_base_object @ inverse(T_cd_o),
+            T_tool0_camera=pose_to_T(hand_eye),
+            path_min_step=float(p["path_min_step"]),
+            path_max_points=int(p["path_max_points"]),
+        )
+
+
+class SceneNode(GraphNode):
+    """The scene publisher; see the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("scene", PARAMETERS, **kwargs)
+        self.config: SceneConfig = self.watch_parameters(SceneConfig.from_parameters, self._apply)
+        self.path = CameraPath(self.config.path_min_step, self.config.path_max_points)
+        self._q: FloatArray | None = None
+        self._stamp_ns = 0
+        self._camera_poses: OrderedDict[int, FloatArray] = OrderedDict()
+        self._T_base_object_estimate: FloatArray | None = None
+        self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
+        self.counted_subscription(JointState, "/joint_states", self._on_joint_state)
+        self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
+        self.counted_subscription(PoseStamped, "/object_pose", self._on_estimate)
+        self.create_timer(1.0 / self.config.publish_rate, self._publish)
+
+    def _apply(self, config: SceneConfig) -> None:
+        self.config = config
+        self.path.min_step = config.path_min_step
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            self._q = rc.joint_positions(msg, JOINT_NAMES)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
+            return
+        self._stamp_ns = rc.stamp_to_ns(msg.header.stamp)
+
+    def _on_camera_pose(self, msg: PoseStamped) -> None:
+        try:
+            T_base_camera = rc.pose_stamped_to_T(msg)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
+            return
+        self._camera_poses[rc.stamp_to_ns(msg.header.stamp)] = T_base_camera
+        if len(self._camera_poses) > _CAMERA_POSES_KEPT:
+            self._camera_poses.popitem(last=False)
+        self.path.add(T_base_camera[:3, 3])
+
+    def _on_estimate(self, msg: PoseStamped) -> None:
+        T_base_camera = self._camera_poses.get(rc.stamp_to_ns(msg.header.stamp))
+        if T_base_camera is None:
+            return  # an image older than the poses kept: nothing to place it with
+        try:
+            self._T_base_object_estimate = T_base_camera @ rc.pose_stamped_to_T(msg)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
+
+    def state(self) -> SceneState:
+        """What the next /scene/markers will show."""
+        cfg = self.config
+        return SceneState(
+            q=self._q,
+            T_tool0_camera=cfg.T_tool0_camera,
+            T_base_object=cfg.T_base_object,
+            T_base_cameradesired=cfg.T_base_cameradesired,
+            T_base_object_estimate=self._T_base_object_estimate,
+            camera_path=self.path.points,
+        )
+
+    def _publish(self) -> None:
+        if self._q is None:
+            return
+        self._pub.publish(marker_array(scene_primitives(self.state()), self._stamp_ns))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``scene_node`` (``--ros-args -p name:=value`` / ``--params-file``)."""
+    return run_node(SceneNode, args)
+

@@ -1,0 +1,127 @@
+"""The scene's frames as ``tf2_msgs/msg/TFMessage`` for bags (no rclpy; no tf2 wheels exist here).
+
+``scene_transforms`` gives the tree ``base_link -> tool0 -> camera_optical_frame`` and ``base_link ->
+object`` (``T_base_tool0`` from the DH kinematics, ``T_tool0_camera`` the hand-eye transform,
+``T_base_object`` the object placement). A TFMessage is serialised to CDR with ``rosbags``' Jazzy type
+store, which also gives the bag its definition text and RIHS01 type hash (``bag.msgdefs``); the
+recorder writes it into the bag as ``/tf``, it is never published on DDS. :class:`JointStateTf` turns
+each recorded ``/joint_states`` CDR message into the ``/tf`` message of the same stamp.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
+from crs_robot_sim.transforms import T_from_position_quaternion, check_transform, quaternion_xyzw
+from crs_robot_sim.validation import FloatArray
+
+from .geometry import SceneError
+
+TF_TOPIC = "/tf"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+BASE_FRAME = "base_link"
+TOOL_FRAME = "tool0"
+CAMERA_FRAME = "camera_optical_frame"
+OBJECT_FRAME = "object"
+
+
+class FrameTransform(NamedTuple):
+    """``T_parent_child`` (4,4) at ``stamp_ns``."""
+
+    stamp_ns: int
+    parent: str
+    child: str
+    T_parent_child: FloatArray
+
+
+@lru_cache(maxsize=1)
+def typestore() -> Any:
+    """rosbags' ROS 2 Jazzy type store (message classes, CDR, definitions, hashes)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def scene_transforms(
+    stamp_ns: int, q: ArrayLike, T_tool0_camera: ArrayLike, T_base_object: ArrayLike
+) -> list[FrameTransform]:
+    """The scene's three transforms at ``stamp_ns`` for joint angles ``q`` (5,) rad."""
+    return [
+        FrameTransform(stamp_ns, BASE_FRAME, TOOL_FRAME, forward_kinematics(q)),
+        FrameTransform(stamp_ns, TOOL_FRAME, CAMERA_FRAME, check_transform(T_tool0_camera, "T_tool0_camera")),
+        FrameTransform(stamp_ns, BASE_FRAME, OBJECT_FRAME, check_transform(T_base_object, "T_base_object")),
+    ]
+
+
+def tf_message_cdr(transforms: list[FrameTransform]) -> bytes:
+    """``tf2_msgs/msg/TFMessage`` of ``transforms``, serialised to CDR (little endian)."""
+    store = typestore()
+    types = store.types
+    Time = types["builtin_interfaces/msg/Time"]
+    Header = types["std_msgs/msg/Header"]
+    Vector3 = types["geometry_msgs/msg/Vector3"]
+    Quaternion = types["geometry_msgs/msg/Quaternion"]
+    Transform = types["geometry_msgs/msg/Transform"]
+    TransformStamped = types["geometry_msgs/msg/TransformStamped"]
+    items = []
+    for tf in transforms:
+        t = tf.T_parent_child[:3, 3]
+        x, y, z, w = quaternion_xyzw(tf.T_parent_child)
+        sec, nanosec = divmod(int(tf.stamp_ns), 1_000_000_000)
+        items.append(TransformStamped(
+            header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=tf.parent),
+            child_frame_id=tf.child,
+            transform=Transform(
+                translation=Vector3(x=float(t[0]), y=float(t[1]), z=float(t[2])),
+                rotation=Quaternion(x=float(x), y=float(y), z=float(z), w=float(w)),
+            ),
+        ))
+    msg = types[TF_TYPE](transforms=items)
+    return bytes(store.serialize_cdr(msg, TF_TYPE))
+
+
+def decode_tf(cdr: bytes) -> list[FrameTransform]:
+    """The transforms of a CDR ``TFMessage`` (deserialised by rosbags)."""
+    msg = typestore().deserialize_cdr(cdr, TF_TYPE)
+    out = []
+    for ts in msg.transforms:
+        tr, rot = ts.transform.translation, ts.transform.rotation
+        T = T_from_position_quaternion([tr.x, tr.y, tr.z], [rot.x, rot.y, rot.z, rot.w])
+        out.append(FrameTransform(ts.header.stamp.sec * 1_000_000_000 + ts.header.stamp.nanosec,
+                                  ts.header.frame_id, ts.child_frame_id, T))
+    return out
+
+
+class JointStateTf:
+    """``/joint_states`` CDR -> the ``/tf`` CDR of the same stamp, at most one every ``min_period_ns``."""
+
+    def __init__(self, T_tool0_camera: ArrayLike, T_base_object: ArrayLike, min_period_ns: int = 0) -> None:
+        self.T_tool0_camera = check_transform(T_tool0_camera, "T_tool0_camera")
+        self.T_base_object = check_transform(T_base_object, "T_base_object")
+        if min_period_ns < 0:
+            raise SceneError(f"tf period: expected >= 0 ns, got {min_period_ns}")
+        self.min_period_ns = int(min_period_ns)
+        self._last_ns: int | None = None
+
+    def joint_positions(self, joint_state_cdr: bytes) -> tuple[int, FloatArray]:
+        """(stamp ns, q (5,) rad in the order of JOINT_NAMES) of a CDR JointState."""
+        msg = typestore().deserialize_cdr(joint_state_cdr, "sensor_msgs/msg/JointState")
+        names = list(msg.name)
+        try:
+            q = np.array([msg.position[names.index(n)] for n in JOINT_NAMES], dtype=np.float64)
+        except (ValueError, IndexError):
+            raise SceneError(f"joint state: expected positions of {list(JOINT_NAMES)}, got names {names}") from None
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, q
+
+    def __call__(self, joint_state_cdr: bytes) -> tuple[int, bytes] | None:
+        """(stamp ns, TFMessage CDR), or None when the previous one is younger than ``min_period_ns``."""
+        stamp_ns, q = self.joint_positions(joint_state_cdr)
+        if self._last_ns is not None and stamp_ns - self._last_ns < self.min_period_ns:
+            return None
+        self._last_ns = stamp_ns
+        return stamp_ns, tf_message_cdr(scene_transforms(stamp_ns, q, self.T_tool0_camera, self.T_base_object))
