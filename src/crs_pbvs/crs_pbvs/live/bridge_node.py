@@ -81,7 +81,7 @@ class FoxgloveBridgeNode(GraphNode):
         self.config: BridgeConfig = self.watch_parameters(BridgeConfig.from_parameters, self._apply)
         self.bridge = FoxgloveBridge(self.config.host, self.config.port)
         self._tf = JointStateTf(self.config.T_tool0_camera, self.config.T_base_object)
-        self._subscriptions: dict[str, Any] = {}
+        self._served: dict[str, Any] = {}
         self.skipped: dict[str, str] = {}  # matching topics that cannot be served, with the reason
         self._discover()
         self.create_timer(self.config.discovery_period, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -94,7 +94,7 @@ class FoxgloveBridgeNode(GraphNode):
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subscriptions or topic in self.skipped or not self.config.topics.search(topic):
+            if topic in self._served or topic in self.skipped or not self.config.topics.search(topic):
                 continue
             if len(types) != 1:
                 self._skip(topic, f"expected one type, got {types}")
@@ -117,7 +117,7 @@ class FoxgloveBridgeNode(GraphNode):
                 durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
                 reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
             )
-            self._subscriptions[topic] = self.create_subscription(cls, topic, self._callback(topic), qos, raw=True)
+            self._served[topic] = self.create_subscription(cls, topic, self._callback(topic), qos, raw=True)
 
     def _skip(self, topic: str, reason: str) -> None:
         self.skipped[topic] = reason
