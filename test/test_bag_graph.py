@@ -43,7 +43,9 @@ def ekf_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, l
 def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: ignore[no-untyped-def]
     bag, published, counts = ekf_bag
     md = load_metadata(bag)
-    assert {t.name: t.message_count for t in md.topics} == counts == {t: len(v) for t, v in published.items()}
+    in_bag = {**counts, "/tf": counts["/joint_states"]}  # the recorder adds /tf, one per joint state
+    assert {t.name: t.message_count for t in md.topics} == in_bag
+    assert counts == {t: len(v) for t, v in published.items()}
     assert set(counts) == set(GRAPH_TOPICS) and counts["/object_pose_with_covariance"] > 0
     with open_bag(bag) as reader:
         recorded = {t: [m.data for m in reader.messages([t])] for t in GRAPH_TOPICS}
@@ -54,7 +56,7 @@ def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: igno
     assert (scenario.estimator, scenario.pixel_noise) == ("ekf", 0.5)  # the scenario that was run
 
     with AnyReader([bag]) as ar:
-        assert {c.topic: c.msgcount for c in ar.connections} == counts
+        assert {c.topic: c.msgcount for c in ar.connections} == in_bag
         n = sum(1 for c, _, raw in ar.messages() if ar.deserialize(raw, c.msgtype) is not None)
     assert n == md.message_count
     with AnyReader([bag / "ekf_run_0.mcap"]) as ar:

@@ -49,7 +49,7 @@ def _controller_converged(graph: InProcessGraph) -> bool:
 
 def test_scenario_parameters_cover_the_four_nodes(scenario) -> None:  # type: ignore[no-untyped-def]
     params = scenario_parameters(scenario)
-    assert set(params) == {"robot_sim", "vision_sim", "pose_estimator", "pbvs_controller"}
+    assert set(params) == {"robot_sim", "vision_sim", "pose_estimator", "pbvs_controller", "scene"}
     assert params["pose_estimator"]["estimator"] == scenario.estimator
     # The goal handed to the controller is the view from the desired joints, as a 6-vector round trip.
     from crs_robot_sim.transforms import pose_to_T

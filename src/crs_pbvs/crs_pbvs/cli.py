@@ -142,10 +142,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     progress = Progress(sys.stdout)
     previous = {sig: signal.signal(sig, progress.request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if args.realtime:
+        if args.realtime and args.live:
+            result = _run_multiprocess_live(scenario, bag_dir, progress, args)
+        elif args.realtime:
             from .experiment.multiprocess import run_multiprocess
 
             result = run_multiprocess(scenario, bag_dir=bag_dir, progress=progress)
+        elif args.live:
+            result = _run_in_process_live(scenario, bag_dir, progress, args)
         else:
             result = run_in_process(scenario, bag_dir=bag_dir, progress=progress)
     except RunInterrupted as exc:
@@ -179,6 +183,48 @@ def cmd_run(args: argparse.Namespace) -> int:
         sys.stdout,
     )
     return 0 if result.converged else EXIT_NOT_CONVERGED
+
+
+def _live_banner(url: str) -> None:
+    print(f"live view: open Foxglove, Open connection > Foxglove WebSocket > {url}", flush=True)
+    print("  (layout: Layouts > Import from file > foxglove/crs_pbvs_layout.json)", flush=True)
+
+
+def _run_in_process_live(scenario: Any, bag_dir: Path, progress: Progress, args: argparse.Namespace) -> Any:
+    """The in-process graph paced at ``args.rate`` x wall-clock time, served live by a Foxglove bridge."""
+    from .bag.recording import GRAPH_TOPIC_TYPES
+    from .experiment.graph import InProcessGraph
+    from .live.bridge import BridgeTap, FoxgloveBridge
+
+    if not args.rate > 0:
+        raise CliError(f"--rate: expected a speed-up factor > 0, got {args.rate}")
+    with InProcessGraph(scenario, bag_dir=bag_dir, image_rate=args.image_rate) as graph, \
+            FoxgloveBridge(args.host, args.port) as bridge:
+        topics = {t: GRAPH_TOPIC_TYPES[t] for t in graph.topics}
+        graph.add_tap(BridgeTap(bridge, topics, scenario.T_tool0_camera, scenario.T_base_object,
+                                lambda: graph.now_ns))
+        _live_banner(bridge.url)
+        wall0 = time.monotonic()
+
+        def paced(t: float, tr: float, rot: float, status: str) -> None:
+            ahead = t / args.rate - (time.monotonic() - wall0)
+            if ahead > 0:
+                time.sleep(ahead)
+            progress(t, tr, rot, status)
+
+        return graph.run(progress=paced, progress_period=0.02)
+
+
+def _run_multiprocess_live(scenario: Any, bag_dir: Path, progress: Progress, args: argparse.Namespace) -> Any:
+    """The multi-process graph on wall-clock time, with ``foxglove_bridge_node`` as one more process."""
+    from .experiment.multiprocess import MultiProcessGraph
+    from .experiment.scenario import Scenario
+
+    assert isinstance(scenario, Scenario)
+    extra = {"vision_sim": ["-p", f"image_rate:={args.image_rate}"]}
+    with MultiProcessGraph(scenario, bag_dir=bag_dir, extra_args=extra, bridge=(args.host, args.port)) as graph:
+        _live_banner(f"ws://{args.host}:{args.port}")
+        return graph.run(progress=progress)
 
 
 # -- params -------------------------------------------------------------------------------------------------
@@ -388,6 +434,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="bags", help="folder for the bag and its figures (default: bags)")
     run.add_argument("--name", help="bag name (default: <scenario>_<estimator>_<date>_<time>)")
     run.add_argument("--no-plots", action="store_true", help="do not write the figures")
+    run.add_argument("--live", action="store_true",
+                     help="serve the run live to Foxglove (foxglove_bridge; in-process: paced by --rate)")
+    run.add_argument("--rate", type=float, default=1.0,
+                     help="--live in-process: simulated seconds per wall-clock second (default 1)")
+    run.add_argument("--host", default="127.0.0.1", help="--live: address to listen on (default 127.0.0.1)")
+    run.add_argument("--port", type=int, default=8765, help="--live: WebSocket port (default 8765; 0: any free)")
+    run.add_argument("--image-rate", type=float, default=10.0,
+                     help="--live: rate of the rendered /camera/image/compressed, Hz (default 10; 0: none)")
     run.set_defaults(func=cmd_run)
 
     params = sub.add_parser("params", help="a scenario's node parameters as a ROS 2 --params-file (YAML)")

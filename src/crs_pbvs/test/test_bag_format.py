@@ -169,12 +169,12 @@ def test_info_counts_and_layout(tmp_path: Path) -> None:
     assert {t.name: t.message_count for t in info.topics} == dict.fromkeys(GRAPH_TOPICS, 4)
     assert info.duration_ns == info.end_ns - info.start_ns == 30_000_000 + len(GRAPH_TOPICS) - 1
     text = format_bag_info(info)
-    assert "Files:             b_0.mcap" in text and "Messages:          44" in text
+    assert "Files:             b_0.mcap" in text and f"Messages:          {4 * len(GRAPH_TOPICS)}" in text
     assert (
         "Topic: /camera/features | Type: geometry_msgs/msg/PolygonStamped | Count: 4 | Serialization Format: cdr"
         in text
     )
-    assert "Duration:          0.030000010s" in text
+    assert f"Duration:          0.0300000{len(GRAPH_TOPICS) - 1:02d}s" in text
 
 
 # -- a bag written by rosbag2 itself ------------------------------------------------------------------------

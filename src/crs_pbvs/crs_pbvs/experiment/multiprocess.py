@@ -28,7 +28,15 @@ from rclpy.executors import SingleThreadedExecutor
 
 from crs_robot_sim.environment import with_environment_prefix
 
-from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
+from .graph import (
+    GraphError,
+    GraphMonitor,
+    RunAccumulator,
+    RunResult,
+    recorder_tf_parameters,
+    scenario_parameters,
+    scenario_with_overrides,
+)
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -36,6 +44,7 @@ EXECUTABLES = {
     "vision_sim": "vision_sim_node",
     "pose_estimator": "pose_estimator_node",
     "pbvs_controller": "pbvs_controller_node",
+    "scene": "scene_node",
     "robot_sim": "robot_sim_node",
 }
 
@@ -77,11 +86,19 @@ class MultiProcessGraph:
         bag_dir: str | Path | None = None,
         extra_args: dict[str, list[str]] | None = None,
         start_timeout: float = 30.0,
+        bridge: tuple[str, int] | None = None,
     ) -> None:
+        """``bridge``: (host, port) of a ``foxglove_bridge_node`` to start with the graph (None: none)."""
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="crs_graph_")
-        self.params_file = write_params_file(scenario_parameters(self.scenario), Path(self._tmp.name) / "params.yaml")
+        params = scenario_parameters(self.scenario)
+        params["bag_recorder"] = recorder_tf_parameters(self.scenario)
+        if bridge is not None:
+            params["foxglove_bridge"] = {"host": bridge[0], "port": int(bridge[1]),
+                                         "hand_eye": params["scene"]["hand_eye"],
+                                         "object_pose": params["scene"]["object_pose"]}
+        self.params_file = write_params_file(params, Path(self._tmp.name) / "params.yaml")
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: dict[str, IO[bytes]] = {}
         self.exit_codes: dict[str, int] = {}
@@ -102,6 +119,8 @@ class MultiProcessGraph:
             first = [n for n in EXECUTABLES if n != "robot_sim"]
             if self.bag_dir is not None:
                 first.insert(0, "bag_recorder")
+            if bridge is not None:
+                first.insert(0, "foxglove_bridge")
             for name in first:
                 self._start(name, (extra_args or {}).get(name, []))
             if not self.wait_for(lambda: set(first) <= set(self.monitor.get_node_names()), start_timeout):
@@ -115,7 +134,10 @@ class MultiProcessGraph:
 
     def _start(self, name: str, extra: list[str]) -> None:
         if name == "bag_recorder":
-            cmd = [executable("bag_recorder_node"), "--ros-args", "-p", f"output:={self.bag_dir}"]
+            cmd = [executable("bag_recorder_node"), "--ros-args", "--params-file", str(self.params_file),
+                   "-p", f"output:={self.bag_dir}"]
+        elif name == "foxglove_bridge":
+            cmd = [executable("foxglove_bridge_node"), "--ros-args", "--params-file", str(self.params_file)]
         else:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()

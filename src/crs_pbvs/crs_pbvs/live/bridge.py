@@ -108,3 +108,36 @@ class FoxgloveBridge:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class BridgeTap:
+    """Feeds a :class:`FoxgloveBridge` from a process that already holds every message raw (the in-process
+    graph's monitor, ``InProcessGraph.add_tap``): ``tap(topic, data)`` serves the bytes with the log time
+    ``clock_ns()`` and turns each ``/joint_states`` into /tf frames when a client watches them."""
+
+    def __init__(
+        self,
+        bridge: FoxgloveBridge,
+        topics: dict[str, str],
+        T_tool0_camera: Any,
+        T_base_object: Any,
+        clock_ns: Any,
+    ) -> None:
+        from crs_pbvs.scene.tf import JointStateTf
+
+        self.bridge = bridge
+        for topic, type_name in topics.items():
+            bridge.add_topic(topic, type_name)
+        self._tf = JointStateTf(T_tool0_camera, T_base_object)
+        self._clock_ns = clock_ns
+
+    def __call__(self, topic: str, data: bytes) -> None:
+        log_ns = int(self._clock_ns())
+        self.bridge.publish(topic, data, log_ns)
+        if topic == "/joint_states" and self.bridge.watching_transforms:
+            from crs_pbvs.scene.tf import scene_transforms
+
+            stamp_ns, q = self._tf.joint_positions(data)
+            self.bridge.publish_transforms(
+                scene_transforms(stamp_ns, q, self._tf.T_tool0_camera, self._tf.T_base_object), log_ns
+            )

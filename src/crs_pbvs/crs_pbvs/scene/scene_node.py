@@ -5,8 +5,10 @@ and the camera pose of each image) and ``/object_pose`` (the estimate ``T_camera
 base_link with the camera pose of the same image stamp). The true cube is the parameter ``object_pose``
 (``T_base_object``), the ghosted desired frustum ``T_base_cameradesired = T_base_object @
 inv(T_cameradesired_object)`` from ``desired_pose`` (the controller's parameter), the current frustum
-``T_base_tool0 @ T_tool0_camera`` from ``hand_eye``. Every ``1 / publish_rate`` s of the node clock it
-publishes a ``visualization_msgs/MarkerArray`` in ``base_link`` stamped with the newest joint state.
+``T_base_tool0 @ T_tool0_camera`` from ``hand_eye``. On a joint state at least ``1 / publish_rate`` s
+(by stamp) after the last one drawn it publishes a ``visualization_msgs/MarkerArray`` in ``base_link``
+with that joint state's stamp (no timer of its own: without joint states there is nothing new to draw,
+and the in-process graph's time is driven by the arm alone).
 
 ``scene_node --ros-args --params-file params.yaml`` (the scenario's parameters, ``crs-pbvs params``).
 """
@@ -36,7 +38,7 @@ SCENE_TOPIC = "/scene/markers"
 _CAMERA_POSES_KEPT = 256  # camera poses kept to place an estimate of a recent image
 
 PARAMETERS = (
-    ParamSpec("publish_rate", 10.0, "rate of /scene/markers on the node clock, Hz", 0.01, 1000.0, read_only=True),
+    ParamSpec("publish_rate", 10.0, "highest rate of /scene/markers (by joint-state stamp), Hz", 0.01, 1000.0),
     ParamSpec("object_pose", [float(v) for v in DEFAULT_OBJECT_POSE],
               "T_base_object (the true cube) as [x y z (m), phi alpha psi (rad, ZYX Euler)]"),
     ParamSpec("desired_pose", list(DEFAULT_DESIRED_POSE),
@@ -87,11 +89,13 @@ class SceneNode(GraphNode):
         self._stamp_ns = 0
         self._camera_poses: OrderedDict[int, FloatArray] = OrderedDict()
         self._T_base_object_estimate: FloatArray | None = None
+        self._estimates: dict[int, FloatArray] = {}  # stamp -> T_base_object of estimates not yet drawn
+        self._path_ns = -1  # stamp of the newest camera pose on the path
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
+        self._last_drawn_ns: int | None = None
         self.counted_subscription(JointState, "/joint_states", self._on_joint_state)
         self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
         self.counted_subscription(PoseStamped, "/object_pose", self._on_estimate)
-        self.create_timer(1.0 / self.config.publish_rate, self._publish)
 
     def _apply(self, config: SceneConfig) -> None:
         self.config = config
@@ -104,6 +108,11 @@ class SceneNode(GraphNode):
             self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
             return
         self._stamp_ns = rc.stamp_to_ns(msg.header.stamp)
+        period_ns = round(1e9 / self.config.publish_rate)
+        if self._last_drawn_ns is None or self._stamp_ns - self._last_drawn_ns >= period_ns:
+            self._last_drawn_ns = self._stamp_ns
+            self._catch_up(self._stamp_ns)
+            self._publish()
 
     def _on_camera_pose(self, msg: PoseStamped) -> None:
         try:
@@ -114,16 +123,29 @@ class SceneNode(GraphNode):
         self._camera_poses[rc.stamp_to_ns(msg.header.stamp)] = T_base_camera
         if len(self._camera_poses) > _CAMERA_POSES_KEPT:
             self._camera_poses.popitem(last=False)
-        self.path.add(T_base_camera[:3, 3])
 
     def _on_estimate(self, msg: PoseStamped) -> None:
-        T_base_camera = self._camera_poses.get(rc.stamp_to_ns(msg.header.stamp))
+        stamp = rc.stamp_to_ns(msg.header.stamp)
+        T_base_camera = self._camera_poses.get(stamp)
         if T_base_camera is None:
             return  # an image older than the poses kept: nothing to place it with
         try:
-            self._T_base_object_estimate = T_base_camera @ rc.pose_stamped_to_T(msg)
+            self._estimates[stamp] = T_base_camera @ rc.pose_stamped_to_T(msg)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
+
+    def _catch_up(self, stamp_ns: int) -> None:
+        """Take in the camera poses and estimates older than ``stamp_ns`` (those of the same tick may arrive
+        before or after the joint state: leaving them for the next drawing keeps the scene deterministic)."""
+        for t in sorted(s for s in self._camera_poses if self._path_ns < s < stamp_ns):
+            self.path.add(self._camera_poses[t][:3, 3])
+            self._path_ns = t
+        older = [s for s in self._estimates if s < stamp_ns]
+        if older:
+            newest = max(older)
+            self._T_base_object_estimate = self._estimates[newest]
+            for s in older:
+                del self._estimates[s]
 
     def state(self) -> SceneState:
         """What the next /scene/markers will show."""
