@@ -258,6 +258,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
     bag = Path(args.bag)
     out = Path(args.out) if args.out else bag.parent / f"{bag.name.removesuffix('.mcap')}_figures"
     written = make_figures(load_run_data(bag), out)
+    if args.animate:
+        from .scene.figure import scene_animation, scene_figure
+
+        written.append(scene_figure(bag, out / "scene.png"))
+        written.append(scene_animation(bag, out / "scene.gif", frames=args.frames))
     for path in written:
         print(path)
     return 0
@@ -453,6 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot = sub.add_parser("plot", help="write the figures of a bag as PNG files")
     plot.add_argument("bag", help="bag folder or .mcap file")
     plot.add_argument("--out", help="output folder (default: <bag>_figures beside the bag)")
+    plot.add_argument("--animate", action="store_true",
+                      help="also the 3D scene and rendered camera view: scene.png and the animation scene.gif")
+    plot.add_argument("--frames", type=int, default=60, help="--animate: frames of the GIF (default 60, 10 per s)")
     plot.set_defaults(func=cmd_plot)
 
     compare = sub.add_parser("compare", help="re-run estimators on the recorded images of a bag; table and figure")
