@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder api clean
+.PHONY: venv test lint pytest run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-bridge api clean
 
 venv: $(STAMP)
 
@@ -66,7 +66,11 @@ bench-executor: venv
 bench-recorder: venv
 	$(BIN)/python scripts/bench_recorder.py
 
-bench: bench-estimation bench-servo bench-executor bench-recorder
+# Live-view overhead with nobody connected: the graph with and without the Foxglove bridge (target below 10 %).
+bench-bridge: venv
+	$(BIN)/python scripts/bench_bridge.py
+
+bench: bench-estimation bench-servo bench-executor bench-recorder bench-bridge
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -12,7 +12,8 @@ every mode sees the same machine load, in three modes:
 
 It prints the median wall time and process CPU time of each mode and the overhead
 ``(median_mode - median_baseline) / median_baseline`` (target: below 10 %); exit code 1 if ``--check``'s
-mode is over the limit. Nobody connects, so no message is logged to the SDK (``has_sinks`` is false).
+mode is over the limit in ``--metric`` (CPU time by default: on a shared machine wall time swings by tens of
+per cent between identical runs). Nobody connects, so no message is logged to the SDK (``has_sinks`` is false).
 
     AMENT_PREFIX_PATH=$PWD/.venv ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python scripts/bench_bridge.py
 """
@@ -74,6 +75,9 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--check", choices=MODES[1:], default="tap", help="the mode held to --limit")
     parser.add_argument("--limit", type=float, default=0.10, help="largest overhead allowed (0.10 = 10 %%)")
+    parser.add_argument("--metric", choices=("cpu", "wall"), default="cpu",
+                        help="the ratio held to --limit: this process's CPU time (default; robust to other load on "
+                             "a shared machine) or wall time")
     args = parser.parse_args()
     walls: dict[str, list[float]] = {m: [] for m in MODES}
     cpus: dict[str, list[float]] = {m: [] for m in MODES}
@@ -100,10 +104,10 @@ def main() -> int:
     overheads = {}
     for mode in MODES:
         w, c = statistics.median(walls[mode]), statistics.median(cpus[mode])
-        overheads[mode] = (w - base_wall) / base_wall
+        overheads[mode] = (w - base_wall) / base_wall if args.metric == "wall" else (c - base_cpu) / base_cpu
         print(f"{mode:>8} {w:8.2f}s {100 * overheads[mode]:8.1f}% {c:8.2f}s {100 * (c - base_cpu) / base_cpu:8.1f}%")
     ok = overheads[args.check] <= args.limit
-    print(f"\n{args.check}: {100 * overheads[args.check]:.1f} % wall overhead vs the same-run baseline "
+    print(f"\n{args.check}: {100 * overheads[args.check]:.1f} % {args.metric} overhead vs the same-run baseline "
           f"({'within' if ok else 'OVER'} the {100 * args.limit:.0f} % limit)")
     return 0 if ok else 1
 

@@ -12,7 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from crs_pbvs.bag.msgdefs import message_definition, typestore_definition
-from crs_pbvs.scene.geometry import CameraPath, SceneState, cube_segments, frustum_segments, scene_primitives
+from crs_pbvs.scene.geometry import CameraPath, SceneState, cube_segments, scene_primitives
 from crs_pbvs.scene.markers import marker_array, primitives_from_markers
 from crs_pbvs.scene.tf import JointStateTf, decode_tf, scene_transforms, tf_message_cdr, typestore
 from crs_robot_sim.kinematics import DH_TABLE, JOINT_LIMITS, JOINT_NAMES, dh_transform
@@ -103,7 +103,7 @@ def test_camera_path_keeps_a_point_per_step_and_drops_the_oldest() -> None:
 
 def _dot_centroids(image: np.ndarray, colour: tuple[int, int, int]) -> np.ndarray:
     mask = np.all(np.abs(image.astype(int) - np.array(colour)) < 60, axis=2).astype(np.uint8)
-    n, _, _, centroids = cv2.connectedComponentsWithStats(mask)
+    _, _, _, centroids = cv2.connectedComponentsWithStats(mask)
     return centroids[1:]
 
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-import foxglove
 from foxglove.channels import FrameTransformsChannel
 from foxglove.messages import FrameTransform as FoxgloveTransform
 from foxglove.messages import FrameTransforms, Quaternion, Timestamp, Vector3
 
+import foxglove
 from crs_pbvs.bag.msgdefs import message_definition, normalise_type_name
 from crs_pbvs.scene.tf import TF_TOPIC, FrameTransform
 from crs_robot_sim.transforms import quaternion_xyzw

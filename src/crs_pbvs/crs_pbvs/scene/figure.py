@@ -18,24 +18,24 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.animation import FuncAnimation, PillowWriter
 
-import crs_robot_sim.ros_conversions as conv  # noqa: E402
-from crs_robot_sim.kinematics import forward_kinematics  # noqa: E402
-from crs_robot_sim.transforms import inverse  # noqa: E402
-from crs_robot_sim.validation import FloatArray  # noqa: E402
-from crs_vision_sim.camera import PinholeCamera  # noqa: E402
-from crs_vision_sim.render import render_view  # noqa: E402
-from crs_vision_sim.sensor import image_features  # noqa: E402
+import crs_robot_sim.ros_conversions as conv
+from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
+from crs_robot_sim.transforms import inverse
+from crs_robot_sim.validation import FloatArray
+from crs_vision_sim.camera import PinholeCamera
+from crs_vision_sim.render import render_view
+from crs_vision_sim.sensor import image_features
 
-from ..bag.errors import BagError  # noqa: E402
-from ..bag.reader import open_bag  # noqa: E402
-from ..experiment.plots import RunData  # noqa: E402
-from ..experiment.rundata import load_run_data, scenario_of_bag  # noqa: E402
-from .geometry import Primitive, SceneState, scene_primitives  # noqa: E402
-from .markers import primitives_from_markers  # noqa: E402
+from ..bag.errors import BagError
+from ..bag.reader import open_bag
+from ..experiment.plots import RunData
+from ..experiment.rundata import load_run_data, scenario_of_bag
+from .geometry import Primitive, SceneState, scene_primitives
+from .markers import primitives_from_markers
 
 
 @dataclass
@@ -56,8 +56,10 @@ def load_scene_frames(path: str | os.PathLike[str], max_frames: int | None = Non
         scenario = scenario_of_bag(reader.custom_data)
         stamps: list[int] = []
         frames: list[dict[str, Primitive]] = []
-        first_joint_ns = next((conv.stamp_to_ns(i.message.header.stamp) for i in reader.read_messages(["/joint_states"])),
-                              0) if "/joint_states" in reader.topics else 0
+        first_joint_ns = 0
+        if "/joint_states" in reader.topics:
+            first = next(iter(reader.read_messages(["/joint_states"])), None)
+            first_joint_ns = 0 if first is None else conv.stamp_to_ns(first.message.header.stamp)
         if "/scene/markers" in reader.topics:
             source = "/scene/markers"
             for item in reader.read_messages(["/scene/markers"]):
@@ -69,14 +71,15 @@ def load_scene_frames(path: str | os.PathLike[str], max_frames: int | None = Non
             if scenario is None:
                 raise BagError(f"{path}: no /scene/markers and no scenario in custom_data to draw the scene from")
             T_base_cd = scenario.T_base_object @ inverse(scenario.T_cameradesired_object)
-            poses = {conv.stamp_to_ns(i.message.header.stamp): i.message for i in reader.read_messages(["/camera/pose"])}
+            poses = {conv.stamp_to_ns(i.message.header.stamp): i.message
+                     for i in reader.read_messages(["/camera/pose"])}
             path_points: list[FloatArray] = []
             estimate: FloatArray | None = None
             estimates = {conv.stamp_to_ns(i.message.header.stamp): conv.pose_stamped_to_T(i.message)
                          for i in reader.read_messages(["/object_pose"])} if "/object_pose" in reader.topics else {}
             for item in reader.read_messages(["/joint_states"]):
                 stamp = conv.stamp_to_ns(item.message.header.stamp)
-                q = conv.joint_positions(item.message, ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"))
+                q = conv.joint_positions(item.message, JOINT_NAMES)
                 T_base_camera = forward_kinematics(q) @ scenario.T_tool0_camera
                 path_points.append(T_base_camera[:3, 3])
                 if stamp in estimates and stamp in poses:
@@ -168,7 +171,7 @@ def scene_figure(path: str | os.PathLike[str], out: str | os.PathLike[str], t: f
 
 
 def scene_animation(path: str | os.PathLike[str], out: str | os.PathLike[str], frames: int = 60,
-                    fps: float = 10.0) -> Path:
+                    fps: int = 10) -> Path:
     """GIF of the run: ``frames`` instants evenly spread, ``fps`` frames per second."""
     if frames < 2 or not fps > 0:
         raise BagError(f"animation: expected >= 2 frames and fps > 0, got {frames} and {fps}")
