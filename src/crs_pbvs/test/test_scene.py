@@ -11,19 +11,19 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from crs_common.se3 import euler_to_T, inverse
 from crs_pbvs.bag.msgdefs import message_definition, typestore_definition
 from crs_pbvs.scene.geometry import CameraPath, SceneState, cube_segments, scene_primitives
 from crs_pbvs.scene.markers import marker_array, primitives_from_markers
 from crs_pbvs.scene.tf import JointStateTf, decode_tf, scene_transforms, tf_message_cdr, typestore
 from crs_robot_sim.kinematics import DH_TABLE, JOINT_LIMITS, JOINT_NAMES, dh_transform
-from crs_robot_sim.transforms import inverse, pose_to_T
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_EDGES, CUBE_POINTS
 from crs_vision_sim.render import CURRENT_COLOUR, encode_image, render_view
 
 Q0 = np.array([0.24, 0.20, 1.47, -0.16, 0.54])
-T_BASE_OBJECT = pose_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
-T_TOOL0_CAMERA = pose_to_T([0.01, -0.02, 0.03, 0.1, -0.05, 0.2])
+T_BASE_OBJECT = euler_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
+T_TOOL0_CAMERA = euler_to_T([0.01, -0.02, 0.03, 0.1, -0.05, 0.2])
 
 
 def _random_q(rng: np.random.Generator) -> np.ndarray:
@@ -110,7 +110,7 @@ def _dot_centroids(image: np.ndarray, colour: tuple[int, int, int]) -> np.ndarra
 @pytest.mark.parametrize("scale", [0.5, 1.0])
 def test_rendered_feature_dots_sit_where_opencv_projects_the_cube(scale: float) -> None:
     cam = PinholeCamera()
-    T_camera_object = pose_to_T([0.02, 0.01, 0.3, 0.7, 0.5, 0.3])  # the 8 images >= 70 px apart
+    T_camera_object = euler_to_T([0.02, 0.01, 0.3, 0.7, 0.5, 0.3])  # the 8 images >= 70 px apart
     rvec = Rotation.from_matrix(T_camera_object[:3, :3]).as_rotvec()
     uv_cv, _ = cv2.projectPoints(CUBE_POINTS, rvec, T_camera_object[:3, 3], cam.K, np.zeros(5))
     uv_cv = uv_cv.reshape(-1, 2)
@@ -125,7 +125,7 @@ def test_rendered_feature_dots_sit_where_opencv_projects_the_cube(scale: float) 
 
 def test_rendered_view_draws_edges_and_encodes_to_jpeg_and_png() -> None:
     cam = PinholeCamera()
-    T_camera_object = pose_to_T([0.0, 0.0, 0.4, 0.0, 0.0, 0.0])
+    T_camera_object = euler_to_T([0.0, 0.0, 0.4, 0.0, 0.0, 0.0])
     image = render_view(cam, T_camera_object, scale=0.5)
     assert image.shape == (512, 640, 3)
     assert (image != image[0, 0]).any(axis=2).sum() > 200  # edges drawn

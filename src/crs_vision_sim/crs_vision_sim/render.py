@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crs_robot_sim.transforms import check_transform
-from crs_robot_sim.validation import FloatArray, as_float_array
+from crs_common.se3 import check_transform
+from crs_common.validation import FloatArray, as_float_array
 
 from .camera import CameraError, PinholeCamera
 from .object_model import CUBE_EDGES, CUBE_POINTS, transform_points

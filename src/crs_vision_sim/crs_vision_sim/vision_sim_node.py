@@ -31,10 +31,11 @@ from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
-import crs_robot_sim.ros_conversions as rc
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
-from crs_robot_sim.transforms import inverse, pose_to_T
-from crs_robot_sim.validation import FloatArray, as_float_array
+import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.se3 import euler_to_T, inverse
+from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
 from .object_model import CUBE_POINTS, DEFAULT_OBJECT_POSE
@@ -102,12 +103,12 @@ class VisionSimConfig:
             projection_model=str(p["projection_model"]),
             pixel_noise=float(p["pixel_noise"]),
             seed=int(p["seed"]),
-            T_base_object=pose_to_T(object_pose),
+            T_base_object=euler_to_T(object_pose),
             diagnostics_period=float(p["diagnostics_period"]),
             image_rate=float(p["image_rate"]),
             image_format=str(p["image_format"]),
             image_scale=float(p["image_scale"]),
-            desired_features=None if not desired_pose.any() else image_features(camera, pose_to_T(desired_pose)),
+            desired_features=None if not desired_pose.any() else image_features(camera, euler_to_T(desired_pose)),
         )
 
 
@@ -152,7 +153,7 @@ class VisionSimNode(GraphNode):
         self._pub_info = self.counted_publisher(CameraInfo, "/camera/camera_info", CAMERA_INFO_QOS)
         self._pub_truth = self.counted_publisher(PoseStamped, "/ground_truth/object_pose")
         self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self._pub_image = self.counted_publisher(CompressedImage, "/camera/image/compressed")
+        self._pub_image = self.counted_publisher(CompressedImage, itf.CAMERA_IMAGE.name)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
         self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)

@@ -44,6 +44,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from crs_common.ros.node import GraphNode, ParamSpec
+from crs_common.se3 import euler_to_T
+from crs_common.validation import CrsValueError, as_float_array
 from crs_pbvs.bag.errors import BagError, BagWriteError
 from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
 from crs_pbvs.bag.reader import message_class
@@ -58,9 +61,6 @@ from crs_pbvs.bag.recording import (
 )
 from crs_pbvs.bag.writer import BagWriter
 from crs_pbvs.scene.tf import TF_TOPIC, TF_TYPE, JointStateTf
-from crs_robot_sim.node_utils import GraphNode, ParamSpec
-from crs_robot_sim.transforms import pose_to_T
-from crs_robot_sim.validation import CrsValueError, as_float_array
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 PARAMETERS = (
@@ -94,7 +94,7 @@ def _joint_state_tf(values: dict[str, Any]) -> JointStateTf | None:
         return None
     hand_eye = as_float_array(values["tf_hand_eye"], (6,), "tf_hand_eye [x y z phi alpha psi]", BagError)
     object_pose = as_float_array(values["tf_object_pose"], (6,), "tf_object_pose [x y z phi alpha psi]", BagError)
-    return JointStateTf(pose_to_T(hand_eye), pose_to_T(object_pose), round(float(values["tf_period"]) * 1e9))
+    return JointStateTf(euler_to_T(hand_eye), euler_to_T(object_pose), round(float(values["tf_period"]) * 1e9))
 
 
 def _subscription_qos(offered: list[QosProfile], topic: str, depth: int) -> QoSProfile:

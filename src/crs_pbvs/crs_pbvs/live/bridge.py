@@ -21,9 +21,9 @@ from foxglove.messages import FrameTransform as FoxgloveTransform
 from foxglove.messages import FrameTransforms, Quaternion, Timestamp, Vector3
 
 import foxglove
+from crs_common.se3 import quaternion_xyzw
 from crs_pbvs.bag.msgdefs import message_definition, normalise_type_name
 from crs_pbvs.scene.tf import TF_TOPIC, FrameTransform
-from crs_robot_sim.transforms import quaternion_xyzw
 
 from .relay import SubprotocolRelay
 

@@ -20,7 +20,7 @@ from websockets.asyncio.client import connect
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed, WebSocketException
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 #: Subprotocols accepted from clients, preferred first (a client offering both gets the first).
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")

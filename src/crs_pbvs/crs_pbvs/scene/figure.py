@@ -22,10 +22,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 
-import crs_robot_sim.ros_conversions as conv
+import crs_common.ros.conversions as conv
+from crs_common.se3 import inverse
+from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
-from crs_robot_sim.transforms import inverse
-from crs_robot_sim.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.render import render_view
 from crs_vision_sim.sensor import image_features

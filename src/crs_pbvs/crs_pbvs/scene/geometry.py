@@ -17,9 +17,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crs_common.se3 import check_transform
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 from crs_robot_sim.kinematics import link_frames
-from crs_robot_sim.transforms import check_transform
-from crs_robot_sim.validation import CrsValueError, FloatArray, as_float_array
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_EDGES, CUBE_POINTS, transform_points
 

@@ -14,11 +14,11 @@ from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-import crs_robot_sim.ros_conversions as rc
+import crs_common.ros.conversions as rc
+from crs_common.ros.interfaces import BASE_FRAME
 
 from .geometry import Kind, Primitive
 
-BASE_FRAME = "base_link"
 _KIND_TO_TYPE: dict[str, int] = {
     "line_strip": Marker.LINE_STRIP,
     "line_list": Marker.LINE_LIST,

@@ -23,18 +23,19 @@ from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-import crs_robot_sim.ros_conversions as rc
+import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.node import GraphNode, ParamSpec, run_node
+from crs_common.se3 import euler_to_T, inverse
+from crs_common.validation import FloatArray, as_float_array
 from crs_robot_sim.kinematics import JOINT_NAMES
-from crs_robot_sim.node_utils import GraphNode, ParamSpec, run_node
-from crs_robot_sim.transforms import inverse, pose_to_T
-from crs_robot_sim.validation import FloatArray, as_float_array
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 from ..controller_node import DEFAULT_DESIRED_POSE
 from .geometry import CameraPath, SceneError, SceneState, scene_primitives
 from .markers import marker_array
 
-SCENE_TOPIC = "/scene/markers"
+SCENE_TOPIC = itf.SCENE_MARKERS.name
 _CAMERA_POSES_KEPT = 256  # camera poses kept to place an estimate of a recent image
 
 PARAMETERS = (
@@ -65,14 +66,14 @@ class SceneConfig:
     @classmethod
     def from_parameters(cls, p: dict[str, Any]) -> SceneConfig:
         err = SceneConfigError
-        T_base_object = pose_to_T(as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi]", err))
-        T_cd_o = pose_to_T(as_float_array(p["desired_pose"], (6,), "desired_pose [x y z phi alpha psi]", err))
+        T_base_object = euler_to_T(as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi]", err))
+        T_cd_o = euler_to_T(as_float_array(p["desired_pose"], (6,), "desired_pose [x y z phi alpha psi]", err))
         hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
         return cls(
             publish_rate=float(p["publish_rate"]),
             T_base_object=T_base_object,
             T_base_cameradesired=T_base_object @ inverse(T_cd_o),
-            T_tool0_camera=pose_to_T(hand_eye),
+            T_tool0_camera=euler_to_T(hand_eye),
             path_min_step=float(p["path_min_step"]),
             path_max_points=int(p["path_max_points"]),
         )

@@ -16,18 +16,16 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from crs_common.ros import interfaces as itf
+from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
+from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw
+from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
-from crs_robot_sim.transforms import T_from_position_quaternion, check_transform, quaternion_xyzw
-from crs_robot_sim.validation import FloatArray
 
 from .geometry import SceneError
 
-TF_TOPIC = "/tf"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-BASE_FRAME = "base_link"
-TOOL_FRAME = "tool0"
-CAMERA_FRAME = "camera_optical_frame"
-OBJECT_FRAME = "object"
+TF_TOPIC = itf.TF.name
+TF_TYPE = itf.TF.type_name
 
 
 class FrameTransform(NamedTuple):
