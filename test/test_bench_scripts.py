@@ -27,3 +27,12 @@ def test_recorder_benchmark_checks_every_message_is_in_the_bag():
     done = run("bench_recorder.py", "--duration", "0.5", "--repeat", "1", "--limit", "10")
     assert done.returncode == 0, done.stdout + done.stderr
     assert "MISMATCH" not in done.stderr and "tap overhead" in done.stdout
+
+
+def test_bridge_benchmark_runs_every_mode_against_the_same_run_baseline():
+    # a generous limit: on one tiny run per mode the ratio is noise; the modes and the report are checked
+    done = run("bench_bridge.py", "--duration", "0.3", "--repeat", "1", "--limit", "10")
+    assert done.returncode == 0, done.stdout + done.stderr
+    for mode in ("baseline", "tap", "node"):
+        assert f"{mode}:" in done.stdout
+    assert "overhead vs the same-run baseline" in done.stdout

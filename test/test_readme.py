@@ -59,6 +59,8 @@ def test_every_bash_line_is_covered_by_a_test_below() -> None:
         "pose_estimator_node",
         "pbvs_controller_node",
         "bag_recorder_node",
+        "scene_node",
+        "foxglove_bridge_node",
     )
     for line in bash_lines():
         assert line.startswith(covered), f"README command not run by any test: {line}"
