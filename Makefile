@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep api clean
+.PHONY: venv test lint pytest stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge api clean
 
 venv: $(STAMP)
 
@@ -83,7 +83,11 @@ bench-recorder: venv
 bench-sweep: venv
 	$(BIN)/python scripts/bench_sweep.py --cases 40 --workers 2
 
-bench: bench-estimation bench-servo bench-executor bench-recorder bench-sweep
+# Live-view overhead with nobody connected: the graph with and without the Foxglove bridge (target below 10 %).
+bench-bridge: venv
+	$(BIN)/python scripts/bench_bridge.py
+
+bench: bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -18,6 +18,7 @@ DESIGN = {
     "/object_pose_with_covariance": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "/pbvs/error": "geometry_msgs/msg/TwistStamped",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/scene/markers": "visualization_msgs/msg/MarkerArray",
 }
 
 
@@ -26,7 +27,7 @@ def test_graph_topics_are_the_design_table_in_its_order():
     assert itf.CLOCK.name not in {t.name for t in itf.GRAPH_TOPICS}
 
 
-@pytest.mark.parametrize("topic", [*itf.GRAPH_TOPICS, itf.CLOCK], ids=lambda t: t.name)
+@pytest.mark.parametrize("topic", [*itf.GRAPH_TOPICS, itf.CLOCK, itf.CAMERA_IMAGE], ids=lambda t: t.name)
 def test_type_names_resolve_to_message_classes_with_a_header_where_a_frame_is_named(topic):
     cls = topic.msg_type()
     pkg, _, name = topic.type_name.split("/")

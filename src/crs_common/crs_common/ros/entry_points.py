@@ -27,6 +27,8 @@ EXECUTABLES = {
     "pbvs_controller_node": "crs_pbvs.controller_node:main",
     "bag_recorder_node": "crs_pbvs.bag.recorder_node:main",
     "bag_player_node": "crs_pbvs.bag.player_node:main",
+    "scene_node": "crs_pbvs.scene.scene_node:main",
+    "foxglove_bridge_node": "crs_pbvs.live.bridge_node:main",
 }
 
 
@@ -64,3 +66,11 @@ def bag_recorder_node() -> int:
 
 def bag_player_node() -> int:
     return launch("bag_player_node")
+
+
+def scene_node() -> int:
+    return launch("scene_node")
+
+
+def foxglove_bridge_node() -> int:
+    return launch("foxglove_bridge_node")
