@@ -24,6 +24,8 @@ setup(
             "pbvs_controller_node = crs_common.ros.entry_points:pbvs_controller_node",
             "bag_recorder_node = crs_common.ros.entry_points:bag_recorder_node",
             "bag_player_node = crs_common.ros.entry_points:bag_player_node",
+            "scene_node = crs_common.ros.entry_points:scene_node",
+            "foxglove_bridge_node = crs_common.ros.entry_points:foxglove_bridge_node",
             "crs-pbvs = crs_pbvs.cli:main",
         ],
     },
