@@ -43,8 +43,10 @@ def ekf_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, l
 def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: ignore[no-untyped-def]
     bag, published, counts = ekf_bag
     md = load_metadata(bag)
-    in_bag = {**counts, "/tf": counts["/joint_states"]}  # the recorder adds /tf, one per joint state
-    assert {t.name: t.message_count for t in md.topics} == in_bag
+    in_bag = {t.name: t.message_count for t in md.topics}
+    # the recorder adds /tf from the joint states, at most one every 1/camera_rate (test_live_view checks them)
+    assert {t: n for t, n in in_bag.items() if t != "/tf"} == counts
+    assert counts["/joint_states"] / 5 <= in_bag["/tf"] <= counts["/joint_states"]
     assert counts == {t: len(v) for t, v in published.items()}
     assert set(counts) == set(GRAPH_TOPICS) and counts["/object_pose_with_covariance"] > 0
     with open_bag(bag) as reader:

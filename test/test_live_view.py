@@ -241,13 +241,13 @@ def test_a_bag_with_the_scene_is_read_whole_by_rosbags_and_mcap_ros2(scene_bag) 
         assert n == sum(by_topic.values()) > 0
         for topic in (*GRAPH_TOPICS, *IMAGE_TOPICS):
             assert by_topic.get(topic, 0) == counts[topic], topic
-        assert by_topic["/tf"] == counts["/joint_states"]
+        assert counts["/joint_states"] / 5 <= by_topic["/tf"] <= counts["/camera/features"]  # <= 1 per frame
     with mcap_file.open("rb") as fh:
         decoded = {}
         for _, channel, _, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
             decoded[channel.topic] = decoded.get(channel.topic, 0) + 1
             last_image = msg if channel.topic == "/camera/image/compressed" else None
-    assert decoded["/tf"] == counts["/joint_states"] and decoded["/scene/markers"] == counts["/scene/markers"]
+    assert decoded["/tf"] == by_topic["/tf"] and decoded["/scene/markers"] == counts["/scene/markers"]
     del last_image
 
 
@@ -268,7 +268,9 @@ def test_recorded_tf_and_markers_match_the_recorded_joint_states(scene_bag) -> N
                 markers.append(reader.deserialize(raw, conn.msgtype))
             elif conn.topic == "/camera/image/compressed":
                 images.append(reader.deserialize(raw, conn.msgtype))
-    assert len(tfs) == len(joints)
+    assert 0 < len(tfs) <= len(joints)
+    stamps = [frames[0].stamp_ns for frames in tfs]
+    assert min(np.diff(stamps)) >= 1e9 / load_scenario(None).camera_rate  # at most one per camera period
     for frames in tfs:
         stamp = frames[0].stamp_ns
         assert [(f.parent, f.child) for f in frames] == [

@@ -134,8 +134,11 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
 
 
 def recorder_tf_parameters(scenario: Scenario) -> dict[str, Any]:
-    """The bag recorder's parameters that make it write /tf from /joint_states for ``scenario``."""
-    return {"tf": True, "tf_hand_eye": _floats(scenario.hand_eye), "tf_object_pose": _floats(scenario.object_pose)}
+    """The bag recorder's parameters that make it write /tf from /joint_states for ``scenario``, one per frame."""
+    # One /tf per camera frame (30 Hz by default), not per joint state: a tree for every image is what a
+    # viewer needs, and each one costs a forward kinematics and a scipy quaternion in the recorder.
+    return {"tf": True, "tf_hand_eye": _floats(scenario.hand_eye), "tf_object_pose": _floats(scenario.object_pose),
+            "tf_period": 1.0 / float(scenario.camera_rate)}
 
 
 # -- the run's outcome (plain arrays; no rclpy) ---------------------------------------------------------------

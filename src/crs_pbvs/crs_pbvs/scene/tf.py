@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.spatial.transform import Rotation
 
 from crs_common.ros import interfaces as itf
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
@@ -96,7 +97,11 @@ def decode_tf(cdr: bytes) -> list[FrameTransform]:
 
 
 class JointStateTf:
-    """``/joint_states`` CDR -> the ``/tf`` CDR of the same stamp, at most one every ``min_period_ns``."""
+    """``/joint_states`` CDR -> the ``/tf`` CDR of the same stamp, at most one every ``min_period_ns``.
+
+    Called for every recorded joint state, so it is lean: the two constant transforms are built once,
+    and per message only ``T_base_tool0`` (DH kinematics, its quaternion by scipy) and the stamps change.
+    """
 
     def __init__(self, T_tool0_camera: ArrayLike, T_base_object: ArrayLike, min_period_ns: int = 0) -> None:
         self.T_tool0_camera = check_transform(T_tool0_camera, "T_tool0_camera")
@@ -105,10 +110,16 @@ class JointStateTf:
             raise SceneError(f"tf period: expected >= 0 ns, got {min_period_ns}")
         self.min_period_ns = int(min_period_ns)
         self._last_ns: int | None = None
+        self._store = typestore()
+        # a template message: the constant transforms filled in once
+        self._msg = self._store.deserialize_cdr(
+            tf_message_cdr(scene_transforms(0, np.zeros(5), self.T_tool0_camera, self.T_base_object)), TF_TYPE
+        )
+        self._time = self._store.types["builtin_interfaces/msg/Time"]
 
     def joint_positions(self, joint_state_cdr: bytes) -> tuple[int, FloatArray]:
         """(stamp ns, q (5,) rad in the order of JOINT_NAMES) of a CDR JointState."""
-        msg = typestore().deserialize_cdr(joint_state_cdr, "sensor_msgs/msg/JointState")
+        msg = self._store.deserialize_cdr(joint_state_cdr, "sensor_msgs/msg/JointState")
         names = list(msg.name)
         try:
             q = np.array([msg.position[names.index(n)] for n in JOINT_NAMES], dtype=np.float64)
@@ -122,4 +133,13 @@ class JointStateTf:
         if self._last_ns is not None and stamp_ns - self._last_ns < self.min_period_ns:
             return None
         self._last_ns = stamp_ns
-        return stamp_ns, tf_message_cdr(scene_transforms(stamp_ns, q, self.T_tool0_camera, self.T_base_object))
+        T = forward_kinematics(q)
+        x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        stamp = self._time(sec=sec, nanosec=nanosec)
+        for item in self._msg.transforms:
+            item.header.stamp = stamp
+        tool0 = self._msg.transforms[0].transform
+        tool0.translation.x, tool0.translation.y, tool0.translation.z = (float(v) for v in T[:3, 3])
+        tool0.rotation.x, tool0.rotation.y, tool0.rotation.z, tool0.rotation.w = float(x), float(y), float(z), float(w)
+        return stamp_ns, bytes(self._store.serialize_cdr(self._msg, TF_TYPE))
