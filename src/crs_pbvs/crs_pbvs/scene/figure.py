@@ -156,9 +156,9 @@ def _draw(scene: SceneFrames, k: int, fig: Any, ax3: Any, ax2: Any) -> None:
 
 
 def scene_figure(path: str | os.PathLike[str], out: str | os.PathLike[str], t: float | None = None) -> Path:
-    """PNG of the scene and camera view at ``t`` s (default: 40 % into the run, mid-motion)."""
+    """PNG of the scene and camera view at ``t`` s (default: 15 % into the run, mid-motion)."""
     scene = load_scene_frames(path)
-    target = float(scene.t[-1]) * 0.4 if t is None else t
+    target = float(scene.t[-1]) * 0.15 if t is None else t
     k = int(np.argmin(np.abs(scene.t - target)))
     fig, ax3, ax2 = _figure()
     _draw(scene, k, fig, ax3, ax2)
