@@ -18,7 +18,7 @@ With ``tf:=true`` each recorded ``/joint_states`` message also yields a ``/tf`` 
 (``tf2_msgs/msg/TFMessage`` of the same stamp and log time: ``base_link -> tool0 -> camera_optical_frame``,
 ``base_link -> object`` from ``tf_hand_eye`` and ``tf_object_pose``; ``crs_pbvs.scene.tf``), written into
 the bag only (there are no tf2 wheels, and nothing else here subscribes to /tf).
-``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do. A write error (full disk) is
+``close()`` finalises the bag; in ``main()`` SIGINT and SIGTERM do (exit 0, bag complete). A write error (full disk) is
 logged and raised from the callback at once: the recording stops visibly, and the bag up to the last
 complete chunk is recoverable with ``repair_bag``.
 
@@ -31,20 +31,15 @@ saves the extra DDS reader and executor event per message), and on its own as
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
-from crs_common.ros.node import GraphNode, ParamSpec
+from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, as_float_array
 from crs_pbvs.bag.errors import BagError, BagWriteError
@@ -323,47 +318,24 @@ class BagRecorderNode(GraphNode):
             super().destroy_node()
 
 
+def _record(node: BagRecorderNode, request: ShutdownRequest) -> int:
+    """Spin the recorder until SIGINT/SIGTERM; a write failure ends it with exit code 1."""
+    try:
+        spin_until_shutdown(node, request)
+    except BagWriteError as exc:
+        rclpy.logging.get_logger("bag_recorder").error(f"recording failed: {exc}")
+        return 1
+    return 0
+
+
 def main(args: list[str] | None = None) -> int:
     """``bag_recorder_node``: record until SIGINT/SIGTERM; exit 0, 1 if a write failed, 2 if it cannot start.
 
-    The signal handlers only set a flag, checked between callbacks: an exception raised by a handler
-    in the middle of a chunk write (as a handler raising ``KeyboardInterrupt`` would) leaves the MCAP
-    writer with a chunk on disk but not in its index, and the finished bag would silently miss it.
+    The shutdown path of every executable (``run_node``): the signal handlers raise nothing, so a signal
+    never lands inside a chunk write (which would leave a chunk on disk but not in the MCAP index); the
+    executor stops, then ``destroy_node`` closes the bag, then the context is shut down.
     """
-    rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    node: BagRecorderNode | None = None
-    code = 0
-    logger = rclpy.logging.get_logger("bag_recorder")
-    try:
-        node = BagRecorderNode(message_info=True)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-    except ExternalShutdownException:
-        pass
-    except BagWriteError as exc:
-        logger.error(f"{'recording failed' if node is not None else 'cannot start'}: {exc}")
-        code = 1 if node is not None else 2
-    except (CrsValueError, ParameterException) as exc:
-        logger.error(f"cannot start: {exc}")
-        code = 2
-    finally:
-        if node is not None:
-            try:
-                node.destroy_node()
-            except BagError as exc:
-                logger.error(f"{exc}")
-                code = code or 1
-        rclpy.try_shutdown()
-    return code
+    return run_node(lambda: BagRecorderNode(message_info=True), args, run=_record, logger_name="bag_recorder")
 
 
 if __name__ == "__main__":
