@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from crs_common.environment import ensure_environment_prefix
 from crs_pbvs.experiment.sweep import run_sweep
 from crs_pbvs.experiment.sweep_grid import spec_from_dict
-from crs_robot_sim.environment import ensure_environment_prefix
 
 ESTIMATORS = ["posit", "posit_refined", "epnp", "ekf"]
 

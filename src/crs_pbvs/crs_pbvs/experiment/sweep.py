@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 from .sweep_case import SweepVersionError, run_case, software_versions, version_differences, warm_up
 from .sweep_figures import make_sweep_figures

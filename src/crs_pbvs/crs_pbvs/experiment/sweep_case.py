@@ -24,7 +24,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 #: Distributions whose versions must agree between the client and every worker (the crs packages, the
 #: numerical libraries whose floats end up in the results, ROS, and Dask's own wire format).
@@ -180,7 +180,7 @@ def run_case(
     differences = version_differences(expected_versions, software_versions())
     if differences:
         raise SweepVersionError(f"worker {_worker_name()} runs other software: {'; '.join(differences)}")
-    from crs_robot_sim.environment import ensure_environment_prefix
+    from crs_common.environment import ensure_environment_prefix
 
     from .graph import run_in_process
     from .scenario import scenario_from_dict

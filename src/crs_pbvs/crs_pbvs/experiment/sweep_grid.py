@@ -30,8 +30,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from crs_common.validation import CrsValueError
 from crs_robot_sim.kinematics import JOINT_LIMITS
-from crs_robot_sim.validation import CrsValueError
 
 from .scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 

@@ -22,7 +22,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-from crs_robot_sim.validation import CrsValueError
+from crs_common.validation import CrsValueError
 
 from .sweep_grid import START_AXIS, SweepCase, SweepSpec
 
