@@ -119,12 +119,12 @@ def _case_data(rows: list[dict]) -> dict[int, dict]:
 
 @pytest.mark.slow
 @pytest.mark.ros
-def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit(tmp_path):
+def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_on_request(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
     local = _sweep("tiny.yaml", "--out", "local", "--jobs", "2", cwd=tmp_path)
     assert local.returncode == 0, local.stdout[-3000:] + local.stderr[-3000:]
     with dask_cluster(tmp_path, 2) as (address, _):
-        remote = _sweep("tiny.yaml", "--out", "remote", "--scheduler", address, cwd=tmp_path)
+        remote = _sweep("tiny.yaml", "--out", "remote", "--scheduler", address, "--bags", cwd=tmp_path)
     assert remote.returncode == 0, remote.stdout[-3000:] + remote.stderr[-3000:]
     a, b = _rows(tmp_path / "local"), _rows(tmp_path / "remote")
     assert sorted(r["case"] for r in a) == sorted(r["case"] for r in b) == list(range(8))
@@ -135,6 +135,11 @@ def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit(tmp_path):
     assert len({r["worker"] for r in b}) == 2 and {r["ros_domain"] for r in b} <= set(range(43, 50))
     assert "8 case(s) run" in remote.stdout and "estimator" in remote.stdout
     assert (tmp_path / "remote" / "figures" / "convergence_rate.png").stat().st_size > 10_000
+    # --bags: one bag per case (recording does not change a single recorded float, checked above)
+    assert all(r["bag"] is None for r in a)
+    bags = {r["case"]: Path(r["bag"]) for r in b}
+    assert bags == {i: (tmp_path / "remote" / "bags" / f"case_{i:06d}").resolve() for i in range(8)}
+    assert all((bag / "metadata.yaml").is_file() for bag in bags.values())
 
 
 @pytest.mark.slow
@@ -262,6 +267,8 @@ def test_a_worker_with_other_software_is_refused_before_any_case_runs(tmp_path):
         ("axes:\n  estimator: [posit, kalman]\n", "estimator: expected one of posit, posit_refined, epnp, ekf"),
         ("starts: 2\naxes: {estimator: [posit]\n", "not valid YAML"),
         ("stars: 2\n", "unknown key(s) stars; valid keys: scenario, seed, starts, start_spread, axes"),
+        ("duration: 2.0\n", "unknown key(s) duration; valid keys: scenario, seed, starts, start_spread, axes; "
+                             "a scenario file? give it as --scenario FILE"),
     ],
 )
 def test_a_malformed_sweep_file_is_a_one_line_error(text, message, tmp_path, capsys, monkeypatch):

@@ -290,11 +290,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .experiment.sweep_progress import ProgressPrinter
 
     if args.sweep is not None:
+        spec = load_sweep(args.sweep)
         given = [f for f, v in (("--scenario", args.scenario), ("--runs", args.runs), ("--estimators", args.estimators),
                                 ("--seed", args.seed)) if v is not None]
         if given:
             raise CliError(f"{', '.join(given)}: the sweep file {args.sweep} defines the grid; drop the option(s)")
-        spec = load_sweep(args.sweep)
         stem = Path(args.sweep).stem
     else:
         base = load_scenario(args.scenario)

@@ -127,7 +127,8 @@ def spec_from_dict(data: Any, *, base_dir: Path | None = None, source: str = "sw
         raise SweepError(f"{source}: expected a mapping with keys from {', '.join(SWEEP_KEYS)}, got {data!r:.80}")
     unknown = sorted(str(k) for k in set(data) - set(SWEEP_KEYS))
     if unknown:
-        raise SweepError(f"{source}: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(SWEEP_KEYS)}")
+        hint = "; a scenario file? give it as --scenario FILE" if set(unknown) <= set(scenario_fields()) else ""
+        raise SweepError(f"{source}: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(SWEEP_KEYS)}{hint}")
     raw = data.get("scenario")
     try:
         if raw is None:
