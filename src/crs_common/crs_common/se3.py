@@ -79,26 +79,35 @@ def inverse(T_a_b: ArrayLike) -> FloatArray:
     return make_T(R_t, -R_t @ T[:3, 3])
 
 
+def quaternion_values(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w), not normalised, of an orthonormal rotation matrix given by its entries.
+
+    Shepperd/Markley's method as scipy's ``Rotation.from_matrix``: the largest of ``tr R`` and the ``R_ii``
+    picks the numerically stable formula (and makes that component positive). No checks.
+    """
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:
+        return r21 - r12, r02 - r20, r10 - r01, 1.0 + tr
+    if r00 >= r11 and r00 >= r22:
+        return 1.0 - tr + 2.0 * r00, r10 + r01, r20 + r02, r21 - r12
+    if r11 >= r22:
+        return r10 + r01, 1.0 - tr + 2.0 * r11, r21 + r12, r02 - r20
+    return r20 + r02, r21 + r12, 1.0 - tr + 2.0 * r22, r10 - r01
+
+
 def thetau_values(
     r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
 ) -> tuple[float, float, float]:
     """theta*u (rad) of an orthonormal rotation matrix given by its entries: the hot-path form of :func:`thetau`.
 
-    The unit quaternion by Shepperd/Markley's method (the largest of ``1 + tr R`` and ``1 + 2 R_ii - tr R``
-    picks the stable formula, as scipy's ``Rotation.from_matrix``), made canonical (w >= 0, then the first
-    non-zero of x, y, z positive, as scipy), then ``theta = 2 atan2(|v|, w)`` and
-    ``theta*u = theta / sin(theta/2) v`` (series ``2 + theta^2/12 + 7 theta^4/2880`` below 1e-3 rad, as
-    scipy). No checks: the caller passes a rotation it trusts (orthonormal to rounding).
+    The quaternion of :func:`quaternion_values`, made canonical (w >= 0, then the first non-zero of x, y, z
+    positive, as scipy), then ``theta = 2 atan2(|v|, w)`` and ``theta*u = theta / sin(theta/2) v``
+    (series ``2 + theta^2/12 + 7 theta^4/2880`` below 1e-3 rad, as scipy). No checks: the caller passes a
+    rotation it trusts (orthonormal to rounding).
     """
-    tr = r00 + r11 + r22
-    if tr >= r00 and tr >= r11 and tr >= r22:
-        x, y, z, w = r21 - r12, r02 - r20, r10 - r01, 1.0 + tr
-    elif r00 >= r11 and r00 >= r22:
-        x, y, z, w = 1.0 - tr + 2.0 * r00, r10 + r01, r20 + r02, r21 - r12
-    elif r11 >= r22:
-        x, y, z, w = r10 + r01, 1.0 - tr + 2.0 * r11, r21 + r12, r02 - r20
-    else:
-        x, y, z, w = r20 + r02, r21 + r12, 1.0 - tr + 2.0 * r22, r10 - r01
+    x, y, z, w = quaternion_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
     if w < 0 or (w == 0 and (x < 0 or (x == 0 and (y < 0 or (y == 0 and z < 0))))):
         x, y, z, w = -x, -y, -z, -w
     v = math.sqrt(x * x + y * y + z * z)
@@ -140,6 +149,23 @@ def rotation_from_thetau_values(x: float, y: float, z: float) -> list[list[float
 _ORTHONORMAL_EXACT = 1e-12
 
 
+def _orthonormal_exact(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> bool:
+    """``|R R^T - I| <= 1e-12`` entry-wise: where the closed forms agree with scipy without its projection."""
+    return (
+        max(
+            abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
+            abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
+            abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
+            abs(r00 * r10 + r01 * r11 + r02 * r12),
+            abs(r00 * r20 + r01 * r21 + r02 * r22),
+            abs(r10 * r20 + r11 * r21 + r12 * r22),
+        )
+        <= _ORTHONORMAL_EXACT
+    )
+
+
 def thetau(R_a_b: ArrayLike) -> FloatArray:
     """The rotation vector theta*u (rad) of a rotation matrix, with theta in [0, pi].
 
@@ -149,18 +175,10 @@ def thetau(R_a_b: ArrayLike) -> FloatArray:
     not orthonormal to 1e-12 goes through scipy, which first projects it onto SO(3).
     """
     R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
-    gram = (
-        abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
-        abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
-        abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
-        abs(r00 * r10 + r01 * r11 + r02 * r12),
-        abs(r00 * r20 + r01 * r21 + r02 * r22),
-        abs(r10 * r20 + r11 * r21 + r12 * r22),
-    )
-    if max(gram) > _ORTHONORMAL_EXACT:
+    rows = R.ravel().tolist()
+    if not _orthonormal_exact(*rows):
         return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
-    return np.array(thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
+    return np.array(thetau_values(*rows))
 
 
 def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
@@ -176,18 +194,42 @@ def tu_to_T(tu: ArrayLike) -> FloatArray:
 
 
 def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
-    """Unit quaternion (x, y, z, w) of the rotation of ``T_a_b``, as geometry_msgs/Quaternion orders it."""
+    """Unit quaternion (x, y, z, w) of the rotation of ``T_a_b``, as geometry_msgs/Quaternion orders it.
+
+    scipy's ``Rotation.from_matrix(R).as_quat()`` in closed form (:func:`quaternion_values`, same branch
+    and sign); a rotation block not orthonormal to 1e-12 goes through scipy, which projects it first.
+    """
     T = check_transform(T_a_b)
-    return np.asarray(Rotation.from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
+    rows = T[:3, :3].ravel().tolist()
+    if not _orthonormal_exact(*rows):
+        return np.asarray(Rotation.from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
+    x, y, z, w = quaternion_values(*rows)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return np.array([x / n, y / n, z / n, w / n])
 
 
 def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
-    """``T_a_b`` from a position (3,) and a quaternion (x, y, z, w); the quaternion need not be unit."""
+    """``T_a_b`` from a position (3,) and a quaternion (x, y, z, w); the quaternion need not be unit.
+
+    The rotation of the normalised quaternion in closed form (as scipy's ``Rotation.from_quat().as_matrix()``).
+    """
     q = as_float_array(quat_xyzw, (4,), "quaternion (x, y, z, w)", TransformError)
-    norm = float(np.linalg.norm(q))
+    t = as_float_array(position, (3,), "translation", TransformError)
+    x, y, z, w = q.tolist()
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
     if not norm > 1e-9:
         raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {q.tolist()}")
-    return make_T(Rotation.from_quat(q / norm).as_matrix(), position)
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
+    tx, ty, tz = t.tolist()
+    return np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), tx],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), ty],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), tz],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def project_to_so3(M: ArrayLike) -> FloatArray:

@@ -122,3 +122,22 @@ def test_check_transform_accepts_and_rejects_as_its_definition():
                 check_transform(T)
     assert 0 < accepted < len(cases)
     assert math.isfinite(accepted)
+
+
+def test_quaternions_equal_scipys_both_ways():
+    from crs_common.se3 import T_from_position_quaternion, quaternion_xyzw
+
+    for R in [*random_rotations(N), *special_rotations()]:
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = RNG.normal(size=3)
+        q = quaternion_xyzw(T)
+        np.testing.assert_allclose(q, Rotation.from_matrix(R).as_quat(), atol=1e-15)
+        scaled = q * RNG.uniform(0.5, 2.0)  # need not be unit
+        T_back = T_from_position_quaternion(T[:3, 3], scaled)
+        np.testing.assert_allclose(T_back[:3, :3], Rotation.from_quat(scaled).as_matrix(), atol=2e-15)
+        np.testing.assert_allclose(T_back, T, atol=2e-15)
+    with pytest.raises(TransformError, match="non-zero quaternion"):
+        T_from_position_quaternion([0, 0, 0], [0, 0, 0, 0])
+    with pytest.raises(TransformError, match="translation"):
+        T_from_position_quaternion([0, 0], [0, 0, 0, 1])

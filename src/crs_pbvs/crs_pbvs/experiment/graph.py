@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -239,6 +239,39 @@ class RunAccumulator:
         )
 
 
+class LatestMessages(Mapping[str, Any]):
+    """The newest message per topic, kept as raw bytes and deserialised on first access (most never are)."""
+
+    def __init__(self, types: dict[str, Any]) -> None:
+        self._types = types
+        self._raw: dict[str, bytes] = {}
+        self._msgs: dict[str, Any] = {}
+
+    def put(self, topic: str, data: bytes, msg: Any = None) -> None:
+        self._raw[topic] = data
+        if msg is None:
+            self._msgs.pop(topic, None)
+        else:
+            self._msgs[topic] = msg
+
+    def __getitem__(self, topic: str) -> Any:
+        msg = self._msgs.get(topic)
+        if msg is None:
+            msg = deserialize_message(self._raw[topic], self._types[topic])
+            self._msgs[topic] = msg
+        return msg
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._raw)
+
+    def __len__(self) -> int:
+        return len(self._raw)
+
+
+#: The topics whose messages feed the run's outcome (the monitor deserialises only these at once).
+_FED_TOPICS = frozenset({"/ground_truth/object_pose", "/object_pose", "/diagnostics"})
+
+
 class GraphMonitor(GraphNode):
     """Subscribes (raw) to every data topic: feeds a :class:`RunAccumulator` and optionally keeps the bytes."""
 
@@ -247,7 +280,7 @@ class GraphMonitor(GraphNode):
         self.accumulator = accumulator
         self.keep_messages = keep_messages
         self.messages: dict[str, list[bytes]] = {topic: [] for topic in GRAPH_TOPICS}
-        self.latest: dict[str, Any] = {}
+        self.latest = LatestMessages(GRAPH_TOPICS)
         #: ``tap(topic, data)`` gets every raw message the monitor receives (the bag recorder's ``record``).
         self.tap: Callable[[str, bytes], object] | None = None
         for topic, msg_type in GRAPH_TOPICS.items():
@@ -260,9 +293,12 @@ class GraphMonitor(GraphNode):
                 self.tap(topic, data)
             if self.keep_messages:
                 self.messages[topic].append(bytes(data))
-            msg = deserialize_message(data, msg_type)
-            self.latest[topic] = msg
-            self._feed(topic, msg)
+            if topic in _FED_TOPICS:
+                msg = deserialize_message(data, msg_type)
+                self.latest.put(topic, data, msg)
+                self._feed(topic, msg)
+            else:
+                self.latest.put(topic, data)
 
         return on_message
 
@@ -467,6 +503,26 @@ class InProcessGraph:
                     problems.append(f"{node.get_name()} {topic} {got}/{sent}")
         return problems
 
+    def _balanced(self) -> bool:
+        """True when every subscribing node has finished every message the graph published (the fast form of
+        ``not _unbalanced()``, run between every two spins; a surplus goes to :meth:`_unbalanced`, which raises)."""
+        nodes = self._graph_nodes()
+        published: dict[str, int] = dict(self._gone_published)
+        for node in nodes:
+            for topic, n in node.published.items():
+                published[topic] = published.get(topic, 0) + n
+        for node in nodes:
+            baseline = self._baseline.get(id(node))
+            received = node.received
+            for topic in node.subscribed_topics:
+                sent = published.get(topic, 0) - (baseline[topic] if baseline else 0)
+                got = received[topic]
+                if got != sent:
+                    if got > sent:
+                        self._unbalanced()  # raises, naming the node and topic
+                    return False
+        return True
+
     def _sim_timers(self) -> list[Any]:
         """The running timers on the simulated (ROS) clock; wall-clock timers (a recorder's poll) are not steps."""
         return [
@@ -486,7 +542,7 @@ class InProcessGraph:
     def _settle(self) -> None:
         """Spin until no timer is due and every published message has been handled by every subscriber."""
         deadline = time.monotonic() + self.tick_timeout
-        while self._due_timers() or self._unbalanced():
+        while not self._balanced() or self._due_timers():  # timers only looked at once messages are done
             self.executor.spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise GraphError(

@@ -1,0 +1,173 @@
+#!/usr/bin/env python3
+"""The in-process graph against its floor (issue 12): one run, interleaved rounds, wall-time ratios.
+
+    .venv/bin/python scripts/bench_graph.py [--duration 20] [--rounds 3] [--out out/graph_benchmark.md]
+
+Four cases on the default scenario (``--duration`` s of simulated time), run in turn in each round so that
+every case sees the same machine load; the best round of each counts:
+
+- ``loop``: the ROS-free ``run_closed_loop`` (the algorithms alone);
+- ``graph``: ``InProcessGraph(scenario).run()`` (the four nodes + the monitor on simulated time);
+- ``graph+bag``: the same with ``bag_dir`` (the bag recorder fed by the monitor);
+- ``floor``: bare rclpy on one ``Context`` with an ``EventsExecutor``: one node publishes, on every data topic
+  of the graph, messages of the same type and size (the graph's last message of that topic) as many times as
+  one graph run published them, to as many subscriptions per topic as the graph has, with no-op callbacks;
+  published tick by tick (one message per topic that still has some to send, then spun until every
+  subscription got it), as the graph delivers them. DDS and the executor at their cheapest.
+
+Targets: graph <= 1.3 x (floor + loop); graph+bag <= 1.1 x graph. Graph construction (DDS discovery and
+matching) is timed separately and not in the ratio. Prints a Markdown table and writes it to ``--out``;
+``--check`` exits 1 when a ratio is over its target. Nothing here is a test.
+
+    AMENT_PREFIX_PATH=$PWD/.venv ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python scripts/bench_graph.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.context import Context
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+
+from crs_pbvs.experiment.closed_loop import run_closed_loop
+from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
+from crs_pbvs.experiment.scenario import Scenario, load_scenario
+
+CASES = ("loop", "graph", "graph+bag", "floor")
+
+
+def run_graph(scenario: Scenario, bag_root: Path | None, index: int) -> tuple[float, float, dict[str, Any]]:
+    """(build wall s, run wall s, traffic) of one in-process graph run; traffic = what the floor replays."""
+    t0 = time.perf_counter()
+    bag_dir = None if bag_root is None else bag_root / f"run_{index}"
+    with InProcessGraph(scenario, bag_dir=bag_dir) as graph:
+        t1 = time.perf_counter()
+        result = graph.run()
+        t2 = time.perf_counter()
+        subs: Counter[str] = Counter()
+        for node in graph.nodes.values():
+            for sub in node.subscriptions:
+                if sub.topic_name in GRAPH_TOPICS:
+                    subs[sub.topic_name] += 1
+        traffic = {
+            "counts": dict(result.message_counts),
+            "subscriptions": dict(subs),
+            "messages": dict(graph.monitor.latest),
+        }
+    return t1 - t0, t2 - t1, traffic
+
+
+def run_floor(traffic: dict[str, Any], timeout: float = 120.0) -> tuple[float, int]:
+    """(wall s of the publishing and delivery, deliveries) of the bare-rclpy floor for one graph run's traffic."""
+    counts: dict[str, int] = {t: n for t, n in traffic["counts"].items() if n > 0 and t in traffic["messages"]}
+    subs: dict[str, int] = traffic["subscriptions"]
+    context = Context()
+    rclpy.init(args=[], context=context)
+    try:
+        node = rclpy.create_node("graph_floor", context=context)
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        received: Counter[str] = Counter()
+        publishers = {}
+        for topic in counts:
+            qos = QoSProfile(depth=10)
+            if topic == "/camera/camera_info":
+                qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            msg_type = type(traffic["messages"][topic])
+            publishers[topic] = node.create_publisher(msg_type, topic, qos)
+            for _ in range(subs.get(topic, 1)):
+
+                def on_message(_msg: Any, topic: str = topic) -> None:
+                    received[topic] += 1
+
+                node.create_subscription(msg_type, topic, on_message, qos)
+        deadline = time.monotonic() + timeout
+        while any(pub.get_subscription_count() < subs.get(t, 1) for t, pub in publishers.items()):
+            executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() > deadline:
+                raise RuntimeError("floor: publishers not matched")
+        expected: Counter[str] = Counter()
+        t0 = time.perf_counter()
+        for k in range(max(counts.values())):
+            for topic, n in counts.items():
+                if k < n:
+                    publishers[topic].publish(traffic["messages"][topic])
+                    expected[topic] += subs.get(topic, 1)
+            while any(received[t] < expected[t] for t in expected):
+                executor.spin_once(timeout_sec=0.01)
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"floor: deliveries missing: {dict(expected - received)}")
+        wall = time.perf_counter() - t0
+        executor.shutdown()
+        node.destroy_node()
+        return wall, sum(expected.values())
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--check", action="store_true", help="exit 1 when a ratio is over its target")
+    ap.add_argument("--out", type=Path, default=Path("out/graph_benchmark.md"))
+    args = ap.parse_args(argv)
+    scenario = load_scenario().replace(duration=args.duration)
+    best = dict.fromkeys(CASES, math.inf)
+    build = dict.fromkeys(("graph", "graph+bag"), math.inf)
+    deliveries = 0
+    counts: dict[str, int] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
+        for r in range(args.rounds):
+            t0 = time.perf_counter()
+            run_closed_loop(scenario)
+            best["loop"] = min(best["loop"], time.perf_counter() - t0)
+            b, w, traffic = run_graph(scenario, None, r)
+            best["graph"], build["graph"] = min(best["graph"], w), min(build["graph"], b)
+            b, w, _ = run_graph(scenario, Path(tmp), r)
+            best["graph+bag"], build["graph+bag"] = min(best["graph+bag"], w), min(build["graph+bag"], b)
+            w, deliveries = run_floor(traffic)
+            best["floor"] = min(best["floor"], w)
+            counts = traffic["counts"]
+            print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{c} {best[c]:.3f} s" for c in CASES), file=sys.stderr)
+    floor_loop = best["floor"] + best["loop"]
+    ratio_graph = best["graph"] / floor_loop
+    ratio_bag = best["graph+bag"] / best["graph"]
+    lines = [
+        f"## In-process graph vs its floor ({args.duration:g} s simulated, best of {args.rounds} interleaved rounds)",
+        "",
+        f"Per run: {sum(counts.values())} messages published on {len(counts)} topics, {deliveries} deliveries.",
+        "",
+        "| case | wall s | real-time factor |",
+        "|---|---|---|",
+    ]
+    for case in CASES:
+        lines.append(f"| {case} | {best[case]:.3f} | {args.duration / best[case]:.1f} |")
+    lines += [
+        f"| graph construction (discovery, not in the ratios) | {build['graph']:.3f} | |",
+        "",
+        "| ratio | measured | target |",
+        "|---|---|---|",
+        f"| graph / (floor + loop) | {ratio_graph:.2f} | <= 1.3 {'ok' if ratio_graph <= 1.3 else 'OVER'} |",
+        f"| graph+bag / graph | {ratio_bag:.2f} | <= 1.1 {'ok' if ratio_bag <= 1.1 else 'OVER'} |",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    over = ratio_graph > 1.3 or ratio_bag > 1.1
+    return 1 if over and args.check else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
