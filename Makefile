@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep api clean
+.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep api clean
 
 venv: $(STAMP)
 
@@ -27,11 +27,17 @@ lint: venv
 	$(BIN)/mypy
 
 pytest: venv
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not slow" --durations=15
 
-# The test command of the README and of CI: lint, type-check, the public-API check, then every test
-# (slow multi-process tests included).
+pytest-all: venv
+	$(BIN)/python -m pytest --durations=25
+
+# The test command of the README: lint, type-check, then every test not marked slow (under 5 minutes on
+# two cores from a warm .venv; the slowest are printed). CI runs `make test-all`: the slow multi-process
+# and long closed-loop tests as well.
 test: lint pytest
+
+test-all: lint pytest-all
 
 # Shutdown stress test, long form: 100 cycles of the six executables stopped by SIGINT/SIGTERM at random
 # moments beside two busy processes (600 stops; the suite runs 12 cycles). STRESS_SEED picks the moments.
@@ -83,7 +89,17 @@ bench-recorder: venv
 bench-sweep: venv
 	$(BIN)/python scripts/bench_sweep.py --cases 40 --workers 2
 
-bench: bench-estimation bench-servo bench-executor bench-recorder bench-sweep
+# The hot-path cores (kinematics, theta-u, control step, POSIT, EKF, the ROS-free loop) in EPnP units against
+# their targets, best of interleaved rounds (table in out/cores_benchmark.md).
+bench-cores: venv
+	$(BIN)/python scripts/bench_cores.py
+
+# The in-process graph with and without the bag against the ROS-free loop + a bare-rclpy floor of the same
+# traffic (targets: graph <= 1.3 x (floor + loop), bag <= 1.1 x graph; table in out/graph_benchmark.md).
+bench-graph: venv
+	$(BIN)/python scripts/bench_graph.py
+
+bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -35,3 +35,23 @@ def test_sweep_benchmark_reports_its_efficiency(tmp_path):
                "--out", str(out))  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
     assert "efficiency" in done.stdout and out.read_text() in done.stdout + "\n"
+
+
+def test_cores_benchmark_reports_every_target_in_epnp_units(tmp_path):
+    out = tmp_path / "cores.md"
+    done = run("bench_cores.py", "--quick", "--out", str(out))
+    assert done.returncode == 0, done.stdout + done.stderr
+    table = out.read_text()
+    for case in ("forward_kinematics(q) + jacobian(q)", "thetau_values", "PBVSController.step", "posit(P, uv, camera)",
+                 "PoseEKF.update", "run_closed_loop"):
+        assert case in table
+    assert table.count("<= ") == 6 and "EPnP unit in this run" in table
+
+
+def test_graph_benchmark_compares_the_graph_with_its_floor_in_one_run(tmp_path):
+    out = tmp_path / "graph.md"
+    done = run("bench_graph.py", "--duration", "0.5", "--rounds", "1", "--out", str(out))
+    assert done.returncode == 0, done.stdout + done.stderr
+    table = out.read_text()
+    assert "graph / (floor + loop)" in table and "graph+bag / graph" in table
+    assert "deliveries" in table and "| floor |" in table

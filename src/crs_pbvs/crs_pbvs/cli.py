@@ -227,8 +227,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from crs_common.se3 import thetau
 
     from .bag.reader import open_bag
-    from .experiment.reestimate import reestimate_bag
     from .experiment.plots import EstimatorErrors, plot_estimator_comparison
+    from .experiment.reestimate import reestimate_bag
 
     names = _estimators(args.estimators)
     bag = Path(args.bag)

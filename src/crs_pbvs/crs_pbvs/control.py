@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -310,26 +311,40 @@ class DampedLeastSquares:
     ``W A = U diag(s) V^T``; ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` below the threshold,
     else 0. Since ``W`` is a multiple of I on each 3-block it commutes with ``blockdiag(R, R)``, so ``s``
     are also the singular values of ``W J`` and ``condition_number`` is the one of ``W J`` (inf when
-    ``s_min <= 1e-12 s_max``). :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U^T b`` and the diagonal of
-    ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15 (s_max^2 + mu^2)`` dropped, as ``pinv``).
+    ``s_min <= 1e-12 s_max``). :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U^T b`` and
+    :meth:`inverse_diagonal` the diagonal of ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15
+    (s_max^2 + mu^2)`` dropped, as ``pinv``).
     """
 
-    Aw: FloatArray  # (6,5) W A
-    U: FloatArray  # (6,5)
+    WJ: FloatArray  # (6,5) W J
+    R_Ed_B: FloatArray  # (3,3)
+    U: FloatArray  # (6,5) left singular vectors of W A
     s: FloatArray  # (5,) descending
     Vt: FloatArray  # (5,5)
     mu: float
     condition_number: float
 
-    def solve(self, b: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(x, diag)`` of the problem without joint-limit penalty (all joints active)."""
-        s = self.s
-        d = s * s + self.mu * self.mu
+    @cached_property
+    def Aw(self) -> FloatArray:
+        """``W A = blockdiag(R_Ed_B, R_Ed_B) W J`` (6,5), formed only when the joint-limit stage needs it."""
+        return task_jacobian(self.R_Ed_B, self.WJ)
+
+    @cached_property
+    def _inverse_spectrum(self) -> FloatArray:
+        """``1 / (s^2 + mu^2)`` with the terms below ``1e-15 (s_max^2 + mu^2)`` set to 0 (as ``pinv``)."""
+        d = self.s * self.s + self.mu * self.mu
+        if float(d[-1]) > 1e-15 * float(d[0]):
+            return np.asarray(1.0 / d, dtype=np.float64)
         keep = d > 1e-15 * float(d[0])
-        inv = np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
-        x = self.Vt.T @ (s * inv * (self.U.T @ b))
-        diag = (self.Vt * self.Vt).T @ inv
-        return x, diag
+        return np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
+
+    def solve(self, b: FloatArray) -> FloatArray:
+        """x of the problem without joint-limit penalty (all joints active)."""
+        return np.asarray(self.Vt.T @ (self.s * self._inverse_spectrum * (self.U.T @ b)), dtype=np.float64)
+
+    def inverse_diagonal(self) -> FloatArray:
+        """The diagonal (5,) of ``(A^T W^2 A + mu^2 I)^+``: ``sum_k V_ik^2 / (s_k^2 + mu^2)``."""
+        return np.asarray((self.Vt * self.Vt).T @ self._inverse_spectrum, dtype=np.float64)
 
 
 def damped_weighted_least_squares(
@@ -350,7 +365,7 @@ def damped_weighted_least_squares(
     mu = 0.0
     if damping > 0 and s_min < damping_threshold:
         mu = damping * math.sqrt(1.0 - (s_min / damping_threshold) ** 2)
-    return DampedLeastSquares(task_jacobian(R_Ed_B, WJ), U, s, Vt, mu, cond)
+    return DampedLeastSquares(WJ, R_Ed_B, U, s, Vt, mu, cond)
 
 
 def _damped_solve(
@@ -383,8 +398,18 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
 
 def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
     """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it)."""
-    peak = float(np.max(np.abs(qdot) / vmax))
+    peak = max(abs(a) / b for a, b in zip(qdot.tolist(), vmax.tolist(), strict=True))
     return 1.0 if peak <= 1.0 else 1.0 / peak
+
+
+def clearance(q: FloatArray, lim: FloatArray) -> float:
+    """The smallest distance (rad) of any joint to either of its limits (negative outside)."""
+    lo_hi = lim.tolist()
+    return min(min(v - lo, hi - v) for v, (lo, hi) in zip(q.tolist(), lo_hi, strict=True))
+
+
+_NONE_OVER = np.zeros(N_JOINTS, dtype=bool)
+_NONE_OVER.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -411,11 +436,12 @@ def joint_limit_penalty(
     (Sherman-Morrison on the diagonal of the inverse), a joint at its limit moving toward it is removed.
     Away from every margin (the common case) this is the unpenalised solution of stage 2, unchanged.
     """
-    qdot, diag = dls.solve(b)
+    qdot = dls.solve(b)
     penalty = np.zeros(N_JOINTS)
     active = np.ones(N_JOINTS, dtype=bool)
-    if float(np.min(np.minimum(q - lim[:, 0], lim[:, 1] - q))) >= margin > 0:
+    if clearance(q, lim) >= margin > 0:
         return JointLimitResult(qdot, penalty, active)  # every cap is infinite: nothing to do
+    diag = dls.inverse_diagonal()
     Aw = dls.Aw
     mu = dls.mu
     for _ in range(4 * N_JOINTS):
@@ -449,9 +475,10 @@ def scale_to_limits(
     scaling (what joint interactions left over after stage 3). Both scalings keep the direction.
     """
     velocity_scale = _velocity_scale(qdot, vmax)
-    qdot = qdot * velocity_scale
-    if float(np.min(np.minimum(q - lim[:, 0], lim[:, 1] - q))) >= margin > 0:
-        return qdot, velocity_scale, np.zeros(N_JOINTS, dtype=bool)
+    if velocity_scale != 1.0:
+        qdot = qdot * velocity_scale
+    if clearance(q, lim) >= margin > 0:
+        return qdot, velocity_scale, _NONE_OVER
     cap = _approach_caps(np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0]), vmax, margin)
     over = np.abs(qdot) > cap
     if over.any():
@@ -521,6 +548,9 @@ def compute_command(
     return _command(qv, e, R_Ed_E, e_task, lam, cfg)
 
 
+_ALL_FALSE = (False,) * N_JOINTS
+
+
 def _command(
     qv: FloatArray, e: FloatArray, R_Ed_E: FloatArray, e_task: FloatArray, lam: float, cfg: ControllerConfig
 ) -> ControlOutput:
@@ -534,13 +564,17 @@ def _command(
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
     qdot = qdot * singularity_scale
-    limited = (limits.penalty > 0) | ~limits.active | over
+    if limits.active.all() and not over.any() and not limits.penalty.any():
+        limited_joints = blocked_joints = _ALL_FALSE
+    else:
+        limited = (limits.penalty > 0) | ~limits.active | over
+        limited_joints, blocked_joints = tuple(limited.tolist()), tuple((~limits.active).tolist())
     converged = cfg.is_converged(e)
     if converged:
         status = ControlStatus.CONVERGED
     elif singularity_scale == 0.0:
         status = ControlStatus.HALTED_SINGULARITY
-    elif limited.any():
+    elif limited_joints is not _ALL_FALSE and any(limited_joints):
         status = ControlStatus.AT_JOINT_LIMIT
     elif singularity_scale < 1.0:
         status = ControlStatus.DECELERATING_SINGULARITY
@@ -556,8 +590,8 @@ def _command(
         velocity_scale=velocity_scale,
         singularity_scale=singularity_scale,
         damping=dls.mu,
-        limited_joints=tuple(limited.tolist()),
-        blocked_joints=tuple((~limits.active).tolist()),
+        limited_joints=limited_joints,
+        blocked_joints=blocked_joints,
     )
 
 
@@ -643,6 +677,7 @@ class PBVSController:
         self._holding = False
         self.converged_at = None
         self._last_T_C_O: FloatArray | None = None
+        self._last_key = b""
         self._last_e: FloatArray | None = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
 
@@ -685,7 +720,8 @@ class PBVSController:
 
     def _update_noise(self, T_C_O: FloatArray, e: FloatArray) -> None:
         """Running variance of the error between successive *new* estimates (an estimate reused is skipped)."""
-        if self._last_T_C_O is not None and np.array_equal(T_C_O, self._last_T_C_O):
+        key = T_C_O.tobytes()
+        if key == self._last_key:
             return
         if self._last_e is not None:
             dx, dy, dz, da, db, dc = (e - self._last_e).tolist()
@@ -695,6 +731,7 @@ class PBVSController:
                 v if math.isnan(old) else old + k * (v - old) for old, v in zip(self._noise_var, samples, strict=True)
             ]
         self._last_T_C_O = T_C_O
+        self._last_key = key
         self._last_e = e
 
     @property

@@ -72,7 +72,7 @@ def test_damped_least_squares_solves_the_normal_equations(rotation_weight):
         dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
         A = task_jacobian(R_Ed_B, J)
         b = -0.5 * w * e
-        x, diag = dls.solve(b)
+        x, diag = dls.solve(b), dls.inverse_diagonal()
         Aw = w[:, None] * A
         s_ref = np.linalg.svd(w[:, None] * J, compute_uv=False)
         np.testing.assert_allclose(dls.s, s_ref, atol=1e-12)
@@ -118,7 +118,7 @@ def test_joint_limit_penalty_is_the_plain_solution_away_from_the_limits():
         e, R_Ed_B, J = stage_inputs(q)
         dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
         out = joint_limit_penalty(dls, -0.5 * e, q, LIM, VMAX, 0.05)
-        np.testing.assert_array_equal(out.qdot, dls.solve(-0.5 * e)[0])
+        np.testing.assert_array_equal(out.qdot, dls.solve(-0.5 * e))
         assert not out.penalty.any() and out.active.all()
 
 
