@@ -44,3 +44,23 @@ def test_bridge_benchmark_runs_every_mode_against_the_same_run_baseline():
     for mode in ("baseline", "tap", "node"):
         assert f"{mode}:" in done.stdout
     assert "overhead vs the same-run baseline" in done.stdout
+
+
+def test_cores_benchmark_reports_every_target_in_epnp_units(tmp_path):
+    out = tmp_path / "cores.md"
+    done = run("bench_cores.py", "--quick", "--out", str(out))
+    assert done.returncode == 0, done.stdout + done.stderr
+    table = out.read_text()
+    for case in ("forward_kinematics(q) + jacobian(q)", "thetau_values", "PBVSController.step", "posit(P, uv, camera)",
+                 "PoseEKF.update", "run_closed_loop"):
+        assert case in table
+    assert table.count("<= ") == 6 and "EPnP unit in this run" in table
+
+
+def test_graph_benchmark_compares_the_graph_with_its_floor_in_one_run(tmp_path):
+    out = tmp_path / "graph.md"
+    done = run("bench_graph.py", "--duration", "0.5", "--rounds", "1", "--out", str(out))
+    assert done.returncode == 0, done.stdout + done.stderr
+    table = out.read_text()
+    assert "graph / (floor + loop)" in table and "graph+bag / graph" in table
+    assert "deliveries" in table and "| floor |" in table
