@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge api clean
+.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge fault-matrix api clean
 
 venv: $(STAMP)
 
@@ -106,6 +106,11 @@ bench-graph: venv
 	$(BIN)/python scripts/bench_graph.py
 
 bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep bench-bridge
+
+# The fault matrix (issue 14): estimator x camera fault x random starts, the sweep files of sweeps/fault_matrix/
+# on the ROS-free loop; table and figure into out/fault_matrix (ARGS="--cli": through crs-pbvs sweep instead).
+fault-matrix: venv
+	$(BIN)/python scripts/fault_matrix.py $(ARGS)
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

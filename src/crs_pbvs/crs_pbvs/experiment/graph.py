@@ -53,6 +53,7 @@ import crs_common.ros.conversions as rc
 from crs_common.ros.node import GraphNode
 from crs_common.se3 import T_to_euler, thetau
 from crs_common.validation import CrsValueError, FloatArray
+from crs_vision_sim.faults import FAULT_RANGES
 
 from ..control import pbvs_error
 from .scenario import Scenario
@@ -100,7 +101,9 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
     """The node parameters of a scenario, ``{node name: {parameter: value}}``, for both run modes.
 
     The in-process graph passes them as ``parameter_overrides``; the multi-process graph writes them to a
-    ``--params-file``. The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
+    ``--params-file``. The scenario's faults go to vision_sim (image faults, latency, calibration errors of
+    the published camera_info) and, as ``hand_eye + hand_eye_error``, to the controller's ``hand_eye``
+    (robot_sim carries the true one). The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
     the desired joints) as ``desired_pose`` [x y z phi alpha psi].
     """
     return {
@@ -116,12 +119,14 @@ def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
             "seed": int(scenario.seed),
             "object_pose": _floats(scenario.object_pose),
             "image_desired_pose": _floats(T_to_euler(scenario.T_cameradesired_object)),
+            # the camera's faults (crs_vision_sim.faults); the hand-eye error goes to the controller below
+            **{name: float(getattr(scenario.faults, name)) for name in FAULT_RANGES},
         },
         "pose_estimator": {"estimator": scenario.estimator},
         "pbvs_controller": {
             "gain": float(scenario.gain),
             "desired_pose": _floats(T_to_euler(scenario.T_cameradesired_object)),
-            "hand_eye": _floats(scenario.hand_eye),
+            "hand_eye": _floats(scenario.configured_hand_eye),  # what the controller is told (hand_eye_error)
             "convergence_translation": float(scenario.convergence_translation),
             "convergence_rotation": float(scenario.convergence_rotation),
         },
