@@ -11,15 +11,17 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test lint pytest stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep fault-matrix api clean
+.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge fault-matrix api clean
 
 venv: $(STAMP)
 
+# Editable installs in compat mode (a path in a .pth file): the default mode's import hooks cost every
+# Python start-up ~1 s on a loaded machine, a window in which a Ctrl-C is Python's own KeyboardInterrupt.
 $(STAMP): requirements.txt $(foreach p,$(PKGS),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
-	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e src/$(p))
+	$(BIN)/python -m pip install --quiet --no-deps --config-settings editable_mode=compat $(foreach p,$(PKGS),-e src/$(p))
 	@touch $@
 
 lint: venv
@@ -27,11 +29,17 @@ lint: venv
 	$(BIN)/mypy
 
 pytest: venv
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not slow" --durations=15
 
-# The test command of the README and of CI: lint, type-check, the public-API check, then every test
-# (slow multi-process tests included).
+pytest-all: venv
+	$(BIN)/python -m pytest --durations=25
+
+# The test command of the README: lint, type-check, then every test not marked slow (under 5 minutes on
+# two cores from a warm .venv; the slowest are printed). CI runs `make test-all`: the slow multi-process
+# and long closed-loop tests as well.
 test: lint pytest
+
+test-all: lint pytest-all
 
 # Shutdown stress test, long form: 100 cycles of the six executables stopped by SIGINT/SIGTERM at random
 # moments beside two busy processes (600 stops; the suite runs 12 cycles). STRESS_SEED picks the moments.
@@ -83,12 +91,26 @@ bench-recorder: venv
 bench-sweep: venv
 	$(BIN)/python scripts/bench_sweep.py --cases 40 --workers 2
 
+# Live-view overhead with nobody connected: the graph with and without the Foxglove bridge (target below 10 %).
+bench-bridge: venv
+	$(BIN)/python scripts/bench_bridge.py
+
+# The hot-path cores (kinematics, theta-u, control step, POSIT, EKF, the ROS-free loop) in EPnP units against
+# their targets, best of interleaved rounds (table in out/cores_benchmark.md).
+bench-cores: venv
+	$(BIN)/python scripts/bench_cores.py
+
+# The in-process graph with and without the bag against the ROS-free loop + a bare-rclpy floor of the same
+# traffic (targets: graph <= 1.3 x (floor + loop), bag <= 1.1 x graph; table in out/graph_benchmark.md).
+bench-graph: venv
+	$(BIN)/python scripts/bench_graph.py
+
+bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep bench-bridge
+
 # The fault matrix (issue 14): estimator x camera fault x random starts, the sweep files of sweeps/fault_matrix/
 # on the ROS-free loop; table and figure into out/fault_matrix (ARGS="--cli": through crs-pbvs sweep instead).
 fault-matrix: venv
 	$(BIN)/python scripts/fault_matrix.py $(ARGS)
-
-bench: bench-estimation bench-servo bench-executor bench-recorder bench-sweep
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -180,7 +180,7 @@ def run_case(
     differences = version_differences(expected_versions, software_versions())
     if differences:
         raise SweepVersionError(f"worker {_worker_name()} runs other software: {'; '.join(differences)}")
-    from crs_robot_sim.environment import ensure_environment_prefix
+    from crs_common.environment import ensure_environment_prefix
 
     from .graph import run_in_process
     from .scenario import scenario_from_dict
