@@ -40,6 +40,7 @@ from crs_pose_estimation import (
 )
 from crs_pose_estimation.estimator import DEFAULT_FLAG_REPROJECTION_PX
 from crs_pose_estimation.evaluation import pose_errors, random_pose, random_smooth_trajectory
+from crs_pose_estimation.ransac import posit_ransac
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -227,6 +228,7 @@ def part_c(n_images: int, seed: int, rounds: int = 7) -> list[str]:
         "make_estimator('posit').estimate()": (posit_estimator, len(images)),
         "epnp() (ours: validation + cv2 + checks)": (ours(epnp), len(images)),
         "posit_refined()": (ours(posit_refined), len(images)),
+        "posit_ransac() (no outlier: one hypothesis + refit)": (ours(posit_ransac), len(images)),
         "PoseEKF.update()": (ekf_updates, len(seq) - 1),
         "make_estimator('ekf').estimate()": (ekf_estimator, len(seq) - 1),
     }
