@@ -1,8 +1,8 @@
 """Recover a bag after a crash, as ``ros2 bag reindex`` does: keep every complete chunk, rebuild the rest.
 
 A recorder killed by SIGKILL or a power cut leaves an MCAP file without its summary and closing magic,
-possibly ending in a partial record, and a ``metadata.yaml`` without counts. ``repair_bag`` scans the file
-record by record (``opcode u8, length u64, body``), stops at the first record that is cut short, keeps
+possibly ending in a partial record, and a ``metadata.yaml`` without counts. ``repair_bag`` reads the file
+record by record with ``mcap``'s own ``StreamReader``, stops at the first record that is cut short, keeps
 every chunk whose body is complete and whose CRC (when set) matches, drops (and counts) the others, and
 writes a finished MCAP file with the recovered schemas, channels (their QoS and type-hash metadata
 unchanged), messages and metadata records. The damaged original is kept beside it as
@@ -13,18 +13,18 @@ unchanged), messages and metadata records. The damaged original is kept beside i
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
-from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, breakup_chunk
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, McapRecord, Message, Metadata, Schema
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from crs_pbvs.bag.errors import BagError, BagFormatError, BagMetadataError, BagWriteError
@@ -100,9 +100,64 @@ class _Recovered:
     custom_data: dict[str, str] | None = None
 
 
-def _read_exact(stream: io.BufferedReader, n: int) -> bytes:
-    data = stream.read(n)
-    return data if data is not None else b""
+class _CutShort(Exception):
+    """The file ends inside a record."""
+
+
+class _Tracked:
+    """A file as ``StreamReader`` reads it, counting the bytes consumed; a short read raises :class:`_CutShort`.
+
+    ``StreamReader`` asks for exact byte counts, so a short read means the file ends inside a record.
+    """
+
+    def __init__(self, stream: BinaryIO, position: int) -> None:
+        stream.seek(position)
+        self._stream = stream
+        self.position = position
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._stream.read(n)
+        if n >= 0 and len(data) < n:
+            raise _CutShort
+        self.position += len(data)
+        return data
+
+
+def _records(path: Path, report: FileRepair) -> Iterator[tuple[int, McapRecord]]:
+    """``(byte offset, record)`` of every complete record of the data section, chunks not broken up.
+
+    Read by ``mcap``'s ``StreamReader``. The first record that the file cuts short ends the scan (its bytes
+    and the rest are counted in ``report.dropped_bytes``). A record that does not parse is reported and
+    skipped: the reader restarts after it, at the offset its record header gives (opcode u8, length u64).
+    """
+    size = path.stat().st_size
+    with open(path, "rb") as stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BagFormatError(f"{path}: not an MCAP file (no MCAP magic at its start); nothing to repair")
+        start = len(MCAP_MAGIC)
+        while True:
+            tracked = _Tracked(stream, start)
+            reader = StreamReader(tracked, skip_magic=True, emit_chunks=True)  # type: ignore[arg-type]
+            try:
+                for record in reader.records:
+                    if isinstance(record, DataEnd | Footer):
+                        return
+                    yield start, record
+                    start = tracked.position
+                return
+            except _CutShort:
+                report.dropped_bytes = size - start
+                if size - start >= 9:
+                    stream.seek(start)
+                    report.problems.append(f"record at byte {start} (opcode {stream.read(1)[0]:#x}) is cut short")
+                return
+            except _PARSE_ERRORS as exc:
+                stream.seek(start)
+                opcode, length = struct.unpack("<BQ", stream.read(9))
+                if opcode == Opcode.CHUNK:
+                    report.dropped_chunks += 1
+                report.problems.append(f"record at byte {start} (opcode {opcode:#x}) is corrupt: {exc}")
+                start += 9 + length
 
 
 def _scan(path: Path, out: Writer | None, report: FileRepair) -> _Recovered:
@@ -140,61 +195,39 @@ def _scan(path: Path, out: Writer | None, report: FileRepair) -> _Recovered:
             )  # fmt: skip
         return True
 
-    size = path.stat().st_size
-    with open(path, "rb") as stream:
-        if _read_exact(stream, len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise BagFormatError(f"{path}: not an MCAP file (no MCAP magic at its start); nothing to repair")
-        position = len(MCAP_MAGIC)
-        while True:
-            head = _read_exact(stream, 9)
-            if len(head) < 9:
-                report.dropped_bytes = size - position
-                break
-            opcode, length = struct.unpack("<BQ", head)
-            if length > size - position - 9:
-                report.dropped_bytes = size - position
-                report.problems.append(f"record at byte {position} (opcode {opcode:#x}) is cut short")
-                break
-            body = _read_exact(stream, length)
-            record_stream = ReadDataStream(io.BytesIO(body))
-            try:
-                if opcode == Opcode.SCHEMA:
-                    take_schema(Schema.read(record_stream))
-                elif opcode == Opcode.CHANNEL:
-                    take_channel(Channel.read(record_stream))
-                elif opcode == Opcode.MESSAGE:
-                    take_message(Message.read(record_stream, length))
-                elif opcode == Opcode.CHUNK:
-                    chunk = Chunk.read(record_stream)
-                    inner = breakup_chunk(chunk, validate_crc=True)
-                    rec.compression = rec.compression or chunk.compression
-                    n_before = sum(rec.counts.values())
-                    for item in inner:
-                        if isinstance(item, Schema):
-                            take_schema(item)
-                        elif isinstance(item, Channel):
-                            take_channel(item)
-                        elif isinstance(item, Message):
-                            take_message(item)
-                    report.recovered_chunks += 1
-                    report.recovered_messages += sum(rec.counts.values()) - n_before
-                elif opcode == Opcode.METADATA:
-                    metadata = Metadata.read(record_stream)
-                    if metadata.name == CUSTOM_DATA_RECORD:
-                        rec.custom_data = dict(metadata.metadata)
-                    if out is not None and metadata.name != "rosbag2":
-                        out.add_metadata(metadata.name, dict(metadata.metadata))
-                elif opcode == Opcode.ATTACHMENT:
-                    att = Attachment.read(record_stream)
-                    if out is not None:
-                        out.add_attachment(att.create_time, att.log_time, att.name, att.media_type, att.data)
-                elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
-                    break
-            except _PARSE_ERRORS as exc:
-                if opcode == Opcode.CHUNK:
-                    report.dropped_chunks += 1
-                report.problems.append(f"record at byte {position} (opcode {opcode:#x}) is corrupt: {exc}")
-            position += 9 + length
+    for start, record in _records(path, report):
+        try:
+            if isinstance(record, Schema):
+                take_schema(record)
+            elif isinstance(record, Channel):
+                take_channel(record)
+            elif isinstance(record, Message):
+                take_message(record)
+            elif isinstance(record, Chunk):
+                inner = breakup_chunk(record, validate_crc=True)
+                rec.compression = rec.compression or record.compression
+                n_before = sum(rec.counts.values())
+                for item in inner:
+                    if isinstance(item, Schema):
+                        take_schema(item)
+                    elif isinstance(item, Channel):
+                        take_channel(item)
+                    elif isinstance(item, Message):
+                        take_message(item)
+                report.recovered_chunks += 1
+                report.recovered_messages += sum(rec.counts.values()) - n_before
+            elif isinstance(record, Metadata):
+                if record.name == CUSTOM_DATA_RECORD:
+                    rec.custom_data = dict(record.metadata)
+                if out is not None and record.name != "rosbag2":
+                    out.add_metadata(record.name, dict(record.metadata))
+            elif isinstance(record, Attachment):
+                if out is not None:
+                    out.add_attachment(record.create_time, record.log_time, record.name, record.media_type, record.data)
+        except _PARSE_ERRORS as exc:
+            if isinstance(record, Chunk):
+                report.dropped_chunks += 1
+            report.problems.append(f"record at byte {start} ({type(record).__name__}) is corrupt: {exc}")
     return rec
 
 
