@@ -22,11 +22,13 @@ DESIGN = {
 
 
 def test_graph_topics_are_the_design_table_in_its_order():
-    assert [(t.name, t.type_name) for t in itf.GRAPH_TOPICS] == list(DESIGN.items())
-    assert itf.CLOCK.name not in {t.name for t in itf.GRAPH_TOPICS}
+    assert [(name, t.name, t.type_name) for name, t in itf.GRAPH_TOPICS.items()] == [
+        (name, name, type_name) for name, type_name in DESIGN.items()
+    ]
+    assert itf.CLOCK.name not in itf.GRAPH_TOPICS and itf.TOPICS[itf.CLOCK.name] is itf.CLOCK
 
 
-@pytest.mark.parametrize("topic", [*itf.GRAPH_TOPICS, itf.CLOCK], ids=lambda t: t.name)
+@pytest.mark.parametrize("topic", list(itf.TOPICS.values()), ids=lambda t: t.name)
 def test_type_names_resolve_to_message_classes_with_a_header_where_a_frame_is_named(topic):
     cls = topic.msg_type()
     pkg, _, name = topic.type_name.split("/")
@@ -43,7 +45,7 @@ def test_frames_follow_design_section_3():
 
 
 def test_only_the_camera_info_is_latched_and_its_rclpy_profile_is_transient_local():
-    assert [t.name for t in itf.GRAPH_TOPICS if t.qos.latched] == ["/camera/camera_info"]
+    assert [t.name for t in itf.GRAPH_TOPICS.values() if t.qos.latched] == ["/camera/camera_info"]
     latched = qos_profile(itf.CAMERA_INFO)
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL and latched.depth == 1
     plain = qos_profile(itf.JOINT_STATES)

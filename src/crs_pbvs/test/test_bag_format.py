@@ -24,7 +24,7 @@ from crs_pbvs.bag.msgdefs import SEPARATOR, message_definition
 from crs_pbvs.bag.qos import QosProfile, parse_profiles, profiles_to_yaml
 from crs_pbvs.bag.reader import open_bag
 from crs_pbvs.bag.repair import repair_bag
-from crs_pbvs.bag.testing import GRAPH_TOPICS, same_message, sample_message
+from crs_pbvs.bag.testing import SAMPLE_TOPIC_TYPES, same_message, sample_message
 from crs_pbvs.bag.writer import BagWriter
 
 INTEROP = Path(__file__).resolve().parents[3] / "../shared/interop/rosbag2_jazzy_topics_and_service_events.mcap"
@@ -37,19 +37,19 @@ def write_sample_bag(bag_dir: Path, n: int = 12, **kwargs) -> list[tuple[str, ob
     written = []
     qos = (QosProfile(depth=5, durability="transient_local"),)
     with BagWriter(bag_dir, custom_data={"scenario": "gain: 0.5\nseed: 3\n", "version": "0.1.0"}, **kwargs) as w:
-        for topic, type_name in GRAPH_TOPICS.items():
+        for topic, type_name in SAMPLE_TOPIC_TYPES.items():
             w.add_topic(topic, type_name, qos if topic == "/camera/camera_info" else (QosProfile(),))
         for i in range(n):
-            for k, topic in enumerate(GRAPH_TOPICS):
+            for k, topic in enumerate(SAMPLE_TOPIC_TYPES):
                 msg = sample_message(topic, i, rng)
                 log_ns = 5_000_000_000 + 10_000_000 * i + k
                 written.append((topic, msg, log_ns, log_ns - 1000))
-                w.write(topic, serialize(msg, GRAPH_TOPICS[topic]), log_ns, log_ns - 1000)
+                w.write(topic, serialize(msg, SAMPLE_TOPIC_TYPES[topic]), log_ns, log_ns - 1000)
     return written
 
 
 # -- message definitions --------------------------------------------------------------------------------
-@pytest.mark.parametrize("type_name", sorted(set(GRAPH_TOPICS.values())))
+@pytest.mark.parametrize("type_name", sorted(set(SAMPLE_TOPIC_TYPES.values())))
 def test_definition_layout_and_hash_match_independent_parsers(type_name: str) -> None:
     d = message_definition(type_name)
     pkg, _, name = type_name.split("/")
@@ -99,7 +99,7 @@ def test_metadata_yaml_round_trip(tmp_path: Path) -> None:
     write_sample_bag(tmp_path / "bag", n=3)
     md = load_metadata(tmp_path / "bag")
     assert parse_metadata_yaml(metadata_to_yaml(md), "x") == md
-    assert md.version == 9 and md.message_count == 3 * len(GRAPH_TOPICS)
+    assert md.version == 9 and md.message_count == 3 * len(SAMPLE_TOPIC_TYPES)
     assert md.custom_data == {"scenario": "gain: 0.5\nseed: 3\n", "version": "0.1.0"}
     with pytest.raises(BagMetadataError, match="x: missing key 'version'"):
         parse_metadata_yaml("rosbag2_bagfile_information: {storage_identifier: mcap}", "x")
@@ -113,7 +113,7 @@ def test_every_message_read_back_by_three_readers(tmp_path: Path, compression: s
     md = load_metadata(bag)
     mcap_file = bag / "run_0.mcap"
     assert md.relative_file_paths == ("run_0.mcap",)
-    expected_counts = {t: sum(1 for w in written if w[0] == t) for t in GRAPH_TOPICS}
+    expected_counts = {t: sum(1 for w in written if w[0] == t) for t in SAMPLE_TOPIC_TYPES}
     assert {t.name: t.message_count for t in md.topics} == expected_counts
 
     # 1. our reader, deserialised with rclpy's deserialize_message
@@ -165,9 +165,9 @@ def test_every_message_read_back_by_three_readers(tmp_path: Path, compression: s
 def test_info_counts_and_layout(tmp_path: Path) -> None:
     write_sample_bag(tmp_path / "b", n=4)
     info = bag_info(tmp_path / "b")
-    assert info.message_count == 4 * len(GRAPH_TOPICS)
-    assert {t.name: t.message_count for t in info.topics} == dict.fromkeys(GRAPH_TOPICS, 4)
-    assert info.duration_ns == info.end_ns - info.start_ns == 30_000_000 + len(GRAPH_TOPICS) - 1
+    assert info.message_count == 4 * len(SAMPLE_TOPIC_TYPES)
+    assert {t.name: t.message_count for t in info.topics} == dict.fromkeys(SAMPLE_TOPIC_TYPES, 4)
+    assert info.duration_ns == info.end_ns - info.start_ns == 30_000_000 + len(SAMPLE_TOPIC_TYPES) - 1
     text = format_bag_info(info)
     assert "Files:             b_0.mcap" in text and "Messages:          44" in text
     assert (
@@ -338,6 +338,6 @@ def test_repair_of_a_complete_bag_only_rebuilds_metadata(tmp_path: Path) -> None
     before = (tmp_path / "ok" / "ok_0.mcap").read_bytes()
     (tmp_path / "ok" / "metadata.yaml").unlink()
     report = repair_bag(tmp_path / "ok")
-    assert report.files[0].was_complete and report.message_count == 5 * len(GRAPH_TOPICS)
+    assert report.files[0].was_complete and report.message_count == 5 * len(SAMPLE_TOPIC_TYPES)
     assert (tmp_path / "ok" / "ok_0.mcap").read_bytes() == before
     assert open_bag(tmp_path / "ok").custom_data is not None  # kept from the rosbag2 record

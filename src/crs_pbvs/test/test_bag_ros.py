@@ -37,10 +37,10 @@ from crs_pbvs.bag.player import BagPlayer, play_bag
 from crs_pbvs.bag.reader import message_class, open_bag
 from crs_pbvs.bag.recorder_node import BagRecorderNode
 from crs_pbvs.bag.recording import software_version
-from crs_pbvs.bag.testing import GRAPH_TOPICS, same_message, sample_message
+from crs_pbvs.bag.testing import SAMPLE_TOPIC_TYPES, same_message, sample_message
 
 pytestmark = pytest.mark.ros
-DATA_TOPICS = {t: ty for t, ty in GRAPH_TOPICS.items() if t != "/clock"}
+DATA_TOPICS = {t: ty for t, ty in SAMPLE_TOPIC_TYPES.items() if t != "/clock"}
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 

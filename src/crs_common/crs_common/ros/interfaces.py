@@ -81,24 +81,27 @@ PBVS_ERROR = Topic("/pbvs/error", "geometry_msgs/msg/TwistStamped", frame_id=TOO
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
 
-#: The data topics of the graph, in the order of DESIGN.md section 4: what the recorder records by
+#: The data topics of the graph by name, in the order of DESIGN.md section 4: what the recorder records by
 #: default and what the in-process graph monitors. /clock is not among them (the log time of every
 #: message already is the simulated time, and the player regenerates /clock from it).
-GRAPH_TOPICS: tuple[Topic, ...] = (
-    JOINT_STATES,
-    CAMERA_POSE,
-    JOINT_COMMANDS,
-    CAMERA_INFO,
-    FEATURES,
-    TRUE_OBJECT_POSE,
-    OBJECT_POSE,
-    OBJECT_POSE_COVARIANCE,
-    PBVS_ERROR,
-    DIAGNOSTICS,
-)
+GRAPH_TOPICS: dict[str, Topic] = {
+    t.name: t
+    for t in (
+        JOINT_STATES,
+        CAMERA_POSE,
+        JOINT_COMMANDS,
+        CAMERA_INFO,
+        FEATURES,
+        TRUE_OBJECT_POSE,
+        OBJECT_POSE,
+        OBJECT_POSE_COVARIANCE,
+        PBVS_ERROR,
+        DIAGNOSTICS,
+    )
+}
 
 #: Every topic of the table by name.
-TOPICS: dict[str, Topic] = {t.name: t for t in (*GRAPH_TOPICS, CLOCK)}
+TOPICS: dict[str, Topic] = {**GRAPH_TOPICS, CLOCK.name: CLOCK}
 
 
 class UnknownTopicError(CrsValueError):

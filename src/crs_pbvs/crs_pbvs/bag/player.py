@@ -20,27 +20,15 @@ from typing import Any
 
 from rclpy.context import Context
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from crs_common.ros import interfaces as itf
+from crs_common.ros.node import qos_profile
 from crs_pbvs.bag.errors import PlaybackError
 from crs_pbvs.bag.playback import PlaybackOptions, choose_topics
-from crs_pbvs.bag.qos import QosProfile, playback_profile
+from crs_pbvs.bag.qos import playback_profile
 from crs_pbvs.bag.reader import BagReader, message_class, open_bag
-
-
-def to_rclpy_qos(profile: QosProfile) -> QoSProfile:
-    """The rclpy profile of a bag QoS profile (history, depth, reliability, durability)."""
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if profile.history == "keep_all" else HistoryPolicy.KEEP_LAST,
-        depth=max(1, profile.depth),
-        reliability=ReliabilityPolicy.BEST_EFFORT
-        if profile.reliability == "best_effort"
-        else ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL
-        if profile.durability == "transient_local"
-        else DurabilityPolicy.VOLATILE,
-    )
+from crs_pbvs.bag.ros_qos import to_rclpy_qos
 
 
 @dataclass
@@ -95,7 +83,9 @@ class BagPlayer:
             qos = to_rclpy_qos(playback_profile(offered))
             self.publishers[name] = self.node.create_publisher(message_class(type_name), self.options.target(name), qos)
         self.clock_publisher = (
-            self.node.create_publisher(Clock, "/clock", QoSProfile(depth=10)) if self.options.publish_clock else None
+            self.node.create_publisher(Clock, itf.CLOCK.name, qos_profile(itf.CLOCK))
+            if self.options.publish_clock
+            else None
         )
 
     def wait_for_subscribers(self) -> None:

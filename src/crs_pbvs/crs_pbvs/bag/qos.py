@@ -162,20 +162,29 @@ def profile_from_rclpy(qos: Any) -> QosProfile:
     )
 
 
-def playback_profile(offered: Sequence[QosProfile], min_depth: int = 100) -> QosProfile:
-    """The profile a player offers for a topic recorded with ``offered`` (as ``ros2 bag play`` adapts).
+def adapted_profile(offered: Sequence[QosProfile], depth: int, *, latched_if_unknown: bool = False) -> QosProfile:
+    """The one QoS adaptation of the project: a profile that matches every ``offered`` publisher profile.
 
-    Reliable only if every recorded publisher was reliable, transient-local only if every one was;
-    keep-last with depth ``max(recorded depths, min_depth)`` so that a fast replay does not overwrite
-    samples a reliable reader has not yet acknowledged; other fields default.
+    Reliable only if every publisher is reliable, transient-local only if every one is (as rosbag2 adapts
+    its recorder and player); keep-last with ``depth``. With no publisher known: reliable, and
+    transient-local when ``latched_if_unknown`` (the topic is latched in the interface table).
     """
     if not offered:
-        return QosProfile(depth=min_depth)
+        return QosProfile(depth=depth, durability="transient_local" if latched_if_unknown else "volatile")
     reliable = all(p.reliability == "reliable" for p in offered)
     transient = all(p.durability == "transient_local" for p in offered)
     return QosProfile(
         history="keep_last",
-        depth=max([min_depth, *(p.depth for p in offered)]),
+        depth=depth,
         reliability="reliable" if reliable else "best_effort",
         durability="transient_local" if transient else "volatile",
     )
+
+
+def playback_profile(offered: Sequence[QosProfile], min_depth: int = 100) -> QosProfile:
+    """The profile a player offers for a topic recorded with ``offered`` (as ``ros2 bag play`` adapts).
+
+    :func:`adapted_profile` with depth ``max(recorded depths, min_depth)``, so that a fast replay does not
+    overwrite samples a reliable reader has not yet acknowledged.
+    """
+    return adapted_profile(offered, max([min_depth, *(p.depth for p in offered)]))

@@ -37,28 +37,26 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, ParamSpec
 from crs_common.validation import CrsValueError
 from crs_pbvs.bag.errors import BagError, BagWriteError
-from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
+from crs_pbvs.bag.qos import adapted_profile
 from crs_pbvs.bag.reader import message_class
 from crs_pbvs.bag.recording import (
-    GRAPH_TOPIC_TYPES,
-    KNOWN_TOPIC_TYPES,
-    LATCHED_TOPICS,
     RecorderConfig,
     make_recorder_config,
     select_topics,
     wanted,
 )
+from crs_pbvs.bag.ros_qos import offered_profiles, to_rclpy_qos
 from crs_pbvs.bag.writer import BagWriter
 
 PARAMETERS = (
     ParamSpec("output", "", "bag folder to create (must not exist); empty: bags/rosbag2_<date>-<time>", read_only=True),
-    ParamSpec("topics", list(GRAPH_TOPIC_TYPES), "topics to record (absolute names)", read_only=True),
+    ParamSpec("topics", list(itf.GRAPH_TOPICS), "topics to record (absolute names)", read_only=True),
     ParamSpec("topic_regex", "", "also record topics whose name matches this regular expression", read_only=True),
     ParamSpec("exclude_regex", "", "never record topics whose name matches this regular expression", read_only=True),
     ParamSpec("all_topics", False, "record every message topic of the graph", read_only=True),
@@ -70,21 +68,6 @@ PARAMETERS = (
     ParamSpec("discovery_period", 0.5, "period of the graph poll for new topics, wall-clock s", 0.01, 60.0, True),
     ParamSpec("queue_depth", 1000, "subscription queue depth, messages", 1, 100_000, read_only=True),
 )
-
-
-def _subscription_qos(offered: list[QosProfile], topic: str, depth: int) -> QoSProfile:
-    """Reliable unless a publisher is best-effort; transient-local only if every publisher is."""
-    if offered:
-        reliable = all(p.reliability == "reliable" for p in offered)
-        latched = all(p.durability == "transient_local" for p in offered)
-    else:
-        reliable, latched = True, topic in LATCHED_TOPICS
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
 
 
 class BagRecorderNode(GraphNode):
@@ -119,11 +102,11 @@ class BagRecorderNode(GraphNode):
         self._subscriptions: list[Any] = []
         self._closed = False
         for topic in self.config.topics:  # known topics at once: nothing is missed
-            if topic in KNOWN_TOPIC_TYPES:
+            if topic in itf.TOPICS:
                 if subscribe:
-                    self._subscribe(topic, KNOWN_TOPIC_TYPES[topic])
+                    self._subscribe(topic, itf.TOPICS[topic].type_name)
                 else:  # a tap: listed in the bag even if no message comes
-                    self._types[topic] = KNOWN_TOPIC_TYPES[topic]
+                    self._types[topic] = itf.TOPICS[topic].type_name
         self._discover()
         self._timer = self.create_timer(
             self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -178,16 +161,16 @@ class BagRecorderNode(GraphNode):
                 self.problems[topic] = f"type {type_name} is not installed; not recorded"
                 self.get_logger().warning(f"{topic}: {self.problems[topic]}")
             return
-        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
-        qos = _subscription_qos(offered, topic, self.config.queue_depth)
+        latched = topic in itf.TOPICS and itf.TOPICS[topic].qos.latched
+        profile = adapted_profile(offered_profiles(self, topic), self.config.queue_depth, latched_if_unknown=latched)
+        qos = to_rclpy_qos(profile)
         sub = self.create_subscription(cls, topic, self._on_message(topic), qos, raw=True)
         self._subscriptions.append(sub)
         self._types[topic] = type_name
         self.subscribed_topics.add(topic)
 
     def _register(self, topic: str) -> None:
-        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
-        self.writer.add_topic(topic, self._types[topic], offered)
+        self.writer.add_topic(topic, self._types[topic], offered_profiles(self, topic))
         self._registered.add(topic)
 
     # -- messages --------------------------------------------------------------------------------------
@@ -203,7 +186,8 @@ class BagRecorderNode(GraphNode):
         if tap is None:
             if self._closed or not wanted(self.config, topic):
                 return False
-            type_name = type_name or self._types.get(topic) or KNOWN_TOPIC_TYPES.get(topic)
+            known = itf.TOPICS.get(topic)
+            type_name = type_name or self._types.get(topic) or (known.type_name if known else None)
             if type_name is None:
                 raise BagWriteError(f"{self.writer.path}: type of {topic} unknown; pass type_name='pkg/msg/Type'")
             self._types[topic] = type_name

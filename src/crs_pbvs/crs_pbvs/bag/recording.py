@@ -15,26 +15,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from crs_common.ros import interfaces as itf
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.writer import COMPRESSIONS
-
-#: The data topics of DESIGN.md section 4 and their types. /clock is not recorded by default: the log
-#: time of every message already is the simulated time, and the player regenerates /clock from it.
-GRAPH_TOPIC_TYPES: dict[str, str] = {
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/camera/pose": "geometry_msgs/msg/PoseStamped",
-    "/joint_velocity_controller/commands": "std_msgs/msg/Float64MultiArray",
-    "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "/camera/features": "geometry_msgs/msg/PolygonStamped",
-    "/ground_truth/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose_with_covariance": "geometry_msgs/msg/PoseWithCovarianceStamped",
-    "/pbvs/error": "geometry_msgs/msg/TwistStamped",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
-#: Topics whose publishers are transient-local (latched) in our graph.
-LATCHED_TOPICS = frozenset({"/camera/camera_info"})
-KNOWN_TOPIC_TYPES: dict[str, str] = {**GRAPH_TOPIC_TYPES, "/clock": "rosgraph_msgs/msg/Clock"}
 
 
 class RecorderConfigError(BagError):
@@ -46,7 +29,7 @@ class RecorderConfig:
     """Validated recorder parameters (units: bytes, seconds of wall-clock time)."""
 
     output: Path
-    topics: tuple[str, ...] = tuple(GRAPH_TOPIC_TYPES)
+    topics: tuple[str, ...] = tuple(itf.GRAPH_TOPICS)
     topic_regex: str = ""
     exclude_regex: str = ""
     all_topics: bool = False

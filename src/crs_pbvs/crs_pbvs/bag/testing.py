@@ -13,9 +13,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray
 
-from crs_pbvs.bag.recording import GRAPH_TOPIC_TYPES
+from crs_common.ros import interfaces as itf
+from crs_robot_sim.kinematics import JOINT_NAMES
 
-GRAPH_TOPICS = {**GRAPH_TOPIC_TYPES, "/clock": "rosgraph_msgs/msg/Clock"}
+#: Every topic of the interface table (graph data topics and /clock) and its type name.
+SAMPLE_TOPIC_TYPES: dict[str, str] = {name: t.type_name for name, t in itf.TOPICS.items()}
 
 
 def stamp(t_ns: int) -> Time:
@@ -23,41 +25,44 @@ def stamp(t_ns: int) -> Time:
 
 
 def sample_message(topic: str, i: int, rng: np.random.Generator) -> Any:
-    """A message for ``topic`` with values drawn from ``rng`` (NaN feature rows included)."""
+    """A message for ``topic`` (of the interface table) with values drawn from ``rng`` (NaN feature rows
+    included); the message type is the table's, and so is the frame id of a pose."""
+    entry = itf.topic(topic)
     t = stamp(1_000_000_000 + 33_000_000 * i)
-    if topic == "/joint_states":
-        m = JointState(name=["waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll"])
+    m: Any
+    if entry.type_name == "sensor_msgs/msg/JointState":
+        m = JointState(name=list(JOINT_NAMES))
         m.position = rng.normal(size=5).tolist()
         m.velocity = rng.normal(size=5).tolist()
-    elif topic in ("/camera/pose", "/ground_truth/object_pose", "/object_pose"):
+    elif entry.type_name == "geometry_msgs/msg/PoseStamped":
         m = PoseStamped()
         m.pose.position.x, m.pose.position.y, m.pose.position.z = rng.normal(size=3).tolist()
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
         m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = q.tolist()
-        m.header.frame_id = "base_link" if topic == "/camera/pose" else "camera_optical_frame"
-    elif topic == "/joint_velocity_controller/commands":
+        m.header.frame_id = entry.frame_id
+    elif entry.type_name == "std_msgs/msg/Float64MultiArray":
         return Float64MultiArray(data=rng.normal(size=5).tolist())
-    elif topic == "/camera/camera_info":
+    elif entry.type_name == "sensor_msgs/msg/CameraInfo":
         m = CameraInfo(width=1280, height=1024, distortion_model="plumb_bob", d=[0.0] * 5)
         m.k = [600.0, 0.0, 640.0, 0.0, 600.0, 512.0, 0.0, 0.0, 1.0]
         m.p = [600.0, 0.0, 640.0, 0.0, 0.0, 600.0, 512.0, 0.0, 0.0, 0.0, 1.0, 0.0]
         m.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    elif topic == "/camera/features":
+    elif entry.type_name == "geometry_msgs/msg/PolygonStamped":
         m = PolygonStamped()
         uv = rng.uniform(0, 1000, size=(8, 2)).astype(np.float32).astype(np.float64)  # Point32 is float32
         uv[i % 8] = math.nan
         m.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in uv]
-    elif topic == "/object_pose_with_covariance":
+    elif entry.type_name == "geometry_msgs/msg/PoseWithCovarianceStamped":
         m = PoseWithCovarianceStamped()
         m.pose.pose.position.z = float(rng.uniform(0.3, 0.6))
         m.pose.pose.orientation.w = 1.0
         m.pose.covariance = rng.normal(size=36).tolist()
-    elif topic == "/pbvs/error":
+    elif entry.type_name == "geometry_msgs/msg/TwistStamped":
         m = TwistStamped()
         m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = rng.normal(size=3).tolist()
         m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = rng.normal(size=3).tolist()
-    elif topic == "/diagnostics":
+    elif entry.type_name == "diagnostic_msgs/msg/DiagnosticArray":
         m = DiagnosticArray()
         m.status = [
             DiagnosticStatus(
@@ -65,7 +70,7 @@ def sample_message(topic: str, i: int, rng: np.random.Generator) -> Any:
                 values=[KeyValue(key="estimator", value="posit"), KeyValue(key="iterations", value=str(i))],
             )
         ]  # fmt: skip
-    elif topic == "/clock":
+    elif entry.type_name == "rosgraph_msgs/msg/Clock":
         return Clock(clock=t)
     else:
         raise KeyError(topic)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 import crs_common.ros.conversions as conv
+from crs_common.ros import interfaces as itf
 from crs_robot_sim.kinematics import JOINT_NAMES
 
 from ..bag.errors import BagError
@@ -21,13 +22,14 @@ from ..bag.reader import open_bag
 from .plots import RunData
 from .scenario import Scenario, ScenarioError, scenario_from_dict
 
-TOPICS = (
-    "/pbvs/error",
-    "/ground_truth/object_pose",
-    "/object_pose",
-    "/camera/features",
-    "/camera/camera_info",
-    "/joint_states",
+#: The topics a run's figures read.
+RUN_DATA_TOPICS = (
+    itf.PBVS_ERROR.name,
+    itf.TRUE_OBJECT_POSE.name,
+    itf.OBJECT_POSE.name,
+    itf.FEATURES.name,
+    itf.CAMERA_INFO.name,
+    itf.JOINT_STATES.name,
 )
 
 
@@ -47,22 +49,22 @@ def scenario_of_bag(custom_data: dict[str, str] | None) -> Scenario | None:
 
 def load_run_data(path: str | os.PathLike[str]) -> RunData:
     """Read the graph's topics of a bag into a :class:`RunData`; raises :class:`BagError` for a bad bag."""
-    series: dict[str, list[tuple[int, Any]]] = {t: [] for t in TOPICS}
+    series: dict[str, list[tuple[int, Any]]] = {t: [] for t in RUN_DATA_TOPICS}
     convert: dict[str, Callable[[Any], Any]] = {
-        "/pbvs/error": conv.twist_to_error,
-        "/ground_truth/object_pose": conv.pose_stamped_to_T,
-        "/object_pose": conv.pose_stamped_to_T,
-        "/camera/features": conv.polygon_to_features,
-        "/camera/camera_info": lambda m: (int(m.width), int(m.height)),
-        "/joint_states": lambda m: (
+        itf.PBVS_ERROR.name: conv.twist_to_error,
+        itf.TRUE_OBJECT_POSE.name: conv.pose_stamped_to_T,
+        itf.OBJECT_POSE.name: conv.pose_stamped_to_T,
+        itf.FEATURES.name: conv.polygon_to_features,
+        itf.CAMERA_INFO.name: lambda m: (int(m.width), int(m.height)),
+        itf.JOINT_STATES.name: lambda m: (
             conv.joint_positions(m, JOINT_NAMES),
             np.array([m.velocity[list(m.name).index(n)] for n in JOINT_NAMES]) if len(m.velocity) else np.zeros(5),
         ),
     }
     with open_bag(path) as reader:
-        present = [t for t in TOPICS if t in reader.topics]
+        present = [t for t in RUN_DATA_TOPICS if t in reader.topics]
         if not present:
-            raise BagError(f"{path}: none of the simulator's topics {list(TOPICS)} is in the bag")
+            raise BagError(f"{path}: none of the simulator's topics {list(RUN_DATA_TOPICS)} is in the bag")
         custom = reader.custom_data
         for item in reader.read_messages(present):
             try:
@@ -82,22 +84,22 @@ def load_run_data(path: str | os.PathLike[str]) -> RunData:
         return np.array(values).reshape(-1, *shape) if values else np.zeros((0, *shape))
 
     scenario = scenario_of_bag(custom)
-    joints = series["/joint_states"]
-    size = series["/camera/camera_info"][-1][1] if series["/camera/camera_info"] else (1280, 1024)
-    features = [v for _, v in series["/camera/features"]]
+    joints = series[itf.JOINT_STATES.name]
+    size = series[itf.CAMERA_INFO.name][-1][1] if series[itf.CAMERA_INFO.name] else (1280, 1024)
+    features = [v for _, v in series[itf.FEATURES.name]]
     n_points = max((len(f) for f in features), default=8)
     return RunData(
-        t_error=times("/pbvs/error"),
-        error=stack("/pbvs/error", (6,)),
-        t_true=times("/ground_truth/object_pose"),
-        T_true=stack("/ground_truth/object_pose", (4, 4)),
-        t_estimate=times("/object_pose"),
-        T_estimate=stack("/object_pose", (4, 4)),
+        t_error=times(itf.PBVS_ERROR.name),
+        error=stack(itf.PBVS_ERROR.name, (6,)),
+        t_true=times(itf.TRUE_OBJECT_POSE.name),
+        T_true=stack(itf.TRUE_OBJECT_POSE.name, (4, 4)),
+        t_estimate=times(itf.OBJECT_POSE.name),
+        T_estimate=stack(itf.OBJECT_POSE.name, (4, 4)),
         estimator_label=scenario.estimator if scenario is not None else "estimate",
-        t_features=times("/camera/features"),
+        t_features=times(itf.FEATURES.name),
         features=np.array([f for f in features if len(f) == n_points]).reshape(-1, n_points, 2),
         image_size=size,
-        t_joints=times("/joint_states"),
+        t_joints=times(itf.JOINT_STATES.name),
         q=np.array([q for _, (q, _) in joints]).reshape(-1, 5),
         qdot=np.array([qd for _, (_, qd) in joints]).reshape(-1, 5),
         T_desired=None if scenario is None else scenario.T_cameradesired_object,
