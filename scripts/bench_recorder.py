@@ -32,9 +32,10 @@ from typing import Any
 
 from rclpy.parameter import Parameter
 
+from crs_common.ros.interfaces import GRAPH_TOPICS
 from crs_pbvs.bag.metadata import load_metadata
 from crs_pbvs.bag.recorder_node import BagRecorderNode
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
+from crs_pbvs.experiment.graph import InProcessGraph
 from crs_pbvs.experiment.scenario import load_scenario
 
 MODES = ("baseline", "recorder", "tap")

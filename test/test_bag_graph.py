@@ -13,11 +13,12 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
+from crs_common.ros.interfaces import GRAPH_TOPICS
 from crs_pbvs.bag.info import bag_info
 from crs_pbvs.bag.metadata import load_metadata
 from crs_pbvs.bag.reader import open_bag
+from crs_pbvs.experiment.graph import InProcessGraph
 from crs_pbvs.experiment.reestimate import reestimate_bag
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
 from crs_pbvs.experiment.scenario import load_scenario, scenario_from_dict
 
 pytestmark = pytest.mark.ros

@@ -19,7 +19,9 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
 
 from crs_common.ros import conversions as rc
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, GraphError, InProcessGraph, run_in_process, scenario_parameters
+from crs_common.ros.interfaces import GRAPH_TOPICS
+from crs_pbvs.experiment.graph import GraphError, InProcessGraph, run_in_process
+from crs_pbvs.experiment.parameters import scenario_parameters
 from crs_pbvs.experiment.scenario import load_scenario
 from crs_robot_sim.kinematics import JOINT_NAMES
 
@@ -160,7 +162,7 @@ def _per_source(messages: dict[str, list[bytes]]) -> dict[str, list[object]]:
     out: dict[str, list[object]] = {}
     for topic, raw in messages.items():
         for data in raw:
-            msg = deserialize_message(data, GRAPH_TOPICS[topic])
+            msg = deserialize_message(data, GRAPH_TOPICS[topic].msg_type())
             key = f"{topic}[{msg.status[0].name}]" if topic == "/diagnostics" else topic
             out.setdefault(key, []).append(_canonical(msg))
     return out

@@ -17,14 +17,15 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from crs_pbvs.experiment.graph import GRAPH_TOPICS
+from crs_common.ros.interfaces import GRAPH_TOPICS, Topic
 from crs_pbvs.experiment.multiprocess import EXECUTABLES, MultiProcessGraph, executable
 from crs_pbvs.experiment.scenario import load_scenario
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 
-def _type_name(msg_type: type) -> str:
+def _type_name(topic: Topic) -> str:
+    msg_type = topic.msg_type()
     module = msg_type.__module__.split(".")
     return f"{module[0]}/msg/{msg_type.__name__}"
 

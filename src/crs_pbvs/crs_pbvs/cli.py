@@ -113,18 +113,14 @@ class Progress:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .experiment.graph import run_in_process
+    from .experiment.parameters import scenario_with_overrides
     from .experiment.plots import make_figures
     from .experiment.rundata import load_run_data
     from .experiment.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    changes = {
-        k: v
-        for k, v in (("estimator", args.estimator), ("pixel_noise", args.pixel_noise), ("seed", args.seed))
-        if v is not None
-    }
-    if changes:
-        scenario = scenario.replace(**changes)
+    scenario = scenario_with_overrides(
+        load_scenario(args.scenario), estimator=args.estimator, pixel_noise=args.pixel_noise, seed=args.seed
+    )
     stem = Path(args.scenario).stem if args.scenario else "default"
     name = args.name or f"{stem}_{scenario.estimator}_{datetime.now():%Y%m%d_%H%M%S}"
     out_root = Path(args.out)
@@ -185,16 +181,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
-    import yaml
-
-    from .experiment.graph import scenario_parameters
+    from .experiment.parameters import params_file_text, scenario_parameters, scenario_with_overrides
     from .experiment.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
-    if args.estimator is not None:
-        scenario = scenario.replace(estimator=args.estimator)
-    params = {node: {"ros__parameters": values} for node, values in scenario_parameters(scenario).items()}
-    text = yaml.safe_dump(params, sort_keys=False, default_flow_style=None)
+    scenario = scenario_with_overrides(load_scenario(args.scenario), estimator=args.estimator)
+    text = params_file_text(scenario_parameters(scenario))
     if args.output:
         Path(args.output).write_text(text, encoding="utf-8")
     else:
@@ -221,14 +212,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    import crs_common.ros.conversions as conv
-    from crs_common.se3 import thetau
-
-    from .bag.reader import open_bag
-    from .experiment.reestimate import reestimate_bag
-    from .experiment.plots import EstimatorErrors, plot_estimator_comparison
+    from .experiment.plots import plot_estimator_comparison
+    from .experiment.reestimate import estimator_errors, reestimate_bag
 
     names = _estimators(args.estimators)
     bag = Path(args.bag)
@@ -236,38 +221,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
     out_bag = Path(args.out) if args.out else bag.parent / f"{stem}_compare"
     if out_bag.exists():
         raise CliError(f"{out_bag}: already exists; choose another --out")
-    summary = reestimate_bag(bag, out_bag, names, namespace="/reestimate")
+    summary = reestimate_bag(bag, out_bag, names)
     print(f"{summary.frames} recorded images of {bag} re-estimated; estimates written to {out_bag}")
     print(summary.table())
-    truth: dict[int, np.ndarray] = {}
-    estimates: dict[str, list[tuple[int, np.ndarray]]] = {n: [] for n in names}
-    topics = {summary.estimators[n].topics["pose"]: n for n in names}
-    with open_bag(out_bag) as reader:
-        wanted = [t for t in ("/ground_truth/object_pose", *topics) if t in reader.topics]
-        for item in reader.read_messages(wanted):
-            stamp = conv.stamp_to_ns(item.message.header.stamp)
-            T = conv.pose_stamped_to_T(item.message)
-            if item.topic == "/ground_truth/object_pose":
-                truth[stamp] = T
-            else:
-                estimates[topics[item.topic]].append((stamp, T))
-    if not truth:
+    series = estimator_errors(summary)
+    if not series:
         print("no /ground_truth/object_pose in the bag: no error figure")
         return 0
-    t0 = min(truth)
-    series = {}
-    for name, items in estimates.items():
-        rows = [
-            (
-                (s - t0) * 1e-9,
-                float(np.linalg.norm(T[:3, 3] - truth[s][:3, 3])),
-                float(np.linalg.norm(thetau(truth[s][:3, :3].T @ T[:3, :3]))),
-            )
-            for s, T in items
-            if s in truth
-        ]
-        arr = np.array(rows).reshape(-1, 3)
-        series[name] = EstimatorErrors(arr[:, 0], arr[:, 1], arr[:, 2])
     figure = plot_estimator_comparison(
         series, out_bag.parent / f"{out_bag.name}_errors.png", f"estimators on the same images: {stem}"
     )

@@ -16,6 +16,8 @@ from crs_pbvs.bag.errors import BagError
 
 
 def _parser(prog: str) -> argparse.ArgumentParser:
+    from crs_pbvs.experiment.reestimate import DEFAULT_NAMESPACE
+
     parser = argparse.ArgumentParser(prog=prog, description="Inspect, repair, replay and re-estimate bags.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="what `ros2 bag info` prints")
@@ -35,7 +37,7 @@ def _parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("bag_in")
     p.add_argument("bag_out")
     p.add_argument("--estimators", nargs="+", default=["posit", "ekf"], help="estimator names")
-    p.add_argument("--namespace", default="/reestimate", help="topic namespace of the estimates ('' replaces)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="topic namespace of the estimates ('' replaces)")
     p.add_argument("--compression", choices=["none", "zstd"], default="none")
     return parser
 

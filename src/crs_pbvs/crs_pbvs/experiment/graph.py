@@ -18,7 +18,9 @@ messages can differ in their padding bytes; the test compares every field, float
 **Executor.** ``rclpy.experimental.EventsExecutor`` by default (``scripts/bench_executor.py`` measures it
 against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes).
 
-Public API: :class:`InProcessGraph`, :func:`run_in_process`, :func:`scenario_parameters`, :class:`RunResult`.
+Public API: :class:`InProcessGraph`, :func:`run_in_process`. The pieces it is built from have modules of
+their own: the node parameters (:mod:`.parameters`), the ROS-free outcome (:mod:`.outcome`) and the monitor
+node (:mod:`.monitor`).
 """
 
 from __future__ import annotations
@@ -26,15 +28,11 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped, TwistStamped
 from rclpy.clock import ROSClock
 from rclpy.clock_type import ClockType
 from rclpy.context import Context
@@ -42,243 +40,24 @@ from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.serialization import deserialize_message
+from rclpy.qos import DurabilityPolicy
 from rclpy.time import Time
-from sensor_msgs.msg import CameraInfo, JointState
-from std_msgs.msg import Float64MultiArray
 
-import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode
-from crs_common.se3 import T_to_euler, thetau
-from crs_common.validation import CrsValueError, FloatArray
+from crs_common.validation import CrsValueError
 
-from ..control import pbvs_error
+from .monitor import GraphMonitor
+from .outcome import RunAccumulator, RunResult
+from .parameters import scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
 
-#: The data topics of DESIGN.md section 4 (without /clock) and their types.
-GRAPH_TOPICS: dict[str, Any] = {
-    "/joint_states": JointState,
-    "/camera/pose": PoseStamped,
-    "/joint_velocity_controller/commands": Float64MultiArray,
-    "/camera/camera_info": CameraInfo,
-    "/camera/features": PolygonStamped,
-    "/ground_truth/object_pose": PoseStamped,
-    "/object_pose": PoseStamped,
-    "/object_pose_with_covariance": PoseWithCovarianceStamped,
-    "/pbvs/error": TwistStamped,
-    "/diagnostics": DiagnosticArray,
-}
 NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller")
 EXECUTORS = ("events", "single_threaded")
-_LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class GraphError(CrsValueError):
     """The graph cannot be built or driven (bad option, lost or foreign messages, no progress)."""
-
-
-def _floats(values: Iterable[float]) -> list[float]:
-    return [float(v) for v in values]
-
-
-def scenario_with_overrides(
-    scenario: Scenario, *, estimator: str | None = None, pixel_noise: float | None = None, seed: int | None = None
-) -> Scenario:
-    """``scenario`` with a run's overrides (``None``: keep the scenario's value), validated by
-    :meth:`Scenario.replace`; the same object when nothing is overridden."""
-    changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
-               if v is not None}
-    return scenario.replace(**changes) if changes else scenario
-
-
-def scenario_parameters(scenario: Scenario) -> dict[str, dict[str, Any]]:
-    """The node parameters of a scenario, ``{node name: {parameter: value}}``, for both run modes.
-
-    The in-process graph passes them as ``parameter_overrides``; the multi-process graph writes them to a
-    ``--params-file``. The controller's goal is the scenario's ``T_cameradesired_object`` (the view from
-    the desired joints) as ``desired_pose`` [x y z phi alpha psi].
-    """
-    return {
-        "robot_sim": {
-            "initial_joint_positions": _floats(scenario.initial_joint_positions),
-            "control_rate": float(scenario.control_rate),
-            "hand_eye": _floats(scenario.hand_eye),
-        },
-        "vision_sim": {
-            "camera_rate": float(scenario.camera_rate),
-            "projection_model": scenario.projection_model,
-            "pixel_noise": float(scenario.pixel_noise),
-            "seed": int(scenario.seed),
-            "object_pose": _floats(scenario.object_pose),
-        },
-        "pose_estimator": {"estimator": scenario.estimator},
-        "pbvs_controller": {
-            "gain": float(scenario.gain),
-            "desired_pose": _floats(T_to_euler(scenario.T_cameradesired_object)),
-            "hand_eye": _floats(scenario.hand_eye),
-            "convergence_translation": float(scenario.convergence_translation),
-            "convergence_rotation": float(scenario.convergence_rotation),
-        },
-    }
-
-
-# -- the run's outcome (plain arrays; no rclpy) ---------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class RunResult:
-    """The outcome of one run. Errors are of the *true* pose (``/ground_truth/object_pose``) against the goal:
-    ``T_Ed_E`` of eq. (24), translation ``||t||`` (m) and rotation ``theta`` (rad).
-
-    ``converged``: the true error is within the scenario's tolerances at the end of the run;
-    ``time_to_converge``: the first time (s from the start) after which it stayed within them.
-    ``estimate_rms_*``: RMS over frames of the estimate's error against the truth of the same image.
-    ``status_time``: seconds spent in each controller status; ``status_changes``: (t s, status).
-    """
-
-    converged: bool
-    time_to_converge: float | None
-    final_translation_error_m: float
-    final_rotation_error_rad: float
-    estimate_rms_translation_m: float
-    estimate_rms_rotation_rad: float
-    sim_duration: float
-    wall_time: float
-    real_time_factor: float
-    status_time: dict[str, float]
-    status_changes: tuple[tuple[float, str], ...]
-    controller_converged_at: float | None
-    estimator: str
-    frames: int
-    estimate_failures: int
-    bag_dir: Path | None = None
-    message_counts: dict[str, int] = field(default_factory=dict)
-    exit_codes: dict[str, int] = field(default_factory=dict)  # multi-process runs: process -> exit code
-
-
-class RunAccumulator:
-    """Collects ground truth, estimates and controller statuses of a run and turns them into a RunResult."""
-
-    def __init__(self, scenario: Scenario, start_ns: int | None = 0) -> None:
-        """``start_ns``: the stamp that is t = 0 (None: the first stamp seen, for wall-clock runs)."""
-        self.scenario = scenario
-        self._T_Cd_O = scenario.T_cameradesired_object
-        self._T_E_C = scenario.T_tool0_camera
-        self._truth: dict[int, FloatArray] = {}
-        self.times: list[float] = []  # s, image stamps of the truth
-        self.translation_error: list[float] = []  # m
-        self.rotation_error: list[float] = []  # rad
-        self.estimate_errors: list[tuple[float, float, float]] = []  # (t s, m, rad)
-        self.estimates: list[tuple[float, FloatArray]] = []  # (t s, T_camera_object)
-        self.status_changes: list[tuple[float, str]] = []
-        self.controller_converged_at: float | None = None
-        self.estimate_failures = 0
-        self._start_ns = start_ns
-
-    def _t(self, stamp_ns: int) -> float:
-        if self._start_ns is None:
-            self._start_ns = stamp_ns
-        return (stamp_ns - self._start_ns) * 1e-9
-
-    def add_truth(self, stamp_ns: int, T_camera_object: FloatArray) -> None:
-        self._truth[stamp_ns] = T_camera_object
-        e = pbvs_error(T_camera_object, self._T_Cd_O, self._T_E_C)
-        self.times.append(self._t(stamp_ns))
-        self.translation_error.append(float(np.linalg.norm(e[:3])))
-        self.rotation_error.append(float(np.linalg.norm(e[3:])))
-
-    def add_estimate(self, stamp_ns: int, T_camera_object: FloatArray) -> None:
-        self.estimates.append((self._t(stamp_ns), T_camera_object))
-        truth = self._truth.get(stamp_ns)
-        if truth is None:
-            return
-        dt = float(np.linalg.norm(T_camera_object[:3, 3] - truth[:3, 3]))
-        dr = float(np.linalg.norm(thetau(truth[:3, :3].T @ T_camera_object[:3, :3])))
-        self.estimate_errors.append((self._t(stamp_ns), dt, dr))
-
-    def add_status(self, stamp_ns: int, status: str, values: dict[str, str]) -> None:
-        if not self.status_changes or self.status_changes[-1][1] != status:
-            self.status_changes.append((self._t(stamp_ns), status))
-        conv = values.get("converged_at_s", "None")  # the controller's clock, s
-        self.controller_converged_at = None if conv == "None" else self._t(round(float(conv) * 1e9))
-
-    def result(self, sim_duration: float, wall_time: float, **extra: Any) -> RunResult:
-        s = self.scenario
-        tr = np.asarray(self.translation_error)
-        rot = np.asarray(self.rotation_error)
-        inside = (tr <= s.convergence_translation) & (rot <= s.convergence_rotation)
-        converged = bool(inside.size and inside[-1])
-        time_to_converge = None
-        if converged:
-            outside = np.flatnonzero(~inside)
-            first = 0 if outside.size == 0 else int(outside[-1]) + 1
-            time_to_converge = self.times[first]
-        est = np.asarray([(a, b) for _, a, b in self.estimate_errors]).reshape(-1, 2)
-        status_time: dict[str, float] = {}
-        for (t0, status), (t1, _) in zip(self.status_changes, [*self.status_changes[1:], (sim_duration, "")],
-                                         strict=True):
-            status_time[status] = status_time.get(status, 0.0) + max(0.0, t1 - t0)
-        return RunResult(
-            converged=converged,
-            time_to_converge=time_to_converge,
-            final_translation_error_m=float(tr[-1]) if tr.size else math.nan,
-            final_rotation_error_rad=float(rot[-1]) if rot.size else math.nan,
-            estimate_rms_translation_m=float(np.sqrt(np.mean(est[:, 0] ** 2))) if len(est) else math.nan,
-            estimate_rms_rotation_rad=float(np.sqrt(np.mean(est[:, 1] ** 2))) if len(est) else math.nan,
-            sim_duration=sim_duration,
-            wall_time=wall_time,
-            real_time_factor=sim_duration / wall_time if wall_time > 0 else math.inf,
-            status_time=status_time,
-            status_changes=tuple(self.status_changes),
-            controller_converged_at=self.controller_converged_at,
-            estimator=s.estimator,
-            frames=len(self.times),
-            estimate_failures=self.estimate_failures,
-            **extra,
-        )
-
-
-class GraphMonitor(GraphNode):
-    """Subscribes (raw) to every data topic: feeds a :class:`RunAccumulator` and optionally keeps the bytes."""
-
-    def __init__(self, accumulator: RunAccumulator, *, keep_messages: bool = False, **kwargs: Any) -> None:
-        super().__init__("graph_monitor", (), **kwargs)
-        self.accumulator = accumulator
-        self.keep_messages = keep_messages
-        self.messages: dict[str, list[bytes]] = {topic: [] for topic in GRAPH_TOPICS}
-        self.latest: dict[str, Any] = {}
-        #: ``tap(topic, data)`` gets every raw message the monitor receives (the bag recorder's ``record``).
-        self.tap: Callable[[str, bytes], object] | None = None
-        for topic, msg_type in GRAPH_TOPICS.items():
-            qos = _LATCHED if topic == "/camera/camera_info" else 10
-            self.counted_subscription(msg_type, topic, self._callback(topic, msg_type), qos, raw=True)
-
-    def _callback(self, topic: str, msg_type: Any) -> Callable[[bytes], None]:
-        def on_message(data: bytes) -> None:
-            if self.tap is not None:
-                self.tap(topic, data)
-            if self.keep_messages:
-                self.messages[topic].append(bytes(data))
-            msg = deserialize_message(data, msg_type)
-            self.latest[topic] = msg
-            self._feed(topic, msg)
-
-        return on_message
-
-    def _feed(self, topic: str, msg: Any) -> None:
-        acc = self.accumulator
-        if topic == "/ground_truth/object_pose":
-            acc.add_truth(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
-        elif topic == "/object_pose":
-            acc.add_estimate(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
-        elif topic == "/diagnostics":
-            for status in msg.status:
-                if status.name == "pbvs_controller":
-                    values = rc.diagnostic_values(status)
-                    acc.add_status(rc.stamp_to_ns(msg.header.stamp), values.get("status", status.message), values)
-                elif status.name == "pose_estimator" and status.level == rc.ERROR:
-                    acc.estimate_failures += 1
 
 
 # -- the graph ---------------------------------------------------------------------------------------------
@@ -368,7 +147,8 @@ class InProcessGraph:
     def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
         from ..bag.recorder_node import BagRecorderNode
 
-        overrides = [sim_time, Parameter("output", value=str(bag_dir)), Parameter("topics", value=list(GRAPH_TOPICS))]
+        topics = Parameter("topics", value=list(itf.GRAPH_TOPICS))
+        overrides = [sim_time, Parameter("output", value=str(bag_dir)), topics]
         custom = {"scenario": self.scenario.to_yaml(), "run_mode": "in_process"}
         # The monitor already takes every data topic raw: it hands each message to the recorder (a tap), so
         # recording adds no second DDS reader and no executor event per message (scripts/bench_recorder.py).
@@ -571,7 +351,7 @@ class InProcessGraph:
         """The run so far as a :class:`RunResult`."""
         wall = time.perf_counter() - self._wall_start
         published = self._published()
-        counts = {t: int(published[t]) for t in GRAPH_TOPICS}
+        counts = {t: int(published[t]) for t in itf.GRAPH_TOPICS}
         return self.accumulator.result(self.now, wall, bag_dir=self.bag_dir, message_counts=counts)
 
     # -- teardown -----------------------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """The multi-process graph on wall-clock time (DESIGN.md section 5): each node its own process, over DDS.
 
-:class:`MultiProcessGraph` writes the scenario's node parameters (:func:`graph.scenario_parameters`) to a
+:class:`MultiProcessGraph` writes the scenario's node parameters (:func:`.parameters.scenario_parameters`) to a
 ROS 2 ``--params-file``, starts ``vision_sim_node``, ``pose_estimator_node``, ``pbvs_controller_node``
 (and ``bag_recorder_node`` when a bag is asked for), then ``robot_sim_node`` as separate processes with
 ``--ros-args --params-file``, and watches the topics from a monitor node of its own (a fresh Context in
@@ -19,16 +19,19 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import rclpy
-import yaml
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 
 from crs_common.environment import with_environment_prefix
+from crs_common.ros import interfaces as itf
 
-from .graph import GraphError, GraphMonitor, RunAccumulator, RunResult, scenario_parameters, scenario_with_overrides
+from .graph import GraphError
+from .monitor import GraphMonitor
+from .outcome import RunAccumulator, RunResult
+from .parameters import scenario_parameters, scenario_with_overrides, write_params_file
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -56,12 +59,6 @@ def executable(name: str) -> str:
 def child_environment() -> dict[str, str]:
     """This process's environment, with the venv's prefix on AMENT_PREFIX_PATH (message definitions for bags)."""
     return dict(with_environment_prefix(os.environ.copy()))
-
-
-def write_params_file(params: dict[str, dict[str, Any]], path: Path) -> Path:
-    """A ROS 2 parameters file: ``<node>: {ros__parameters: {...}}`` for each node."""
-    path.write_text(yaml.safe_dump({node: {"ros__parameters": values} for node, values in params.items()}))
-    return path
 
 
 class MultiProcessGraph:
@@ -107,7 +104,7 @@ class MultiProcessGraph:
             if not self.wait_for(lambda: set(first) <= set(self.monitor.get_node_names()), start_timeout):
                 raise GraphError(f"nodes {first} not all up within {start_timeout} s:\n{self.logs()}")
             self._start("robot_sim", (extra_args or {}).get("robot_sim", []))
-            if not self.wait_for(lambda: "/joint_states" in self.monitor.latest, start_timeout):
+            if not self.wait_for(lambda: itf.JOINT_STATES.name in self.monitor.latest, start_timeout):
                 raise GraphError(f"no /joint_states within {start_timeout} s of starting the processes:\n{self.logs()}")
         except BaseException:
             self.close()

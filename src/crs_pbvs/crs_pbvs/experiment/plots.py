@@ -21,6 +21,8 @@ from crs_common.se3 import T_to_euler
 from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_LIMITS, JOINT_NAMES, condition_number
 
+from .reestimate import EstimatorErrors
+
 POSE_LABELS = ("x (mm)", "y (mm)", "z (mm)", "roll phi (deg)", "pitch alpha (deg)", "yaw psi (deg)")
 ERROR_LABELS = ("t_x (mm)", "t_y (mm)", "t_z (mm)", "theta u_x (deg)", "theta u_y (deg)", "theta u_z (deg)")
 _SCALE = np.array([1000.0, 1000.0, 1000.0, 180 / np.pi, 180 / np.pi, 180 / np.pi])
@@ -234,15 +236,6 @@ def make_figures(data: RunData, out_dir: str | Path) -> list[Path]:
     fig.suptitle(data.title)
     save(fig, "overview.png")
     return written
-
-
-@dataclass
-class EstimatorErrors:
-    """Per-frame errors of one estimator against the truth: time (s), translation (m), rotation (rad)."""
-
-    t: FloatArray
-    translation: FloatArray
-    rotation: FloatArray
 
 
 def plot_estimator_comparison(errors: dict[str, EstimatorErrors], path: str | Path, title: str) -> Path:

@@ -32,20 +32,23 @@ from typing import Any
 import numpy as np
 
 import crs_common.ros.conversions as rc
-from crs_common.se3 import thetau
+from crs_common.metrics import pose_error
+from crs_common.ros import interfaces as itf
 from crs_common.validation import FloatArray
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.reader import BagMessage, message_class, open_bag
 from crs_pbvs.bag.writer import BagWriter
 
-FEATURES = "/camera/features"
-CAMERA_INFO = "/camera/camera_info"
-TRUTH = "/ground_truth/object_pose"
+FEATURES = itf.FEATURES.name
+CAMERA_INFO = itf.CAMERA_INFO.name
+TRUTH = itf.TRUE_OBJECT_POSE.name
+#: The estimator node's outputs: key -> (topic name, type name).
 OUTPUTS = {
-    "pose": ("/object_pose", "geometry_msgs/msg/PoseStamped"),
-    "cov": ("/object_pose_with_covariance", "geometry_msgs/msg/PoseWithCovarianceStamped"),
-    "diag": ("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray"),
+    key: (topic.name, topic.type_name)
+    for key, topic in (("pose", itf.OBJECT_POSE), ("cov", itf.OBJECT_POSE_COVARIANCE), ("diag", itf.DIAGNOSTICS))
 }
+#: Default namespace of the estimates (``/reestimate/<estimator>/...``).
+DEFAULT_NAMESPACE = "/reestimate"
 _RUNS = itertools.count()
 
 
@@ -53,11 +56,11 @@ class ReestimateError(BagError):
     """Re-estimation cannot run: unknown estimator, bad namespace, a bag without features, a stalled node."""
 
 
-@dataclass
-class EstimatorSummary:
+@dataclass(frozen=True)
+class EstimatorAccuracy:
     """Per estimator: estimates, failures (ERROR diagnostics), flagged estimates (WARN), and errors against
     the recorded truth: ``rms_translation_m`` / ``rms_rotation_rad`` are the RMS over frames of
-    ``||t_est - t_true||`` and of the angle of ``R_true^T R_est`` (NaN without ``/ground_truth/object_pose``)."""
+    :func:`crs_common.metrics.pose_error` (NaN without ``/ground_truth/object_pose``)."""
 
     name: str
     topics: dict[str, str]
@@ -67,18 +70,66 @@ class EstimatorSummary:
     rms_translation_m: float = math.nan
     rms_rotation_rad: float = math.nan
     mean_reprojection_px: float = math.nan
-    _estimates: list[tuple[int, FloatArray]] = field(default_factory=list, repr=False)
-    _reprojection: list[float] = field(default_factory=list, repr=False)
+
+
+@dataclass
+class _EstimatorTally:
+    """What one estimator node published during a re-run, collected message by message."""
+
+    name: str
+    topics: dict[str, str]
+    estimates: list[tuple[int, FloatArray]] = field(default_factory=list)  # (image stamp ns, T_camera_object)
+    reprojection_px: list[float] = field(default_factory=list)
+    failures: int = 0
+    flagged: int = 0
+
+    def add(self, key: str, msg: Any) -> None:
+        """Count one output message of the node (``key`` of :data:`OUTPUTS`)."""
+        if key == "pose":
+            self.estimates.append((rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg)))
+        elif key == "diag":
+            for status in msg.status:
+                if status.level == rc.ERROR:
+                    self.failures += 1
+                elif status.level == rc.WARN:
+                    self.flagged += 1
+                value = rc.diagnostic_values(status).get("reprojection_rms_px")
+                if value not in (None, "None", "nan"):
+                    self.reprojection_px.append(float(value))
+
+    def accuracy(self, truth: dict[int, FloatArray]) -> EstimatorAccuracy:
+        """The summary against ``truth`` (image stamp ns -> true ``T_camera_object``)."""
+        errors = np.asarray([pose_error(T, truth[stamp]) for stamp, T in self.estimates if stamp in truth])
+        return EstimatorAccuracy(
+            self.name,
+            self.topics,
+            estimates=len(self.estimates),
+            failures=self.failures,
+            flagged=self.flagged,
+            rms_translation_m=float(np.sqrt(np.mean(errors[:, 0] ** 2))) if len(errors) else math.nan,
+            rms_rotation_rad=float(np.sqrt(np.mean(errors[:, 1] ** 2))) if len(errors) else math.nan,
+            mean_reprojection_px=float(np.mean(self.reprojection_px)) if self.reprojection_px else math.nan,
+        )
+
+
+@dataclass(frozen=True)
+class EstimatorErrors:
+    """Per-frame errors of one estimator against the truth: time (s from the first true pose), translation
+    (m) and rotation (rad) of :func:`crs_common.metrics.pose_error`."""
+
+    t: FloatArray
+    translation: FloatArray
+    rotation: FloatArray
 
 
 @dataclass(frozen=True)
 class ReestimateSummary:
-    """What ``reestimate_bag`` did: output bag, frames seen, one ``EstimatorSummary`` per estimator."""
+    """What ``reestimate_bag`` did: output bag, frames seen, one :class:`EstimatorAccuracy` per estimator."""
 
     bag_in: Path
     bag_out: Path
     frames: int
-    estimators: dict[str, EstimatorSummary]
+    estimators: dict[str, EstimatorAccuracy]
 
     def table(self) -> str:
         """A plain-text comparison table, one row per estimator."""
@@ -98,19 +149,12 @@ def output_topics(namespace: str, name: str, single: bool) -> dict[str, str]:
     """Output topic of each of the node's outputs (``pose``, ``cov``, ``diag``) for estimator ``name``."""
     if namespace == "" and single:
         return {
-            "pose": "/object_pose",
-            "cov": "/object_pose_with_covariance",
-            "diag": f"/reestimate/{name}/diagnostics",
+            "pose": OUTPUTS["pose"][0],
+            "cov": OUTPUTS["cov"][0],
+            "diag": f"{DEFAULT_NAMESPACE}/{name}{OUTPUTS['diag'][0]}",
         }
     base = f"{namespace.rstrip('/')}/{name}"
     return {key: base + original for key, (original, _) in OUTPUTS.items()}
-
-
-def pose_error(T_camera_object_est: FloatArray, T_camera_object_true: FloatArray) -> tuple[float, float]:
-    """Translation error (m) and rotation angle of ``R_true^T R_est`` (rad) of one estimate."""
-    dt = float(np.linalg.norm(T_camera_object_est[:3, 3] - T_camera_object_true[:3, 3]))
-    dr = float(np.linalg.norm(thetau(T_camera_object_true[:3, :3].T @ T_camera_object_est[:3, :3])))
-    return dt, dr
 
 
 class _EstimatorRig:
@@ -234,7 +278,7 @@ def reestimate_bag(
     bag_in: str | os.PathLike[str],
     bag_out: str | os.PathLike[str],
     estimators: Sequence[str] = ("posit", "ekf"),
-    namespace: str = "/reestimate",
+    namespace: str = DEFAULT_NAMESPACE,
     *,
     copy_input: bool = True,
     compression: str = "none",
@@ -258,7 +302,7 @@ def reestimate_bag(
         raise ReestimateError(f"namespace: expected an absolute name '/...' or '', got {namespace!r}")
     single = namespace == "" and len(names) == 1
     topic_map = {n: output_topics(namespace, n, single) for n in names}
-    summaries = {n: EstimatorSummary(n, topic_map[n]) for n in names}
+    tallies = {n: _EstimatorTally(n, topic_map[n]) for n in names}
     truth: dict[int, FloatArray] = {}
     frames = 0
     sent: Counter[str] = Counter()
@@ -267,7 +311,7 @@ def reestimate_bag(
             raise ReestimateError(
                 f"{reader.path}: no {FEATURES} topic to re-estimate from; it has {sorted(reader.topics)}"
             )
-        replaced = {"/object_pose", "/object_pose_with_covariance"} if single else set()
+        replaced = {OUTPUTS["pose"][0], OUTPUTS["cov"][0]} if single else set()
         copied = [t for t in reader.topics if copy_input and t not in replaced and message_class(reader.topics[t])]
         custom = dict(reader.custom_data or {})
         custom.update({"reestimated_from": str(reader.path), "estimators": ",".join(names)})
@@ -297,30 +341,34 @@ def reestimate_bag(
                         if key == "cov":
                             writer.add_topic(topic, OUTPUTS[key][1])
                         writer.write(topic, data, raw.log_time_ns, raw.log_time_ns)
-                        _account(summaries[name], key, deserialize_message(data, message_class(OUTPUTS[key][1])))
+                        tallies[name].add(key, deserialize_message(data, message_class(OUTPUTS[key][1])))
         finally:
             rig.close()
-    for s in summaries.values():
-        errors = [pose_error(T_est, truth[stamp]) for stamp, T_est in s._estimates if stamp in truth]
-        if errors:
-            err = np.asarray(errors)
-            s.rms_translation_m = float(np.sqrt(np.mean(err[:, 0] ** 2)))
-            s.rms_rotation_rad = float(np.sqrt(np.mean(err[:, 1] ** 2)))
-        if s._reprojection:
-            s.mean_reprojection_px = float(np.mean(s._reprojection))
-    return ReestimateSummary(Path(bag_in), Path(bag_out), frames, summaries)
+    accuracy = {n: tally.accuracy(truth) for n, tally in tallies.items()}
+    return ReestimateSummary(Path(bag_in), Path(bag_out), frames, accuracy)
 
 
-def _account(summary: EstimatorSummary, key: str, msg: Any) -> None:
-    if key == "pose":
-        summary.estimates += 1
-        summary._estimates.append((rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg)))
-    elif key == "diag":
-        for status in msg.status:
-            if status.level == rc.ERROR:
-                summary.failures += 1
-            elif status.level == rc.WARN:
-                summary.flagged += 1
-            value = rc.diagnostic_values(status).get("reprojection_rms_px")
-            if value not in (None, "None", "nan"):
-                summary._reprojection.append(float(value))
+def estimator_errors(summary: ReestimateSummary) -> dict[str, EstimatorErrors]:
+    """The per-frame errors of every re-run estimator against the truth of the same image, read back from
+    ``summary.bag_out``; empty when the bag has no ``/ground_truth/object_pose``."""
+    truth: dict[int, FloatArray] = {}
+    estimates: dict[str, list[tuple[int, FloatArray]]] = {n: [] for n in summary.estimators}
+    topics = {s.topics["pose"]: n for n, s in summary.estimators.items()}
+    with open_bag(summary.bag_out) as reader:
+        wanted = [t for t in (TRUTH, *topics) if t in reader.topics]
+        for item in reader.read_messages(wanted):
+            stamp = rc.stamp_to_ns(item.message.header.stamp)
+            T_camera_object = rc.pose_stamped_to_T(item.message)
+            if item.topic == TRUTH:
+                truth[stamp] = T_camera_object
+            else:
+                estimates[topics[item.topic]].append((stamp, T_camera_object))
+    if not truth:
+        return {}
+    t0 = min(truth)
+    series = {}
+    for name, items in estimates.items():
+        rows = [((s - t0) * 1e-9, *pose_error(T, truth[s])) for s, T in items if s in truth]
+        arr = np.array(rows).reshape(-1, 3)
+        series[name] = EstimatorErrors(arr[:, 0], arr[:, 1], arr[:, 2])
+    return series
