@@ -19,6 +19,13 @@ from crs_common.ros import interfaces as itf
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.writer import COMPRESSIONS
 
+#: The topics recorded by default and their types, from the interface table: the graph's data topics and
+#: the rendered camera image. /clock is not among them (the log time of every message already is the
+#: simulated time, and the player regenerates /clock from it).
+GRAPH_TOPIC_TYPES: dict[str, str] = {
+    t.name: t.type_name for t in (*itf.GRAPH_TOPICS.values(), itf.CAMERA_IMAGE)
+}
+
 
 class RecorderConfigError(BagError):
     """An invalid recorder parameter; the message names it, what was expected and what was received."""
@@ -29,7 +36,7 @@ class RecorderConfig:
     """Validated recorder parameters (units: bytes, seconds of wall-clock time)."""
 
     output: Path
-    topics: tuple[str, ...] = tuple(itf.GRAPH_TOPICS)
+    topics: tuple[str, ...] = tuple(GRAPH_TOPIC_TYPES)
     topic_regex: str = ""
     exclude_regex: str = ""
     all_topics: bool = False

@@ -43,24 +43,20 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.time import Time
 
-from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode
 from crs_common.validation import CrsValueError
 
-from .monitor import GraphMonitor
+from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
 from .outcome import RunAccumulator, RunResult
-from .parameters import scenario_parameters, scenario_with_overrides
+from .parameters import recorder_tf_parameters, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
 
-NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller")
+NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller", "scene")
 EXECUTORS = ("events", "single_threaded")
 
 
 class GraphError(CrsValueError):
     """The graph cannot be built or driven (bad option, lost or foreign messages, no progress)."""
-
-
-# -- the graph ---------------------------------------------------------------------------------------------
 
 
 def _make_executor(kind: str, context: Context) -> Executor:
@@ -90,12 +86,14 @@ class InProcessGraph:
         keep_messages: bool = False,
         domain_id: int | None = None,
         tick_timeout: float = 10.0,
+        image_rate: float = 0.0,
     ) -> None:
         from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
         from crs_robot_sim.robot_sim_node import RobotSimNode
         from crs_vision_sim.vision_sim_node import VisionSimNode
 
         from ..controller_node import PBVSControllerNode
+        from ..scene.scene_node import SceneNode
 
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         if executor not in EXECUTORS:
@@ -117,7 +115,11 @@ class InProcessGraph:
                 "vision_sim": VisionSimNode,
                 "pose_estimator": PoseEstimatorNode,
                 "pbvs_controller": PBVSControllerNode,
+                "scene": SceneNode,
             }
+            if image_rate > 0:
+                params["vision_sim"]["image_rate"] = float(image_rate)
+            self.topics: dict[str, Any] = {**GRAPH_MESSAGE_TYPES, **(IMAGE_MESSAGE_TYPES if image_rate > 0 else {})}
             sim_time = Parameter("use_sim_time", value=True)
             self._classes: dict[str, Any] = classes
             self._overrides = {
@@ -126,8 +128,8 @@ class InProcessGraph:
             for name, cls in classes.items():
                 self.nodes[name] = cls(context=self.context, parameter_overrides=self._overrides[name])
             self.accumulator = RunAccumulator(self.scenario)
-            self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, context=self.context,
-                                        parameter_overrides=[sim_time])
+            self.monitor = GraphMonitor(self.accumulator, keep_messages=keep_messages, topics=self.topics,
+                                        context=self.context, parameter_overrides=[sim_time])
             self.nodes["graph_monitor"] = self.monitor
             self.recorder: Any = None
             if self.bag_dir is not None:
@@ -147,8 +149,8 @@ class InProcessGraph:
     def _make_recorder(self, bag_dir: Path, sim_time: Parameter) -> Any:
         from ..bag.recorder_node import BagRecorderNode
 
-        topics = Parameter("topics", value=list(itf.GRAPH_TOPICS))
-        overrides = [sim_time, Parameter("output", value=str(bag_dir)), topics]
+        overrides = [sim_time, Parameter("output", value=str(bag_dir)), Parameter("topics", value=list(self.topics)),
+                     *(Parameter(k, value=v) for k, v in recorder_tf_parameters(self.scenario).items())]
         custom = {"scenario": self.scenario.to_yaml(), "run_mode": "in_process"}
         # The monitor already takes every data topic raw: it hands each message to the recorder (a tap), so
         # recording adds no second DDS reader and no executor event per message (scripts/bench_recorder.py).
@@ -157,6 +159,19 @@ class InProcessGraph:
         )
         self.monitor.tap = recorder.record
         return recorder
+
+    def add_tap(self, tap: Callable[[str, bytes], object]) -> None:
+        """Hand every raw message the monitor receives also to ``tap(topic, data)`` (after the recorder)."""
+        previous = self.monitor.tap
+        if previous is None:
+            self.monitor.tap = tap
+            return
+
+        def both(topic: str, data: bytes) -> None:
+            previous(topic, data)
+            tap(topic, data)
+
+        self.monitor.tap = both
 
     # -- clock and progress -------------------------------------------------------------------------------
 
@@ -247,6 +262,26 @@ class InProcessGraph:
                     problems.append(f"{node.get_name()} {topic} {got}/{sent}")
         return problems
 
+    def _balanced(self) -> bool:
+        """True when every subscribing node has finished every message the graph published (the fast form of
+        ``not _unbalanced()``, run between every two spins; a surplus goes to :meth:`_unbalanced`, which raises)."""
+        nodes = self._graph_nodes()
+        published: dict[str, int] = dict(self._gone_published)
+        for node in nodes:
+            for topic, n in node.published.items():
+                published[topic] = published.get(topic, 0) + n
+        for node in nodes:
+            baseline = self._baseline.get(id(node))
+            received = node.received
+            for topic in node.subscribed_topics:
+                sent = published.get(topic, 0) - (baseline[topic] if baseline else 0)
+                got = received[topic]
+                if got != sent:
+                    if got > sent:
+                        self._unbalanced()  # raises, naming the node and topic
+                    return False
+        return True
+
     def _sim_timers(self) -> list[Any]:
         """The running timers on the simulated (ROS) clock; wall-clock timers (a recorder's poll) are not steps."""
         return [
@@ -266,7 +301,7 @@ class InProcessGraph:
     def _settle(self) -> None:
         """Spin until no timer is due and every published message has been handled by every subscriber."""
         deadline = time.monotonic() + self.tick_timeout
-        while self._due_timers() or self._unbalanced():
+        while not self._balanced() or self._due_timers():  # timers only looked at once messages are done
             self.executor.spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise GraphError(
@@ -351,7 +386,7 @@ class InProcessGraph:
         """The run so far as a :class:`RunResult`."""
         wall = time.perf_counter() - self._wall_start
         published = self._published()
-        counts = {t: int(published[t]) for t in itf.GRAPH_TOPICS}
+        counts = {t: int(published[t]) for t in self.topics}
         return self.accumulator.result(self.now, wall, bag_dir=self.bag_dir, message_counts=counts)
 
     # -- teardown -----------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ from crs_common.ros import interfaces as itf
 from .graph import GraphError
 from .monitor import GraphMonitor
 from .outcome import RunAccumulator, RunResult
-from .parameters import scenario_parameters, scenario_with_overrides, write_params_file
+from .parameters import recorder_tf_parameters, scenario_parameters, scenario_with_overrides, write_params_file
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -39,6 +39,7 @@ EXECUTABLES = {
     "vision_sim": "vision_sim_node",
     "pose_estimator": "pose_estimator_node",
     "pbvs_controller": "pbvs_controller_node",
+    "scene": "scene_node",
     "robot_sim": "robot_sim_node",
 }
 
@@ -73,12 +74,20 @@ class MultiProcessGraph:
         seed: int | None = None,
         bag_dir: str | Path | None = None,
         extra_args: dict[str, list[str]] | None = None,
-        start_timeout: float = 30.0,
+        start_timeout: float = 120.0,
+        bridge: tuple[str, int] | None = None,
     ) -> None:
+        """``bridge``: (host, port) of a ``foxglove_bridge_node`` to start with the graph (None: none)."""
         self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="crs_graph_")
-        self.params_file = write_params_file(scenario_parameters(self.scenario), Path(self._tmp.name) / "params.yaml")
+        params = scenario_parameters(self.scenario)
+        params["bag_recorder"] = recorder_tf_parameters(self.scenario)
+        if bridge is not None:
+            params["foxglove_bridge"] = {"host": bridge[0], "port": int(bridge[1]),
+                                         "hand_eye": params["scene"]["hand_eye"],
+                                         "object_pose": params["scene"]["object_pose"]}
+        self.params_file = write_params_file(params, Path(self._tmp.name) / "params.yaml")
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: dict[str, IO[bytes]] = {}
         self.exit_codes: dict[str, int] = {}
@@ -99,6 +108,8 @@ class MultiProcessGraph:
             first = [n for n in EXECUTABLES if n != "robot_sim"]
             if self.bag_dir is not None:
                 first.insert(0, "bag_recorder")
+            if bridge is not None:
+                first.insert(0, "foxglove_bridge")
             for name in first:
                 self._start(name, (extra_args or {}).get(name, []))
             if not self.wait_for(lambda: set(first) <= set(self.monitor.get_node_names()), start_timeout):
@@ -112,12 +123,19 @@ class MultiProcessGraph:
 
     def _start(self, name: str, extra: list[str]) -> None:
         if name == "bag_recorder":
-            cmd = [executable("bag_recorder_node"), "--ros-args", "-p", f"output:={self.bag_dir}"]
+            cmd = [executable("bag_recorder_node"), "--ros-args", "--params-file", str(self.params_file),
+                   "-p", f"output:={self.bag_dir}"]
+        elif name == "foxglove_bridge":
+            cmd = [executable("foxglove_bridge_node"), "--ros-args", "--params-file", str(self.params_file)]
         else:
             cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(self.params_file), *extra]
         log = open(Path(self._tmp.name) / f"{name}.log", "w+b")  # closed in close()
         self._logs[name] = log
-        self.processes[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment())
+        # A process group of its own: a Ctrl-C in the terminal reaches only this process, which then stops the
+        # nodes in order (a second SIGINT from the terminal would make a node exit at once, unclean).
+        self.processes[name] = subprocess.Popen(
+            cmd, stdout=log, stderr=subprocess.STDOUT, env=child_environment(), process_group=0
+        )
 
     def _spin(self) -> None:
         while not self._stop.is_set():
@@ -185,14 +203,12 @@ class MultiProcessGraph:
             res = self.accumulator.result(duration, wall, bag_dir=self.bag_dir)
         return replace(res, exit_codes=dict(self.exit_codes))
 
-    def stop(self, timeout: float = 15.0) -> dict[str, int]:
+    def stop(self, timeout: float = 60.0) -> dict[str, int]:
         """SIGINT every process (robot first, so that the arm stops), wait, return the exit codes."""
         for name in reversed(list(self.processes)):
             proc = self.processes[name]
             if proc.poll() is None:
-                # The recorder gets SIGTERM: on SIGINT its main() finalises the bag after rclpy has shut the
-                # context down and fails (reported to the bag room); SIGTERM lets it close the bag first.
-                proc.send_signal(signal.SIGTERM if name == "bag_recorder" else signal.SIGINT)
+                proc.send_signal(signal.SIGINT)
         deadline = time.monotonic() + timeout
         for name, proc in self.processes.items():
             try:
