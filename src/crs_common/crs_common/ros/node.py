@@ -263,6 +263,20 @@ _installed: ShutdownRequest | None = None
 _installed_sockets: list[socket.socket] = []  # the wake-up socket pair, open for the life of the process
 
 
+def tear_down(context: rclpy.Context, executor: Executor | None, nodes: Sequence[Node | None]) -> None:
+    """Close a set of nodes in the order of DESIGN.md section 5: take each node off the executor and destroy
+    it, shut the executor down, then the context (safe if the context is already shut down)."""
+    for node in nodes:
+        if node is None:
+            continue
+        if executor is not None:
+            executor.remove_node(node)
+        node.destroy_node()
+    if executor is not None:
+        executor.shutdown()
+    rclpy.try_shutdown(context=context)
+
+
 def _ignore_signal(signum: int, frame: object) -> None:
     """The Python-level handler: the work is done by the watcher thread (see the module docstring)."""
 

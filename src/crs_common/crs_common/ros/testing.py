@@ -15,6 +15,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from crs_common.ros.node import tear_down
+
 NodeT = TypeVar("NodeT", bound=Node)
 
 
@@ -51,7 +53,4 @@ class NodeHarness(Generic[NodeT]):
 
     def close(self) -> None:
         """Destroy both nodes, shut the executor down and shut the context down (safe if already shut)."""
-        self.node.destroy_node()
-        self.probe.destroy_node()
-        self.executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        tear_down(self.context, self.executor, [self.node, self.probe])

@@ -230,7 +230,7 @@ class BagRecorderNode(GraphNode):
         clock = self.get_clock()
         writer = self.writer
         received = self.received
-        tf = self._tf if topic == "/joint_states" else None
+        tf = self._tf if topic == itf.JOINT_STATES.name else None
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
             try:

@@ -43,7 +43,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.time import Time
 
-from crs_common.ros.node import GraphNode
+from crs_common.ros.node import GraphNode, tear_down
 from crs_common.validation import CrsValueError
 
 from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
@@ -399,14 +399,7 @@ class InProcessGraph:
         recorder = getattr(self, "recorder", None)
         if recorder is not None:
             recorder.close()
-        executor = getattr(self, "executor", None)
-        for node in self._all_nodes():
-            if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        tear_down(self.context, getattr(self, "executor", None), self._all_nodes())
 
     def __enter__(self) -> InProcessGraph:
         return self

@@ -260,18 +260,10 @@ class _EstimatorRig:
         return out
 
     def close(self) -> None:
-        import rclpy
+        from crs_common.ros.node import tear_down
 
-        executor = getattr(self, "executor", None)
-        for node in [*self.nodes.values(), getattr(self, "feeder", None), getattr(self, "capture", None)]:
-            if node is None:
-                continue
-            if executor is not None:
-                executor.remove_node(node)
-            node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
-        rclpy.try_shutdown(context=self.context)
+        nodes = [*self.nodes.values(), getattr(self, "feeder", None), getattr(self, "capture", None)]
+        tear_down(self.context, getattr(self, "executor", None), nodes)
 
 
 def reestimate_bag(

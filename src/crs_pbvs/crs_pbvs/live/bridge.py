@@ -21,6 +21,7 @@ from foxglove.messages import FrameTransform as FoxgloveTransform
 from foxglove.messages import FrameTransforms, Quaternion, Timestamp, Vector3
 
 import foxglove
+from crs_common.ros import interfaces as itf
 from crs_common.se3 import quaternion_xyzw
 from crs_pbvs.bag.msgdefs import message_definition, normalise_type_name
 from crs_pbvs.scene.tf import TF_TOPIC, FrameTransform
@@ -134,7 +135,7 @@ class BridgeTap:
     def __call__(self, topic: str, data: bytes) -> None:
         log_ns = int(self._clock_ns())
         self.bridge.publish(topic, data, log_ns)
-        if topic == "/joint_states" and self.bridge.watching_transforms:
+        if topic == itf.JOINT_STATES.name and self.bridge.watching_transforms:
             from crs_pbvs.scene.tf import scene_transforms
 
             stamp_ns, q = self._tf.joint_positions(data)

@@ -22,6 +22,7 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
@@ -130,7 +131,7 @@ class FoxgloveBridgeNode(GraphNode):
         def on_message(data: bytes) -> None:
             log_ns = clock.now().nanoseconds
             bridge.publish(topic, data, log_ns)
-            if topic == "/joint_states" and bridge.watching_transforms:
+            if topic == itf.JOINT_STATES.name and bridge.watching_transforms:
                 self.publish_transforms(data, log_ns)
 
         return on_message

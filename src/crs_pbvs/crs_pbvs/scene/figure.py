@@ -23,6 +23,7 @@ import numpy as np
 from matplotlib.animation import FuncAnimation, PillowWriter
 
 import crs_common.ros.conversions as conv
+from crs_common.ros import interfaces as itf
 from crs_common.se3 import inverse
 from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
@@ -57,27 +58,28 @@ def load_scene_frames(path: str | os.PathLike[str], max_frames: int | None = Non
         stamps: list[int] = []
         frames: list[dict[str, Primitive]] = []
         first_joint_ns = 0
-        if "/joint_states" in reader.topics:
-            first = next(iter(reader.read_messages(["/joint_states"])), None)
+        if itf.JOINT_STATES.name in reader.topics:
+            first = next(iter(reader.read_messages([itf.JOINT_STATES.name])), None)
             first_joint_ns = 0 if first is None else conv.stamp_to_ns(first.message.header.stamp)
-        if "/scene/markers" in reader.topics:
-            source = "/scene/markers"
-            for item in reader.read_messages(["/scene/markers"]):
+        if itf.SCENE_MARKERS.name in reader.topics:
+            source = itf.SCENE_MARKERS.name
+            for item in reader.read_messages([itf.SCENE_MARKERS.name]):
                 if item.message.markers:
                     stamps.append(conv.stamp_to_ns(item.message.markers[0].header.stamp))
                     frames.append(primitives_from_markers(item.message))
         else:
-            source = "/joint_states"
+            source = itf.JOINT_STATES.name
             if scenario is None:
                 raise BagError(f"{path}: no /scene/markers and no scenario in custom_data to draw the scene from")
             T_base_cd = scenario.T_base_object @ inverse(scenario.T_cameradesired_object)
             poses = {conv.stamp_to_ns(i.message.header.stamp): i.message
-                     for i in reader.read_messages(["/camera/pose"])}
+                     for i in reader.read_messages([itf.CAMERA_POSE.name])}
             path_points: list[FloatArray] = []
             estimate: FloatArray | None = None
+            estimate_topic = itf.OBJECT_POSE.name
             estimates = {conv.stamp_to_ns(i.message.header.stamp): conv.pose_stamped_to_T(i.message)
-                         for i in reader.read_messages(["/object_pose"])} if "/object_pose" in reader.topics else {}
-            for item in reader.read_messages(["/joint_states"]):
+                         for i in reader.read_messages([estimate_topic])} if estimate_topic in reader.topics else {}
+            for item in reader.read_messages([itf.JOINT_STATES.name]):
                 stamp = conv.stamp_to_ns(item.message.header.stamp)
                 q = conv.joint_positions(item.message, JOINT_NAMES)
                 T_base_camera = forward_kinematics(q) @ scenario.T_tool0_camera

@@ -94,9 +94,9 @@ class SceneNode(GraphNode):
         self._path_ns = -1  # stamp of the newest camera pose on the path
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
         self._last_drawn_ns: int | None = None
-        self.counted_subscription(JointState, "/joint_states", self._on_joint_state)
-        self.counted_subscription(PoseStamped, "/camera/pose", self._on_camera_pose)
-        self.counted_subscription(PoseStamped, "/object_pose", self._on_estimate)
+        self.counted_subscription(JointState, itf.JOINT_STATES.name, self._on_joint_state)
+        self.counted_subscription(PoseStamped, itf.CAMERA_POSE.name, self._on_camera_pose)
+        self.counted_subscription(PoseStamped, itf.OBJECT_POSE.name, self._on_estimate)
 
     def _apply(self, config: SceneConfig) -> None:
         self.config = config
