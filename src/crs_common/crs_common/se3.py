@@ -72,11 +72,14 @@ def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
     return np.concatenate([T[:3, 3], euler])
 
 
-def inverse(T_a_b: ArrayLike) -> FloatArray:
-    """``T_b_a`` from ``T_a_b``, using ``R^T`` (exact for a rigid transform)."""
-    T = check_transform(T_a_b)
+def inverse(T_a_b: ArrayLike, *, check: bool = True) -> FloatArray:
+    """``T_b_a`` from ``T_a_b``, using ``R^T`` (exact for a rigid transform).
+
+    ``check=False`` skips the rigid-transform check, for trusted arrays on hot paths.
+    """
+    T = check_transform(T_a_b) if check else np.asarray(T_a_b)
     R_t = T[:3, :3].T
-    return make_T(R_t, -R_t @ T[:3, 3])
+    return make_T(R_t, -R_t @ T[:3, 3], check=check)
 
 
 def quaternion_values(

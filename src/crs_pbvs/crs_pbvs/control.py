@@ -257,14 +257,7 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
         T_E_C = check_transform(T_tool0_camera, "T_tool0_camera")
     except TransformError as exc:
         raise ControlError(str(exc)) from exc
-    return _pbvs_error(T_C_O, T_Cd_O, T_E_C)
-
-
-def _inverse_rigid(T_a_b: FloatArray) -> FloatArray:
-    T_b_a = np.eye(4)
-    T_b_a[:3, :3] = T_a_b[:3, :3].T
-    T_b_a[:3, 3] = -T_a_b[:3, :3].T @ T_a_b[:3, 3]
-    return T_b_a
+    return pbvs_error_unchecked(T_C_O, T_Cd_O, T_E_C)
 
 
 def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -278,8 +271,8 @@ def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray
     return e, R_Ed_E
 
 
-def _pbvs_error(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
-    """:func:`pbvs_error` on transforms already checked."""
+def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
+    """:func:`pbvs_error` on transforms already checked (STYLE.md item 13: for loops over trusted poses)."""
     if np.array_equal(T_C_O, T_Cd_O):
         return np.zeros(6)  # exactly at the goal: exactly zero (the product below rounds to ~1e-16)
     return _error_and_rotation(T_C_O, T_E_C @ T_Cd_O, T_E_C)[0]

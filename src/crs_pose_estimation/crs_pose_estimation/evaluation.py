@@ -49,7 +49,7 @@ def random_pose(
 
 
 @dataclass(frozen=True)
-class Trajectory:
+class PoseTrajectory:
     """A smooth path of ``T_camera_object`` sampled at the camera's stamps."""
 
     stamps: FloatArray  # (K,) s
@@ -64,13 +64,13 @@ def sinusoidal_trajectory(
     phase: ArrayLike,
     duration: float = 6.0,
     rate_hz: float = 30.0,
-) -> Trajectory:
+) -> PoseTrajectory:
     """``pose(t) = centre + amplitude * sin(2 pi f t + phase)`` per component of [x y z phi alpha psi]."""
     c, a, f, p = (np.asarray(v, dtype=np.float64).reshape(6) for v in (centre, amplitude, frequency_hz, phase))
     stamps = np.arange(round(duration * rate_hz)) / rate_hz
     poses = c + a * np.sin(2.0 * np.pi * f * stamps[:, None] + p)
     Ts = np.stack([make_T(rotation_zyx(*w[3:]), w[:3], check=False) for w in poses])
-    return Trajectory(stamps, poses, Ts)
+    return PoseTrajectory(stamps, poses, Ts)
 
 
 def random_smooth_trajectory(
@@ -80,7 +80,7 @@ def random_smooth_trajectory(
     rate_hz: float = 30.0,
     object_points: ArrayLike = CUBE_POINTS,
     max_tries: int = 1000,
-) -> Trajectory:
+) -> PoseTrajectory:
     """A random sinusoidal path that keeps the whole object in view.
 
     Centre: depth 0.4-0.8 m, the origin within the middle of the image, ZYX angles with |alpha| <= 0.8

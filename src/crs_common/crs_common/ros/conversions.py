@@ -216,11 +216,11 @@ def twist_to_error(msg: TwistStamped) -> FloatArray:
 # -- camera info ----------------------------------------------------------------------------------
 
 
-class CameraInfoFields(Protocol):
+class CameraInfoLike(Protocol):
     """What :func:`camera_info_msg` reads: the ``sensor_msgs/CameraInfo`` fields as plain values (row-major).
 
-    ``crs_vision_sim.camera.PinholeCamera.camera_info()`` returns one; a Protocol, so that this module does
-    not depend on crs_vision_sim (the dependency points the other way).
+    ``crs_vision_sim.camera.PinholeCamera.camera_info()`` returns one (a ``CameraInfoFields``); a Protocol,
+    so that this module does not depend on crs_vision_sim (the dependency points the other way).
     """
 
     @property
@@ -239,7 +239,7 @@ class CameraInfoFields(Protocol):
     def p(self) -> ArrayLike: ...
 
 
-def camera_info_msg(fields: CameraInfoFields, stamp_ns: int, frame_id: str) -> CameraInfo:
+def camera_info_msg(fields: CameraInfoLike, stamp_ns: int, frame_id: str) -> CameraInfo:
     """``sensor_msgs/CameraInfo`` from the camera's fields (K, R, P row-major; distortion model and d)."""
     msg = CameraInfo(header=header(stamp_ns, frame_id))
     msg.width = int(fields.width)

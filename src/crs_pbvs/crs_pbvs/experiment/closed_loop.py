@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 import crs_robot_sim.kinematics as kinematics
+from crs_common.se3 import inverse
 from crs_common.validation import CrsValueError, FloatArray
 from crs_robot_sim.integrator import euler_step
 from crs_vision_sim.camera import PinholeCamera
@@ -42,7 +43,7 @@ from crs_vision_sim.faults import DelayLine, FaultInjector, estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 
-from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController, _inverse_rigid, _pbvs_error
+from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController, pbvs_error_unchecked
 from .scenario import Scenario
 
 #: Estimator name that feeds the true ``T_camera_object`` to the controller (no estimation at all).
@@ -159,7 +160,7 @@ def run_closed_loop(
     in_flight: DelayLine[tuple[FloatArray, float, FloatArray | None]] = DelayLine()
 
     def true_pose(q: FloatArray) -> FloatArray:
-        return _inverse_rigid(kinematics.forward_kinematics(q) @ T_E_C) @ T_B_O
+        return inverse(kinematics.forward_kinematics(q) @ T_E_C, check=False) @ T_B_O
 
     est: Any = None
     failure: type[Exception] = CrsValueError
@@ -218,7 +219,7 @@ def run_closed_loop(
         rec_cmd.append(out.joint_velocities)
         rec_qdot.append(step.qdot)
         rec_e.append(out.error)
-        rec_true.append(_pbvs_error(true_pose(q), T_Cd_O, T_E_C))
+        rec_true.append(pbvs_error_unchecked(true_pose(q), T_Cd_O, T_E_C))
         rec_status.append(out.status)
         rec_cond.append(out.condition_number)
         rec_lim.append(step.at_limit.astype(np.float64))
