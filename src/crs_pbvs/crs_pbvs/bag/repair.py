@@ -195,25 +195,24 @@ def _scan(path: Path, out: Writer | None, report: FileRepair) -> _Recovered:
             )  # fmt: skip
         return True
 
+    def take(item: McapRecord) -> None:
+        if isinstance(item, Schema):
+            take_schema(item)
+        elif isinstance(item, Channel):
+            take_channel(item)
+        elif isinstance(item, Message):
+            take_message(item)
+
     for start, record in _records(path, report):
         try:
-            if isinstance(record, Schema):
-                take_schema(record)
-            elif isinstance(record, Channel):
-                take_channel(record)
-            elif isinstance(record, Message):
-                take_message(record)
+            if isinstance(record, Schema | Channel | Message):
+                take(record)
             elif isinstance(record, Chunk):
                 inner = breakup_chunk(record, validate_crc=True)
                 rec.compression = rec.compression or record.compression
                 n_before = sum(rec.counts.values())
                 for item in inner:
-                    if isinstance(item, Schema):
-                        take_schema(item)
-                    elif isinstance(item, Channel):
-                        take_channel(item)
-                    elif isinstance(item, Message):
-                        take_message(item)
+                    take(item)
                 report.recovered_chunks += 1
                 report.recovered_messages += sum(rec.counts.values()) - n_before
             elif isinstance(record, Metadata):
