@@ -152,21 +152,25 @@ def rotation_from_thetau_values(x: float, y: float, z: float) -> list[list[float
 _ORTHONORMAL_EXACT = 1e-12
 
 
+def _rows_orthonormality_error(
+    r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
+) -> float:
+    """``max |R R^T - I|`` entry-wise for the rows ``(r00, r01, r02)``, ... of R (pass R's columns for R^T R)."""
+    return max(
+        abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
+        abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
+        abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
+        abs(r00 * r10 + r01 * r11 + r02 * r12),
+        abs(r00 * r20 + r01 * r21 + r02 * r22),
+        abs(r10 * r20 + r11 * r21 + r12 * r22),
+    )
+
+
 def _orthonormal_exact(
     r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float, r22: float
 ) -> bool:
     """``|R R^T - I| <= 1e-12`` entry-wise: where the closed forms agree with scipy without its projection."""
-    return (
-        max(
-            abs(r00 * r00 + r01 * r01 + r02 * r02 - 1.0),
-            abs(r10 * r10 + r11 * r11 + r12 * r12 - 1.0),
-            abs(r20 * r20 + r21 * r21 + r22 * r22 - 1.0),
-            abs(r00 * r10 + r01 * r11 + r02 * r12),
-            abs(r00 * r20 + r01 * r21 + r02 * r22),
-            abs(r10 * r20 + r11 * r21 + r12 * r22),
-        )
-        <= _ORTHONORMAL_EXACT
-    )
+    return _rows_orthonormality_error(r00, r01, r02, r10, r11, r12, r20, r21, r22) <= _ORTHONORMAL_EXACT
 
 
 def thetau(R_a_b: ArrayLike) -> FloatArray:
@@ -253,14 +257,7 @@ def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
     (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = T.tolist()
     if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)):
         raise TransformError(f"{name}: expected last row [0, 0, 0, 1], got {last}")
-    err = max(
-        abs(r00 * r00 + r10 * r10 + r20 * r20 - 1.0),
-        abs(r01 * r01 + r11 * r11 + r21 * r21 - 1.0),
-        abs(r02 * r02 + r12 * r12 + r22 * r22 - 1.0),
-        abs(r00 * r01 + r10 * r11 + r20 * r21),
-        abs(r00 * r02 + r10 * r12 + r20 * r22),
-        abs(r01 * r02 + r11 * r12 + r21 * r22),
-    )
+    err = _rows_orthonormality_error(r00, r10, r20, r01, r11, r21, r02, r12, r22)  # the columns: R^T R
     det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
     if err > ORTHONORMAL_TOL or det < 0:
         raise TransformError(
