@@ -38,8 +38,9 @@ from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 
+from crs_common.ros.interfaces import GRAPH_TOPICS
 from crs_pbvs.experiment.closed_loop import run_closed_loop
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
+from crs_pbvs.experiment.graph import InProcessGraph
 from crs_pbvs.experiment.scenario import Scenario, load_scenario
 
 CASES = ("loop", "graph", "graph+bag", "floor")

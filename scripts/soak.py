@@ -104,7 +104,9 @@ def bag_counts(bag: Path) -> tuple[Counter[str], Counter[str]]:
 
 def inprocess_child(args: argparse.Namespace) -> int:
     """Run the in-process graph with a bag; print progress lines and a final JSON line of counts."""
-    from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph, RunAccumulator
+    from crs_common.ros.interfaces import GRAPH_TOPICS
+    from crs_pbvs.experiment.graph import InProcessGraph
+    from crs_pbvs.experiment.outcome import RunAccumulator
     from crs_pbvs.experiment.scenario import load_scenario
 
     scenario = load_scenario(None)

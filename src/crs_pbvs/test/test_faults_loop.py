@@ -12,7 +12,7 @@ import yaml
 
 from crs_pbvs.control import ControlStatus
 from crs_pbvs.experiment.closed_loop import run_closed_loop
-from crs_pbvs.experiment.graph import scenario_parameters
+from crs_pbvs.experiment.parameters import scenario_parameters
 from crs_pbvs.experiment.scenario import ScenarioError, load_scenario, scenario_from_dict
 from crs_vision_sim.faults import FAULT_NAMES, Faults
 
