@@ -35,8 +35,8 @@ pytest: venv
 # (slow multi-process tests included).
 test: lint pytest
 
-# Shutdown stress test, long form: 100 cycles of the six executables stopped by SIGINT/SIGTERM at random
-# moments beside two busy processes (600 stops; the suite runs 12 cycles). STRESS_SEED picks the moments.
+# Shutdown stress test, long form: 100 cycles of the eight executables stopped by SIGINT/SIGTERM at random
+# moments beside two busy processes (800 stops; the suite runs 6 cycles). STRESS_SEED picks the moments.
 STRESS_CYCLES ?= 100
 STRESS_SEED ?= 0
 stress: venv

@@ -1,19 +1,20 @@
 """Shutdown under load (issue 10): every executable, stopped by SIGINT or SIGTERM at random moments beside two
 CPU-bound processes, exits 0 with no traceback and no error, and the recorder's bag is complete.
 
-Each cycle starts the six executables at once: the four nodes of the graph (default parameters, so messages
-flow and timers, subscriptions and publishers are busy when the signal comes), the recorder on that live
-graph and the player looping the reference bag on remapped topics. When all six are in the ROS graph, each
+Each cycle starts the eight executables at once: the four nodes of the graph (default parameters, so
+messages flow and timers, subscriptions and publishers are busy when the signal comes), the scene node and
+the Foxglove bridge (its WebSocket server on a free port) on that graph, the recorder on it and the player
+looping the reference bag on remapped topics. When all eight are in the ROS graph, each
 gets SIGINT or SIGTERM at its own random moment 0-3 s later (seeded: ``CRS_STRESS_SEED``). Every process
 of every cycle must exit 0, print no ``Traceback``/``Error``/``ERROR``/``exception``, and the bag must be
 closed (its summary and metadata.yaml agree with an independent reader).
 
-``CRS_STRESS_CYCLES`` cycles, default 6: 36 process stops, about 60-90 s beside the two busy loops on an
+``CRS_STRESS_CYCLES`` cycles, default 6: 48 process stops, about 60-90 s beside the two busy loops on an
 otherwise idle two-core machine (each start costs 1-2 CPU-s of imports, so the stops per CI second are
 bounded by the machine, not by the test). A race that hits 1 % of stops is caught with probability
-1 - 0.99**36 = 30 % per CI run; one that hits 5 %, 84 %. The issue's race hit 10 of 48 (21 %): caught in
-cycle 0 when the test was run against the old code. ``make stress`` runs 100 cycles (600 stops: a 1 % race
-is caught with 99.8 %). A signal during start-up is tested separately: it exits 0 or with 128 + the
+1 - 0.99**48 = 38 % per CI run; one that hits 5 %, 91 %. The issue's race hit 10 of 48 (21 %): caught in
+cycle 0 when the test was run against the old code. ``make stress`` runs 100 cycles (800 stops: a 1 % race
+is caught with 99.97 %). A signal during start-up is tested separately: it exits 0 or with 128 + the
 signal number (130 / 143), never with a traceback.
 """
 
@@ -58,6 +59,8 @@ EXECUTABLES = (
     "vision_sim_node",
     "pose_estimator_node",
     "pbvs_controller_node",
+    "scene_node",
+    "foxglove_bridge_node",
     "bag_recorder_node",
     "bag_player_node",
 )
@@ -169,6 +172,8 @@ def test_every_executable_exits_cleanly_on_signals_under_load(
                     extra = ["-p", f"output:={bag}", "-p", "flush_interval:=0.2"]
                 elif name == "bag_player_node":
                     extra = ["--params-file", str(params)]
+                elif name == "foxglove_bridge_node":
+                    extra = ["-p", "port:=0"]
                 node_name = f"stress_{name.removesuffix('_node')}_{os.getpid()}_{cycle}"
                 started.append(start(name, node_name, folder, extra))
 
@@ -227,6 +232,8 @@ def test_a_signal_during_start_up_exits_cleanly(tmp_path: Path, cpu_load: list[s
             extra = ["-p", f"output:={tmp_path / f'bag{round_}'}"] if name == "bag_recorder_node" else []
             if name == "bag_player_node":
                 extra = ["-p", f"bag:={ROOT / 'bags' / 'reference'}", "-p", "loop:=true"]
+            if name == "foxglove_bridge_node":
+                extra = ["-p", "port:=0"]
             started.append(start(name, f"startup_{name.removesuffix('_node')}_{round_}", tmp_path, extra))
         try:
             outcomes = []
