@@ -41,29 +41,37 @@ def _parser(prog: str) -> argparse.ArgumentParser:
 
 
 def _play(args: argparse.Namespace) -> int:
+    """Play a bag; Ctrl-C / SIGTERM stop it between two messages (the shutdown path of ``run_node``)."""
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
-    from crs_pbvs.bag.playback import parse_remap
-    from crs_pbvs.bag.player import play_bag
+    from crs_common.ros.node import install_shutdown_handlers
+    from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
+    from crs_pbvs.bag.player import BagPlayer
 
-    rclpy.init(args=[])
+    options = PlaybackOptions(
+        rate=math.inf if args.rate == math.inf else args.rate,
+        start_offset_s=args.start_offset,
+        topics=None if args.topics is None else tuple(args.topics),
+        remap=parse_remap(args.remap),
+        loop=args.loop,
+        publish_clock=args.clock is not None,
+        clock_rate_hz=args.clock or 100.0,
+        wait_for_subscribers=args.wait_for_subscribers,
+    )
+    request = install_shutdown_handlers()
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
-        report = play_bag(
-            args.bag,
-            rate=math.inf if args.rate == math.inf else args.rate,
-            start_offset_s=args.start_offset,
-            topics=args.topics,
-            remap=parse_remap(args.remap),
-            loop=args.loop,
-            publish_clock=args.clock is not None,
-            clock_rate_hz=args.clock or 100.0,
-            wait_for_subscribers=args.wait_for_subscribers,
-        )
-    except KeyboardInterrupt:
-        return 0
+        with BagPlayer(args.bag, options) as player:  # closed (publishers, node, bag) before the context
+            request.on_request(player.stop)
+            try:
+                report = player.play()
+            finally:
+                request.remove(player.stop)
     finally:
         rclpy.try_shutdown()
-    print(f"played {report.message_count} messages in {report.wall_time_s:.3f} s")
+    print(f"{'stopped after' if report.stopped else 'played'} {report.message_count} messages "
+          f"in {report.wall_time_s:.3f} s")
     for type_name, topics in sorted(report.skipped_types.items()):
         print(f"skipped (type {type_name} not installed): {', '.join(topics)}")
     return 0
