@@ -341,11 +341,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .experiment.sweep_progress import ProgressPrinter
 
     if args.sweep is not None:
+        spec = load_sweep(args.sweep)
         given = [f for f, v in (("--scenario", args.scenario), ("--runs", args.runs), ("--estimators", args.estimators),
                                 ("--seed", args.seed)) if v is not None]
         if given:
             raise CliError(f"{', '.join(given)}: the sweep file {args.sweep} defines the grid; drop the option(s)")
-        spec = load_sweep(args.sweep)
         stem = Path(args.sweep).stem
     else:
         base = load_scenario(args.scenario)
@@ -391,7 +391,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run a scenario on the ROS 2 graph, record it, plot it, summarise it")
     run.add_argument("scenario", nargs="?", help="scenario YAML file (default: the paper's experiment)")
-    run.add_argument("--estimator", help="override the scenario's estimator (posit, posit_refined, epnp, ekf)")
+    run.add_argument("--estimator", help="override the scenario's estimator (posit, posit_refined, epnp, ekf, "
+                     "posit_ransac)")
     run.add_argument("--pixel-noise", type=float, help="override the pixel noise (standard deviation, px)")
     run.add_argument("--seed", type=int, help="override the noise seed")
     run.add_argument("--realtime", action="store_true", help="separate processes on wall-clock time")

@@ -18,6 +18,17 @@ image stamp:
   (sensor_msgs/CompressedImage, ``image_format`` jpeg or png), the view rendered by ``render.render_view``
   from the same projection: true cube edges, the published features, the desired features (of
   ``image_desired_pose`` = ``T_cameradesired_object``; all zeros: none drawn) and the features' traces.
+
+Faults of a real camera (:mod:`crs_vision_sim.faults`; parameters of the same names, all off by default,
+changeable while running, drawn from a generator seeded by ``seed`` apart from the pixel noise): outliers
+(``outlier_probability``, ``outlier_px``), dropped frames (``drop_probability``: no features and no
+camera_info for the frame; the ground truth is still published, so a bag shows which frames were lost),
+occlusion (``occlusion_probability``: NaN rows), latency (``latency`` s: the features and camera_info of a
+frame are published with the first ``/camera/pose`` at or after image time + latency, still stamped with
+the image time; with poses at the control rate the delay is rounded up to that grid), and calibration
+errors (``focal_error``, ``principal_point_error``: the published camera_info is the estimator's,
+erroneous camera; the images are those of the true one). The hand-eye error of a scenario is applied to the
+controller's ``hand_eye`` (the transform it is told about), not here.
 """
 
 from __future__ import annotations
@@ -37,6 +48,7 @@ from crs_common.se3 import euler_to_T, inverse
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
+from .faults import FAULT_DESCRIPTIONS, FAULT_RANGES, DelayLine, FaultError, FaultInjector, Faults, estimator_camera
 from .object_model import CUBE_POINTS, DEFAULT_OBJECT_POSE
 from .render import IMAGE_FORMATS, FeatureTraces, encode_image, render_view
 from .sensor import image_features
@@ -57,6 +69,7 @@ class VisionSimConfig:
     seed: int
     T_base_object: FloatArray
     diagnostics_period: float
+    faults: Faults
     image_rate: float = 0.0
     image_format: str = "jpeg"
     image_scale: float = 0.5
@@ -92,7 +105,13 @@ class VisionSimConfig:
             )
         except CameraError as exc:
             raise err(str(exc)) from exc
+        try:
+            faults = Faults.from_dict({name: float(p[name]) for name in FAULT_RANGES})
+            estimator_camera(camera, faults)
+        except (FaultError, CameraError) as exc:
+            raise err(str(exc)) from exc
         return cls(
+            faults=faults,
             camera=camera,
             camera_rate=float(p["camera_rate"]),
             projection_model=str(p["projection_model"]),
@@ -129,6 +148,8 @@ PARAMETERS = (
     ParamSpec("image_desired_pose", [0.0] * 6,
               "T_cameradesired_object whose features the image shows as rings, [x y z (m), phi alpha psi (rad)]; "
               "all zeros: none"),
+    *(ParamSpec(name, float(getattr(Faults(), name)), f"fault: {FAULT_DESCRIPTIONS[name]}", lo, hi)
+      for name, (lo, hi) in FAULT_RANGES.items()),
 )
 
 
@@ -139,6 +160,8 @@ class VisionSimNode(GraphNode):
         super().__init__("vision_sim", PARAMETERS, **kwargs)
         self.config: VisionSimConfig = self.watch_parameters(VisionSimConfig.from_parameters, self._apply)
         self._rng = np.random.default_rng(self.config.seed)
+        self.injector = FaultInjector(self.config.faults, self.config.seed)
+        self._in_flight: DelayLine[tuple[int, FloatArray]] = DelayLine()  # (image stamp ns, image points)
         self._period_ns = max(1, round(1e9 / self.config.camera_rate))
         self._next_frame_ns = 0
         self.frames = 0
@@ -153,14 +176,26 @@ class VisionSimNode(GraphNode):
         self._next_image_ns = 0
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
         self._pub_info.publish(
-            rc.camera_info_msg(self.config.camera.camera_info(), self.now_ns(), itf.CAMERA_INFO.frame_id)
+            rc.camera_info_msg(self._told_camera().camera_info(), self.now_ns(), itf.CAMERA_INFO.frame_id)
         )
 
     def _apply(self, config: VisionSimConfig) -> None:
         self.config = config
+        self.injector.faults = config.faults
+
+    def _told_camera(self) -> PinholeCamera:
+        """The camera the estimator is told about (with the calibration errors)."""
+        return estimator_camera(self.config.camera, self.config.faults)
+
+    def _deliver(self, stamp: int, uv: FloatArray) -> None:
+        """Publish one frame's camera_info and features, stamped with the image time."""
+        self._pub_info.publish(rc.camera_info_msg(self._told_camera().camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
 
     def _on_camera_pose(self, msg: PoseStamped) -> None:
         stamp = rc.stamp_to_ns(msg.header.stamp)
+        for image_stamp, image_points in self._in_flight.pop_due(stamp):  # frames whose latency has passed
+            self._deliver(image_stamp, image_points)
         if stamp < self._next_frame_ns:
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
@@ -176,8 +211,12 @@ class VisionSimNode(GraphNode):
             cfg.pixel_noise, self._rng,
         )
         self.frames += 1
-        self._pub_info.publish(rc.camera_info_msg(cfg.camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
-        self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
+        frame = self.injector.apply(uv)
+        uv = frame.image_points
+        if not frame.dropped:  # through the delay line even at latency 0, so frames leave in order
+            self._in_flight.push(stamp + round(cfg.faults.latency * 1e9), (stamp, uv))
+            for image_stamp, image_points in self._in_flight.pop_due(stamp):
+                self._deliver(image_stamp, image_points)
         self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
@@ -205,6 +244,11 @@ class VisionSimNode(GraphNode):
             "visible_points": visible,
             "projection_model": self.config.projection_model,
             "pixel_noise": self.config.pixel_noise,
+            "dropped_frames": self.injector.dropped,
+            "outlier_points": self.injector.outliers,
+            "occluded_points": self.injector.occluded,
+            "frames_in_flight": len(self._in_flight),
+            **{name: getattr(self.config.faults, name) for name in FAULT_RANGES},
         }
         message = f"{visible} of {n} object points visible"
         status = rc.diagnostic_status("vision_sim", level, message, values, hardware_id="simulated_camera")
