@@ -11,15 +11,17 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep api clean
+.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge fault-matrix api clean
 
 venv: $(STAMP)
 
+# Editable installs in compat mode (a path in a .pth file): the default mode's import hooks cost every
+# Python start-up ~1 s on a loaded machine, a window in which a Ctrl-C is Python's own KeyboardInterrupt.
 $(STAMP): requirements.txt $(foreach p,$(PKGS),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
-	$(BIN)/python -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e src/$(p))
+	$(BIN)/python -m pip install --quiet --no-deps --config-settings editable_mode=compat $(foreach p,$(PKGS),-e src/$(p))
 	@touch $@
 
 lint: venv
@@ -89,6 +91,10 @@ bench-recorder: venv
 bench-sweep: venv
 	$(BIN)/python scripts/bench_sweep.py --cases 40 --workers 2
 
+# Live-view overhead with nobody connected: the graph with and without the Foxglove bridge (target below 10 %).
+bench-bridge: venv
+	$(BIN)/python scripts/bench_bridge.py
+
 # The hot-path cores (kinematics, theta-u, control step, POSIT, EKF, the ROS-free loop) in EPnP units against
 # their targets, best of interleaved rounds (table in out/cores_benchmark.md).
 bench-cores: venv
@@ -99,7 +105,12 @@ bench-cores: venv
 bench-graph: venv
 	$(BIN)/python scripts/bench_graph.py
 
-bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep
+bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep bench-bridge
+
+# The fault matrix (issue 14): estimator x camera fault x random starts, the sweep files of sweeps/fault_matrix/
+# on the ROS-free loop; table and figure into out/fault_matrix (ARGS="--cli": through crs-pbvs sweep instead).
+fault-matrix: venv
+	$(BIN)/python scripts/fault_matrix.py $(ARGS)
 
 api: venv
 	$(BIN)/python ../shared/tools/check_api.py

@@ -37,6 +37,15 @@ def test_sweep_benchmark_reports_its_efficiency(tmp_path):
     assert "efficiency" in done.stdout and out.read_text() in done.stdout + "\n"
 
 
+def test_bridge_benchmark_runs_every_mode_against_the_same_run_baseline():
+    # a generous limit: on one tiny run per mode the ratio is noise; the modes and the report are checked
+    done = run("bench_bridge.py", "--duration", "0.3", "--repeat", "1", "--limit", "10")
+    assert done.returncode == 0, done.stdout + done.stderr
+    for mode in ("baseline", "tap", "node"):
+        assert f"{mode}:" in done.stdout
+    assert "overhead vs the same-run baseline" in done.stdout
+
+
 def test_cores_benchmark_reports_every_target_in_epnp_units(tmp_path):
     out = tmp_path / "cores.md"
     done = run("bench_cores.py", "--quick", "--out", str(out))

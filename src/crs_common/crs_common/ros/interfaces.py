@@ -80,6 +80,13 @@ OBJECT_POSE_COVARIANCE = Topic(
 PBVS_ERROR = Topic("/pbvs/error", "geometry_msgs/msg/TwistStamped", frame_id=TOOL_FRAME)
 DIAGNOSTICS = Topic("/diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock")
+#: The 3D scene for viewers (scene node): markers in ``base_link`` (a MarkerArray has no header of its own).
+SCENE_MARKERS = Topic("/scene/markers", "visualization_msgs/msg/MarkerArray")
+#: The rendered camera view, opt-in (vision_sim's ``image_rate``), JPEG or PNG.
+CAMERA_IMAGE = Topic("/camera/image/compressed", "sensor_msgs/msg/CompressedImage", frame_id=CAMERA_FRAME)
+#: The frame tree in bags only (``base_link -> tool0 -> camera_optical_frame``, ``base_link -> object``):
+#: no tf2 wheels exist here, so it is serialised with rosbags and never published on DDS.
+TF = Topic("/tf", "tf2_msgs/msg/TFMessage", TopicQos(depth=100))
 
 #: The data topics of the graph, in the order of DESIGN.md section 4: what the recorder records by
 #: default and what the in-process graph monitors. /clock is not among them (the log time of every
@@ -95,10 +102,11 @@ GRAPH_TOPICS: tuple[Topic, ...] = (
     OBJECT_POSE_COVARIANCE,
     PBVS_ERROR,
     DIAGNOSTICS,
+    SCENE_MARKERS,
 )
 
 #: Every topic of the table by name.
-TOPICS: dict[str, Topic] = {t.name: t for t in (*GRAPH_TOPICS, CLOCK)}
+TOPICS: dict[str, Topic] = {t.name: t for t in (*GRAPH_TOPICS, CLOCK, CAMERA_IMAGE, TF)}
 
 
 class UnknownTopicError(CrsValueError):
