@@ -610,6 +610,10 @@ def joint_velocities(
 # -- the stateful controller the node holds -----------------------------------------------------------
 
 
+#: m and rad: the smallest dead band; errors below it are rounding (1e-12 of a 0.5 m, 1 rad scale is 2e4 ulp).
+ROUNDING_FLOOR = 1e-12
+
+
 class PBVSController:
     """The law over time: smooth start, the convergence hold and the time it took to converge.
 
@@ -622,10 +626,11 @@ class PBVSController:
     The dead band (``hold_at_convergence``) keeps noise from making the arm chatter: with ``sigma_t``,
     ``sigma_r`` the RMS norms of the estimate's noise seen in the error's translation (m) and rotation
     (rad) parts, the command is zero from the step where ``||t|| <= b_t = min(tol_t, hold_sigmas sigma_t)``
-    and ``theta <= b_r = min(tol_r, hold_sigmas sigma_r)`` until an error exceeds ``resume_factor`` times
-    its band. sigma comes from the estimate's covariance when ``step`` is given one (the EKF's, over
-    ``[x y z w_x w_y w_z]`` of ``T_camera_object`` with rotations about the camera axes, propagated to the
-    error at first order); otherwise it is measured from the estimates themselves: ``sigma^2 =
+    and ``theta <= b_r = min(tol_r, hold_sigmas sigma_r)`` (each at least :data:`ROUNDING_FLOOR`) until an
+    error exceeds ``resume_factor`` times its band. sigma comes from the estimate's covariance when ``step``
+    is given one (the EKF's, over ``[x y z w_x w_y w_z]`` of ``T_camera_object`` with rotations about the
+    camera axes, propagated to the error at first order); otherwise it is measured from the estimates
+    themselves: ``sigma^2 =
     E|e_k - e_(k-1)|^2 / 2`` over successive new estimates (white noise), a running mean with weight
     ``noise_smoothing``. Motion makes that an over-estimate by about ``lambda |e| / camera rate``, a few
     percent of ``|e|``, so it never holds a moving noise-free servo; with noise larger than the tolerances
@@ -687,7 +692,8 @@ class PBVSController:
         return math.sqrt(self._noise_var[0]), math.sqrt(self._noise_var[1])
 
     def hold_band(self, covariance: FloatArray | None = None) -> tuple[float, float]:
-        """The dead band (m, rad): ``min(tolerance, hold_sigmas * sigma)`` per part (0 while sigma is unknown)."""
+        """The dead band (m, rad): ``min(tolerance, hold_sigmas * sigma)`` per part, at least :data:`ROUNDING_FLOOR`
+        (an error below it is the rounding of the transforms, e.g. at a goal captured from the same estimate)."""
         cfg = self.config
         if covariance is not None:
             sigma_t, sigma_r = self._error_sigma(covariance)
@@ -695,7 +701,7 @@ class PBVSController:
             sigma_t, sigma_r = self.noise_sigma
         band_t = min(cfg.convergence_translation, cfg.hold_sigmas * sigma_t) if math.isfinite(sigma_t) else 0.0
         band_r = min(cfg.convergence_rotation, cfg.hold_sigmas * sigma_r) if math.isfinite(sigma_r) else 0.0
-        return band_t, band_r
+        return max(band_t, ROUNDING_FLOOR), max(band_r, ROUNDING_FLOOR)
 
     def _error_sigma(self, covariance: FloatArray) -> tuple[float, float]:
         """RMS norms of the error's translation and rotation noise for a covariance of ``T_camera_object``.
@@ -800,7 +806,7 @@ class PBVSController:
                 self._holding = False
                 if not out.converged:
                     self.converged_at = None
-            elif not self._holding and err_t <= band_t and err_r <= band_r and (band_t > 0 or band_r > 0):
+            elif not self._holding and err_t <= band_t and err_r <= band_r:
                 self._holding = True
             if self._holding:
                 if self.converged_at is None:
