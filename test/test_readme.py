@@ -86,6 +86,7 @@ def _env() -> dict[str, str]:
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(900)  # a README sweep runs a few full cases; on a shared machine that can take minutes
 @pytest.mark.parametrize(
     "line", [line for line in bash_lines() if line.startswith("crs-pbvs ") and "--scheduler" not in line]
 )
@@ -186,6 +187,7 @@ def test_make_run(scratch: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1200)
 def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Path) -> None:
     """The README's scheduler and worker lines on 127.0.0.1 (a free port for 8786), its sweep against them,
     and the pandas example on the results; the servers are stopped at the end."""
