@@ -16,8 +16,8 @@ from rosbags.highlevel import AnyReader
 from crs_pbvs.bag.info import bag_info
 from crs_pbvs.bag.metadata import load_metadata
 from crs_pbvs.bag.reader import open_bag
-from crs_pbvs.bag.reestimate import reestimate_bag
 from crs_pbvs.experiment.graph import GRAPH_TOPICS, InProcessGraph
+from crs_pbvs.experiment.reestimate import reestimate_bag
 from crs_pbvs.experiment.scenario import load_scenario, scenario_from_dict
 
 pytestmark = pytest.mark.ros
@@ -43,7 +43,11 @@ def ekf_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, l
 def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: ignore[no-untyped-def]
     bag, published, counts = ekf_bag
     md = load_metadata(bag)
-    assert {t.name: t.message_count for t in md.topics} == counts == {t: len(v) for t, v in published.items()}
+    in_bag = {t.name: t.message_count for t in md.topics}
+    # the recorder adds /tf from the joint states, at most one every 1/camera_rate (test_live_view checks them)
+    assert {t: n for t, n in in_bag.items() if t != "/tf"} == counts
+    assert counts["/joint_states"] / 5 <= in_bag["/tf"] <= counts["/joint_states"]
+    assert counts == {t: len(v) for t, v in published.items()}
     assert set(counts) == set(GRAPH_TOPICS) and counts["/object_pose_with_covariance"] > 0
     with open_bag(bag) as reader:
         recorded = {t: [m.data for m in reader.messages([t])] for t in GRAPH_TOPICS}
@@ -54,7 +58,7 @@ def test_graph_bag_holds_every_published_message(ekf_bag) -> None:  # type: igno
     assert (scenario.estimator, scenario.pixel_noise) == ("ekf", 0.5)  # the scenario that was run
 
     with AnyReader([bag]) as ar:
-        assert {c.topic: c.msgcount for c in ar.connections} == counts
+        assert {c.topic: c.msgcount for c in ar.connections} == in_bag
         n = sum(1 for c, _, raw in ar.messages() if ar.deserialize(raw, c.msgtype) is not None)
     assert n == md.message_count
     with AnyReader([bag / "ekf_run_0.mcap"]) as ar:

@@ -12,6 +12,15 @@ not depend on which message the executor delivers first), and publishes
 - ``/diagnostics``: the controller status (converged, servoing, decelerating_singularity,
   halted_singularity, at_joint_limit, no_estimate), on every change and every ``diagnostics_period`` s.
 
+Late estimates (the latency fault, or a slow estimator). The law always uses the estimate's stamp, the
+image time, never its arrival time: the estimate's age ``joint state stamp - image stamp`` is what
+``estimate_timeout`` bounds (and what /diagnostics reports as ``estimate_age_s``); an estimate older than
+that is not used (zero command, ``no_estimate``). Under simulated time (``use_sim_time``) an estimate is
+taken only by joint states stamped after the clock time at which it arrived, so that a late estimate that
+arrives in the same tick as a joint state is used from the next one whatever the callback order (in real
+time it has arrived before any later joint state anyway). The law itself does not predict the pose
+forward: a latency L acts as a delay in the loop, stable for ``gain * L`` well below ``pi / 2`` (README).
+
 The desired pose ``T_cameradesired_object`` is the parameter ``desired_pose`` ([x y z phi alpha psi], m and
 rad, ZYX) and can be captured from the newest estimate with the ``~/capture_desired`` service
 (std_srvs/Trigger), as the paper captures the desired image; the capture sets the parameter.
@@ -25,14 +34,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseStamped, TwistStamped
+from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import T_to_euler, euler_to_T
 from crs_common.validation import FloatArray, as_float_array
@@ -40,7 +49,6 @@ from crs_robot_sim.kinematics import JOINT_NAMES, VELOCITY_LIMITS
 
 from .control import ControlError, ControllerConfig, ControlOutput, ControlStatus, PBVSController
 
-COMMAND_TOPIC = "/joint_velocity_controller/commands"
 #: ``T_cameradesired_object`` of the default scenario (the cube 0.351 m ahead), [x y z phi alpha psi].
 DEFAULT_DESIRED_POSE = (0.0011252316, 0.0003696981, 0.3510103463, 2.7658135113, 0.7408601855, -3.1049782228)
 _ESTIMATE_BUFFER = 16  # estimates kept to pick the newest one older than a joint state
@@ -128,16 +136,17 @@ class PBVSControllerNode(GraphNode):
         self.config: ControllerNodeConfig = self.watch_parameters(ControllerNodeConfig.from_parameters, self._apply)
         self.controller = PBVSController(self.config.control, self.config.T_cameradesired_object,
                                          self.config.T_tool0_camera)
-        self._estimates: deque[tuple[int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
+        #: (image stamp ns, arrival ns on the node's clock, T_camera_object)
+        self._estimates: deque[tuple[int, int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.last_output: ControlOutput | None = None
-        self._last_status: ControlStatus | None = None
-        self._last_diag_ns: int | None = None
+        self._diagnostics = DiagnosticsSchedule[ControlStatus]()
         self._last_js_ns: int | None = None
-        self._pub_command = self.counted_publisher(Float64MultiArray, COMMAND_TOPIC)
-        self._pub_error = self.counted_publisher(TwistStamped, "/pbvs/error")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(PoseStamped, "/object_pose", self._on_estimate)
-        self.counted_subscription(JointState, "/joint_states", self._on_joint_state)
+        self._pub_command = self.topic_publisher(itf.JOINT_COMMANDS)
+        self._pub_error = self.topic_publisher(itf.PBVS_ERROR)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate)
+        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state)
         self.create_service(Trigger, "~/capture_desired", self._on_capture_desired)
 
     def _apply(self, config: ControllerNodeConfig) -> None:
@@ -155,14 +164,17 @@ class PBVSControllerNode(GraphNode):
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), T_camera_object))
+        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), self.now_ns(), T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
-        """The newest estimate whose image stamp is strictly before ``stamp_ns``."""
+        """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,
+        that arrived strictly before it)."""
         best: tuple[int, FloatArray] | None = None
-        for item in self._estimates:
-            if item[0] < stamp_ns and (best is None or item[0] > best[0]):
-                best = item
+        for image_ns, arrival_ns, T in self._estimates:
+            if image_ns < stamp_ns and (best is None or image_ns > best[0]):
+                if self._sim_time and arrival_ns >= stamp_ns:
+                    continue
+                best = (image_ns, T)
         return best
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -184,7 +196,7 @@ class PBVSControllerNode(GraphNode):
         self.last_output = out
         self._pub_command.publish(rc.command_array(out.joint_velocities))
         if estimate is not None and T_camera_object is not None and np.all(np.isfinite(out.error)):
-            self._pub_error.publish(rc.error_twist(out.error, estimate[0], "tool0"))
+            self._pub_error.publish(rc.error_twist(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
         self._publish_diagnostics(stamp, out, age)
 
     def _on_capture_desired(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -192,7 +204,7 @@ class PBVSControllerNode(GraphNode):
             response.success = False
             response.message = "no estimate on /object_pose yet: nothing to capture"
             return response
-        stamp, T_camera_object = max(self._estimates, key=lambda item: item[0])
+        stamp, _, T_camera_object = max(self._estimates, key=lambda item: item[0])
         pose = [float(v) for v in T_to_euler(T_camera_object)]
         result = self.set_parameters([Parameter("desired_pose", Parameter.Type.DOUBLE_ARRAY, pose)])[0]
         response.success = bool(result.successful)
@@ -204,14 +216,11 @@ class PBVSControllerNode(GraphNode):
         return response
 
     def _publish_diagnostics(self, stamp: int, out: ControlOutput, age: float) -> None:
-        changed = out.status != self._last_status
-        due = self._last_diag_ns is None or (stamp - self._last_diag_ns) * 1e-9 >= self.config.diagnostics_period
-        if not (changed or due):
+        previous = self._diagnostics.last_key
+        if not self._diagnostics.due(stamp, out.status, self.config.diagnostics_period):
             return
-        if changed and self._last_status is not None:
-            self.get_logger().info(f"status {self._last_status.value} -> {out.status.value}")
-        self._last_status = out.status
-        self._last_diag_ns = stamp
+        if previous is not None and previous != out.status:
+            self.get_logger().info(f"status {previous.value} -> {out.status.value}")
         level = {
             ControlStatus.CONVERGED: rc.OK,
             ControlStatus.SERVOING: rc.OK,

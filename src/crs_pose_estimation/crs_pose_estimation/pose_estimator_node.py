@@ -1,4 +1,4 @@
-"""pose_estimator node: POSIT, refined POSIT, EPnP or the EKF on the image features (a thin adapter).
+"""pose_estimator node: POSIT, refined POSIT, EPnP, POSIT in RANSAC or the EKF on the features (a thin adapter).
 
 Subscribes ``/camera/features`` (PolygonStamped, point j = (u_j, v_j, 0) px of cube vertex j, NaN where
 not visible) and ``/camera/camera_info`` (the intrinsics; transient-local). Per frame it runs the
@@ -9,7 +9,10 @@ made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the imag
 - ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF),
   rotations about the fixed camera axes (the estimate's ``covariance_fixed_axes``, equal to
   ``covariance_euler_zyx_to_fixed_axes`` of its ZYX covariance, and defined also at gimbal lock);
-- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s), and
+- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s),
+  ``inliers`` (the number of points the estimate trusts: posit_ransac's consensus, the points the EKF's
+  per-point gate let through; all usable points for the others) and ``inlier_mask`` (one character per
+  object point: ``1`` used, ``0`` left out as an outlier, ``-`` not visible), and
   ``reinitialisations``: how often the EKF re-initialised itself after a gate lock-out (the estimate's
   message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made); a frame
   that cannot be solved (too few points, degenerate, no convergence, no intrinsics yet) publishes no
@@ -26,12 +29,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PolygonStamped, PoseStamped, PoseWithCovarianceStamped
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from geometry_msgs.msg import PolygonStamped
 from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -39,9 +41,6 @@ from crs_vision_sim.object_model import CUBE_POINTS
 
 from . import ESTIMATOR_NAMES, make_estimator
 from .errors import EstimationError, UnknownEstimatorError
-
-CAMERA_FRAME = "camera_optical_frame"
-CAMERA_INFO_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)
@@ -59,8 +58,15 @@ class PoseEstimatorConfig:
 
 
 PARAMETERS = (
-    ParamSpec("estimator", "posit", "pose estimator, one of posit, posit_refined, epnp, ekf (takes effect next frame)"),
+    ParamSpec("estimator", "posit", f"pose estimator, one of {', '.join(ESTIMATOR_NAMES)} (takes effect next frame)"),
 )
+
+
+def _mask_text(image_points: FloatArray, inliers: Any) -> str:
+    """One character per object point: ``1`` used, ``0`` left out (outlier), ``-`` not visible."""
+    visible = ~np.isnan(np.asarray(image_points)[:, 0])
+    used = visible if inliers is None else np.asarray(inliers, dtype=bool)
+    return "".join("1" if u else ("0" if v else "-") for u, v in zip(used, visible, strict=True))
 
 
 class PoseEstimatorNode(GraphNode):
@@ -75,11 +81,11 @@ class PoseEstimatorNode(GraphNode):
         self.frames = 0
         self.failures = 0
         self.switches: list[tuple[int, str, str]] = []  # (image stamp ns, from, to)
-        self._pub_pose = self.counted_publisher(PoseStamped, "/object_pose")
-        self._pub_cov = self.counted_publisher(PoseWithCovarianceStamped, "/object_pose_with_covariance")
-        self._pub_diag = self.counted_publisher(DiagnosticArray, "/diagnostics")
-        self.counted_subscription(CameraInfo, "/camera/camera_info", self._on_camera_info, CAMERA_INFO_QOS)
-        self.counted_subscription(PolygonStamped, "/camera/features", self._on_features)
+        self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
+        self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
+        self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
+        self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info)
+        self.topic_subscription(itf.FEATURES, self._on_features)
 
     def _apply(self, config: PoseEstimatorConfig) -> None:
         if config.estimator != self.config.estimator:
@@ -125,17 +131,20 @@ class PoseEstimatorNode(GraphNode):
             return
         T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
         self._last_estimate = (T_camera_object, stamp * 1e-9)
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, CAMERA_FRAME))
+        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
             covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
             if covariance is None:
                 covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
-            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, CAMERA_FRAME))
+            frame = itf.OBJECT_POSE_COVARIANCE.frame_id
+            self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, frame))
         values = {
             "estimator": est.estimator,
             "n_points": est.n_points,
             "iterations": est.iterations,
             "reprojection_rms_px": est.reprojection_rms,
+            "inliers": est.n_inliers,
+            "inlier_mask": _mask_text(image_points, est.inliers),
             "nis": est.nis,
             "flagged": est.flagged,
             "latency_s": (self.now_ns() - stamp) * 1e-9,
