@@ -1,4 +1,4 @@
-"""The in-process node graph on simulated time: the four nodes of DESIGN.md section 4 spun in one process,
+"""The in-process node graph on simulated time: the nodes of DESIGN.md section 4 spun in one process,
 as fast as the machine allows and deterministic for a seed.
 
 **Clock.** Every node runs with ``use_sim_time`` and the graph owns the clock: it sets the ROS time of
@@ -319,9 +319,11 @@ def _make_executor(kind: str, context: Context) -> Executor:
 
 
 class InProcessGraph:
-    """robot_sim, vision_sim, pose_estimator and pbvs_controller (+ a bag recorder) on one fresh Context.
+    """robot_sim, vision_sim, pose_estimator, pbvs_controller and scene (+ a bag recorder, which also writes
+    /tf) on one fresh Context.
 
-    ``estimator``, ``pixel_noise`` and ``seed`` override the scenario's fields. Use as a context manager or
+    ``estimator``, ``pixel_noise`` and ``seed`` override the scenario's fields; ``image_rate`` > 0 (Hz) turns
+    on vision_sim's rendered ``/camera/image/compressed`` (monitored and recorded too; :attr:`topics`). Use as a context manager or
     call :meth:`close`. :attr:`nodes` maps node names to the node objects (``graph_monitor`` included).
     """
 
