@@ -364,8 +364,9 @@ class InProcessGraph:
     /tf) on one fresh Context.
 
     ``estimator``, ``pixel_noise`` and ``seed`` override the scenario's fields; ``image_rate`` > 0 (Hz) turns
-    on vision_sim's rendered ``/camera/image/compressed`` (monitored and recorded too; :attr:`topics`). Use as a context manager or
-    call :meth:`close`. :attr:`nodes` maps node names to the node objects (``graph_monitor`` included).
+    on vision_sim's rendered ``/camera/image/compressed`` (monitored and recorded too; :attr:`topics`).
+    Use as a context manager or call :meth:`close`. :attr:`nodes` maps node names to the node objects
+    (``graph_monitor`` included).
     """
 
     def __init__(
