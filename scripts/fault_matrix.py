@@ -36,7 +36,7 @@ import numpy as np
 from crs_pbvs.experiment.closed_loop import run_closed_loop
 from crs_pbvs.experiment.scenario import Scenario
 from crs_pbvs.experiment.sweep_grid import build_cases as build_sweep_cases
-from crs_pbvs.experiment.sweep_grid import load_sweep
+from crs_pbvs.experiment.sweep_grid import SweepSpec, load_sweep
 
 DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "sweeps" / "fault_matrix"
 
@@ -243,8 +243,31 @@ def _run_loop(cases: list[Case], out: Path, jobs: int) -> tuple[list[dict[str, A
     return rows, time.perf_counter() - t0
 
 
-def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None) -> tuple[list[dict[str, Any]], float]:
-    """Each sweep file through ``crs-pbvs sweep FILE --out OUT/sweep_<name>`` (resumable), read back."""
+def _spec_with_overrides(path: Path, *, starts: int | None, duration: float | None,
+                         estimators: list[str] | None) -> SweepSpec:
+    """The sweep file's spec with the command line's ``--starts``, ``--duration`` and ``--estimators`` applied."""
+    spec = load_sweep(path)
+    if starts is not None:
+        spec = dataclasses.replace(spec, starts=starts)
+    if duration is not None:
+        spec = dataclasses.replace(spec, scenario={**spec.scenario, "duration": duration})
+    if estimators:
+        axes = dict(spec.axes)
+        if "estimator" in axes:
+            axes["estimator"] = [e for e in axes["estimator"] if e in estimators]
+        else:
+            axes = {"estimator": list(estimators), **axes}
+        spec = dataclasses.replace(spec, axes=axes)
+    return spec
+
+
+def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, starts: int | None = None,
+             duration: float | None = None, estimators: list[str] | None = None) -> tuple[list[dict[str, Any]], float]:
+    """Each sweep file through ``crs-pbvs sweep OUT/sweep_<name>.yaml --out OUT/sweep_<name>`` (resumable).
+
+    The file run is the sweep file with the command line's overrides applied (written next to its results, so
+    the run can be repeated as is); its ``results.parquet`` is read back.
+    """
     import pandas as pd
 
     files = _files(matrix)
@@ -253,8 +276,14 @@ def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None) -> tup
     for path in files:
         if cells and path.stem not in cells:
             continue
+        spec = _spec_with_overrides(path, starts=starts, duration=duration, estimators=estimators)
+        if not spec.axes.get("estimator", [None]):
+            continue
         folder = out / f"sweep_{path.stem}"
-        cmd = [str(Path(sys.executable).with_name("crs-pbvs")), "sweep", str(path), "--out", str(folder),
+        sweep_file = out / f"sweep_{path.stem}.yaml"
+        sweep_file.write_text(f"# {path} with the overrides of scripts/fault_matrix.py\n{spec.to_yaml()}",
+                              encoding="utf-8")
+        cmd = [str(Path(sys.executable).with_name("crs-pbvs")), "sweep", str(sweep_file), "--out", str(folder),
                "--jobs", str(jobs)]  # fmt: skip
         print("$", " ".join(cmd), flush=True)
         subprocess.run(cmd, check=True)
@@ -294,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
           f"on {args.jobs} worker(s)", flush=True)  # fmt: skip
     args.out.mkdir(parents=True, exist_ok=True)
     if args.cli:
-        rows, wall = _run_cli(args.matrix, args.out, args.jobs, cells)
+        rows, wall = _run_cli(args.matrix, args.out, args.jobs, cells, starts=args.starts, duration=args.duration,
+                              estimators=estimators)
         runner = "crs-pbvs sweep, in-process graph"
     else:
         rows, wall = _run_loop(cases, args.out, args.jobs)
