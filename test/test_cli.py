@@ -163,3 +163,21 @@ def test_a_run_stopped_by_a_signal_leaves_a_closed_bag(signum, tmp_path):
     with open_bag(tmp_path / "cut") as reader:  # metadata.yaml written, counts checked against the file
         assert reader.message_counts["/joint_states"] >= 100
         assert sum(1 for _ in reader.messages(["/pbvs/error"])) == reader.message_counts["/pbvs/error"]
+
+
+def test_compare_reestimates_the_reference_bag_with_posit_ransac(tmp_path):
+    """`crs-pbvs compare` takes the new estimator names (posit_ransac) next to the others: one row each."""
+    out = tmp_path / "cmp"
+    done = run_cli("compare", str(REFERENCE_BAG), "--estimators", "posit,posit_ransac,ekf", "--out", str(out),
+                   cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = {line.split()[0]: line.split() for line in done.stdout.splitlines() if line.split()}
+    for name in ("posit", "posit_ransac", "ekf"):
+        assert name in rows and int(rows[name][2]) == 0  # a row per estimator, no failures
+    assert int(rows["posit_ransac"][1]) == int(rows["posit"][1]) > 100  # every recorded image re-estimated
+    # noise-free reference bag: posit_ransac (every point an inlier) is as exact as posit
+    assert float(rows["posit_ransac"][4]) < 0.01 and float(rows["posit_ransac"][5]) < 0.01
+    assert (tmp_path / "cmp_errors.png").stat().st_size > 0
+    bad = run_cli("compare", str(REFERENCE_BAG), "--estimators", "posit,ransac", "--out", str(tmp_path / "x"),
+                  cwd=tmp_path)  # fmt: skip
+    assert bad.returncode == 2 and "posit_ransac" in bad.stderr  # unknown name: the valid names listed

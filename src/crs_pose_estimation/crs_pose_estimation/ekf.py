@@ -16,7 +16,7 @@ rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sig
 (eq. (20)) is analytic: ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)`` with ``dP_c/dt = I``
 and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
 to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
-gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one LU solve (LAPACK ``gesv``, no explicit
+gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (LAPACK ``posv``, no explicit
 inverse); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
 and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
 every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
@@ -74,7 +74,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg.lapack import dgesv
+from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, rotation_zyx
@@ -256,9 +256,26 @@ class PoseEKF:
         self._P_h_chart = self._P_h.copy()  # [R_ref P_o 1]: the model points seen in the chart
         self._R_ref = np.eye(3)
         self._pixel_var_eye: dict[int, FloatArray] = {}
+        self._pixel_var = self.pixel_sigma**2
+        self._all_points = np.ones(n_obj, dtype=bool)  # point_mask of a frame with every point used (read-only)
+        self._all_points.setflags(write=False)
+        self._all_points_shape = (n_obj, 2) if self.min_points <= n_obj else ()  # () : no fast path
         self._eye12 = np.eye(12)
-        self._f = np.array([camera.fx, camera.fy])
-        self._pp = np.array(camera.principal_point, dtype=np.float64)
+        cx, cy = camera.principal_point
+        self._intrinsics = (float(camera.fx), float(camera.fy), float(cx), float(cy))
+        # W (4, 21) of _measure, [b, 7 c + k]: the constant entries set here (d/dt of K P_c: K's columns), the
+        # pose-dependent ones at _W_index (in the order _measure writes them)
+        W = np.zeros((4, 3, 7))
+        W[3, :, 1:4] = [[camera.fx, 0.0, cx], [0.0, camera.fy, cy], [0.0, 0.0, 1.0]]  # d(K t)/dt = K
+        index = []
+        for b in range(3):
+            index += [(b, 0, 0), (b, 0, 4), (b, 0, 5)] + ([(b, 0, 6)] if b else [])
+            index += [(b, 1, 0), (b, 1, 4), (b, 1, 5)] + ([(b, 1, 6)] if b else [])
+            index += [(b, 2, 0), (b, 2, 5)] + ([(b, 2, 6)] if b else [])
+        index += [(3, 0, 0), (3, 1, 0), (3, 2, 0)]
+        self._W = W.reshape(4, 21)
+        self._W_flat = self._W.reshape(-1)  # a view: writes go to _W
+        self._W_index = np.ravel_multi_index(np.array(index).T, (4, 3, 7))
         self._gates: dict[int, float] = {}
         self._transition: tuple[float, FloatArray, FloatArray, FloatArray] | None = None  # (dt, A, A^T, Q)
         self._x = np.zeros(12)
@@ -417,11 +434,6 @@ class PoseEKF:
         self._x, self._P = x, 0.5 * (P + P.T)
         self.recentres += 1
 
-    def _maybe_recentre(self) -> None:
-        a, b, c = self._x[3:6].tolist()
-        if max(abs(a), abs(b), abs(c)) > self.recentre_threshold:
-            self._recentre()
-
     @staticmethod
     def _transform(x: FloatArray) -> FloatArray:
         """``T_camera_object`` (4,4) of the pose part of a state (internal order), ``R`` of eq. (1)."""
@@ -522,49 +534,49 @@ class PoseEKF:
     def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20).
 
-        One product ``P_h W`` gives, per point, ``P_c = R P_o + t`` and its derivatives: ``dP_c/dt = I``
-        and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi) P_o`` of the closed-form ``R`` of eq.
-        (1). Then ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)``.
+        One product ``P_h W`` gives, per point, ``p = K (R P_o + t)`` (K the camera matrix) and its
+        derivatives: ``dP_c/dt = I`` and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi) P_o`` of
+        the closed-form ``R`` of eq. (1), times K. Then ``(u, v) = (p_0, p_1) / Z`` and ``d(u, v) = (dp_01 -
+        (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0, 1)).
+        ``W`` is a buffer of the filter: only its 39 pose-dependent entries are written per call.
         """
         tx, ty, tz, phi, alpha, psi = pose.tolist()
         cf, sf = math.cos(phi), math.sin(phi)
         ca, sa = math.cos(alpha), math.sin(alpha)
         cp, sp = math.cos(psi), math.sin(psi)
+        fx, fy, cx, cy = self._intrinsics
+        # rows of K R (R of eq. (1)); Z row = R row 2
+        r20, r21, r22 = -sa, ca * sp, ca * cp
         r00, r01, r02 = cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp
         r10, r11, r12 = sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp
-        r20, r21, r22 = -sa, ca * sp, ca * cp
-        # dR/dphi = [z]x R (rows -R1, R0, 0); dR/dpsi = R [x]x (columns 0, R2, -R1); dR/dalpha term by term
+        # dR/dalpha term by term; dR/dphi = [z]x R (rows -R1, R0, 0); dR/dpsi = R [x]x (columns 0, R2, -R1)
         a00, a01, a02 = -cf * sa, cf * ca * sp, cf * ca * cp
         a10, a11, a12 = -sf * sa, sf * ca * sp, sf * ca * cp
         a20, a21, a22 = -ca, -sa * sp, -sa * cp
-        # W[b, c, k]: k = 0 the point (row c of [R t]), k = 1..3 d/dt, k = 4..6 d/d(phi, alpha, psi)
-        W = np.array(
-            [
-                [r00, 0.0, 0.0, 0.0, -r10, a00, 0.0],  # b = x; c = X
-                [r10, 0.0, 0.0, 0.0, r00, a10, 0.0],  # c = Y
-                [r20, 0.0, 0.0, 0.0, 0.0, a20, 0.0],  # c = Z
-                [r01, 0.0, 0.0, 0.0, -r11, a01, r02],  # b = y
-                [r11, 0.0, 0.0, 0.0, r01, a11, r12],
-                [r21, 0.0, 0.0, 0.0, 0.0, a21, r22],
-                [r02, 0.0, 0.0, 0.0, -r12, a02, -r01],  # b = z
-                [r12, 0.0, 0.0, 0.0, r02, a12, -r11],
-                [r22, 0.0, 0.0, 0.0, 0.0, a22, -r21],
-                [tx, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],  # b = the homogeneous 1
-                [ty, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
-                [tz, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-            ]
-        ).reshape(4, 21)
-        D = (P_h @ W).reshape(-1, 3, 7)  # D[j, c, 0] = P_c[j, c]; D[j, c, 1:] = dP_c[j, c] / dpose
+        # W[b, c, k] (b: the point's coordinate x, y, z, 1; c: the row of K [R t]; k = 0 the point, 1..3 d/dt,
+        # 4..6 d/d(phi, alpha, psi)); rows c = 0, 1 of K are (fx, 0, cx), (0, fy, cy)
+        self._W_flat[self._W_index] = (
+            fx * r00 + cx * r20, fx * -r10, fx * a00 + cx * a20,  # b = x
+            fy * r10 + cy * r20, fy * r00, fy * a10 + cy * a20,
+            r20, a20,
+            fx * r01 + cx * r21, fx * -r11, fx * a01 + cx * a21, fx * r02 + cx * r22,  # b = y
+            fy * r11 + cy * r21, fy * r01, fy * a11 + cy * a21, fy * r12 + cy * r22,
+            r21, a21, r22,
+            fx * r02 + cx * r22, fx * -r12, fx * a02 + cx * a22, fx * -r01 - cx * r21,  # b = z
+            fy * r12 + cy * r22, fy * r02, fy * a12 + cy * a22, fy * -r11 - cy * r21,
+            r22, a22, -r21,
+            fx * tx + cx * tz, fy * ty + cy * tz, tz,  # b = 1
+        )
+        D = (P_h @ self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
         Z = D[:, 2, 0]
-        if np.minimum.reduce(Z) <= self.camera.min_depth:  # (Z <= min_depth).any() in one reduction
+        if np.minimum.reduce(Z) <= self.camera.min_depth:  # Z.min() without its Python wrapper
             raise BehindCameraError(
                 f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
                 f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
             )
-        inv_z = 1.0 / Z
-        xy = D[:, :2, 0] * inv_z[:, None]  # (X/Z, Y/Z)
-        g = xy * self._f + self._pp
-        H = (inv_z[:, None] * self._f)[:, :, None] * (D[:, :2, 1:] - xy[:, :, None] * D[:, 2:, 1:])
+        D *= (1.0 / Z)[:, None, None]  # now D[j, :2, 0] = (u, v), D[j, 2, 0] = 1 and the derivatives over Z
+        g = D[:, :2, :1]
+        H = D[:, :2, 1:] - g * D[:, 2:, 1:]
         return g.reshape(-1), H.reshape(-1, 6)
 
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
@@ -596,31 +608,43 @@ class PoseEKF:
         :class:`BehindCameraError` when the prediction puts a point behind the camera, and
         :class:`EstimationError` for malformed image points or an uninitialised filter.
         """
-        self._require_initialised()
+        if not self._initialised:
+            self._require_initialised()
         if stamp is None or not math.isfinite(stamp):
             raise TimestampError(f"PoseEKF.update: expected a finite stamp (s), got {stamp}")
-        dt = float(stamp) - self._stamp
+        stamp = float(stamp)
+        dt = stamp - self._stamp
         if not dt > 0:
             raise TimestampError(
                 f"PoseEKF.update: expected a stamp after the last one ({self._stamp:.9f} s), "
-                f"got {float(stamp):.9f} s (dt = {dt:.3g} s)"
+                f"got {stamp:.9f} s (dt = {dt:.3g} s)"
             )
-        uv, mask = usable_mask(image_points, len(self.object_points))
-        m = int(np.count_nonzero(mask))
-        if m < self.min_points:
-            raise NotEnoughPointsError(self.min_points, m, "ekf")
+        if (  # every point seen (the usual frame): one reduction tells, the mask is the constant all-true one
+            type(image_points) is np.ndarray
+            and image_points.shape == self._all_points_shape
+            and image_points.dtype == np.float64
+            and math.isfinite(np.add.reduce(image_points, axis=None))
+        ):
+            uv, mask, m, full = image_points, self._all_points, len(self._all_points), True
+        else:
+            uv, mask = usable_mask(image_points, len(self.object_points))
+            m = int(np.count_nonzero(mask))
+            if m < self.min_points:
+                raise NotEnoughPointsError(self.min_points, m, "ekf")
+            full = m == len(mask)
         x, P = self._predict(dt)
-        full = m == len(mask)
         z = (uv if full else uv[mask]).reshape(-1)
         g, Hp = self._measure(x[:6], self._P_h_chart if full else self._P_h_chart[mask])
-        nu = z - g
-        PHt = P[:, :6] @ Hp.T  # (12, 2m)
+        # B = [P H^T | nu]^T (13, 2m), written in place: the right-hand sides of one Cholesky solve
+        B = np.empty((13, 2 * m))
+        PHt = np.matmul(P[:, :6], Hp.T, out=B[:12])  # (12, 2m)
+        nu = np.subtract(z, g, out=B[12])
         S = Hp @ PHt[:6]
         S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
-        # [K^T | S^-1 nu] in one LAPACK gesv (np.linalg.solve's routine, without its per-call overhead)
-        _, _, X, info = dgesv(S, np.concatenate((PHt, nu[None, :])).T)
+        # [K^T | S^-1 nu] from one LAPACK posv (Cholesky of the SPD S; no explicit inverse)
+        _, X, info = dposv(S, B.T)
         if info != 0:
-            raise EstimationError("PoseEKF.update: singular innovation covariance")
+            raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
         nis = float(nu @ X[:, 12])
         used = mask
         gated = 0
@@ -637,42 +661,68 @@ class PoseEKF:
                 used = mask.copy()
                 used[np.flatnonzero(mask)[~keep]] = False
                 m -= gated
-                self._stamp = float(stamp)
+                self._stamp = stamp
                 self.point_mask, self.gated_points = used, gated
                 if m < self.min_points:  # too few points agree with the prediction: reject the frame
-                    self.innovation, self.nis, self.n_points = nu, math.inf, m
-                    self.rejected = True
-                    self.consecutive_rejections += 1
-                    self._x, self._P = x, 0.5 * (P + P.T)
-                    self._maybe_recentre()
-                    return self._pose_T(self._x)
+                    self.innovation, self.nis, self.n_points = nu.copy(), math.inf, m
+                    return self._reject(x, P)
                 rows = np.repeat(keep, 2)
                 nu, Hp, PHt = nu[rows], Hp[rows], PHt[:, rows]
-                _, _, X, info = dgesv(S[np.ix_(rows, rows)], np.concatenate((PHt, nu[None, :])).T)
+                _, X, info = dposv(S[np.ix_(rows, rows)], np.concatenate((PHt, nu[None, :])).T)
                 if info != 0:
-                    raise EstimationError("PoseEKF.update: singular innovation covariance")
+                    raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
                 nis = float(nu @ X[:, 12])
         self.innovation, self.nis, self.n_points = nu, nis, m
         self.point_mask, self.gated_points = used, gated
-        self._stamp = float(stamp)
-        if nis > self._gate(2 * m):
-            self.rejected = True
-            self.consecutive_rejections += 1
-            self._x, self._P = x, 0.5 * (P + P.T)
-            self._maybe_recentre()
-            return self._pose_T(self._x)
+        self._stamp = stamp
+        if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
+            return self._reject(x, P)
         K = X[:, :12].T  # (12, 2m), eq. (21)
-        x = x + PHt @ X[:, 12]  # eq. (22): K nu
-        x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi
+        x += PHt @ X[:, 12]  # eq. (22): K nu (x is the prediction's own array)
         IKH = self._eye12.copy()
         IKH[:, :6] -= K @ Hp
-        Pn = IKH @ P @ IKH.T + (self.pixel_sigma**2) * (K @ K.T)  # eq. (23), Joseph form
-        self._x, self._P = x, 0.5 * (Pn + Pn.T)
+        Pn = IKH @ P @ IKH.T
+        Pn += self._pixel_var * (K @ K.T)  # eq. (23), Joseph form
+        Pn += Pn.T  # symmetrised: (Pn + Pn^T) / 2
+        Pn *= 0.5
+        self._x, self._P = x, Pn
         self.rejected = False
         self.consecutive_rejections = 0
         self.n_updates += 1
-        self._maybe_recentre()
-        return self._pose_T(self._x)
+        return self._finish()
+
+    def _reject(self, x: FloatArray, P: FloatArray) -> FloatArray:
+        """Keep the prediction (``x``, ``P``) as the state: the frame was rejected."""
+        self.rejected = True
+        self.consecutive_rejections += 1
+        self._x, self._P = x, 0.5 * (P + P.T)
+        return self._finish()
+
+    def _finish(self) -> FloatArray:
+        """Wrap the angles into [-pi, pi), re-centre the chart if needed, and return ``T_camera_object``."""
+        x = self._x
+        a, b, c = x[3:6].tolist()
+        if not (-math.pi <= a < math.pi and -math.pi <= b < math.pi and -math.pi <= c < math.pi):
+            x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi  # only when outside (rounding otherwise)
+            a, b, c = x[3:6].tolist()
+        if max(abs(a), abs(b), abs(c)) > self.recentre_threshold:
+            self._recentre()
+            a = b = c = 0.0
+        cf, sf = math.cos(a), math.sin(a)
+        ca, sa = math.cos(b), math.sin(b)
+        cp, sp = math.cos(c), math.sin(c)
+        Rc = np.array(
+            (
+                (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
+                (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
+                (-sa, ca * sp, ca * cp),
+            )
+        )
+        T = np.empty((4, 4))
+        np.matmul(Rc, self._R_ref, out=T[:3, :3])
+        T[:3, 3] = self._x[:3]
+        T[3] = (0.0, 0.0, 0.0, 1.0)
+        return T
 
     def _pixel_variance_eye(self, dim: int) -> FloatArray:
         """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""

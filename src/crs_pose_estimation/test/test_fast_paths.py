@@ -327,3 +327,28 @@ def test_measurement_jacobian_equals_the_geometry_route() -> None:
         J_ref[:, 3:] = J_ref[:, 3:] @ euler_rate_matrix(pose[3], pose[4])
         assert np.abs(J - J_ref).max() < 1e-12 * np.abs(J_ref).max()
         assert np.abs(g - CAM.project(P_c).ravel()).max() < 1e-10
+
+
+def test_ekf_full_frame_fast_path_equals_the_validated_path() -> None:
+    """A float64 (8, 2) frame with every point skips usable_mask; the same frames as lists (validated by
+    usable_mask) give the same filter bit for bit, and bad frames still fail on the fast path's fall-back."""
+    rng = np.random.default_rng(31)
+    traj = random_smooth_trajectory(rng, CAM, duration=3.0)
+    fast, checked = PoseEKF(CAM, P_O), PoseEKF(CAM, P_O)
+    for f in (fast, checked):
+        f.reset(traj.T_camera_object[0], 0.0)
+    for k in range(1, len(traj.stamps)):
+        uv = image_features(CAM, traj.T_camera_object[k], P_O, pixel_noise=1.0, rng=rng)
+        T_fast = fast.update(uv, float(traj.stamps[k]))
+        T_checked = checked.update(uv.tolist(), float(traj.stamps[k]))
+        assert np.array_equal(T_fast, T_checked)
+        assert np.array_equal(fast.chart_covariance, checked.chart_covariance) and fast.nis == checked.nis
+        assert np.array_equal(fast.point_mask, checked.point_mask) and fast.point_mask.all()
+    with pytest.raises(ValueError, match="infinity"):
+        bad = uv.copy()
+        bad[2, 0] = math.inf
+        fast.update(bad, 100.0)
+    strict = PoseEKF(CAM, P_O, min_points=9)  # more points than the cube has: every frame is too few
+    strict.reset(traj.T_camera_object[0], 0.0)
+    with pytest.raises(ValueError, match="9"):
+        strict.update(uv, 1.0)
