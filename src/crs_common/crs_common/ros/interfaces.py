@@ -88,25 +88,28 @@ CAMERA_IMAGE = Topic("/camera/image/compressed", "sensor_msgs/msg/CompressedImag
 #: no tf2 wheels exist here, so it is serialised with rosbags and never published on DDS.
 TF = Topic("/tf", "tf2_msgs/msg/TFMessage", TopicQos(depth=100))
 
-#: The data topics of the graph, in the order of DESIGN.md section 4: what the recorder records by
+#: The data topics of the graph by name, in the order of DESIGN.md section 4: what the recorder records by
 #: default and what the in-process graph monitors. /clock is not among them (the log time of every
 #: message already is the simulated time, and the player regenerates /clock from it).
-GRAPH_TOPICS: tuple[Topic, ...] = (
-    JOINT_STATES,
-    CAMERA_POSE,
-    JOINT_COMMANDS,
-    CAMERA_INFO,
-    FEATURES,
-    TRUE_OBJECT_POSE,
-    OBJECT_POSE,
-    OBJECT_POSE_COVARIANCE,
-    PBVS_ERROR,
-    DIAGNOSTICS,
-    SCENE_MARKERS,
-)
+GRAPH_TOPICS: dict[str, Topic] = {
+    t.name: t
+    for t in (
+        JOINT_STATES,
+        CAMERA_POSE,
+        JOINT_COMMANDS,
+        CAMERA_INFO,
+        FEATURES,
+        TRUE_OBJECT_POSE,
+        OBJECT_POSE,
+        OBJECT_POSE_COVARIANCE,
+        PBVS_ERROR,
+        DIAGNOSTICS,
+        SCENE_MARKERS,
+    )
+}
 
 #: Every topic of the table by name.
-TOPICS: dict[str, Topic] = {t.name: t for t in (*GRAPH_TOPICS, CLOCK, CAMERA_IMAGE, TF)}
+TOPICS: dict[str, Topic] = {**GRAPH_TOPICS, **{t.name: t for t in (CLOCK, CAMERA_IMAGE, TF)}}
 
 
 class UnknownTopicError(CrsValueError):

@@ -15,28 +15,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from crs_common.ros import interfaces as itf
 from crs_pbvs.bag.errors import BagError
 from crs_pbvs.bag.writer import COMPRESSIONS
 
-#: The data topics of DESIGN.md section 4 and their types. /clock is not recorded by default: the log
-#: time of every message already is the simulated time, and the player regenerates /clock from it.
+#: The topics recorded by default and their types, from the interface table: the graph's data topics and
+#: the rendered camera image. /clock is not among them (the log time of every message already is the
+#: simulated time, and the player regenerates /clock from it).
 GRAPH_TOPIC_TYPES: dict[str, str] = {
-    "/joint_states": "sensor_msgs/msg/JointState",
-    "/camera/pose": "geometry_msgs/msg/PoseStamped",
-    "/joint_velocity_controller/commands": "std_msgs/msg/Float64MultiArray",
-    "/camera/camera_info": "sensor_msgs/msg/CameraInfo",
-    "/camera/features": "geometry_msgs/msg/PolygonStamped",
-    "/ground_truth/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose": "geometry_msgs/msg/PoseStamped",
-    "/object_pose_with_covariance": "geometry_msgs/msg/PoseWithCovarianceStamped",
-    "/pbvs/error": "geometry_msgs/msg/TwistStamped",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/scene/markers": "visualization_msgs/msg/MarkerArray",
-    "/camera/image/compressed": "sensor_msgs/msg/CompressedImage",
+    t.name: t.type_name for t in (*itf.GRAPH_TOPICS.values(), itf.CAMERA_IMAGE)
 }
-#: Topics whose publishers are transient-local (latched) in our graph.
-LATCHED_TOPICS = frozenset({"/camera/camera_info"})
-KNOWN_TOPIC_TYPES: dict[str, str] = {**GRAPH_TOPIC_TYPES, "/clock": "rosgraph_msgs/msg/Clock"}
 
 
 class RecorderConfigError(BagError):
