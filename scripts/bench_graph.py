@@ -36,9 +36,10 @@ from typing import Any
 import rclpy
 from rclpy.context import Context
 from rclpy.experimental import EventsExecutor
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import QoSProfile
 
-from crs_common.ros.interfaces import GRAPH_TOPICS
+from crs_common.ros.interfaces import GRAPH_TOPICS, TOPICS
+from crs_common.ros.node import qos_profile
 from crs_pbvs.experiment.closed_loop import run_closed_loop
 from crs_pbvs.experiment.graph import InProcessGraph
 from crs_pbvs.experiment.scenario import Scenario, load_scenario
@@ -80,9 +81,8 @@ def run_floor(traffic: dict[str, Any], timeout: float = 120.0) -> tuple[float, i
         received: Counter[str] = Counter()
         publishers = {}
         for topic in counts:
-            qos = QoSProfile(depth=10)
-            if topic == "/camera/camera_info":
-                qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            entry = TOPICS.get(topic)
+            qos = qos_profile(entry) if entry is not None else QoSProfile(depth=10)
             msg_type = type(traffic["messages"][topic])
             publishers[topic] = node.create_publisher(msg_type, topic, qos)
             for _ in range(subs.get(topic, 1)):
