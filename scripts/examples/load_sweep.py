@@ -4,7 +4,7 @@ import sys
 
 import pandas as pd
 
-folder = sys.argv[1] if len(sys.argv) > 1 else "sweeps/sweep_noise"
+folder = sys.argv[1] if len(sys.argv) > 1 else "out/sweeps/sweep_noise"
 results = pd.read_parquet(f"{folder}/results.parquet")  # one row per case
 table = results.groupby(["estimator", "pixel_noise"]).agg(
     cases=("case", "size"),

@@ -352,7 +352,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         names = _estimators(args.estimators) if args.estimators else None
         spec = shorthand_spec(base, 20 if args.runs is None else args.runs, estimators=names, seed=args.seed or 0)
         stem = Path(args.scenario).stem if args.scenario else "sweep"
-    out = Path(args.out) if args.out else Path("sweeps") / f"{stem}_{datetime.now():%Y%m%d_%H%M%S}"
+    out = Path(args.out) if args.out else Path("out") / "sweeps" / f"{stem}_{datetime.now():%Y%m%d_%H%M%S}"
     local = f"a local cluster of {args.jobs or os.cpu_count()} worker(s)"
     where = args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or local
     print(f"sweep {stem}: results in {out}/results.parquet; running on {where}", flush=True)
@@ -433,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("sweep", nargs="?", help="sweep YAML file (axes, start poses, base scenario); "
                        "without it, --runs/--estimators/--seed make the grid")
     sweep.add_argument("--out", help="results folder; a rerun with the same folder runs only the missing cases "
-                       "(default: sweeps/<name>_<date>_<time>)")
+                       "(default: out/sweeps/<name>_<date>_<time>)")
     sweep.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT "
                        "(default: $DASK_SCHEDULER_ADDRESS, else a local cluster)")
     sweep.add_argument("--jobs", type=int, help="local cluster: worker processes (default: one per core)")

@@ -216,7 +216,7 @@ def test_a_sweep_file_in_the_docs_parses(tmp_path):
     (tmp_path / "base.yaml").write_text("duration: 2.0\n")
     import textwrap
 
-    yaml_text = textwrap.dedent(block).replace("faults.outlier_probability: [0.0, 0.05]", "gain: [0.4, 0.6]")
+    yaml_text = textwrap.dedent(block)
     (tmp_path / "doc.yaml").write_text(yaml_text)
     assert len(build_cases(load_sweep(tmp_path / "doc.yaml"))) == 2 * 2 * 2 * 10
 
@@ -227,3 +227,14 @@ def test_a_case_refuses_to_run_on_other_software():
     expected = {**software_versions(), "crs_pbvs": "9.9.9"}
     with pytest.raises(SweepVersionError, match=r"runs other software: crs_pbvs 9\.9\.9 here, .* there"):
         run_case(0, load_scenario().to_dict(), expected)
+
+
+def test_nested_fault_fields_are_axes_by_dotted_name():
+    spec = spec_from_dict({"axes": {"faults.outlier_probability": [0, 0.05], "faults.drop_probability": [0.0, 0.1]}})
+    cases = build_cases(spec)
+    got = [(c.scenario.faults.outlier_probability, c.scenario.faults.drop_probability) for c in cases]
+    assert got == [(0.0, 0.0), (0.0, 0.1), (0.05, 0.0), (0.05, 0.1)]
+    with pytest.raises(SweepError, match="faults: unknown field"):
+        build_cases(spec_from_dict({"axes": {"faults.nope": [1]}}))
+    with pytest.raises(SweepError, match="faults is a group of fields; name one of them"):
+        spec_from_dict({"axes": {"faults": [1]}})
