@@ -120,7 +120,8 @@ def inprocess_child(args: argparse.Namespace) -> int:
             graph.run(duration=min(60.0, args.sim_duration - graph.now))
             graph.accumulator = graph.monitor.accumulator = RunAccumulator(graph.scenario)  # history for figures
             print(f"t_sim {graph.now:.1f}", flush=True)
-        published = {t: n for t, n in graph.result().message_counts.items() if t in GRAPH_TOPICS}
+        names = {t.name for t in GRAPH_TOPICS}
+        published = {t: n for t, n in graph.result().message_counts.items() if t in names}
     print("RESULT " + json.dumps({"published": published}), flush=True)
     return 0
 
