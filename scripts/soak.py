@@ -104,7 +104,6 @@ def bag_counts(bag: Path) -> tuple[Counter[str], Counter[str]]:
 
 def inprocess_child(args: argparse.Namespace) -> int:
     """Run the in-process graph with a bag; print progress lines and a final JSON line of counts."""
-    from crs_common.ros.interfaces import GRAPH_TOPICS
     from crs_pbvs.experiment.graph import InProcessGraph
     from crs_pbvs.experiment.outcome import RunAccumulator
     from crs_pbvs.experiment.scenario import load_scenario
@@ -120,8 +119,8 @@ def inprocess_child(args: argparse.Namespace) -> int:
             graph.run(duration=min(60.0, args.sim_duration - graph.now))
             graph.accumulator = graph.monitor.accumulator = RunAccumulator(graph.scenario)  # history for figures
             print(f"t_sim {graph.now:.1f}", flush=True)
-        names = {t.name for t in GRAPH_TOPICS}
-        published = {t: n for t, n in graph.result().message_counts.items() if t in names}
+        # the graph's own counters (its result() needs the run history, which the soak resets)
+        published = {t: int(n) for t, n in graph._published().items() if t in graph.topics}
     print("RESULT " + json.dumps({"published": published}), flush=True)
     return 0
 
