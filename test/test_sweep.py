@@ -119,6 +119,7 @@ def _case_data(rows: list[dict]) -> dict[int, dict]:
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
 def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_on_request(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
     local = _sweep("tiny.yaml", "--out", "local", "--jobs", "2", cwd=tmp_path)
@@ -144,6 +145,7 @@ def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_o
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
 def test_a_worker_killed_mid_case_loses_only_that_attempt(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY.replace("duration: 0.5", "duration: 1.5"))
     from distributed import Client
@@ -181,6 +183,7 @@ def test_a_worker_killed_mid_case_loses_only_that_attempt(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
 def test_an_interrupted_local_sweep_keeps_its_cases_and_a_rerun_finishes_it(tmp_path):
     (tmp_path / "tiny.yaml").write_text(TINY)
     argv = [str(CRS_PBVS), "sweep", "tiny.yaml", "--out", "out", "--jobs", "2"]
@@ -246,6 +249,7 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.ros
+@pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
 def test_a_worker_with_other_software_is_refused_before_any_case_runs(tmp_path):
     # The worker's environment has another crs_pbvs distribution first on its path (what a stale install on
     # another machine looks like to importlib.metadata).
