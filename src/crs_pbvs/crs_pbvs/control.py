@@ -551,8 +551,10 @@ def _command(
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(qv)
     R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T  # = (R_B_E R_Ed_E^T)^T
     w = cfg.weights
-    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
+    if clearance(qv, lim) >= margin > 0:
+        return _command_clear(qv, e, R_Ed_B, J, e_task, lam, cfg)
+    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
@@ -585,6 +587,64 @@ def _command(
         damping=dls.mu,
         limited_joints=limited_joints,
         blocked_joints=blocked_joints,
+    )
+
+
+def _command_clear(
+    qv: FloatArray, e: FloatArray, R_Ed_B: FloatArray, J: FloatArray, e_task: FloatArray, lam: float,
+    cfg: ControllerConfig,
+) -> ControlOutput:
+    """:func:`_command` with every joint farther than the margin from its limits (the common case).
+
+    The same arithmetic as the stages (so the same floats, tested in test/test_control_stages.py): stage 2's
+    SVD and solve, stage 3 returns that solution unchanged (every cap infinite), stage 4 only the speed
+    scaling, stage 5; without the stages' intermediate objects and the penalty bookkeeping.
+    """
+    w = cfg.weights
+    U_J, s, Vt, info = dgesdd(w[:, None] * J, compute_uv=1, full_matrices=0)
+    if info != 0:
+        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
+    s_list = s.tolist()
+    s0, s_min = s_list[0], s_list[-1]
+    cond = s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
+    mu = 0.0
+    damping, threshold = cfg.damping, cfg.damping_threshold
+    if damping > 0 and s_min < threshold:
+        mu = damping * math.sqrt(1.0 - (s_min / threshold) ** 2)
+    d = s * s + mu * mu
+    if float(d[-1]) > 1e-15 * float(d[0]):
+        inv = 1.0 / d
+    else:
+        keep = d > 1e-15 * float(d[0])
+        inv = np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
+    U = np.empty((6, 5))
+    U[:3] = R_Ed_B @ U_J[:3]
+    U[3:] = R_Ed_B @ U_J[3:]
+    qdot = Vt.T @ (s * inv * (U.T @ (-lam * w * e_task)))
+    velocity_scale = _velocity_scale(qdot, cfg.vmax)
+    if velocity_scale != 1.0:
+        qdot = qdot * velocity_scale
+    singularity_scale = singularity_stage(qv, qdot, cond, w, cfg)
+    qdot = qdot * singularity_scale
+    converged = cfg.is_converged(e)
+    if converged:
+        status = ControlStatus.CONVERGED
+    elif singularity_scale == 0.0:
+        status = ControlStatus.HALTED_SINGULARITY
+    elif singularity_scale < 1.0:
+        status = ControlStatus.DECELERATING_SINGULARITY
+    else:
+        status = ControlStatus.SERVOING
+    return ControlOutput(
+        joint_velocities=qdot + 0.0,  # no negative zeros
+        status=status,
+        error=e,
+        condition_number=cond,
+        gain=lam,
+        converged=converged,
+        velocity_scale=velocity_scale,
+        singularity_scale=singularity_scale,
+        damping=mu,
     )
 
 
@@ -663,6 +723,7 @@ class PBVSController:
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
+        self._error_cache: tuple[bytes, FloatArray, FloatArray, FloatArray] | None = None  # (key, T_C_O, e, R_Ed_E)
 
     def reset(self, t: float | None = None) -> None:
         """Start again at time t (s): smooth start from the next error, no convergence, no time yet."""
@@ -677,6 +738,7 @@ class PBVSController:
         self._last_T_C_O: FloatArray | None = None
         self._last_key = b""
         self._last_e: FloatArray | None = None
+        self._error_cache = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
 
     @property
@@ -767,14 +829,28 @@ class PBVSController:
                 gain=0.0,
                 converged=False,
             )
-        try:
-            T_C_O = check_transform(T_camera_object, "T_camera_object")
-        except TransformError as exc:
-            raise ControlError(str(exc)) from exc
-        if np.array_equal(T_C_O, self._T_Cd_O):
-            e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+        # The estimate is reused over several control ticks: the same bytes as the last checked one (for the
+        # same goal) have the same error, so the check and the error are done once per new estimate.
+        cached = self._error_cache
+        if (
+            cached is not None
+            and isinstance(T_camera_object, np.ndarray)
+            and T_camera_object.shape == (4, 4)
+            and T_camera_object.dtype == np.float64
+            and T_camera_object.tobytes() == cached[0]
+        ):
+            T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]
         else:
-            e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+            try:
+                T_C_O = check_transform(T_camera_object, "T_camera_object")
+            except TransformError as exc:
+                raise ControlError(str(exc)) from exc
+            if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
+                e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+            else:
+                e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+            T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
+            self._error_cache = (T_C_O.tobytes(), T_C_O, e.copy(), R_Ed_E)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)

@@ -224,3 +224,65 @@ def test_a_covariance_sizes_the_band_through_the_hand_eye_transform():
 def test_bad_band_settings_are_rejected(kwargs, match):
     with pytest.raises(ControlError, match=match):
         ControllerConfig(**kwargs)
+
+
+def _staged_command(q, e, cfg):
+    """The reference: the five public stages composed by hand (the form of the module docstring)."""
+    R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
+    T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
+    R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T
+    lam = cfg.gain_for(e)
+    dls = damped_weighted_least_squares(J, R_Ed_B, cfg.weights, cfg.damping, cfg.damping_threshold)
+    lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
+    limits = joint_limit_penalty(dls, -lam * cfg.weights * e, q, lim, vmax, margin)
+    qdot, velocity_scale, over = scale_to_limits(limits.qdot, q, lim, vmax, margin)
+    sing = singularity_stage(q, qdot, dls.condition_number, cfg.weights, cfg)
+    return qdot * sing + 0.0, velocity_scale, sing, dls, over, limits
+
+
+@pytest.mark.parametrize("gain", [0.5, 5.0, 50.0])
+def test_the_fast_command_away_from_the_limits_is_the_staged_composition_exactly(gain):
+    from crs_pbvs.control import compute_command
+
+    cfg = ControllerConfig(gain=gain)
+    qs = np.concatenate([interior(300), 0.02 * RNG.standard_normal((20, 5))])  # and some near q = 0 (singular)
+    seen_fast = 0
+    for q in qs:
+        e = pbvs_error(camera_object(q), camera_object(Q_DESIRED), np.eye(4))
+        out = compute_command(q, e, cfg)
+        qdot, velocity_scale, sing, dls, over, limits = _staged_command(q, e, cfg)
+        np.testing.assert_array_equal(out.joint_velocities, qdot)
+        assert out.velocity_scale == velocity_scale and out.singularity_scale == sing
+        assert out.condition_number == dls.condition_number and out.damping == dls.mu
+        limited = (limits.penalty > 0) | ~limits.active | over
+        assert out.limited_joints == tuple(limited.tolist())
+        assert out.blocked_joints == tuple((~limits.active).tolist())
+        seen_fast += int(min(min(v - lo, hi - v) for v, (lo, hi) in zip(q, LIM, strict=True)) >= cfg.joint_limit_margin)
+    assert seen_fast >= 250  # the fast path was the one exercised
+
+
+def test_a_reused_estimate_gives_the_same_step_as_a_fresh_check():
+    cfg = ControllerConfig(hold_at_convergence=False)
+    goal = camera_object(Q_DESIRED)
+    cached, fresh = PBVSController(cfg, goal), PBVSController(cfg, goal)
+    cached.reset(0.0)
+    fresh.reset(0.0)
+    qs = interior(60)
+    T = camera_object(qs[0])
+    for k, q in enumerate(qs):
+        if k % 3 == 0:
+            T = camera_object(q)  # a new estimate every third tick, as camera 30 Hz / control 100 Hz
+        a = cached.step(q, T, 0.01 * k)
+        b = fresh.step(q, T.tolist(), 0.01 * k)  # a list: never the cached bytes path
+        np.testing.assert_array_equal(a.joint_velocities, b.joint_velocities)
+        np.testing.assert_array_equal(a.error, b.error)
+        assert a.status == b.status
+    # an estimate changed in place after a step is checked again (its new bytes miss the cache)
+    T[0, 3] = np.nan
+    with pytest.raises(ControlError, match="finite"):
+        cached.step(qs[-1], T, 1.0)
+    # a new goal: the same estimate gives the error toward the new goal
+    cached.set_desired(camera_object(qs[0]))
+    T_ok = camera_object(qs[1])
+    out = cached.step(qs[1], T_ok, 1.0)
+    np.testing.assert_allclose(out.error, pbvs_error(T_ok, camera_object(qs[0]), np.eye(4)), atol=1e-15)
