@@ -41,8 +41,8 @@ test: lint pytest
 
 test-all: lint pytest-all
 
-# Shutdown stress test, long form: 100 cycles of the six executables stopped by SIGINT/SIGTERM at random
-# moments beside two busy processes (600 stops; the suite runs 12 cycles). STRESS_SEED picks the moments.
+# Shutdown stress test, long form: 100 cycles of the eight executables stopped by SIGINT/SIGTERM at random
+# moments beside two busy processes (800 stops; `make test-all` runs 6 cycles). STRESS_SEED picks the moments.
 STRESS_CYCLES ?= 100
 STRESS_SEED ?= 0
 stress: venv

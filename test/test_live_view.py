@@ -32,7 +32,8 @@ from rosbags.typesys import Stores, get_typestore
 from websockets.sync.client import ClientConnection, connect
 
 from crs_pbvs.bag.msgdefs import message_definition
-from crs_pbvs.experiment.graph import GRAPH_TOPICS, IMAGE_TOPICS, InProcessGraph
+from crs_pbvs.experiment.graph import InProcessGraph
+from crs_pbvs.experiment.monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES
 from crs_pbvs.experiment.multiprocess import child_environment, executable
 from crs_pbvs.experiment.scenario import load_scenario
 from crs_pbvs.scene.markers import primitives_from_markers
@@ -155,7 +156,7 @@ def test_a_client_of_either_subprotocol_gets_the_graph_topics_as_published(bridg
         client = Client(url, subprotocol)
         try:
             assert client.ws.subprotocol == subprotocol
-            wanted = set(GRAPH_TOPICS) - {"/object_pose_with_covariance"}  # posit has no covariance
+            wanted = set(GRAPH_MESSAGE_TYPES) - {"/object_pose_with_covariance"}  # posit has no covariance
             _spin_until(graph, [client], lambda: wanted | {"/tf"} <= set(client.channels),
                         f"advertisement of {sorted(wanted)} and /tf")
             assert client.server_info is not None
@@ -172,14 +173,14 @@ def test_a_client_of_either_subprotocol_gets_the_graph_topics_as_published(bridg
         finally:
             client.close()
         published = {t: set(graph.monitor.messages[t]) for t in ("/joint_states", "/scene/markers")}
-    for topic, msg_type in (("/joint_states", GRAPH_TOPICS["/joint_states"]),
-                            ("/scene/markers", GRAPH_TOPICS["/scene/markers"])):
+    for topic, msg_type in (("/joint_states", GRAPH_MESSAGE_TYPES["/joint_states"]),
+                            ("/scene/markers", GRAPH_MESSAGE_TYPES["/scene/markers"])):
         for data in client.received[topic]:
             assert _as_published(data, published[topic]), f"{topic}: {len(data)} bytes the graph did not publish"
             deserialize_message(data, msg_type)
-    js = deserialize_message(client.received["/joint_states"][-1], GRAPH_TOPICS["/joint_states"])
+    js = deserialize_message(client.received["/joint_states"][-1], GRAPH_MESSAGE_TYPES["/joint_states"])
     assert list(js.name) == list(JOINT_NAMES)
-    markers = deserialize_message(client.received["/scene/markers"][-1], GRAPH_TOPICS["/scene/markers"])
+    markers = deserialize_message(client.received["/scene/markers"][-1], GRAPH_MESSAGE_TYPES["/scene/markers"])
     assert "arm" in primitives_from_markers(markers)
 
 
@@ -239,7 +240,7 @@ def test_a_bag_with_the_scene_is_read_whole_by_rosbags_and_mcap_ros2(scene_bag) 
                 reader.deserialize(raw, conn.msgtype)
                 n += 1
         assert n == sum(by_topic.values()) > 0
-        for topic in (*GRAPH_TOPICS, *IMAGE_TOPICS):
+        for topic in (*GRAPH_MESSAGE_TYPES, *IMAGE_MESSAGE_TYPES):
             assert by_topic.get(topic, 0) == counts[topic], topic
         assert counts["/joint_states"] / 5 <= by_topic["/tf"] <= counts["/camera/features"]  # <= 1 per frame
     with mcap_file.open("rb") as fh:

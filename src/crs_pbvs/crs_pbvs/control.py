@@ -257,14 +257,7 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
         T_E_C = check_transform(T_tool0_camera, "T_tool0_camera")
     except TransformError as exc:
         raise ControlError(str(exc)) from exc
-    return _pbvs_error(T_C_O, T_Cd_O, T_E_C)
-
-
-def _inverse_rigid(T_a_b: FloatArray) -> FloatArray:
-    T_b_a = np.eye(4)
-    T_b_a[:3, :3] = T_a_b[:3, :3].T
-    T_b_a[:3, 3] = -T_a_b[:3, :3].T @ T_a_b[:3, 3]
-    return T_b_a
+    return pbvs_error_unchecked(T_C_O, T_Cd_O, T_E_C)
 
 
 def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -278,8 +271,8 @@ def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray
     return e, R_Ed_E
 
 
-def _pbvs_error(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
-    """:func:`pbvs_error` on transforms already checked."""
+def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
+    """:func:`pbvs_error` on transforms already checked (STYLE.md item 13: for loops over trusted poses)."""
     if np.array_equal(T_C_O, T_Cd_O):
         return np.zeros(6)  # exactly at the goal: exactly zero (the product below rounds to ~1e-16)
     return _error_and_rotation(T_C_O, T_E_C @ T_Cd_O, T_E_C)[0]
@@ -558,8 +551,10 @@ def _command(
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(qv)
     R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T  # = (R_B_E R_Ed_E^T)^T
     w = cfg.weights
-    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
+    if clearance(qv, lim) >= margin > 0:
+        return _command_clear(qv, e, R_Ed_B, J, e_task, lam, cfg)
+    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
@@ -595,6 +590,64 @@ def _command(
     )
 
 
+def _command_clear(
+    qv: FloatArray, e: FloatArray, R_Ed_B: FloatArray, J: FloatArray, e_task: FloatArray, lam: float,
+    cfg: ControllerConfig,
+) -> ControlOutput:
+    """:func:`_command` with every joint farther than the margin from its limits (the common case).
+
+    The same arithmetic as the stages (so the same floats, tested in test/test_control_stages.py): stage 2's
+    SVD and solve, stage 3 returns that solution unchanged (every cap infinite), stage 4 only the speed
+    scaling, stage 5; without the stages' intermediate objects and the penalty bookkeeping.
+    """
+    w = cfg.weights
+    U_J, s, Vt, info = dgesdd(w[:, None] * J, compute_uv=1, full_matrices=0)
+    if info != 0:
+        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
+    s_list = s.tolist()
+    s0, s_min = s_list[0], s_list[-1]
+    cond = s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
+    mu = 0.0
+    damping, threshold = cfg.damping, cfg.damping_threshold
+    if damping > 0 and s_min < threshold:
+        mu = damping * math.sqrt(1.0 - (s_min / threshold) ** 2)
+    d = s * s + mu * mu
+    if float(d[-1]) > 1e-15 * float(d[0]):
+        inv = 1.0 / d
+    else:
+        keep = d > 1e-15 * float(d[0])
+        inv = np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
+    U = np.empty((6, 5))
+    U[:3] = R_Ed_B @ U_J[:3]
+    U[3:] = R_Ed_B @ U_J[3:]
+    qdot = Vt.T @ (s * inv * (U.T @ (-lam * w * e_task)))
+    velocity_scale = _velocity_scale(qdot, cfg.vmax)
+    if velocity_scale != 1.0:
+        qdot = qdot * velocity_scale
+    singularity_scale = singularity_stage(qv, qdot, cond, w, cfg)
+    qdot = qdot * singularity_scale
+    converged = cfg.is_converged(e)
+    if converged:
+        status = ControlStatus.CONVERGED
+    elif singularity_scale == 0.0:
+        status = ControlStatus.HALTED_SINGULARITY
+    elif singularity_scale < 1.0:
+        status = ControlStatus.DECELERATING_SINGULARITY
+    else:
+        status = ControlStatus.SERVOING
+    return ControlOutput(
+        joint_velocities=qdot + 0.0,  # no negative zeros
+        status=status,
+        error=e,
+        condition_number=cond,
+        gain=lam,
+        converged=converged,
+        velocity_scale=velocity_scale,
+        singularity_scale=singularity_scale,
+        damping=mu,
+    )
+
+
 def joint_velocities(
     q: ArrayLike, error: ArrayLike, config: ControllerConfig | None = None, *, gain: float | None = None
 ) -> FloatArray:
@@ -610,6 +663,10 @@ def joint_velocities(
 # -- the stateful controller the node holds -----------------------------------------------------------
 
 
+#: m and rad: the smallest dead band; errors below it are rounding (1e-12 of a 0.5 m, 1 rad scale is 2e4 ulp).
+ROUNDING_FLOOR = 1e-12
+
+
 class PBVSController:
     """The law over time: smooth start, the convergence hold and the time it took to converge.
 
@@ -622,10 +679,11 @@ class PBVSController:
     The dead band (``hold_at_convergence``) keeps noise from making the arm chatter: with ``sigma_t``,
     ``sigma_r`` the RMS norms of the estimate's noise seen in the error's translation (m) and rotation
     (rad) parts, the command is zero from the step where ``||t|| <= b_t = min(tol_t, hold_sigmas sigma_t)``
-    and ``theta <= b_r = min(tol_r, hold_sigmas sigma_r)`` until an error exceeds ``resume_factor`` times
-    its band. sigma comes from the estimate's covariance when ``step`` is given one (the EKF's, over
-    ``[x y z w_x w_y w_z]`` of ``T_camera_object`` with rotations about the camera axes, propagated to the
-    error at first order); otherwise it is measured from the estimates themselves: ``sigma^2 =
+    and ``theta <= b_r = min(tol_r, hold_sigmas sigma_r)`` (each at least :data:`ROUNDING_FLOOR`) until an
+    error exceeds ``resume_factor`` times its band. sigma comes from the estimate's covariance when ``step``
+    is given one (the EKF's, over ``[x y z w_x w_y w_z]`` of ``T_camera_object`` with rotations about the
+    camera axes, propagated to the error at first order); otherwise it is measured from the estimates
+    themselves: ``sigma^2 =
     E|e_k - e_(k-1)|^2 / 2`` over successive new estimates (white noise), a running mean with weight
     ``noise_smoothing``. Motion makes that an over-estimate by about ``lambda |e| / camera rate``, a few
     percent of ``|e|``, so it never holds a moving noise-free servo; with noise larger than the tolerances
@@ -665,6 +723,7 @@ class PBVSController:
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
+        self._error_cache: tuple[bytes, FloatArray, FloatArray, FloatArray] | None = None  # (key, T_C_O, e, R_Ed_E)
 
     def reset(self, t: float | None = None) -> None:
         """Start again at time t (s): smooth start from the next error, no convergence, no time yet."""
@@ -679,6 +738,7 @@ class PBVSController:
         self._last_T_C_O: FloatArray | None = None
         self._last_key = b""
         self._last_e: FloatArray | None = None
+        self._error_cache = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
 
     @property
@@ -687,7 +747,8 @@ class PBVSController:
         return math.sqrt(self._noise_var[0]), math.sqrt(self._noise_var[1])
 
     def hold_band(self, covariance: FloatArray | None = None) -> tuple[float, float]:
-        """The dead band (m, rad): ``min(tolerance, hold_sigmas * sigma)`` per part (0 while sigma is unknown)."""
+        """The dead band (m, rad): ``min(tolerance, hold_sigmas * sigma)`` per part, at least :data:`ROUNDING_FLOOR`
+        (an error below it is the rounding of the transforms, e.g. at a goal captured from the same estimate)."""
         cfg = self.config
         if covariance is not None:
             sigma_t, sigma_r = self._error_sigma(covariance)
@@ -695,7 +756,7 @@ class PBVSController:
             sigma_t, sigma_r = self.noise_sigma
         band_t = min(cfg.convergence_translation, cfg.hold_sigmas * sigma_t) if math.isfinite(sigma_t) else 0.0
         band_r = min(cfg.convergence_rotation, cfg.hold_sigmas * sigma_r) if math.isfinite(sigma_r) else 0.0
-        return band_t, band_r
+        return max(band_t, ROUNDING_FLOOR), max(band_r, ROUNDING_FLOOR)
 
     def _error_sigma(self, covariance: FloatArray) -> tuple[float, float]:
         """RMS norms of the error's translation and rotation noise for a covariance of ``T_camera_object``.
@@ -768,14 +829,28 @@ class PBVSController:
                 gain=0.0,
                 converged=False,
             )
-        try:
-            T_C_O = check_transform(T_camera_object, "T_camera_object")
-        except TransformError as exc:
-            raise ControlError(str(exc)) from exc
-        if np.array_equal(T_C_O, self._T_Cd_O):
-            e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+        # The estimate is reused over several control ticks: the same bytes as the last checked one (for the
+        # same goal) have the same error, so the check and the error are done once per new estimate.
+        cached = self._error_cache
+        if (
+            cached is not None
+            and isinstance(T_camera_object, np.ndarray)
+            and T_camera_object.shape == (4, 4)
+            and T_camera_object.dtype == np.float64
+            and T_camera_object.tobytes() == cached[0]
+        ):
+            T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]
         else:
-            e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+            try:
+                T_C_O = check_transform(T_camera_object, "T_camera_object")
+            except TransformError as exc:
+                raise ControlError(str(exc)) from exc
+            if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
+                e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+            else:
+                e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+            T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
+            self._error_cache = (T_C_O.tobytes(), T_C_O, e.copy(), R_Ed_E)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
@@ -800,7 +875,7 @@ class PBVSController:
                 self._holding = False
                 if not out.converged:
                     self.converged_at = None
-            elif not self._holding and err_t <= band_t and err_r <= band_r and (band_t > 0 or band_r > 0):
+            elif not self._holding and err_t <= band_t and err_r <= band_r:
                 self._holding = True
             if self._holding:
                 if self.converged_at is None:

@@ -16,6 +16,8 @@ from crs_pbvs.bag.errors import BagError
 
 
 def _parser(prog: str) -> argparse.ArgumentParser:
+    from crs_pbvs.experiment.reestimate import DEFAULT_NAMESPACE
+
     parser = argparse.ArgumentParser(prog=prog, description="Inspect, repair, replay and re-estimate bags.")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("info", help="what `ros2 bag info` prints")
@@ -35,35 +37,43 @@ def _parser(prog: str) -> argparse.ArgumentParser:
     p.add_argument("bag_in")
     p.add_argument("bag_out")
     p.add_argument("--estimators", nargs="+", default=["posit", "ekf"], help="estimator names")
-    p.add_argument("--namespace", default="/reestimate", help="topic namespace of the estimates ('' replaces)")
+    p.add_argument("--namespace", default=DEFAULT_NAMESPACE, help="topic namespace of the estimates ('' replaces)")
     p.add_argument("--compression", choices=["none", "zstd"], default="none")
     return parser
 
 
 def _play(args: argparse.Namespace) -> int:
+    """Play a bag; Ctrl-C / SIGTERM stop it between two messages (the shutdown path of ``run_node``)."""
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
 
-    from crs_pbvs.bag.playback import parse_remap
-    from crs_pbvs.bag.player import play_bag
+    from crs_common.ros.node import install_shutdown_handlers
+    from crs_pbvs.bag.playback import PlaybackOptions, parse_remap
+    from crs_pbvs.bag.player import BagPlayer
 
-    rclpy.init(args=[])
+    options = PlaybackOptions(
+        rate=math.inf if args.rate == math.inf else args.rate,
+        start_offset_s=args.start_offset,
+        topics=None if args.topics is None else tuple(args.topics),
+        remap=parse_remap(args.remap),
+        loop=args.loop,
+        publish_clock=args.clock is not None,
+        clock_rate_hz=args.clock or 100.0,
+        wait_for_subscribers=args.wait_for_subscribers,
+    )
+    request = install_shutdown_handlers()
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
-        report = play_bag(
-            args.bag,
-            rate=math.inf if args.rate == math.inf else args.rate,
-            start_offset_s=args.start_offset,
-            topics=args.topics,
-            remap=parse_remap(args.remap),
-            loop=args.loop,
-            publish_clock=args.clock is not None,
-            clock_rate_hz=args.clock or 100.0,
-            wait_for_subscribers=args.wait_for_subscribers,
-        )
-    except KeyboardInterrupt:
-        return 0
+        with BagPlayer(args.bag, options) as player:  # closed (publishers, node, bag) before the context
+            request.on_request(player.stop)
+            try:
+                report = player.play()
+            finally:
+                request.remove(player.stop)
     finally:
         rclpy.try_shutdown()
-    print(f"played {report.message_count} messages in {report.wall_time_s:.3f} s")
+    print(f"{'stopped after' if report.stopped else 'played'} {report.message_count} messages "
+          f"in {report.wall_time_s:.3f} s")
     for type_name, topics in sorted(report.skipped_types.items()):
         print(f"skipped (type {type_name} not installed): {', '.join(topics)}")
     return 0

@@ -37,23 +37,22 @@ from typing import Any
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, as_float_array
 from crs_pbvs.bag.errors import BagError, BagWriteError
-from crs_pbvs.bag.qos import QosProfile, profile_from_rclpy
+from crs_pbvs.bag.qos import QosProfile, adapted_profile
 from crs_pbvs.bag.reader import message_class
 from crs_pbvs.bag.recording import (
     GRAPH_TOPIC_TYPES,
-    KNOWN_TOPIC_TYPES,
-    LATCHED_TOPICS,
     RecorderConfig,
     make_recorder_config,
     select_topics,
     wanted,
 )
+from crs_pbvs.bag.ros_qos import offered_profiles, to_rclpy_qos
 from crs_pbvs.bag.writer import BagWriter
 from crs_pbvs.scene.tf import TF_TOPIC, TF_TYPE, JointStateTf
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
@@ -81,7 +80,9 @@ PARAMETERS = (
               read_only=True),
 )
 #: /tf as tf2 offers it (reliable, volatile, depth 100).
-TF_QOS = QosProfile(depth=100)
+TF_QOS = QosProfile(depth=itf.TF.qos.depth)
+#: Types of the table's topics that the recorder subscribes to (/tf it writes itself, from /joint_states).
+_SUBSCRIBED_TYPES = {name: t.type_name for name, t in itf.TOPICS.items() if t is not itf.TF}
 
 
 def _joint_state_tf(values: dict[str, Any]) -> JointStateTf | None:
@@ -90,21 +91,6 @@ def _joint_state_tf(values: dict[str, Any]) -> JointStateTf | None:
     hand_eye = as_float_array(values["tf_hand_eye"], (6,), "tf_hand_eye [x y z phi alpha psi]", BagError)
     object_pose = as_float_array(values["tf_object_pose"], (6,), "tf_object_pose [x y z phi alpha psi]", BagError)
     return JointStateTf(euler_to_T(hand_eye), euler_to_T(object_pose), round(float(values["tf_period"]) * 1e9))
-
-
-def _subscription_qos(offered: list[QosProfile], topic: str, depth: int) -> QoSProfile:
-    """Reliable unless a publisher is best-effort; transient-local only if every publisher is."""
-    if offered:
-        reliable = all(p.reliability == "reliable" for p in offered)
-        latched = all(p.durability == "transient_local" for p in offered)
-    else:
-        reliable, latched = True, topic in LATCHED_TOPICS
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
 
 
 class BagRecorderNode(GraphNode):
@@ -140,11 +126,11 @@ class BagRecorderNode(GraphNode):
         self._subscriptions: list[Any] = []
         self._closed = False
         for topic in self.config.topics:  # known topics at once: nothing is missed
-            if topic in KNOWN_TOPIC_TYPES:
+            if topic in _SUBSCRIBED_TYPES:
                 if subscribe:
-                    self._subscribe(topic, KNOWN_TOPIC_TYPES[topic])
+                    self._subscribe(topic, _SUBSCRIBED_TYPES[topic])
                 else:  # a tap: listed in the bag even if no message comes
-                    self._types[topic] = KNOWN_TOPIC_TYPES[topic]
+                    self._types[topic] = _SUBSCRIBED_TYPES[topic]
         self._discover()
         self._timer = self.create_timer(
             self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -199,16 +185,16 @@ class BagRecorderNode(GraphNode):
                 self.problems[topic] = f"type {type_name} is not installed; not recorded"
                 self.get_logger().warning(f"{topic}: {self.problems[topic]}")
             return
-        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
-        qos = _subscription_qos(offered, topic, self.config.queue_depth)
+        latched = topic in itf.TOPICS and itf.TOPICS[topic].qos.latched
+        profile = adapted_profile(offered_profiles(self, topic), self.config.queue_depth, latched_if_unknown=latched)
+        qos = to_rclpy_qos(profile)
         sub = self.create_subscription(cls, topic, self._on_message(topic), qos, raw=True)
         self._subscriptions.append(sub)
         self._types[topic] = type_name
         self.subscribed_topics.add(topic)
 
     def _register(self, topic: str) -> None:
-        offered = [profile_from_rclpy(i.qos_profile) for i in self.get_publishers_info_by_topic(topic)]
-        self.writer.add_topic(topic, self._types[topic], offered)
+        self.writer.add_topic(topic, self._types[topic], offered_profiles(self, topic))
         self._registered.add(topic)
 
     # -- messages --------------------------------------------------------------------------------------
@@ -224,7 +210,7 @@ class BagRecorderNode(GraphNode):
         if tap is None:
             if self._closed or not wanted(self.config, topic):
                 return False
-            type_name = type_name or self._types.get(topic) or KNOWN_TOPIC_TYPES.get(topic)
+            type_name = type_name or self._types.get(topic) or _SUBSCRIBED_TYPES.get(topic)
             if type_name is None:
                 raise BagWriteError(f"{self.writer.path}: type of {topic} unknown; pass type_name='pkg/msg/Type'")
             self._types[topic] = type_name
@@ -244,7 +230,7 @@ class BagRecorderNode(GraphNode):
         clock = self.get_clock()
         writer = self.writer
         received = self.received
-        tf = self._tf if topic == "/joint_states" else None
+        tf = self._tf if topic == itf.JOINT_STATES.name else None
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
             try:

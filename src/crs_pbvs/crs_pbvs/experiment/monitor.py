@@ -1,0 +1,106 @@
+"""The graph's monitor node: takes every data topic raw, feeds a :class:`RunAccumulator`, taps a recorder."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+from rclpy.serialization import deserialize_message
+
+import crs_common.ros.conversions as rc
+from crs_common.ros import interfaces as itf
+from crs_common.ros.node import GraphNode, qos_profile
+
+from .outcome import RunAccumulator
+
+#: Message class of every data topic of the graph (the monitor's default subscriptions).
+GRAPH_MESSAGE_TYPES: dict[str, Any] = {name: t.msg_type() for name, t in itf.GRAPH_TOPICS.items()}
+#: Opt-in topics: the rendered camera image (vision_sim's ``image_rate`` > 0).
+IMAGE_MESSAGE_TYPES: dict[str, Any] = {itf.CAMERA_IMAGE.name: itf.CAMERA_IMAGE.msg_type()}
+
+
+class LatestMessages(Mapping[str, Any]):
+    """The newest message per topic, kept as raw bytes and deserialised on first access (most never are)."""
+
+    def __init__(self, types: dict[str, Any]) -> None:
+        self._types = types
+        self._raw: dict[str, bytes] = {}
+        self._msgs: dict[str, Any] = {}
+
+    def put(self, topic: str, data: bytes, msg: Any = None) -> None:
+        self._raw[topic] = data
+        if msg is None:
+            self._msgs.pop(topic, None)
+        else:
+            self._msgs[topic] = msg
+
+    def __getitem__(self, topic: str) -> Any:
+        msg = self._msgs.get(topic)
+        if msg is None:
+            msg = deserialize_message(self._raw[topic], self._types[topic])
+            self._msgs[topic] = msg
+        return msg
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._raw)
+
+    def __len__(self) -> int:
+        return len(self._raw)
+
+
+#: The topics whose messages feed the run's outcome (the monitor deserialises only these at once).
+_FED_TOPICS = frozenset({itf.TRUE_OBJECT_POSE.name, itf.OBJECT_POSE.name, itf.DIAGNOSTICS.name})
+
+
+class GraphMonitor(GraphNode):
+    """Subscribes (raw) to every data topic: feeds a :class:`RunAccumulator` and optionally keeps the bytes."""
+
+    def __init__(
+        self,
+        accumulator: RunAccumulator,
+        *,
+        keep_messages: bool = False,
+        topics: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__("graph_monitor", (), **kwargs)
+        self.accumulator = accumulator
+        self.keep_messages = keep_messages
+        self.topics: dict[str, Any] = dict(GRAPH_MESSAGE_TYPES if topics is None else topics)
+        self.messages: dict[str, list[bytes]] = {topic: [] for topic in self.topics}
+        self.latest = LatestMessages(self.topics)
+        #: ``tap(topic, data)`` gets every raw message the monitor receives (the bag recorder's ``record``).
+        self.tap: Callable[[str, bytes], object] | None = None
+        for topic, msg_type in self.topics.items():
+            entry = itf.TOPICS.get(topic)
+            qos = qos_profile(entry) if entry is not None else 10
+            self.counted_subscription(msg_type, topic, self._callback(topic, msg_type), qos, raw=True)
+
+    def _callback(self, topic: str, msg_type: Any) -> Callable[[bytes], None]:
+        def on_message(data: bytes) -> None:
+            if self.tap is not None:
+                self.tap(topic, data)
+            if self.keep_messages:
+                self.messages[topic].append(bytes(data))
+            if topic in _FED_TOPICS:
+                msg = deserialize_message(data, msg_type)
+                self.latest.put(topic, data, msg)
+                self._feed(topic, msg)
+            else:
+                self.latest.put(topic, data)
+
+        return on_message
+
+    def _feed(self, topic: str, msg: Any) -> None:
+        acc = self.accumulator
+        if topic == itf.TRUE_OBJECT_POSE.name:
+            acc.add_truth(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+        elif topic == itf.OBJECT_POSE.name:
+            acc.add_estimate(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+        elif topic == itf.DIAGNOSTICS.name:
+            for status in msg.status:
+                if status.name == "pbvs_controller":
+                    values = rc.diagnostic_values(status)
+                    acc.add_status(rc.stamp_to_ns(msg.header.stamp), values.get("status", status.message), values)
+                elif status.name == "pose_estimator" and status.level == rc.ERROR:
+                    acc.estimate_failures += 1
