@@ -11,7 +11,7 @@ export AMENT_PREFIX_PATH := $(VENV)
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PATH := $(BIN):$(PATH)
 
-.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge fault-matrix api clean
+.PHONY: venv test test-all lint pytest pytest-all bench-cores bench-graph stress soak run figures figures-servo reference-bag bench bench-estimation bench-servo bench-executor bench-recorder bench-sweep bench-bridge bench-latency fault-matrix api clean
 
 venv: $(STAMP)
 
@@ -105,7 +105,12 @@ bench-cores: venv
 bench-graph: venv
 	$(BIN)/python scripts/bench_graph.py
 
-bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep bench-bridge
+# Multi-process latency: image -> estimate -> command over three processes at 100 Hz, 2000 frames, against a bare
+# relay chain of the same hops and types in interleaved blocks (target: p99 <= 1.5 x the relay's, no frame dropped).
+bench-latency: venv
+	$(BIN)/python scripts/bench_latency.py --out out/latency_benchmark.json $(ARGS)
+
+bench: bench-estimation bench-cores bench-graph bench-servo bench-executor bench-recorder bench-sweep bench-bridge bench-latency
 
 # The fault matrix (issue 14): estimator x camera fault x random starts, the sweep files of sweeps/fault_matrix/
 # on the ROS-free loop; table and figure into out/fault_matrix (ARGS="--cli": through crs-pbvs sweep instead).

@@ -1,5 +1,6 @@
 """The graph benchmarks run (on small sizes) and report what they measured; speed itself is not asserted."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -64,3 +65,26 @@ def test_graph_benchmark_compares_the_graph_with_its_floor_in_one_run(tmp_path):
     table = out.read_text()
     assert "graph / (floor + loop)" in table and "graph+bag / graph" in table
     assert "deliveries" in table and "| floor |" in table
+
+
+def test_latency_benchmark_reports_both_chains_from_one_run(tmp_path):
+    # a generous limit: on 100 frames the p99 is noise. On a loaded machine the graph may drop frames: then the
+    # script must say so and exit 1, with the same count in the report; the report's fields are checked either way
+    out = tmp_path / "latency.json"
+    done = run("bench_latency.py", "--frames", "100", "--block", "50", "--rate", "50", "--limit", "100",
+               "--out", str(out))  # fmt: skip
+    report = json.loads(out.read_text())
+    g = report["graph"]
+    if g["dropped"]:
+        assert done.returncode == 1, done.stdout + done.stderr
+        assert f"FAIL: the graph dropped {g['dropped']} of 100 frames at 50 Hz" in done.stderr
+    else:
+        assert done.returncode == 0, done.stdout + done.stderr
+    for chain in ("graph", "relay"):
+        s = report[chain]
+        assert s["frames"] == 100 and s["answered"] + s["dropped"] == 100
+        assert 0 < s["estimate_p50_ms"] and 0 < s["p50_ms"] <= s["p99_ms"] <= s["max_ms"]
+        assert f"{chain}: p50 {s['p50_ms']:.2f} ms  p99 {s['p99_ms']:.2f} ms" in done.stdout
+    assert report["p99_ratio"] == g["p99_ms"] / report["relay"]["p99_ms"] and report["rate_hz"] == 50
+    assert g["stale"] == 0 and set(report["exit_codes"].values()) == {0}
+    assert "p99 ratio graph / relay" in done.stdout and len(report["load_average"]) == 3

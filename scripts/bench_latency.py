@@ -1,0 +1,390 @@
+"""Multi-process latency (issue 12 item 4): image -> estimate -> command across three processes at 100 Hz (``--rate``).
+
+Two chains run in the same run, in interleaved blocks of frames, so both see the same machine load:
+
+- **graph**: ``vision_sim_node -> pose_estimator_node -> pbvs_controller_node`` (the real executables, the
+  default scenario's parameters, ``camera_rate`` 100 Hz);
+- **relay**: three bare rclpy processes (this script with ``--relay-stage``) on ``/latency_relay/...`` topics that
+  only republish with a no-op conversion, the same hops and message types: PoseStamped -> PolygonStamped,
+  PolygonStamped -> PoseStamped, PoseStamped (+ JointState) -> Float64MultiArray.
+
+The probe (this process) is the source and the sink. Every 10 ms it publishes ``/camera/pose`` (the camera at
+the scenario's start, fixed) stamped with the wall time of a 10 ms grid, and records the wall time just before
+the publish. The controller computes a command on each joint state (it is clocked by ``/joint_states``, as
+from robot_sim), so the probe plays the robot's part for the last hop: when the estimate of a frame arrives
+(``/object_pose``, stamped with the image time), it publishes ``/joint_states`` stamped 1 us after that image,
+and the controller answers with ``/joint_velocity_controller/commands``. A command has no header: commands are
+matched to joint states by order (one writer, reliable QoS, so in order); for the graph the ``/pbvs/error``
+published beside each command carries the image stamp and checks that the command used that frame's
+estimate (counted as ``stale`` otherwise). The latency of a frame is the command's arrival at the probe minus
+the camera pose's publish time: five DDS deliveries (pose -> camera, features -> estimator, estimate -> probe,
+joint state -> controller, command -> probe), the same five in both chains.
+
+A frame is dropped when its command has not arrived 2 s after the block's last frame. The script exits 1 if
+the graph dropped a frame, 2 if the p99 ratio misses ``--limit``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+RELAY_PREFIX = "/latency_relay"
+JOINT_STATE_OFFSET_NS = 1_000  # the joint state follows its image by 1 us (the controller takes older estimates)
+
+
+# -- the relay processes --------------------------------------------------------------------------------------
+
+
+def relay_stage(stage: int) -> int:
+    """One bare relay process: subscribe, convert with no work, republish (stage 1, 2 or 3)."""
+    import rclpy
+    from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from crs_common.ros import interfaces as itf
+    from crs_common.ros.node import qos_profile
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"latency_relay_{stage}")
+    qos = qos_profile(itf.FEATURES)
+
+    def name(topic: Any) -> str:
+        return RELAY_PREFIX + topic.name
+
+    if stage == 1:  # camera: PoseStamped -> PolygonStamped of 8 points
+        pub = node.create_publisher(PolygonStamped, name(itf.FEATURES), qos)
+
+        def on_pose(msg: PoseStamped) -> None:
+            out = PolygonStamped(header=msg.header)
+            out.polygon.points = [Point32(x=float(msg.pose.position.x), y=float(j), z=0.0) for j in range(8)]
+            pub.publish(out)
+
+        node.create_subscription(PoseStamped, name(itf.CAMERA_POSE), on_pose, qos)
+    elif stage == 2:  # estimator: PolygonStamped -> PoseStamped
+        pub2 = node.create_publisher(PoseStamped, name(itf.OBJECT_POSE), qos)
+
+        def on_features(msg: PolygonStamped) -> None:
+            out = PoseStamped(header=msg.header)
+            out.pose.position.x = float(msg.polygon.points[0].x)
+            out.pose.orientation.w = 1.0
+            pub2.publish(out)
+
+        node.create_subscription(PolygonStamped, name(itf.FEATURES), on_features, qos)
+    else:  # controller: the newest PoseStamped, on each JointState -> Float64MultiArray of 5 values
+        pub3 = node.create_publisher(Float64MultiArray, name(itf.JOINT_COMMANDS), qos)
+        latest: list[PoseStamped] = []
+
+        def on_estimate(msg: PoseStamped) -> None:
+            latest[:] = [msg]
+
+        def on_joint_state(msg: JointState) -> None:
+            p = latest[0].pose.position if latest else None
+            values = [0.0] * 5 if p is None else [p.x, p.y, p.z, 0.0, 0.0]
+            pub3.publish(Float64MultiArray(data=values))
+
+        node.create_subscription(PoseStamped, name(itf.OBJECT_POSE), on_estimate, qos)
+        node.create_subscription(JointState, name(itf.JOINT_STATES), on_joint_state, qos)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
+        pass
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+# -- the probe --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Chain:
+    """One chain's topics, seen from the probe, and what it measured."""
+
+    name: str
+    prefix: str
+    sent: dict[int, int] = field(default_factory=dict)  # image stamp ns -> wall ns just before the publish
+    js_order: list[int] = field(default_factory=list)  # image stamps in the order their joint states were sent
+    commands: list[int] = field(default_factory=list)  # arrival wall ns of each command, in order
+    errors: dict[int, int] = field(default_factory=dict)  # /pbvs/error image stamp -> arrival wall ns
+    estimates: dict[int, int] = field(default_factory=dict)  # estimate image stamp -> arrival wall ns
+    measure: set[int] = field(default_factory=set)  # the stamps that count (after the warm-up)
+
+    def estimate_latencies_ms(self) -> tuple[np.ndarray, int]:
+        """(image -> estimate latency of each measured frame with an estimate, ms), frames without an estimate."""
+        measured = sorted(self.measure)
+        lat = np.array([(self.estimates[s] - self.sent[s]) * 1e-6 for s in measured if s in self.estimates])
+        return lat, sum(1 for s in measured if s not in self.estimates)
+
+    def latencies_ms(self) -> tuple[np.ndarray, int, int]:
+        """(latency of each measured frame with a command, ms), dropped frames, stale commands."""
+        got: dict[int, int] = {}
+        for stamp, arrival in zip(self.js_order, self.commands, strict=False):
+            got[stamp] = arrival
+        measured = [s for s in sorted(self.measure)]
+        lat = np.array([(got[s] - self.sent[s]) * 1e-6 for s in measured if s in got])
+        dropped = sum(1 for s in measured if s not in got)
+        stale = sum(1 for s in measured if s in got and self.prefix == "" and s not in self.errors)
+        return lat, dropped, stale
+
+
+def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess.Popen[bytes]]:
+    from crs_pbvs.experiment.multiprocess import EXECUTABLES, child_environment, executable
+    from crs_pbvs.experiment.parameters import scenario_parameters, write_params_file
+    from crs_pbvs.experiment.scenario import load_scenario
+
+    scenario = load_scenario().replace(camera_rate=float(args.rate), estimator=args.estimator)
+    params = write_params_file(scenario_parameters(scenario), tmp / "params.yaml")
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    env = child_environment()
+    for name in ("vision_sim", "pose_estimator", "pbvs_controller"):
+        cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(params)]
+        procs[name] = subprocess.Popen(cmd, stdout=open(tmp / f"{name}.log", "wb"), stderr=subprocess.STDOUT,
+                                       env=env, process_group=0)  # fmt: skip
+    for stage in (1, 2, 3):
+        cmd = [sys.executable, __file__, "--relay-stage", str(stage)]
+        procs[f"relay_{stage}"] = subprocess.Popen(cmd, stdout=open(tmp / f"relay_{stage}.log", "wb"),
+                                                   stderr=subprocess.STDOUT, env=env, process_group=0)  # fmt: skip
+    return procs
+
+
+def stop_processes(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int | None]:
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    codes: dict[str, int | None] = {}
+    for name, p in procs.items():
+        try:
+            codes[name] = p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            codes[name] = p.wait()
+    return codes
+
+
+class Probe:
+    """Source and sink of both chains (one node, its executor on a thread of its own)."""
+
+    def __init__(self, rate: float) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray
+
+        import crs_common.ros.conversions as rc
+        from crs_common.ros import interfaces as itf
+        from crs_common.ros.node import qos_profile
+        from crs_pbvs.experiment.scenario import load_scenario
+        from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
+
+        self.rc, self.itf = rc, itf
+        self.period_ns = round(1e9 / rate)
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("latency_probe", context=self.context)
+        scenario = load_scenario()
+        self.q = np.asarray(scenario.initial_joint_positions, dtype=float)
+        self.joint_names = JOINT_NAMES
+        self.T_base_camera = forward_kinematics(self.q) @ scenario.T_tool0_camera
+        self.lock = threading.Lock()
+        self.chains = {"graph": Chain("graph", ""), "relay": Chain("relay", RELAY_PREFIX)}
+        self.pose_pub: dict[str, Any] = {}
+        self.js_pub: dict[str, Any] = {}
+        for chain in self.chains.values():
+            p = chain.prefix
+            self.pose_pub[chain.name] = self.node.create_publisher(
+                itf.CAMERA_POSE.msg_type(), p + itf.CAMERA_POSE.name, qos_profile(itf.CAMERA_POSE))
+            self.js_pub[chain.name] = self.node.create_publisher(
+                itf.JOINT_STATES.msg_type(), p + itf.JOINT_STATES.name, qos_profile(itf.JOINT_STATES))
+            self.node.create_subscription(itf.OBJECT_POSE.msg_type(), p + itf.OBJECT_POSE.name,
+                                          self._on_estimate(chain), qos_profile(itf.OBJECT_POSE))
+            self.node.create_subscription(Float64MultiArray, p + itf.JOINT_COMMANDS.name,
+                                          self._on_command(chain), qos_profile(itf.JOINT_COMMANDS))
+        self.node.create_subscription(itf.PBVS_ERROR.msg_type(), itf.PBVS_ERROR.name, self._on_error,
+                                      qos_profile(itf.PBVS_ERROR))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._spinning = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._spinning and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _on_estimate(self, chain: Chain) -> Any:
+        def callback(msg: Any) -> None:
+            stamp = self.rc.stamp_to_ns(msg.header.stamp)
+            js = self.rc.joint_state(self.joint_names, self.q, np.zeros(5), stamp + JOINT_STATE_OFFSET_NS)
+            with self.lock:
+                chain.estimates[stamp] = time.time_ns()
+                chain.js_order.append(stamp)
+            self.js_pub[chain.name].publish(js)
+
+        return callback
+
+    def _on_command(self, chain: Chain) -> Any:
+        def callback(msg: Any) -> None:
+            now = time.time_ns()
+            with self.lock:
+                chain.commands.append(now)
+
+        return callback
+
+    def _on_error(self, msg: Any) -> None:
+        now = time.time_ns()
+        with self.lock:
+            self.chains["graph"].errors[self.rc.stamp_to_ns(msg.header.stamp)] = now
+
+    def run_block(self, chain: Chain, frames: int, measure: bool, drain_s: float = 2.0) -> None:
+        """Publish ``frames`` camera poses at 100 Hz on the grid, then wait (deadline) for their commands."""
+        t0 = (time.time_ns() // self.period_ns + 2) * self.period_ns
+        stamps = []
+        for k in range(frames):
+            stamp = t0 + k * self.period_ns
+            delay = (stamp - time.time_ns()) * 1e-9
+            if delay > 0:
+                time.sleep(delay)
+            msg = self.rc.T_to_pose_stamped(self.T_base_camera, stamp, self.itf.CAMERA_POSE.frame_id)
+            with self.lock:
+                chain.sent[stamp] = time.time_ns()
+                if measure:
+                    chain.measure.add(stamp)
+            self.pose_pub[chain.name].publish(msg)
+            stamps.append(stamp)
+        deadline = time.monotonic() + drain_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                answered = set(chain.js_order[: len(chain.commands)])
+            if answered.issuperset(stamps):
+                return
+            time.sleep(0.01)
+
+    def wait_ready(self, timeout_s: float) -> None:
+        """Send warm-up blocks on both chains until each answers every frame of a block (deadline)."""
+        deadline = time.monotonic() + timeout_s
+        ready = {name: False for name in self.chains}
+        while not all(ready.values()):
+            if time.monotonic() > deadline:
+                raise SystemExit(f"bench_latency: chains not answering within {timeout_s:.0f} s: {ready}")
+            for name, chain in self.chains.items():
+                if ready[name]:
+                    continue
+                before = len(chain.commands)
+                self.run_block(chain, 20, measure=False, drain_s=1.0)
+                ready[name] = len(chain.commands) - before >= 20
+
+    def close(self) -> None:
+        self._spinning = False
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def summary(chain: Chain) -> dict[str, Any]:
+    lat, dropped, stale = chain.latencies_ms()
+    est, no_estimate = chain.estimate_latencies_ms()
+    out: dict[str, Any] = {"frames": len(chain.measure), "answered": int(lat.size), "dropped": dropped, "stale": stale,
+                           "without_estimate": no_estimate}  # fmt: skip
+    if est.size:
+        out.update(estimate_p50_ms=float(np.percentile(est, 50)), estimate_p99_ms=float(np.percentile(est, 99)))
+    if lat.size:
+        out.update(p50_ms=float(np.percentile(lat, 50)), p99_ms=float(np.percentile(lat, 99)),
+                   max_ms=float(lat.max()), mean_ms=float(lat.mean()))  # fmt: skip
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=2000, help="measured frames per chain (at 100 Hz)")
+    parser.add_argument("--rate", type=float, default=100.0, help="frame rate (camera pose and camera_rate), Hz")
+    parser.add_argument("--block", type=int, default=200, help="frames per interleaved block")
+    parser.add_argument("--limit", type=float, default=1.5, help="target: graph p99 <= limit x relay p99")
+    parser.add_argument("--estimator", default="posit", help="pose_estimator's estimator")
+    parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
+    parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")
+    parser.add_argument("--relay-stage", type=int, choices=(1, 2, 3), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.relay_stage:
+        return relay_stage(args.relay_stage)
+    if args.frames < 1 or args.block < 1 or not 0 < args.rate <= 1000:
+        parser.error(f"expected --frames, --block >= 1 and 0 < --rate <= 1000, got {args.frames}, {args.block}, "
+                     f"{args.rate}")
+
+    load = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="bench_latency_") as tmp_name:
+        tmp = Path(tmp_name)
+        procs = start_processes(tmp, args)
+        probe = None
+        try:
+            probe = Probe(args.rate)
+            probe.wait_ready(args.ready_timeout)
+            done = 0
+            while done < args.frames:
+                n = min(args.block, args.frames - done)
+                for name in ("graph", "relay"):
+                    probe.run_block(probe.chains[name], n, measure=True)
+                done += n
+        finally:
+            if probe is not None:
+                probe.close()
+            codes = stop_processes(procs)
+            logs = {name: (tmp / f"{name}.log").read_text(errors="replace")[-2000:] for name in procs}
+    report: dict[str, Any] = {name: summary(chain) for name, chain in probe.chains.items()}
+    g, r = report["graph"], report["relay"]
+    ratio = g["p99_ms"] / r["p99_ms"] if "p99_ms" in g and "p99_ms" in r else float("nan")
+    report.update(p99_ratio=ratio, limit=args.limit, load_average=list(load), exit_codes=codes,
+                  estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
+    print(f"multi-process latency at {args.rate:g} Hz, {args.frames} frames per chain, interleaved blocks "
+          f"of {args.block} (load average at start {load[0]:.1f} {load[1]:.1f} {load[2]:.1f})")
+    for name in ("graph", "relay"):
+        s = report[name]
+        figures = f"p50 {s['p50_ms']:.2f} ms  p99 {s['p99_ms']:.2f} ms  max {s['max_ms']:.2f} ms" if "p99_ms" in s \
+            else "no answers"
+        print(f"  {name:5s}: {figures}  frames {s['frames']}  dropped {s['dropped']}  stale {s['stale']}")
+        if "estimate_p99_ms" in s:
+            print(f"         image -> estimate hop: p50 {s['estimate_p50_ms']:.2f} ms  "
+                  f"p99 {s['estimate_p99_ms']:.2f} ms  frames without an estimate {s['without_estimate']}")
+    print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})")
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+    bad = {name: code for name, code in codes.items() if code != 0}
+    if bad:
+        print(f"bench_latency: processes exited uncleanly: {bad}", file=sys.stderr)
+        for name in bad:
+            print(f"--- {name} log tail ---\n{logs[name]}", file=sys.stderr)
+    if g["dropped"]:
+        print(f"bench_latency: FAIL: the graph dropped {g['dropped']} of {g['frames']} frames at {args.rate:g} Hz",
+              file=sys.stderr)
+        return 1
+    if not ratio <= args.limit:
+        print(f"bench_latency: FAIL: graph p99 is {ratio:.2f} x the relay's, target <= {args.limit}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
