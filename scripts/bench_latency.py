@@ -116,6 +116,120 @@ def relay_stage(stage: int) -> int:
     return 0
 
 
+# -- where the time goes: the three nodes' callbacks in one process ------------------------------------------------
+
+
+def profile_callbacks(calls: int, top: int) -> int:
+    """Each node's callback of the chain called directly ``calls`` times (publishing to no one), against the
+    relay's no-op conversion + publish of the same message type: median wall time per call and the functions
+    that take the time (cProfile, cumulative)."""
+    import cProfile
+    import pstats
+
+    import rclpy
+    from geometry_msgs.msg import Point32, PolygonStamped
+    from rclpy.parameter import Parameter
+
+    import crs_common.ros.conversions as rc
+    from crs_common.ros import interfaces as itf
+    from crs_pbvs.controller_node import PBVSControllerNode
+    from crs_pbvs.experiment.parameters import scenario_parameters
+    from crs_pbvs.experiment.scenario import load_scenario
+    from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
+    from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
+    from crs_vision_sim.vision_sim_node import VisionSimNode
+
+    scenario = load_scenario().replace(camera_rate=100.0)
+    params = scenario_parameters(scenario)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+
+    def overrides(name: str) -> list[Parameter]:
+        return [Parameter(k, value=v) for k, v in params[name].items()]
+
+    vision = VisionSimNode(context=context, parameter_overrides=overrides("vision_sim"))
+    estimator = PoseEstimatorNode(context=context, parameter_overrides=overrides("pose_estimator"))
+    controller = PBVSControllerNode(context=context, parameter_overrides=overrides("pbvs_controller"))
+    relay = rclpy.create_node("latency_profile_relay", context=context)
+    relay_pub = relay.create_publisher(PolygonStamped, RELAY_PREFIX + itf.FEATURES.name, 10)
+    q = np.asarray(scenario.initial_joint_positions, dtype=float)
+    T_base_camera = forward_kinematics(q) @ scenario.T_tool0_camera
+    T_camera_object = np.linalg.inv(T_base_camera) @ scenario.T_base_object
+    estimator._on_camera_info(rc.camera_info_msg(scenario_camera_info(vision), 0, itf.CAMERA_INFO.frame_id))
+    uv = rc.polygon_to_features(vision_features(vision, T_base_camera))
+    t0 = 10**18
+
+    def stamp(k: int) -> int:
+        return t0 + k * 10_000_000
+
+    def call_vision(k: int) -> None:
+        vision._on_camera_pose(rc.T_to_pose_stamped(T_base_camera, stamp(k), itf.CAMERA_POSE.frame_id))
+
+    def call_estimator(k: int) -> None:
+        estimator._on_features(rc.features_to_polygon(uv, stamp(k), itf.FEATURES.frame_id))
+
+    def call_controller(k: int) -> None:
+        controller._on_estimate(rc.T_to_pose_stamped(T_camera_object, stamp(k), itf.OBJECT_POSE.frame_id))
+        controller._on_joint_state(rc.joint_state(JOINT_NAMES, q, np.zeros(5), stamp(k) + JOINT_STATE_OFFSET_NS))
+
+    def call_relay(k: int) -> None:
+        msg = rc.T_to_pose_stamped(T_base_camera, stamp(k), itf.CAMERA_POSE.frame_id)
+        out = PolygonStamped(header=msg.header)
+        out.polygon.points = [Point32(x=float(msg.pose.position.x), y=float(j), z=0.0) for j in range(8)]
+        relay_pub.publish(out)
+
+    cases = {"relay stage 1 (baseline)": call_relay, "vision_sim _on_camera_pose": call_vision,
+             "pose_estimator _on_features": call_estimator,
+             "pbvs_controller _on_estimate + _on_joint_state": call_controller}  # fmt: skip
+    medians = {}
+    for name, fn in cases.items():
+        for k in range(20):  # warm-up
+            fn(k)
+        times = []
+        for k in range(calls):
+            t = time.perf_counter()
+            fn(1000 + k)
+            times.append(time.perf_counter() - t)
+        medians[name] = float(np.median(times)) * 1e6
+    base = medians["relay stage 1 (baseline)"]
+    print(f"callback cost per call, median of {calls} (load average {os.getloadavg()[0]:.1f}):")
+    for name, us in medians.items():
+        print(f"  {name:48s} {us:9.1f} us  {us / base:6.1f} x relay")
+    for name, fn in cases.items():
+        if name.startswith("relay"):
+            continue
+        prof = cProfile.Profile()
+        prof.enable()
+        for k in range(calls):
+            fn(5000 + k)
+        prof.disable()
+        print(f"\n--- {name}: top {top} by cumulative time ---")
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(top)
+    for node in (vision, estimator, controller, relay):
+        node.destroy_node()
+    context.try_shutdown()
+    return 0
+
+
+def scenario_camera_info(vision: Any) -> Any:
+    return vision._told_camera().camera_info()
+
+
+def vision_features(vision: Any, T_base_camera: np.ndarray) -> Any:
+    """The features vision_sim publishes for one camera pose (its own publisher, captured)."""
+    import crs_common.ros.conversions as rc
+    from crs_common.ros import interfaces as itf
+
+    captured: list[Any] = []
+    publish = vision._pub_features.publish
+    vision._pub_features.publish = captured.append
+    try:
+        vision._on_camera_pose(rc.T_to_pose_stamped(T_base_camera, 10**17, itf.CAMERA_POSE.frame_id))
+    finally:
+        vision._pub_features.publish = publish
+    return captured[0]
+
+
 # -- the probe --------------------------------------------------------------------------------------------------
 
 
@@ -325,10 +439,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--estimator", default="posit", help="pose_estimator's estimator")
     parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")
+    parser.add_argument("--profile", type=int, metavar="CALLS", help="instead: profile the callbacks in-process")
     parser.add_argument("--relay-stage", type=int, choices=(1, 2, 3), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.relay_stage:
         return relay_stage(args.relay_stage)
+    if args.profile:
+        return profile_callbacks(args.profile, top=12)
     if args.frames < 1 or args.block < 1 or not 0 < args.rate <= 1000:
         parser.error(f"expected --frames, --block >= 1 and 0 < --rate <= 1000, got {args.frames}, {args.block}, "
                      f"{args.rate}")
