@@ -6,6 +6,7 @@ graph's monitor, in either run mode) and makes the :class:`RunResult`.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -109,8 +110,7 @@ class RunAccumulator:
             time_to_converge = self.times[first]
         est = np.asarray([(a, b) for _, a, b in self.estimate_errors]).reshape(-1, 2)
         status_time: dict[str, float] = {}
-        for (t0, status), (t1, _) in zip(self.status_changes, [*self.status_changes[1:], (sim_duration, "")],
-                                         strict=True):
+        for (t0, status), (t1, _) in itertools.pairwise([*self.status_changes, (sim_duration, "")]):
             status_time[status] = status_time.get(status, 0.0) + max(0.0, t1 - t0)
         return RunResult(
             converged=converged,
