@@ -48,9 +48,9 @@ def integrate_joints(
 
 def euler_step(q: FloatArray, qdot_command: FloatArray, dt: float, lim: FloatArray, vmax: FloatArray) -> JointStep:
     """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks."""
-    target = q + dt * np.clip(qdot_command, -vmax, vmax)
-    q_next = np.clip(target, lim[:, 0], lim[:, 1])
-    at_limit = (q_next != target) | (q_next <= lim[:, 0]) & (qdot_command < 0) | (q_next >= lim[:, 1]) & (
-        qdot_command > 0
-    )
-    return JointStep(q_next, (q_next - q) / dt, np.asarray(at_limit))
+    # np.clip as its two ufuncs (the same values; np.clip's wrapper costs more than the work on 5 numbers)
+    lo, hi = lim[:, 0], lim[:, 1]
+    target = q + dt * np.minimum(np.maximum(qdot_command, -vmax), vmax)
+    q_next = np.minimum(np.maximum(target, lo), hi)
+    at_limit = (q_next != target) | (q_next <= lo) & (qdot_command < 0) | (q_next >= hi) & (qdot_command > 0)
+    return JointStep(q_next, (q_next - q) / dt, at_limit)

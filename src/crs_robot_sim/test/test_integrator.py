@@ -44,3 +44,22 @@ def test_bad_time_step_is_rejected(dt):
 def test_wrong_length_command_is_rejected():
     with pytest.raises(KinematicsError, match=r"expected shape \(5,\), got \(6,\)"):
         integrate_joints(np.zeros(5), np.zeros(6), 0.01)
+
+
+def test_the_step_is_the_clip_formula_over_random_inputs():
+    """Reference: np.clip of the command into the speed limits and of the target into the joint limits."""
+    rng = np.random.default_rng(5)
+    lo, hi = JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]
+    for _ in range(2000):
+        q = lo + (hi - lo) * rng.random(5)
+        q[rng.random(5) < 0.2] = lo[0]  # some joints exactly at a limit
+        q = np.clip(q, lo, hi)
+        cmd = 3.0 * VELOCITY_LIMITS * rng.standard_normal(5)
+        dt = float(rng.choice([1e-3, 0.01, 0.5]))
+        step = integrate_joints(q, cmd, dt)
+        target = q + dt * np.clip(cmd, -VELOCITY_LIMITS, VELOCITY_LIMITS)
+        q_next = np.clip(target, lo, hi)
+        np.testing.assert_array_equal(step.q, q_next)
+        np.testing.assert_array_equal(step.qdot, (q_next - q) / dt)
+        held = (q_next != target) | (q_next <= lo) & (cmd < 0) | (q_next >= hi) & (cmd > 0)
+        np.testing.assert_array_equal(step.at_limit, held)

@@ -187,43 +187,49 @@ def run_closed_loop(
     vmax = cfg.vmax
 
     q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
-    rec_t: list[float] = []
-    rec_q: list[FloatArray] = []
-    rec_cmd: list[FloatArray] = []
-    rec_qdot: list[FloatArray] = []
-    rec_e: list[FloatArray] = []
-    rec_true: list[FloatArray] = []
+    n_points = len(points)
+    n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
+    # the records, preallocated (rows filled per tick / per image, trimmed to what was reached)
+    rec_q = np.empty((n_ticks, kinematics.N_JOINTS))
+    rec_cmd = np.empty((n_ticks, kinematics.N_JOINTS))
+    rec_qdot = np.empty((n_ticks, kinematics.N_JOINTS))
+    rec_e = np.empty((n_ticks, 6))
+    rec_true = np.empty((n_ticks, 6))
+    rec_cond = np.empty(n_ticks)
+    rec_lim = np.empty((n_ticks, kinematics.N_JOINTS))
     rec_status: list[ControlStatus] = []
-    rec_cond: list[float] = []
-    rec_lim: list[FloatArray] = []
-    cam_t: list[float] = []
-    cam_true: list[FloatArray] = []
-    cam_est: list[FloatArray] = []
-    cam_uv: list[FloatArray] = []
+    cam_t = np.empty(n_frames)
+    cam_true = np.empty((n_frames, 4, 4))
+    cam_est = np.empty((n_frames, 4, 4))
+    cam_uv = np.empty((n_frames, n_points, 2))
+    image_faults = scenario.faults.image_faults  # without them the injector would hand every frame on unchanged
     latest: FloatArray | None = None
     latest_cov: FloatArray | None = None  # the estimate's covariance over [x y z w_x w_y w_z], where it has one
     latest_t = -math.inf
     failures = 0
     k_cam = 0
-    max_violation = 0.0
+    ticks = 0
+    stopped = False
 
     for n in range(n_ticks):
         t = n * dt
-        for T_arrived, t_arrived, cov_arrived in in_flight.pop_due(t - 1e-12, strict=True):
-            latest, latest_t, latest_cov = T_arrived, t_arrived, cov_arrived
+        if in_flight:
+            for T_arrived, t_arrived, cov_arrived in in_flight.pop_due(t - 1e-12, strict=True):
+                latest, latest_t, latest_cov = T_arrived, t_arrived, cov_arrived
         usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
         out = controller.step(q, usable, t, latest_cov if usable is not None else None)
         step = euler_step(q, out.joint_velocities, dt, lim, vmax)  # limits checked by the config
-        rec_t.append(t)
-        rec_q.append(q.copy())
-        rec_cmd.append(out.joint_velocities)
-        rec_qdot.append(step.qdot)
-        rec_e.append(out.error)
-        rec_true.append(pbvs_error_unchecked(true_pose(q), T_Cd_O, T_E_C))
+        rec_q[n] = q
+        rec_cmd[n] = out.joint_velocities
+        rec_qdot[n] = step.qdot
+        rec_e[n] = out.error
+        rec_true[n] = pbvs_error_unchecked(true_pose(q), T_Cd_O, T_E_C)
         rec_status.append(out.status)
-        rec_cond.append(out.condition_number)
-        rec_lim.append(step.at_limit.astype(np.float64))
+        rec_cond[n] = out.condition_number
+        rec_lim[n] = step.at_limit
+        ticks = n + 1
         if stop_when_converged and out.status is ControlStatus.CONVERGED:
+            stopped = True
             break
         # images taken during [t, t + dt), estimated at once
         while k_cam * dt_cam < t + dt - 1e-12:
@@ -231,10 +237,12 @@ def run_closed_loop(
             q_img = q + (t_img - t) * step.qdot
             T_true = true_pose(q_img)
             uv = image_features(cam, T_true, points, model, noise, rng)
-            frame = injector.apply(uv)
-            uv = frame.image_points
+            dropped = False
+            if image_faults:
+                frame = injector.apply(uv)
+                uv, dropped = frame.image_points, frame.dropped
             cov = None
-            if frame.dropped:
+            if dropped:
                 T_est = np.full((4, 4), np.nan)
             elif est is None:
                 T_est = T_true
@@ -248,28 +256,31 @@ def run_closed_loop(
                     failures += 1
             if np.isfinite(T_est).all():
                 in_flight.push(t_img + latency, (T_est, t_img, cov))
-            cam_t.append(t_img)
-            cam_true.append(T_true)
-            cam_est.append(T_est)
-            cam_uv.append(uv)
+            cam_t[k_cam] = t_img
+            cam_true[k_cam] = T_true
+            cam_est[k_cam] = T_est
+            cam_uv[k_cam] = uv
             k_cam += 1
         q = step.q
-        max_violation = max(max_violation, float(np.max(np.maximum(lim[:, 0] - q, q - lim[:, 1]))))
 
+    # the largest excursion beyond the limits over the configurations after each completed step: the next
+    # ticks' and, when the run was not stopped at convergence, the last one
+    after = rec_q[1:ticks] if stopped else np.vstack([rec_q[1:ticks], q[None, :]])
+    max_violation = max(0.0, float(np.max(np.maximum(lim[:, 0] - after, after - lim[:, 1])))) if len(after) else 0.0
     traj = Trajectory(
-        t=np.array(rec_t),
-        q=np.array(rec_q),
-        qdot_command=np.array(rec_cmd),
-        qdot=np.array(rec_qdot),
-        error=np.array(rec_e),
-        true_error=np.array(rec_true),
+        t=np.arange(ticks, dtype=np.float64) * dt,
+        q=rec_q[:ticks],
+        qdot_command=rec_cmd[:ticks],
+        qdot=rec_qdot[:ticks],
+        error=rec_e[:ticks],
+        true_error=rec_true[:ticks],
         status=tuple(rec_status),
-        condition_number=np.array(rec_cond),
-        at_limit=np.array(rec_lim),
-        t_camera=np.array(cam_t),
-        T_camera_object_true=np.array(cam_true).reshape(-1, 4, 4),
-        T_camera_object_estimated=np.array(cam_est).reshape(-1, 4, 4),
-        features=np.array(cam_uv).reshape(-1, len(points), 2),
+        condition_number=rec_cond[:ticks],
+        at_limit=rec_lim[:ticks],
+        t_camera=cam_t[:k_cam],
+        T_camera_object_true=cam_true[:k_cam],
+        T_camera_object_estimated=cam_est[:k_cam],
+        features=cam_uv[:k_cam],
     )
     result = dataclasses.replace(
         _summarise(traj, controller, failures, max_violation, cfg),
