@@ -20,8 +20,12 @@ estimate (counted as ``stale`` otherwise). The latency of a frame is the command
 the camera pose's publish time: five DDS deliveries (pose -> camera, features -> estimator, estimate -> probe,
 joint state -> controller, command -> probe), the same five in both chains.
 
-A frame is dropped when its command has not arrived 2 s after the block's last frame. The script exits 1 if
-the graph dropped a frame, 2 if the p99 ratio misses ``--limit``.
+Each block waits up to 2 s for its commands before the next starts; a frame is dropped when no command for
+it has arrived by the end of the run (p50/p99 are over the frames answered). ``without_estimate`` counts the
+dropped frames whose estimate never reached the probe (lost before the controller), ``stale`` the graph's
+commands computed from an older estimate (the joint state overtook the estimate). The script exits 1 if the
+graph dropped a frame, 2 if the p99 ratio misses ``--limit``. ``--profile N`` instead calls each node's
+callback N times in this process and prints the median cost against the relay's and a cProfile of each.
 """
 
 from __future__ import annotations
