@@ -307,7 +307,7 @@ class Probe:
 
     def __init__(self, rate: float) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from std_msgs.msg import Float64MultiArray
 
         import crs_common.ros.conversions as rc
@@ -341,7 +341,8 @@ class Probe:
                                           self._on_command(chain), qos_profile(itf.JOINT_COMMANDS))
         self.node.create_subscription(itf.PBVS_ERROR.msg_type(), itf.PBVS_ERROR.name, self._on_error,
                                       qos_profile(itf.PBVS_ERROR))
-        self.executor = SingleThreadedExecutor(context=self.context)
+        # the probe is common to both chains; the cheapest rclpy executor keeps its own share of the latency small
+        self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._spinning = True
         self.thread = threading.Thread(target=self._spin, daemon=True)
