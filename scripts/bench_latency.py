@@ -20,12 +20,13 @@ estimate (counted as ``stale`` otherwise). The latency of a frame is the command
 the camera pose's publish time: five DDS deliveries (pose -> camera, features -> estimator, estimate -> probe,
 joint state -> controller, command -> probe), the same five in both chains.
 
-Each block waits up to 2 s for its commands before the next starts; a frame is dropped when no command for
-it has arrived by the end of the run (p50/p99 are over the frames answered). ``without_estimate`` counts the
-dropped frames whose estimate never reached the probe (lost before the controller), ``stale`` the graph's
-commands computed from an older estimate (the joint state overtook the estimate). The script exits 1 if the
-graph dropped a frame, 2 if the p99 ratio misses ``--limit``. ``--profile N`` instead calls each node's
-callback N times in this process and prints the median cost against the relay's and a cProfile of each.
+Each block waits for its commands (until the chain is quiet for 1 s, at most 15 s) before the next starts; a
+frame is dropped when no command for it has arrived by the end of the run (p50/p99 are over the frames
+answered). ``without_estimate`` counts the dropped frames whose estimate never reached the probe (lost before
+the controller), ``stale`` the graph's commands computed from an older estimate (the joint state overtook the
+estimate). The script exits 1 if the graph dropped a frame, 2 if the p99 ratio misses ``--limit``.
+``--profile N`` instead calls each node's callback N times in this process and prints the median cost against
+the relay's and a cProfile of each.
 """
 
 from __future__ import annotations
@@ -249,6 +250,7 @@ class Chain:
     errors: dict[int, int] = field(default_factory=dict)  # /pbvs/error image stamp -> arrival wall ns
     estimates: dict[int, int] = field(default_factory=dict)  # estimate image stamp -> arrival wall ns
     measure: set[int] = field(default_factory=set)  # the stamps that count (after the warm-up)
+    last_activity: float = 0.0  # monotonic time of the last estimate or command from this chain
 
     def estimate_latencies_ms(self) -> tuple[np.ndarray, int]:
         """(image -> estimate latency of each measured frame with an estimate, ms), frames without an estimate."""
@@ -357,6 +359,7 @@ class Probe:
             stamp = self.rc.stamp_to_ns(msg.header.stamp)
             js = self.rc.joint_state(self.joint_names, self.q, np.zeros(5), stamp + JOINT_STATE_OFFSET_NS)
             with self.lock:
+                chain.last_activity = time.monotonic()
                 chain.estimates[stamp] = time.time_ns()
                 chain.js_order.append(stamp)
             self.js_pub[chain.name].publish(js)
@@ -367,6 +370,7 @@ class Probe:
         def callback(msg: Any) -> None:
             now = time.time_ns()
             with self.lock:
+                chain.last_activity = time.monotonic()
                 chain.commands.append(now)
 
         return callback
@@ -376,8 +380,9 @@ class Probe:
         with self.lock:
             self.chains["graph"].errors[self.rc.stamp_to_ns(msg.header.stamp)] = now
 
-    def run_block(self, chain: Chain, frames: int, measure: bool, drain_s: float = 2.0) -> None:
-        """Publish ``frames`` camera poses at 100 Hz on the grid, then wait (deadline) for their commands."""
+    def run_block(self, chain: Chain, frames: int, measure: bool, drain_s: float = 15.0) -> None:
+        """Publish ``frames`` camera poses on the grid, then wait for their commands until all came, the chain has
+        been quiet for 1 s or ``drain_s`` passed: a backlog must not run into the other chain's block."""
         t0 = (time.time_ns() // self.period_ns + 2) * self.period_ns
         stamps = []
         for k in range(frames):
@@ -396,7 +401,8 @@ class Probe:
         while time.monotonic() < deadline:
             with self.lock:
                 answered = set(chain.js_order[: len(chain.commands)])
-            if answered.issuperset(stamps):
+                quiet = time.monotonic() - max(chain.last_activity, deadline - drain_s)
+            if answered.issuperset(stamps) or quiet > 1.0:
                 return
             time.sleep(0.01)
 
