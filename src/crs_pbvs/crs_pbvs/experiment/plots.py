@@ -6,6 +6,7 @@ any other source); output is PNG files. Matplotlib runs on the non-interactive A
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +27,25 @@ from .reestimate import EstimatorErrors
 POSE_LABELS = ("x (mm)", "y (mm)", "z (mm)", "roll phi (deg)", "pitch alpha (deg)", "yaw psi (deg)")
 ERROR_LABELS = ("t_x (mm)", "t_y (mm)", "t_z (mm)", "theta u_x (deg)", "theta u_y (deg)", "theta u_z (deg)")
 _SCALE = np.array([1000.0, 1000.0, 1000.0, 180 / np.pi, 180 / np.pi, 180 / np.pi])
+
+
+def _label_time_axes(a: Axes, ylabel: str, title: str, ncol: int = 1) -> None:
+    """Label a plot against time (s), with a grid and a small legend."""
+    a.set_xlabel("time (s)")
+    a.set_ylabel(ylabel)
+    a.set_title(title)
+    a.grid(True, alpha=0.3)
+    a.legend(loc="best", fontsize="x-small", ncol=ncol)
+
+
+def save_figure(fig: plt.Figure, path: str | os.PathLike[str], dpi: int) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (creating its folder), close it; returns the path."""
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
 
 
 def _empty() -> FloatArray:
@@ -117,11 +137,7 @@ def plot_error(a: Axes, data: RunData) -> None:
     for i in range(6):
         a.plot(data.t_error, scaled[:, i], label=ERROR_LABELS[i])
     a.axhline(0.0, color="k", linewidth=0.8)
-    a.set_xlabel("time (s)")
-    a.set_ylabel("error (mm, deg)")
-    a.set_title("PBVS error of T_Ed_E")
-    a.grid(True, alpha=0.3)
-    a.legend(loc="best", fontsize="x-small", ncol=2)
+    _label_time_axes(a, "error (mm, deg)", "PBVS error of T_Ed_E", ncol=2)
 
 
 def plot_features(a: Axes, data: RunData) -> None:
@@ -155,11 +171,7 @@ def plot_joints(a: Axes, data: RunData) -> None:
         for limit in np.degrees(JOINT_LIMITS[i]):
             if abs(limit) < 180:
                 a.axhline(limit, color=line.get_color(), linestyle=":", linewidth=0.8)
-    a.set_xlabel("time (s)")
-    a.set_ylabel("joint position (deg)")
-    a.set_title("joints (dotted: limits)")
-    a.grid(True, alpha=0.3)
-    a.legend(loc="best", fontsize="x-small")
+    _label_time_axes(a, "joint position (deg)", "joints (dotted: limits)")
 
 
 def plot_joint_velocities(a: Axes, data: RunData) -> None:
@@ -168,11 +180,7 @@ def plot_joint_velocities(a: Axes, data: RunData) -> None:
         return
     for i, name in enumerate(JOINT_NAMES):
         a.plot(data.t_joints, data.qdot[:, i], label=name)
-    a.set_xlabel("time (s)")
-    a.set_ylabel("joint velocity (rad/s)")
-    a.set_title("joint velocities")
-    a.grid(True, alpha=0.3)
-    a.legend(loc="best", fontsize="x-small")
+    _label_time_axes(a, "joint velocity (rad/s)", "joint velocities")
 
 
 def plot_condition(a: Axes, data: RunData) -> None:
@@ -198,11 +206,7 @@ def make_figures(data: RunData, out_dir: str | Path) -> list[Path]:
     written: list[Path] = []
 
     def save(fig: plt.Figure, name: str) -> None:
-        path = out / name
-        fig.tight_layout()
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        written.append(path)
+        written.append(save_figure(fig, out / name, dpi=100))
 
     fig, axes = plt.subplots(2, 3, figsize=(14, 7))
     plot_pose_components(axes.ravel(), data)
@@ -251,9 +255,4 @@ def plot_estimator_comparison(errors: dict[str, EstimatorErrors], path: str | Pa
         a.grid(True, alpha=0.3)
         a.legend(loc="best", fontsize="small")
     fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
-    return out
+    return save_figure(fig, path, dpi=100)

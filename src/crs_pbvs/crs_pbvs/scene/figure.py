@@ -33,7 +33,7 @@ from crs_vision_sim.sensor import image_features
 
 from ..bag.errors import BagError
 from ..bag.reader import open_bag
-from ..experiment.plots import RunData
+from ..experiment.plots import RunData, save_figure
 from ..experiment.rundata import load_run_data, scenario_of_bag
 from .geometry import Primitive, SceneState, scene_primitives
 from .markers import primitives_from_markers
@@ -164,12 +164,7 @@ def scene_figure(path: str | os.PathLike[str], out: str | os.PathLike[str], t: f
     k = int(np.argmin(np.abs(scene.t - target)))
     fig, ax3, ax2 = _figure()
     _draw(scene, k, fig, ax3, ax2)
-    fig.tight_layout()
-    out_path = Path(out)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_path, dpi=90)
-    plt.close(fig)
-    return out_path
+    return save_figure(fig, out, dpi=90)
 
 
 def scene_animation(path: str | os.PathLike[str], out: str | os.PathLike[str], frames: int = 60,
