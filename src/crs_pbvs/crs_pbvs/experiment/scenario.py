@@ -124,19 +124,24 @@ def _default_fields() -> dict[str, Any]:
     return dict(data)
 
 
+def read_yaml_file(path: Path, what: str, error: type[CrsValueError]) -> Any:
+    """The parsed YAML of ``path`` (a ``what`` file); an unreadable file or bad YAML raises ``error``."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what} file ({exc.strerror or exc})") from exc
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+
+
 def load_scenario(path: str | Path | None = None) -> Scenario:
     """Read a scenario YAML file (``None``: the default scenario); raises :class:`ScenarioError`."""
     if path is None:
         return scenario_from_dict({})
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror or exc})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    data = read_yaml_file(p, "scenario", ScenarioError)
     if data is None:
         data = {}
     if not isinstance(data, dict):

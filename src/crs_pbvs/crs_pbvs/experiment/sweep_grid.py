@@ -33,7 +33,7 @@ import yaml
 from crs_common.validation import CrsValueError
 from crs_robot_sim.kinematics import JOINT_LIMITS
 
-from .scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
+from .scenario import Scenario, ScenarioError, load_scenario, read_yaml_file, scenario_from_dict
 
 #: Half-width (rad) of the box around the desired configuration that start poses are drawn from.
 DEFAULT_SPREAD = 0.35
@@ -174,14 +174,7 @@ def spec_from_dict(data: Any, *, base_dir: Path | None = None, source: str = "sw
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read a sweep YAML file; raises :class:`SweepError` (unreadable file, bad YAML, bad key or value)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SweepError(f"{p}: cannot read the sweep file ({exc.strerror or exc})") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{p}: not valid YAML ({str(exc).splitlines()[0]})") from exc
+    data = read_yaml_file(p, "sweep", SweepError)
     spec = spec_from_dict(data, base_dir=p.parent, source=str(p))
     build_cases(spec, source=str(p))  # every case valid before anything runs
     return spec
