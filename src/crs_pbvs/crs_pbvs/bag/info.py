@@ -96,6 +96,17 @@ def format_time(ns: int) -> str:
     return f"{time.strftime('%b %e %Y %H:%M:%S', time.localtime(sec))}.{nsec:09d} ({sec}.{nsec:09d})"
 
 
+def _topic_line(t: TopicInfo, service: bool) -> str:
+    """One row of ``ros2 bag info``'s topic (or, for a service's event topic, service) information."""
+    if service:
+        kind, name, type_name = "Service", t.name.removesuffix(SERVICE_EVENT_SUFFIX), t.type.removesuffix("_Event")
+    else:
+        kind, name, type_name = "Topic", t.name, t.type
+    count = "Event Count" if service else "Count"
+    return (f"{kind}: {name} | Type: {type_name} | {count}: {t.message_count} | "
+            f"Serialization Format: {t.serialization_format}")
+
+
 def format_bag_info(info: BagInfo) -> str:
     """The text ``ros2 bag info`` prints for this bag (plus our chunk compression and custom data keys)."""
     pad = " " * 19
@@ -117,23 +128,9 @@ def format_bag_info(info: BagInfo) -> str:
         out.append(f"{'Start:':<19}{format_time(info.start_ns)}")
         out.append(f"{'End:':<19}{format_time(info.end_ns)}")
     out.append(f"{'Messages:':<19}{info.message_count}")
-    out += rows(
-        "Topic information:",
-        [
-            f"Topic: {t.name} | Type: {t.type} | Count: {t.message_count} | "
-            f"Serialization Format: {t.serialization_format}"
-            for t in info.plain_topics
-        ],
-    )
+    out += rows("Topic information:", [_topic_line(t, service=False) for t in info.plain_topics])
     out.append(f"{'Services:':<19}{len(info.services)}")
-    out += rows(
-        "Service information:",
-        [
-            f"Service: {t.name.removesuffix(SERVICE_EVENT_SUFFIX)} | Type: {t.type.removesuffix('_Event')} | "
-            f"Event Count: {t.message_count} | Serialization Format: {t.serialization_format}"
-            for t in info.services
-        ],
-    )
+    out += rows("Service information:", [_topic_line(t, service=True) for t in info.services])
     out.append(f"{'Compression:':<19}{', '.join(info.chunk_compression) or 'none'} (MCAP chunks)")
     if info.custom_data:
         out += rows("Custom data:", [f"{k}: {len(v)} characters" for k, v in sorted(info.custom_data.items())])
