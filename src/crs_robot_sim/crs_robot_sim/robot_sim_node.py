@@ -28,8 +28,7 @@ from std_msgs.msg import Float64MultiArray
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
 from crs_common.ros.diagnostics import DiagnosticsSchedule
-from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import euler_to_T
+from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 from .integrator import integrate_joints
@@ -62,7 +61,7 @@ class RobotSimConfig:
         lo = as_float_array(p["joint_limits_min"], (N_JOINTS,), "joint_limits_min (rad)", err)
         hi = as_float_array(p["joint_limits_max"], (N_JOINTS,), "joint_limits_max (rad)", err)
         vmax = as_float_array(p["velocity_limits"], (N_JOINTS,), "velocity_limits (rad/s)", err)
-        hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
+        T_tool0_camera = pose_parameter(p, "hand_eye", err)
         if np.any(lo > hi):
             raise err(f"joint limits: expected joint_limits_min <= joint_limits_max, got {lo.tolist()} > {hi.tolist()}")
         if np.any((q0 < lo) | (q0 > hi)):
@@ -83,7 +82,7 @@ class RobotSimConfig:
             command_timeout=float(p["command_timeout"]),
             joint_limits=np.column_stack([lo, hi]),
             velocity_limits=vmax,
-            T_tool0_camera=euler_to_T(hand_eye),
+            T_tool0_camera=T_tool0_camera,
             integration_substeps=int(p["integration_substeps"]),
             diagnostics_period=float(p["diagnostics_period"]),
         )

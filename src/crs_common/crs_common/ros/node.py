@@ -56,7 +56,8 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
 
 from crs_common.ros.interfaces import Topic, TopicQos
-from crs_common.validation import CrsValueError
+from crs_common.se3 import euler_to_T
+from crs_common.validation import CrsValueError, FloatArray, as_float_array
 
 ConfigT = TypeVar("ConfigT")
 MsgT = TypeVar("MsgT")
@@ -68,6 +69,14 @@ def qos_profile(qos: Topic | TopicQos) -> QoSProfile:
     spec = qos.qos if isinstance(qos, Topic) else qos
     durability = DurabilityPolicy.TRANSIENT_LOCAL if spec.latched else DurabilityPolicy.VOLATILE
     return QoSProfile(depth=spec.depth, durability=durability)
+
+
+def pose_parameter(values: dict[str, Any], name: str, error: type[ValueError]) -> FloatArray:
+    """``T`` (4,4) of the pose parameter ``name``, [x y z (m), phi alpha psi (rad, ZYX Euler)].
+
+    Anything but 6 finite numbers raises ``error``, naming the parameter.
+    """
+    return euler_to_T(as_float_array(values[name], (6,), f"{name} [x y z phi alpha psi] (m, rad)", error))
 
 
 @dataclass(frozen=True)

@@ -23,9 +23,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from crs_common.ros import interfaces as itf
-from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import euler_to_T
-from crs_common.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
+from crs_common.validation import CrsValueError, FloatArray
 from crs_pbvs.bag.errors import MessageTypeError
 from crs_pbvs.bag.reader import message_class
 from crs_pbvs.scene.tf import JointStateTf, scene_transforms
@@ -68,9 +67,8 @@ class BridgeConfig:
             raise err(f"topics: expected a regular expression, got {p['topics']!r} ({exc})") from None
         if not isinstance(p["host"], str) or not p["host"]:
             raise err(f"host: expected an address such as 127.0.0.1, got {p['host']!r}")
-        hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
-        object_pose = as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi] (m, rad)", err)
-        return cls(p["host"], int(p["port"]), pattern, euler_to_T(hand_eye), euler_to_T(object_pose),
+        return cls(p["host"], int(p["port"]), pattern, pose_parameter(p, "hand_eye", err),
+                   pose_parameter(p, "object_pose", err),
                    float(p["discovery_period"]))
 
 

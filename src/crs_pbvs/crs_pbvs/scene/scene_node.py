@@ -25,9 +25,9 @@ from visualization_msgs.msg import MarkerArray
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
-from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import euler_to_T, inverse
-from crs_common.validation import FloatArray, as_float_array
+from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
+from crs_common.se3 import inverse
+from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
@@ -66,14 +66,13 @@ class SceneConfig:
     @classmethod
     def from_parameters(cls, p: dict[str, Any]) -> SceneConfig:
         err = SceneConfigError
-        T_base_object = euler_to_T(as_float_array(p["object_pose"], (6,), "object_pose [x y z phi alpha psi]", err))
-        T_cd_o = euler_to_T(as_float_array(p["desired_pose"], (6,), "desired_pose [x y z phi alpha psi]", err))
-        hand_eye = as_float_array(p["hand_eye"], (6,), "hand_eye [x y z phi alpha psi] (m, rad)", err)
+        T_base_object = pose_parameter(p, "object_pose", err)
+        T_cd_o = pose_parameter(p, "desired_pose", err)
         return cls(
             publish_rate=float(p["publish_rate"]),
             T_base_object=T_base_object,
             T_base_cameradesired=T_base_object @ inverse(T_cd_o),
-            T_tool0_camera=euler_to_T(hand_eye),
+            T_tool0_camera=pose_parameter(p, "hand_eye", err),
             path_min_step=float(p["path_min_step"]),
             path_max_points=int(p["path_max_points"]),
         )
