@@ -142,6 +142,14 @@ def publish_samples(ros: Ros, rec: BagRecorderNode, n: int, on_publish: Callable
     return sent
 
 
+def record_samples(ros: Ros, out: Path, n: int) -> Path:
+    """A bag at ``out`` of ``n`` rounds of sample messages on every data topic; returns ``out``."""
+    rec = recorder(ros, out, list(DATA_TOPICS))
+    publish_samples(ros, rec, n)
+    rec.close()
+    return out
+
+
 def test_recorded_messages_equal_published_in_three_readers(ros: Ros, tmp_path: Path) -> None:
     out = tmp_path / "rec"
     rec = recorder(ros, out, [*DATA_TOPICS, "/not_published"], use_sim_time=True, compression="zstd")
@@ -191,10 +199,7 @@ def test_recorded_messages_equal_published_in_three_readers(ros: Ros, tmp_path: 
 
 def test_replayed_bag_recorded_again_gives_the_same_messages(ros_threaded: Ros, tmp_path: Path) -> None:
     ros = ros_threaded
-    first = tmp_path / "first"
-    rec1 = recorder(ros, first, list(DATA_TOPICS))
-    publish_samples(ros, rec1, 10)
-    rec1.close()
+    first = record_samples(ros, tmp_path / "first", 10)
     rec2 = recorder(ros, tmp_path / "second", list(DATA_TOPICS))
     player_node = ros.node("player")
     ros.start()
@@ -213,10 +218,7 @@ def test_replayed_bag_recorded_again_gives_the_same_messages(ros_threaded: Ros, 
 
 def test_player_clock_offset_filter_remap_and_loop(ros_threaded: Ros, tmp_path: Path) -> None:
     ros = ros_threaded
-    bag = tmp_path / "src"
-    rec = recorder(ros, bag, list(DATA_TOPICS))
-    publish_samples(ros, rec, 6)
-    rec.close()
+    bag = record_samples(ros, tmp_path / "src", 6)
     with open_bag(bag) as reader:
         log_times = [m.log_time_ns for m in reader.messages(["/joint_states"])]
         start, end = reader.start_ns, reader.end_ns
