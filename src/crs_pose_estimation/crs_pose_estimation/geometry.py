@@ -24,14 +24,17 @@ from .errors import DegenerateConfigurationError, EstimationError, NotEnoughPoin
 COPLANARITY_TOLERANCE = 1e-3
 
 
+def _numeric(value: ArrayLike, what: str, shape: str) -> FloatArray:
+    """``value`` as a float64 array; a non-numeric one raises :class:`EstimationError` naming ``what``."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise EstimationError(f"{what}: expected a numeric array of shape {shape}, got {value!r:.80}") from exc
+
+
 def check_object_points(object_points: ArrayLike) -> FloatArray:
     """The object model (N,3) m as a float array; finite values and N >= 1 required."""
-    try:
-        P = np.asarray(object_points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise EstimationError(
-            f"object points: expected a numeric array of shape (N, 3), got {object_points!r:.80}"
-        ) from exc
+    P = _numeric(object_points, "object points", "(N, 3)")
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1:
         raise EstimationError(f"object points: expected shape (N, 3) m, got {P.shape}")
     if not np.isfinite(P).all():
@@ -45,12 +48,7 @@ def usable_mask(image_points: ArrayLike, n_points: int) -> tuple[FloatArray, NDA
     A row is "not visible" when both coordinates are NaN; infinity anywhere, or a row with exactly one
     NaN coordinate, is malformed input and raises :class:`EstimationError`.
     """
-    try:
-        uv = np.asarray(image_points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise EstimationError(
-            f"image points: expected a numeric array of shape ({n_points}, 2) px, got {image_points!r:.80}"
-        ) from exc
+    uv = _numeric(image_points, "image points", f"({n_points}, 2) px")
     if uv.shape != (n_points, 2):
         raise EstimationError(
             f"image points: expected shape ({n_points}, 2) px (one row per object point), got {uv.shape}"
