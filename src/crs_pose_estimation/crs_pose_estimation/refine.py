@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -120,6 +121,14 @@ def refine_pose(
     return RefinementResult(make_T(R, t, check=False), iterations, math.sqrt(cost / len(P)), initial_rms, len(P))
 
 
+class PositRefinedOptions(TypedDict, total=False):
+    """The keyword options of :func:`posit_refined_solve` (POSIT's tolerance and iterations, refinement's)."""
+
+    tolerance: float
+    max_iterations: int
+    refine_iterations: int
+
+
 def posit_refined_solve(
     object_points: ArrayLike,
     image_points: ArrayLike,
@@ -138,20 +147,10 @@ def posit_refined_solve(
 
 
 def posit_refined(
-    object_points: ArrayLike,
-    image_points: ArrayLike,
-    camera: PinholeCamera,
-    *,
-    tolerance: float = POSIT_TOLERANCE,
-    max_iterations: int = POSIT_MAX_ITERATIONS,
-    refine_iterations: int = REFINE_MAX_ITERATIONS,
+    object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera, **options: Unpack[PositRefinedOptions]
 ) -> FloatArray:
-    """``T_camera_object`` (4,4): the maximum-likelihood pose, started from POSIT."""
-    return posit_refined_solve(
-        object_points,
-        image_points,
-        camera,
-        tolerance=tolerance,
-        max_iterations=max_iterations,
-        refine_iterations=refine_iterations,
-    ).T_camera_object
+    """``T_camera_object`` (4,4): the maximum-likelihood pose, started from POSIT.
+
+    ``options``: those of :func:`posit_refined_solve`, which this calls.
+    """
+    return posit_refined_solve(object_points, image_points, camera, **options).T_camera_object
