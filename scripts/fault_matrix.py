@@ -35,8 +35,8 @@ import numpy as np
 
 from crs_pbvs.experiment.closed_loop import run_closed_loop
 from crs_pbvs.experiment.scenario import Scenario
-from crs_pbvs.experiment.sweep_grid import build_cases as build_sweep_cases
 from crs_pbvs.experiment.sweep_grid import SweepSpec, load_sweep
+from crs_pbvs.experiment.sweep_grid import build_cases as build_sweep_cases
 
 DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "sweeps" / "fault_matrix"
 
