@@ -5,7 +5,7 @@ rosbag2_bagfile_information:
     nanoseconds: 20000000000
   starting_time:
     nanoseconds_since_epoch: 0
-  message_count: 11068
+  message_count: 11768
   topics_with_message_count:
     - topic_metadata:
         name: /camera/camera_info
@@ -51,6 +51,28 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
       message_count: 2000
+    - topic_metadata:
+        name: /tf
+        type: tf2_msgs/msg/TFMessage
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: keep_last
+            depth: 100
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
+      message_count: 500
     - topic_metadata:
         name: /camera/pose
         type: geometry_msgs/msg/PoseStamped
@@ -162,6 +184,28 @@ rosbag2_bagfile_information:
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
       message_count: 2000
+    - topic_metadata:
+        name: /scene/markers
+        type: visualization_msgs/msg/MarkerArray
+        serialization_format: cdr
+        offered_qos_profiles:
+          - history: unknown
+            depth: 0
+            reliability: reliable
+            durability: volatile
+            deadline:
+              sec: 9223372036
+              nsec: 854775807
+            lifespan:
+              sec: 9223372036
+              nsec: 854775807
+            liveliness: automatic
+            liveliness_lease_duration:
+              sec: 9223372036
+              nsec: 854775807
+            avoid_ros_namespace_conventions: false
+        type_description_hash: RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
+      message_count: 200
     - topic_metadata:
         name: /camera/features
         type: geometry_msgs/msg/PolygonStamped
@@ -282,81 +326,9 @@ rosbag2_bagfile_information:
         nanoseconds_since_epoch: 0
       duration:
         nanoseconds: 20000000000
-      message_count: 11068
+      message_count: 11768
   custom_data:
     software_version: crs_pbvs 0.1.0
-    scenario: 'initial_joint_positions:
-
-      - 0.24
-
-      - 0.2
-
-      - 1.47
-
-      - -0.16
-
-      - 0.54
-
-      desired_joint_positions:
-
-      - 0.04
-
-      - 0.68
-
-      - 1.77
-
-      - -0.05
-
-      - 0.43
-
-      object_pose:
-
-      - -0.27
-
-      - -0.01
-
-      - 0.28
-
-      - 0.0
-
-      - 0.0
-
-      - 0.0
-
-      hand_eye:
-
-      - 0.0
-
-      - 0.0
-
-      - 0.0
-
-      - 0.0
-
-      - 0.0
-
-      - 0.0
-
-      estimator: posit
-
-      pixel_noise: 0.0
-
-      camera_rate: 30.0
-
-      control_rate: 100.0
-
-      gain: 0.5
-
-      duration: 20.0
-
-      seed: 0
-
-      projection_model: perspective
-
-      convergence_translation: 0.0005
-
-      convergence_rotation: 0.008726646259971648
-
-      '
+    scenario: "initial_joint_positions:\n- 0.24\n- 0.2\n- 1.47\n- -0.16\n- 0.54\ndesired_joint_positions:\n- 0.04\n- 0.68\n- 1.77\n- -0.05\n- 0.43\nobject_pose:\n- -0.27\n- -0.01\n- 0.28\n- 0.0\n- 0.0\n- 0.0\nhand_eye:\n- 0.0\n- 0.0\n- 0.0\n- 0.0\n- 0.0\n- 0.0\nestimator: posit\npixel_noise: 0.0\ncamera_rate: 30.0\ncontrol_rate: 100.0\ngain: 0.5\nduration: 20.0\nseed: 0\nprojection_model: perspective\nconvergence_translation: 0.0005\nconvergence_rotation: 0.008726646259971648\nfaults:\n  outlier_probability: 0.0\n  outlier_px: 50.0\n  drop_probability: 0.0\n  latency: 0.0\n  occlusion_probability: 0.0\n  focal_error: 0.0\n  principal_point_error: 0.0\n  hand_eye_error:\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n  - 0.0\n"
     run_mode: in_process
   ros_distro: jazzy
