@@ -25,12 +25,11 @@ node (:mod:`.monitor`).
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import rclpy
 from rclpy.clock import ROSClock
@@ -47,8 +46,8 @@ from crs_common.ros.node import GraphNode, tear_down
 from crs_common.validation import CrsValueError
 
 from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
-from .outcome import RunAccumulator, RunResult
-from .parameters import recorder_tf_parameters, scenario_parameters, scenario_with_overrides
+from .outcome import GraphRun, RunAccumulator, RunResult
+from .parameters import ScenarioOverrides, recorder_tf_parameters, scenario_parameters, scenario_with_overrides
 from .scenario import Scenario
 
 NODE_NAMES = ("robot_sim", "vision_sim", "pose_estimator", "pbvs_controller", "scene")
@@ -67,7 +66,7 @@ def _make_executor(kind: str, context: Context) -> Executor:
     raise GraphError(f"executor: expected one of {', '.join(EXECUTORS)}, got {kind!r}")
 
 
-class InProcessGraph:
+class InProcessGraph(GraphRun):
     """robot_sim, vision_sim, pose_estimator, pbvs_controller and scene (+ a bag recorder, which also writes
     /tf) on one fresh Context.
 
@@ -81,15 +80,13 @@ class InProcessGraph:
         self,
         scenario: Scenario,
         *,
-        estimator: str | None = None,
-        pixel_noise: float | None = None,
-        seed: int | None = None,
         bag_dir: str | Path | None = None,
         executor: str = "events",
         keep_messages: bool = False,
         domain_id: int | None = None,
         tick_timeout: float = 10.0,
         image_rate: float = 0.0,
+        **overrides: Unpack[ScenarioOverrides],
     ) -> None:
         from crs_pose_estimation.pose_estimator_node import PoseEstimatorNode
         from crs_robot_sim.robot_sim_node import RobotSimNode
@@ -98,7 +95,7 @@ class InProcessGraph:
         from ..controller_node import PBVSControllerNode
         from ..scene.scene_node import SceneNode
 
-        self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
+        self.scenario = scenario_with_overrides(scenario, **overrides)
         if executor not in EXECUTORS:
             raise GraphError(f"executor: expected one of {', '.join(EXECUTORS)}, got {executor!r}")
         self.tick_timeout = float(tick_timeout)
@@ -378,11 +375,7 @@ class InProcessGraph:
             self.step()
             if progress is not None and self._now_ns >= next_report:
                 next_report += round(progress_period * 1e9)
-                acc = self.accumulator
-                status = acc.status_changes[-1][1] if acc.status_changes else "starting"
-                tr = acc.translation_error[-1] if acc.translation_error else math.nan
-                rot = acc.rotation_error[-1] if acc.rotation_error else math.nan
-                progress(self.now, tr, rot, status)
+                progress(self.now, *self.accumulator.latest_errors(), self.accumulator.status)
         return self.result()
 
     def result(self) -> RunResult:
@@ -404,26 +397,19 @@ class InProcessGraph:
             recorder.close()
         tear_down(self.context, getattr(self, "executor", None), self._all_nodes())
 
-    def __enter__(self) -> InProcessGraph:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 def run_in_process(
     scenario: Scenario,
     *,
-    estimator: str | None = None,
-    pixel_noise: float | None = None,
-    seed: int | None = None,
     bag_dir: str | Path | None = None,
     progress: Callable[[float, float, float, str], None] | None = None,
     executor: str = "events",
+    **overrides: Unpack[ScenarioOverrides],
 ) -> RunResult:
-    """Build the graph for ``scenario``, run it for ``scenario.duration`` s of simulated time, close it."""
-    with InProcessGraph(
-        scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed, bag_dir=bag_dir, executor=executor
-    ) as graph:
+    """Build the graph for ``scenario``, run it for ``scenario.duration`` s of simulated time, close it.
+
+    ``overrides``: ``estimator``, ``pixel_noise``, ``seed`` (:class:`.parameters.ScenarioOverrides`).
+    """
+    with InProcessGraph(scenario, bag_dir=bag_dir, executor=executor, **overrides) as graph:
         return graph.run(progress=progress)
 

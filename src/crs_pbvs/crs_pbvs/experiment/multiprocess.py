@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import IO
+from typing import IO, Unpack
 
 import rclpy
 from rclpy.context import Context
@@ -30,8 +30,14 @@ from crs_common.ros import interfaces as itf
 
 from .graph import GraphError
 from .monitor import GraphMonitor
-from .outcome import RunAccumulator, RunResult
-from .parameters import recorder_tf_parameters, scenario_parameters, scenario_with_overrides, write_params_file
+from .outcome import GraphRun, RunAccumulator, RunResult
+from .parameters import (
+    ScenarioOverrides,
+    recorder_tf_parameters,
+    scenario_parameters,
+    scenario_with_overrides,
+    write_params_file,
+)
 from .scenario import Scenario
 
 #: Console script of each node (on PATH after ``pip install -e``; in ``lib/<pkg>/`` for ``ros2 run``).
@@ -62,23 +68,21 @@ def child_environment() -> dict[str, str]:
     return dict(with_environment_prefix(os.environ.copy()))
 
 
-class MultiProcessGraph:
+class MultiProcessGraph(GraphRun):
     """The four executables (+ recorder) as processes, and a monitor in this process. Context manager."""
 
     def __init__(
         self,
         scenario: Scenario,
         *,
-        estimator: str | None = None,
-        pixel_noise: float | None = None,
-        seed: int | None = None,
         bag_dir: str | Path | None = None,
         extra_args: dict[str, list[str]] | None = None,
         start_timeout: float = 120.0,
         bridge: tuple[str, int] | None = None,
+        **overrides: Unpack[ScenarioOverrides],
     ) -> None:
         """``bridge``: (host, port) of a ``foxglove_bridge_node`` to start with the graph (None: none)."""
-        self.scenario = scenario_with_overrides(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed)
+        self.scenario = scenario_with_overrides(scenario, **overrides)
         self.bag_dir = None if bag_dir is None else Path(bag_dir)
         self._tmp = tempfile.TemporaryDirectory(prefix="crs_graph_")
         params = scenario_parameters(self.scenario)
@@ -177,8 +181,7 @@ class MultiProcessGraph:
         end = time.monotonic() + limit
 
         def done() -> bool:
-            changes = self.accumulator.status_changes
-            return until_converged and bool(changes) and changes[-1][1] == "converged"
+            return until_converged and self.accumulator.status == "converged"
 
         while time.monotonic() < end:
             if self.wait_for(done, min(progress_period, max(0.0, end - time.monotonic()))):
@@ -188,10 +191,9 @@ class MultiProcessGraph:
             if progress is not None:
                 with self._lock:
                     acc = self.accumulator
-                    status = acc.status_changes[-1][1] if acc.status_changes else "starting"
                     t = acc.times[-1] if acc.times else 0.0
-                    tr = acc.translation_error[-1] if acc.translation_error else float("nan")
-                    rot = acc.rotation_error[-1] if acc.rotation_error else float("nan")
+                    tr, rot = acc.latest_errors()
+                    status = acc.status
                 progress(t, tr, rot, status)
         return self.result()
 
@@ -236,29 +238,22 @@ class MultiProcessGraph:
         self._logs = {}
         self._tmp.cleanup()
 
-    def __enter__(self) -> MultiProcessGraph:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
 
 def run_multiprocess(
     scenario: Scenario,
     *,
-    estimator: str | None = None,
-    pixel_noise: float | None = None,
-    seed: int | None = None,
     bag_dir: str | Path | None = None,
     timeout: float | None = None,
     until_converged: bool = False,
     progress: Callable[[float, float, float, str], None] | None = None,
+    **overrides: Unpack[ScenarioOverrides],
 ) -> RunResult:
     """Run ``scenario`` as separate processes on wall-clock time for ``timeout`` s (default: its duration).
 
+    ``overrides``: ``estimator``, ``pixel_noise``, ``seed`` (:class:`.parameters.ScenarioOverrides`).
     Returns the :class:`RunResult` with ``exit_codes`` of every process after SIGINT (all 0 on a clean stop).
     """
-    with MultiProcessGraph(scenario, estimator=estimator, pixel_noise=pixel_noise, seed=seed, bag_dir=bag_dir) as g:
+    with MultiProcessGraph(scenario, bag_dir=bag_dir, **overrides) as g:
         g.run(timeout, until_converged=until_converged, progress=progress)
         g.stop()
         return g.result()

@@ -7,9 +7,10 @@ graph's monitor, in either run mode) and makes the :class:`RunResult`.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -90,6 +91,17 @@ class RunAccumulator:
         dt, dr = pose_error(T_camera_object, truth)
         self.estimate_errors.append((self._t(stamp_ns), dt, dr))
 
+    @property
+    def status(self) -> str:
+        """The controller's latest status ("starting" before the first)."""
+        return self.status_changes[-1][1] if self.status_changes else "starting"
+
+    def latest_errors(self) -> tuple[float, float]:
+        """The latest (translation m, rotation rad) PBVS error of the truth (NaN before the first)."""
+        if not self.times:
+            return math.nan, math.nan
+        return self.translation_error[-1], self.rotation_error[-1]
+
     def add_status(self, stamp_ns: int, status: str, values: dict[str, str]) -> None:
         if not self.status_changes or self.status_changes[-1][1] != status:
             self.status_changes.append((self._t(stamp_ns), status))
@@ -130,3 +142,17 @@ class RunAccumulator:
             estimate_failures=self.estimate_failures,
             **extra,
         )
+
+
+class GraphRun(ABC):
+    """What both run modes' graphs share: a context manager that closes the graph on exit."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release everything the graph holds (idempotent)."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import yaml
 
@@ -22,13 +22,21 @@ def _floats(values: Iterable[float]) -> list[float]:
     return [float(v) for v in values]
 
 
-def scenario_with_overrides(
-    scenario: Scenario, *, estimator: str | None = None, pixel_noise: float | None = None, seed: int | None = None
-) -> Scenario:
+class ScenarioOverrides(TypedDict, total=False):
+    """A run's overrides of its scenario's fields (``None`` or absent: keep the scenario's value)."""
+
+    estimator: str | None
+    pixel_noise: float | None
+    seed: int | None
+
+
+def scenario_with_overrides(scenario: Scenario, **overrides: Unpack[ScenarioOverrides]) -> Scenario:
     """``scenario`` with a run's overrides (``None``: keep the scenario's value), validated by
     :meth:`Scenario.replace`; the same object when nothing is overridden."""
-    changes = {k: v for k, v in (("estimator", estimator), ("pixel_noise", pixel_noise), ("seed", seed))
-               if v is not None}
+    unknown = sorted(set(overrides) - set(ScenarioOverrides.__annotations__))
+    if unknown:
+        raise TypeError(f"scenario_with_overrides: unexpected keyword argument(s) {', '.join(unknown)}")
+    changes = {k: v for k, v in overrides.items() if v is not None}
     return scenario.replace(**changes) if changes else scenario
 
 
