@@ -17,11 +17,14 @@ venv: $(STAMP)
 
 # Editable installs in compat mode (a path in a .pth file): the default mode's import hooks cost every
 # Python start-up ~1 s on a loaded machine, a window in which a Ctrl-C is Python's own KeyboardInterrupt.
+# The executables' console scripts are then rewritten (python -S, signal handlers before `site`; see
+# crs_common/ros/entry_points.py), which closes the rest of that window.
 $(STAMP): requirements.txt $(foreach p,$(PKGS),src/$(p)/setup.py src/$(p)/setup.cfg src/$(p)/package.xml)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -r requirements.txt
 	$(BIN)/python -m pip install --quiet --no-deps --config-settings editable_mode=compat $(foreach p,$(PKGS),-e src/$(p))
+	$(BIN)/python -m crs_common.ros.entry_points $(BIN)
 	@touch $@
 
 lint: venv
@@ -41,12 +44,15 @@ test: lint pytest
 
 test-all: lint pytest-all
 
-# Shutdown stress test, long form: 100 cycles of the eight executables stopped by SIGINT/SIGTERM at random
-# moments beside two busy processes (800 stops; `make test-all` runs 6 cycles). STRESS_SEED picks the moments.
+# Shutdown stress test, long form: 4 copies x 100 cycles of the eight executables (each copy on a DDS domain of
+# its own) stopped by SIGINT/SIGTERM at random moments beside two busy processes (3200 stops; `make test-all`
+# runs 10 cycles: 320 stops). STRESS_SEED picks the signals and moments.
 STRESS_CYCLES ?= 100
+STRESS_COPIES ?= 4
 STRESS_SEED ?= 0
 stress: venv
-	CRS_STRESS_CYCLES=$(STRESS_CYCLES) CRS_STRESS_SEED=$(STRESS_SEED) $(BIN)/python -m pytest test/test_shutdown_stress.py -x -q -s
+	CRS_STRESS_CYCLES=$(STRESS_CYCLES) CRS_STRESS_COPIES=$(STRESS_COPIES) CRS_STRESS_SEED=$(STRESS_SEED) \
+		$(BIN)/python -m pytest test/test_shutdown_stress.py -x -q -s
 
 # Soak: the in-process graph + bag for 1 h of simulated time, then the multi-process graph + recorder for
 # 10 min of wall time; memory, descriptors, bag counts and log warnings (figures in the README).

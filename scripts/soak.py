@@ -9,10 +9,14 @@ Two parts, run one after the other (``make soak`` runs both with the defaults):
   growing by design) is reset every simulated minute; what is measured is the nodes, the executor and the
   bag writer. Messages: the bag's per-topic counts (metadata.yaml and rosbags, an independent reader)
   against the graph's published counts.
-- ``multiprocess``: the four executables and the recorder as processes for ``--wall-duration`` s of wall
-  time (default 600). The nodes are stopped first (SIGINT, robot first), the recorder last, so that every
-  published message can reach the bag; messages: the bag's per-topic counts against the "published {...}"
-  line every node logs at shutdown.
+- ``multiprocess``: the four executables, the scene node and the recorder as processes for
+  ``--wall-duration`` s of wall time (default 600); the recorder starts first, the arm (which every other
+  node follows) last. The nodes are stopped first (SIGINT, robot first), the recorder last, so that every
+  published message can reach the bag. Messages: the bag's per-topic counts against the line every node
+  logs at shutdown, "published {...}, before the last subscription matched {...}": a volatile reader gets
+  nothing its writer sent before DDS discovery matched the two (``ros2 bag record`` alike), so what must
+  be in the bag is every message sent after its publisher's last subscription matched, exactly counted by
+  the publisher (``crs_common.ros.node.CountedPublisher``); fewer is a loss, more a foreign publisher.
 
 Each process's resident memory (VmRSS of /proc/<pid>/status) and open descriptors (/proc/<pid>/fd) are
 sampled every ``--period`` s; growth = last sample - the sample at the end of the warm-up (the first
@@ -177,41 +181,8 @@ def run_inprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, objec
 # -- multi-process part ----------------------------------------------------------------------------------
 
 
-PUBLISHED_LINE = re.compile(r"published (\{.*\})")
-
-
-def process_start_ns(pid: int) -> int:
-    """Wall-clock start time of a process, ns since the epoch (/proc/<pid>/stat starttime + boot time)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    ticks = int(fields[19])  # field 22 of stat(5); the split starts at field 3
-    stat = Path("/proc/stat").read_text().splitlines()
-    boot = next(int(line.split()[1]) for line in stat if line.startswith("btime"))
-    return int((boot + ticks / os.sysconf("SC_CLK_TCK")) * 1e9)
-
-
-def start_up_allowance(bag: Path, robot_start_ns: int) -> dict[str, int]:
-    """Per topic, how many messages can have been published before the recorder had matched the publisher.
-
-    A volatile reader gets nothing a writer sent before DDS discovery matched them (``ros2 bag record``
-    alike). Everything in the graph follows the arm, which starts last, so a topic can have lost at most
-    its rate times (first recorded publish time - the arm's process start); the rate is the bag's.
-    """
-    from crs_pbvs.bag.reader import open_bag
-
-    first: dict[str, int] = {}
-    last: dict[str, int] = {}
-    count: Counter[str] = Counter()
-    with open_bag(bag) as reader:
-        for m in reader.messages():
-            first.setdefault(m.topic, m.publish_time_ns)
-            last[m.topic] = m.publish_time_ns
-            count[m.topic] += 1
-    out = {}
-    for topic, n in count.items():
-        span = (last[topic] - first[topic]) * 1e-9
-        rate = (n - 1) / span if span > 0 else 0.0
-        out[topic] = int(rate * max(0, first[topic] - robot_start_ns) * 1e-9) + 1
-    return out
+#: The line every GraphNode logs at shutdown (``crs_common.ros.node.run_node``).
+PUBLISHED_LINE = re.compile(r"published (\{[^}]*\}), before the last subscription matched (\{[^}]*\})")
 
 
 def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, dict[str, object]], list[str]]:
@@ -225,9 +196,9 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
     samples: dict[str, Samples] = {}
     published: Counter[str] = Counter()
     extra = {"robot_sim": ["-p", f"command_timeout:={args.command_timeout}"]}
+    # MultiProcessGraph starts the recorder first, the arm (which everything follows) last.
     with MultiProcessGraph(load_scenario(None), bag_dir=bag, extra_args=extra) as graph:
         t0 = time.monotonic()  # every process is up
-        robot_start_ns = process_start_ns(graph.processes["robot_sim"].pid)
         samples = {name: Samples() for name in graph.processes}
         end = t0 + args.wall_duration
         while time.monotonic() < end:
@@ -242,7 +213,8 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
             print(f"  multiprocess: wall {now - t0:.0f} s: {memory}", flush=True)
             graph.wait_for(lambda: False, min(args.period, max(0.0, end - time.monotonic())))
         # Nodes first (robot first, so the arm stops), each waited for; the recorder last.
-        order = [n for n in ("robot_sim", "pbvs_controller", "pose_estimator", "vision_sim") if n in graph.processes]
+        order = [n for n in ("robot_sim", "pbvs_controller", "pose_estimator", "vision_sim", "scene")
+                 if n in graph.processes]
         for name in [*order, "bag_recorder"]:
             proc = graph.processes[name]
             if proc.poll() is None:
@@ -252,16 +224,21 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
                 problems.append(f"multi-process: {name} exited {code}")
         logs = graph.logs()
     problems += [f"multi-process log: {line}" for line in log_problems(logs)]
+    before: Counter[str] = Counter()
     for match in PUBLISHED_LINE.finditer(logs):
         published.update(ast.literal_eval(match.group(1)))
+        before.update(ast.literal_eval(match.group(2)))
     meta, independent = bag_counts(bag)
     recorded_topics = set(meta)
-    missing = {t: published[t] - meta[t] for t in published if t in recorded_topics and published[t] != meta[t]}
-    allowance = start_up_allowance(bag, robot_start_ns)
-    lost = {t: n for t, n in missing.items() if n < 0 or n > allowance.get(t, 0)}
+    # A volatile subscription gets nothing its writer sent before the two had matched (DDS discovery; `ros2
+    # bag record` alike); each publisher counts what it sent before its last subscription matched. Lost =
+    # a message sent after that and not in the bag.
+    lost = {t: published[t] - before[t] - meta[t] for t in recorded_topics if published[t] - before[t] > meta[t]}
+    surplus = {t: meta[t] - published[t] for t in recorded_topics if meta[t] > published[t]}
     if lost:
-        problems.append(f"multi-process bag: published - recorded per topic: {missing}, more than the messages "
-                        f"published before the recorder's first one could explain: {allowance}")
+        problems.append(f"multi-process bag: messages sent after the recorder matched and not recorded: {lost}")
+    if surplus:
+        problems.append(f"multi-process bag: more recorded than published (a foreign publisher?): {surplus}")
     if meta != independent:
         problems.append(f"multi-process bag: metadata.yaml {dict(meta)} != rosbags {dict(independent)}")
     figures: dict[str, dict[str, object]] = {}
@@ -269,9 +246,10 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
         figures[name] = dict(s.figures(args.warmup))
     figures["bag"] = {
         "published": sum(published[t] for t in recorded_topics),
+        "before_matched": sum(before[t] for t in recorded_topics),
+        "missing": {t: published[t] - meta[t] for t in recorded_topics if published[t] != meta[t]},
+        "before_per_topic": {t: before[t] for t in recorded_topics if before[t]},
         "recorded": sum(meta.values()),
-        "missing_at_start": missing,
-        "start_allowance": allowance,
     }
     return figures, problems
 
@@ -332,10 +310,10 @@ def main(argv: list[str] | None = None) -> int:
             figs, p = run_multiprocess(args, work)
             problems += p
             bag = figs.pop("bag")
-            lines.append(f"multi-process: {args.wall_duration:g} s wall, "
-                         f"{bag['published']} messages published on recorded topics, {bag['recorded']} in the bag "
-                         f"(published before the recorder matched, per topic: {bag['missing_at_start'] or 'none'}; "
-                         f"bound {bag['start_allowance']})")
+            lines.append(f"multi-process: {args.wall_duration:g} s wall, {bag['published']} messages published on "
+                         f"recorded topics, {bag['before_matched']} of them before the publisher had matched its "
+                         f"last subscription ({bag['before_per_topic'] or 'none'}), {bag['recorded']} in the bag "
+                         f"(published - recorded per topic: {bag['missing'] or 'none'})")
             for name, f in figs.items():
                 problems += check_bounds(name, f)
                 lines.append("  " + row(name, f))

@@ -1,21 +1,22 @@
 """Shutdown under load (issue 10): every executable, stopped by SIGINT or SIGTERM at random moments beside two
 CPU-bound processes, exits 0 with no traceback and no error, and the recorder's bag is complete.
 
-Each cycle starts the eight executables at once: the four nodes of the graph (default parameters, so
-messages flow and timers, subscriptions and publishers are busy when the signal comes), the scene node and
-the Foxglove bridge (its WebSocket server on a free port) on that graph, the recorder on it and the player
-looping the reference bag on remapped topics. When all eight are in the ROS graph, each
-gets SIGINT or SIGTERM at its own random moment 0-3 s later (seeded: ``CRS_STRESS_SEED``). Every process
-of every cycle must exit 0, print no ``Traceback``/``Error``/``ERROR``/``exception``, and the bag must be
-closed (its summary and metadata.yaml agree with an independent reader).
+A group is the eight executables started at once on a DDS domain of its own: the four nodes of the graph
+(default parameters, so messages flow and timers, subscriptions and publishers are busy when the signal
+comes), the scene node and the Foxglove bridge (its WebSocket server on a free port) on that graph, the
+recorder on it and the player looping the reference bag on remapped topics. ``CRS_STRESS_COPIES`` groups
+(default 4, domains ``ROS_DOMAIN_ID`` + 0..3) run side by side; a finished group is replaced by the next at
+once, ``CRS_STRESS_CYCLES`` groups per copy (default 10). Each process gets SIGINT or SIGTERM (drawn per
+process from ``CRS_STRESS_SEED``) 0-2 s after its own node appeared in the ROS graph. Every process of every
+group must exit 0 and print no ``Traceback``/``Error``/``ERROR``/``exception``, and every bag must be closed
+(its summary and metadata.yaml agree with an independent reader).
 
-``CRS_STRESS_CYCLES`` cycles, default 6: 48 process stops, about 60-90 s beside the two busy loops on an
-otherwise idle two-core machine (each start costs 1-2 CPU-s of imports, so the stops per CI second are
-bounded by the machine, not by the test). A race that hits 1 % of stops is caught with probability
-1 - 0.99**48 = 38 % per CI run; one that hits 5 %, 91 %. The issue's race hit 10 of 48 (21 %): caught in
-cycle 0 when the test was run against the old code. ``make stress`` runs 100 cycles (800 stops: a 1 % race
-is caught with 99.97 %). A signal during start-up is tested separately: it exits 0 or with 128 + the
-signal number (130 / 143), never with a traceback.
+The default is 4 x 10 x 8 = 320 stops: a race that hits 1 % of stops is caught with probability
+1 - 0.99**320 = 96 % per CI run (5 %: certainly). It took about 7 min beside the two busy loops on this
+shared two-core machine (each start costs 1-2 CPU-s of imports, so the machine, not the waits, bounds the
+stops per second). The issue's race hit 10 of 48 (21 %): caught in the first group against the old code.
+``make stress`` runs 100 cycles per copy (3200 stops). A signal during start-up is tested separately: it
+exits 0 or with 128 + the signal number (130 / 143), never with a traceback.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,10 +47,11 @@ from crs_pbvs.experiment.multiprocess import child_environment, executable
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 ROOT = Path(__file__).resolve().parents[1]
-CYCLES = int(os.environ.get("CRS_STRESS_CYCLES", "6"))
+COPIES = int(os.environ.get("CRS_STRESS_COPIES", "4"))
+CYCLES = int(os.environ.get("CRS_STRESS_CYCLES", "10"))  # groups per copy
 SEED = int(os.environ.get("CRS_STRESS_SEED", "0"))
-MAX_DELAY_S = 3.0  # the signal comes 0..3 s after the node is up
-UP_TIMEOUT_S = 120.0  # six processes importing NumPy/SciPy/OpenCV/rclpy beside two busy loops on two cores
+MAX_DELAY_S = 2.0  # the signal comes 0..2 s after the process's node is in the ROS graph
+UP_TIMEOUT_S = 180.0  # 32 processes importing NumPy/SciPy/OpenCV/rclpy beside two busy loops on two cores
 EXIT_TIMEOUT_S = 30.0
 #: What an unclean exit prints (Python tracebacks, rclpy's RCLError/RuntimeError, rcutils' [ERROR] lines,
 #: "The following exception was never retrieved" of rclpy's Task.__del__).
@@ -88,26 +91,42 @@ def cpu_load() -> Iterator[list[subprocess.Popen[bytes]]]:
             proc.wait()
 
 
+def stress_domains(copies: int) -> list[int]:
+    """``copies`` DDS domains from the test's own one up (down if that would pass 101, Fast DDS's last)."""
+    base = int(os.environ["ROS_DOMAIN_ID"])
+    step = 1 if base + copies - 1 <= 101 else -1
+    return [base + step * k for k in range(copies)]
+
+
 @pytest.fixture(scope="module")
-def monitor() -> Iterator[Node]:
-    """A node of this process (own Context) whose graph cache shows the executables' nodes."""
-    context = Context()
-    rclpy.init(args=[], context=context)
-    node = Node("stress_monitor", context=context)
+def monitors() -> Iterator[dict[int, Node]]:
+    """Per stress domain, a node of this process (own Context) whose graph cache shows that domain's nodes."""
+    nodes: dict[int, Node] = {}
     try:
-        yield node
+        for domain in stress_domains(COPIES):
+            context = Context()
+            rclpy.init(args=[], context=context, domain_id=domain)
+            nodes[domain] = Node("stress_monitor", context=context)
+        yield nodes
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        for node in nodes.values():
+            context = node.context
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
 
 
 @dataclass
 class Started:
     name: str  # executable
-    node_name: str  # unique per cycle (so that a node of an earlier cycle still known to DDS cannot stand in)
+    node_name: str  # unique per group (so that a node of an earlier group still known to DDS cannot stand in)
     proc: subprocess.Popen[bytes]
     stdout: Path
     stderr: Path
+    up_at: float | None = None  # monotonic s when its node appeared in the ROS graph
+    signal_at: float | None = None  # up_at + its random delay
+    sig: signal.Signals = signal.SIGINT
+    signalled_at: float | None = None
+    checked: bool = False  # exit code and output checked
 
     def output(self) -> str:
         return (
@@ -128,11 +147,14 @@ def player_params(path: Path) -> Path:
     return path
 
 
-def start(name: str, node_name: str, folder: Path, extra: list[str]) -> Started:
+def start(name: str, node_name: str, folder: Path, extra: list[str], domain: int | None = None) -> Started:
     out, err = folder / f"{node_name}.out", folder / f"{node_name}.err"
     cmd = [executable(name), "--ros-args", "-r", f"__node:={node_name}", *extra]
+    env = child_environment()
+    if domain is not None:
+        env["ROS_DOMAIN_ID"] = str(domain)
     with open(out, "wb") as o, open(err, "wb") as e:
-        proc = subprocess.Popen(cmd, stdout=o, stderr=e, env=child_environment(), cwd=folder)
+        proc = subprocess.Popen(cmd, stdout=o, stderr=e, env=env, cwd=folder)
     return Started(name, node_name, proc, out, err)
 
 
@@ -153,59 +175,110 @@ def check_bag(bag: Path) -> int:
     return counted
 
 
+@dataclass
+class Group:
+    """The eight executables of one copy's cycle, on the copy's domain."""
+
+    copy: int
+    cycle: int
+    domain: int
+    folder: Path
+    started: list[Started]
+    t_start: float
+
+    @property
+    def label(self) -> str:
+        return f"copy {self.copy} (domain {self.domain}), cycle {self.cycle}"
+
+    @property
+    def bag(self) -> Path:
+        return self.folder / "bag"
+
+
+def start_group(copy: int, cycle: int, domain: int, root: Path, params: Path) -> Group:
+    folder = root / f"copy{copy}_cycle{cycle:03d}"
+    folder.mkdir()
+    started = []
+    for name in EXECUTABLES:
+        extra: list[str] = []
+        if name == "bag_recorder_node":
+            extra = ["-p", f"output:={folder / 'bag'}", "-p", "flush_interval:=0.2"]
+        elif name == "bag_player_node":
+            extra = ["--params-file", str(params)]
+        elif name == "foxglove_bridge_node":
+            extra = ["-p", "port:=0"]
+        node_name = f"stress_{name.removesuffix('_node')}_{os.getpid()}_{copy}_{cycle}"
+        started.append(start(name, node_name, folder, extra, domain))
+    return Group(copy, cycle, domain, folder, started, time.monotonic())
+
+
+def advance(group: Group, monitor: Node, now: float) -> bool:
+    """One look at a group: note nodes that came up, send the signals that are due, check exits.
+
+    Returns True when every process has exited cleanly; fails the test on anything unclean."""
+    names: set[str] | None = None
+    for s in group.started:
+        if s.up_at is None:
+            if s.proc.poll() is not None:
+                pytest.fail(f"{group.label}: {s.name} exited before its node was up:\n{s.output()}")
+            if names is None:
+                names = set(monitor.get_node_names())
+            if s.node_name in names:
+                rng = random.Random(f"{SEED}/{group.copy}/{group.cycle}/{s.name}")  # per process: reproducible draws
+                s.up_at, s.sig = now, rng.choice([signal.SIGINT, signal.SIGTERM])
+                s.signal_at = now + rng.uniform(0.0, MAX_DELAY_S)
+            elif now - group.t_start > UP_TIMEOUT_S:
+                pytest.fail(f"{group.label}: {s.name} not in the ROS graph within {UP_TIMEOUT_S} s")
+        elif s.signalled_at is None:
+            if s.proc.poll() is not None:
+                pytest.fail(f"{group.label}: {s.name} exited before its signal:\n{s.output()}")
+            if s.signal_at is not None and now >= s.signal_at:
+                s.proc.send_signal(s.sig)
+                s.signalled_at = now
+        elif s.proc.poll() is None:
+            if now - s.signalled_at > EXIT_TIMEOUT_S:
+                pytest.fail(f"{group.label}: {s.name} still running {EXIT_TIMEOUT_S} s after {s.sig.name}")
+        elif not s.checked:
+            assert s.proc.returncode == 0, f"{group.label}, {s.sig.name}:\n{s.output()}"
+            assert not s.unclean_lines(), f"{group.label}, {s.sig.name}:\n{s.output()}"
+            s.checked = True
+    return all(s.checked for s in group.started)
+
+
 def test_every_executable_exits_cleanly_on_signals_under_load(
-    tmp_path: Path, cpu_load: list[subprocess.Popen[bytes]], monitor: Node
+    tmp_path: Path, cpu_load: list[subprocess.Popen[bytes]], monitors: dict[int, Node]
 ) -> None:
-    rng = random.Random(SEED)
     params = player_params(tmp_path / "player.yaml")
+    domains = list(monitors)
     stops = 0
     recorded = 0
-    for cycle in range(CYCLES):
-        folder = tmp_path / f"cycle{cycle:03d}"
-        folder.mkdir()
-        bag = folder / "bag"
-        started: list[Started] = []
-        try:
-            for name in EXECUTABLES:
-                extra: list[str] = []
-                if name == "bag_recorder_node":
-                    extra = ["-p", f"output:={bag}", "-p", "flush_interval:=0.2"]
-                elif name == "bag_player_node":
-                    extra = ["--params-file", str(params)]
-                elif name == "foxglove_bridge_node":
-                    extra = ["-p", "port:=0"]
-                node_name = f"stress_{name.removesuffix('_node')}_{os.getpid()}_{cycle}"
-                started.append(start(name, node_name, folder, extra))
-
-            def up(started: list[Started] = started) -> bool:
-                names = set(monitor.get_node_names())
-                return all(s.node_name in names for s in started) or any(s.proc.poll() is not None for s in started)
-
-            assert wait_until(up, UP_TIMEOUT_S), f"cycle {cycle}: not all up in {UP_TIMEOUT_S} s"
-            early = [s for s in started if s.proc.poll() is not None]
-            assert not early, "\n".join(s.output() for s in early)
-            t_up = time.monotonic()
-            schedule = sorted(
-                ((rng.uniform(0.0, MAX_DELAY_S), rng.choice([signal.SIGINT, signal.SIGTERM]), s) for s in started),
-                key=lambda item: item[0],
-            )
-            for delay, sig, s in schedule:
-                time.sleep(max(0.0, t_up + delay - time.monotonic()))  # the random moment itself, not a wait
-                s.proc.send_signal(sig)
-            for _, sig, s in schedule:
-                try:
-                    s.proc.wait(timeout=EXIT_TIMEOUT_S)
-                except subprocess.TimeoutExpired:
-                    pytest.fail(f"cycle {cycle}: {s.name} still running {EXIT_TIMEOUT_S} s after {sig.name}")
-                assert s.proc.returncode == 0, f"cycle {cycle}, {sig.name}:\n{s.output()}"
-                assert not s.unclean_lines(), f"cycle {cycle}, {sig.name}:\n{s.output()}"
-                stops += 1
-            recorded += check_bag(bag)
+    signals: dict[str, int] = {"SIGINT": 0, "SIGTERM": 0}
+    t0 = time.monotonic()
+    groups: dict[int, Group | None] = {copy: None for copy in range(COPIES)}
+    next_cycle = dict.fromkeys(range(COPIES), 0)
+    try:
+        while any(g is not None for g in groups.values()) or any(c < CYCLES for c in next_cycle.values()):
+            for copy, group in groups.items():
+                if group is None:
+                    if next_cycle[copy] < CYCLES:
+                        groups[copy] = start_group(copy, next_cycle[copy], domains[copy], tmp_path, params)
+                        next_cycle[copy] += 1
+                    continue
+                if advance(group, monitors[group.domain], time.monotonic()):
+                    recorded += check_bag(group.bag)
+                    stops += len(group.started)
+                    for s in group.started:
+                        signals[s.sig.name] += 1
+                    groups[copy] = None
             assert all(p.poll() is None for p in cpu_load), "a busy process died: the load was not there"
-        finally:
-            stop_all(started)
-    assert stops == CYCLES * len(EXECUTABLES)
-    print(f"{stops} clean stops in {CYCLES} cycles, {recorded} messages recorded")
+            time.sleep(0.01)  # polling the processes and the graph caches (filled by rmw's threads)
+    finally:
+        for group in groups.values():
+            if group is not None:
+                stop_all(group.started)
+    assert stops == COPIES * CYCLES * len(EXECUTABLES)
+    print(f"{stops} clean stops ({signals}) in {COPIES} x {CYCLES} groups, {recorded} messages recorded, "
+          f"{time.monotonic() - t0:.0f} s")
 
 
 def caught_signals(pid: int) -> int:
@@ -249,3 +322,34 @@ def test_a_signal_during_start_up_exits_cleanly(tmp_path: Path, cpu_load: list[s
                 assert "Traceback" not in s.output(), s.output()
         finally:
             stop_all(started)
+
+
+def test_a_signal_right_after_spawn_is_silent(tmp_path: Path, cpu_load: list[subprocess.Popen[bytes]]) -> None:
+    """Signalled 0-300 ms after the spawn, inside the interpreter's own start-up (``site``, the .pth files, the
+    bootstrapper's re-exec): killed by the signal before the console script's first line, 128 + signal after
+    it, 0 once ``run_node`` has taken over; never a traceback or Python's "Fatal Python error"."""
+    rng = random.Random(SEED + 2)
+    outcomes: Counter[int] = Counter()
+    for i in range(24):
+        name = EXECUTABLES[i % len(EXECUTABLES)]
+        sig = (signal.SIGINT, signal.SIGTERM)[i % 2]
+        extra = ["-p", f"output:={tmp_path / f'early_bag{i}'}"] if name == "bag_recorder_node" else []
+        env = child_environment()
+        if i % 4 >= 2:  # as from a fresh shell: the ros_wheels_bootstrapper .pth re-executes the interpreter
+            env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+        out, err = tmp_path / f"early{i}.out", tmp_path / f"early{i}.err"
+        with open(out, "wb") as o, open(err, "wb") as e:
+            proc = subprocess.Popen([executable(name), "--ros-args", *extra], stdout=o, stderr=e, env=env)
+        try:
+            time.sleep(rng.uniform(0.0, 0.3))  # the random moment itself
+            proc.send_signal(sig)
+            code = proc.wait(timeout=EXIT_TIMEOUT_S)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        text = out.read_text(errors="replace") + err.read_text(errors="replace")
+        assert code in (0, -sig, 128 + sig), f"{name}, {sig.name}: exit {code}\n{text}"
+        assert "Traceback" not in text and "Fatal Python error" not in text, f"{name}, {sig.name}:\n{text}"
+        outcomes[code] += 1
+    print(f"exit codes of 24 early signals: {dict(outcomes)}")

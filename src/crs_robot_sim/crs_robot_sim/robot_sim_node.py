@@ -150,7 +150,7 @@ class RobotSimNode(GraphNode):
         now = self.now_ns()
         last = self._last_tick_ns
         self._last_tick_ns = now
-        command, state = self._active_command(now)
+        command, state = self._active_command(now, last)
         if last is not None and now > last:
             elapsed = (now - last) * 1e-9
             q_before = self.q
@@ -170,16 +170,32 @@ class RobotSimNode(GraphNode):
         if state != self._state:
             if state == "following commands":
                 self.get_logger().info(f"{self._state} -> {state}")
+            elif self._command_ns is not None:  # the ages tell a silent commander from a late tick of this node
+                age, gap = (now - self._command_ns) * 1e-9, (now - (last if last is not None else now)) * 1e-9
+                self.get_logger().warn(
+                    f"{self._state} -> {state} (last command {age:.3f} s ago, previous tick {gap:.3f} s ago)"
+                )
             else:
                 self.get_logger().warn(f"{self._state} -> {state}")
         self._publish_diagnostics(now, state)
         self._state = state
 
-    def _active_command(self, now: int) -> tuple[FloatArray, str]:
+    def _active_command(self, now: int, last: int | None) -> tuple[FloatArray, str]:
+        """The command to integrate over (last, now] and the state.
+
+        A command is stale when it is older than ``command_timeout``, except when this process itself
+        was not scheduled for longer than that (``now - last``: the tick comes late on a loaded machine):
+        the commands sent meanwhile wait in its queue, behind this tick (the executor serves timers
+        first), so the age says nothing about the commander; the command held at the last tick applies
+        if it was fresh then, and the queued commands are taken right after this tick.
+        """
         if self._command_ns is None:
             return np.zeros(N_JOINTS), "waiting for commands"
-        if (now - self._command_ns) * 1e-9 > self.config.command_timeout:
-            return np.zeros(N_JOINTS), "commands stale, arm stopped"
+        timeout = self.config.command_timeout
+        if (now - self._command_ns) * 1e-9 > timeout:
+            stalled = last is not None and (now - last) * 1e-9 > timeout
+            if not (stalled and last is not None and (last - self._command_ns) * 1e-9 <= timeout):
+                return np.zeros(N_JOINTS), "commands stale, arm stopped"
         return self._command, "following commands"
 
     def _publish_diagnostics(self, now: int, state: str) -> None:

@@ -111,6 +111,20 @@ def test_stale_command_stops_the_arm(harness: Harness) -> None:
     )
 
 
+def test_a_late_tick_of_the_arm_itself_does_not_make_the_command_stale(harness: Harness) -> None:
+    """A tick that comes more than command_timeout after the previous one (this process was not scheduled):
+    the command fresh at the previous tick still applies; with no command after it, the next tick stops."""
+    harness.tick()
+    harness.command([0.2, 0.0, 0.0, 0.0, 0.0])
+    harness.tick()
+    timeout = harness.node.get_parameter("command_timeout").value
+    harness.now_ns += round(2 * timeout * 1e9) - round(1e9 / harness.node.config.control_rate)  # late by 2 timeouts
+    late = harness.tick()
+    assert late.velocity[0] == pytest.approx(0.2)
+    assert harness.tick().velocity[0] == 0.0  # no command came during the late period: stale now
+    assert harness.spin_until(lambda: any("stale" in t and "previous tick 0.010 s ago" in t for t in harness.logs))
+
+
 def test_wrong_length_command_is_rejected_with_a_reason(harness: Harness) -> None:
     harness.tick()
     harness.command([0.1, 0.2, 0.3])

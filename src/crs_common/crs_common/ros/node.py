@@ -122,6 +122,7 @@ class GraphNode(Node):
     def __init__(self, node_name: str, specs: Sequence[ParamSpec], **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.published: Counter[str] = Counter()
+        self.published_before_matched: Counter[str] = Counter()  # see CountedPublisher
         self.received: Counter[str] = Counter()
         self.subscribed_topics: set[str] = set()
         self._specs = {s.name: s for s in specs}
@@ -197,15 +198,30 @@ class GraphNode(Node):
 
 
 class CountedPublisher(Generic[MsgT]):
-    """A publisher that counts what it sends in its node's :attr:`GraphNode.published`."""
+    """A publisher that counts what it sends in its node's :attr:`GraphNode.published`.
+
+    It also counts, in :attr:`GraphNode.published_before_matched`, the messages it sent before it had
+    matched the most subscriptions it has had so far: a volatile subscription gets nothing sent before its
+    writer matched it, so a recorder that loses no message has at least ``published -
+    published_before_matched`` of them (the soak's count; ``scripts/soak.py``).
+    """
 
     def __init__(self, node: GraphNode, publisher: Publisher) -> None:
         self._node = node
         self.publisher = publisher
         self.topic_name: str = publisher.topic_name
+        self._most_matched = 0
+        self._sent = 0
+        self._sent_before_match = 0
 
     def publish(self, msg: MsgT) -> None:
+        matched = self.publisher.get_subscription_count()
+        if matched > self._most_matched:  # a subscription matched since the last message
+            self._most_matched = matched
+            self._node.published_before_matched[self.topic_name] += self._sent - self._sent_before_match
+            self._sent_before_match = self._sent
         self.publisher.publish(msg)
+        self._sent += 1
         self._node.published[self.topic_name] += 1
 
 
@@ -379,7 +395,9 @@ def run_node(
     finally:
         if node is not None:
             if isinstance(node, GraphNode) and node.published:
-                node.get_logger().info(f"published {dict(sorted(node.published.items()))}")
+                before = {t: n for t, n in sorted(node.published_before_matched.items()) if n}
+                node.get_logger().info(f"published {dict(sorted(node.published.items()))}, "
+                                       f"before the last subscription matched {before}")
             try:
                 node.destroy_node()
             except CrsValueError as exc:
