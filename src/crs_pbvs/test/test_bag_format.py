@@ -341,3 +341,42 @@ def test_repair_of_a_complete_bag_only_rebuilds_metadata(tmp_path: Path) -> None
     assert report.files[0].was_complete and report.message_count == 5 * len(SAMPLE_TOPIC_TYPES)
     assert (tmp_path / "ok" / "ok_0.mcap").read_bytes() == before
     assert open_bag(tmp_path / "ok").custom_data is not None  # kept from the rosbag2 record
+
+
+# -- memory of a long recording ------------------------------------------------------------------------------
+def test_many_chunks_keep_the_writer_flat_and_the_summary_complete(tmp_path: Path) -> None:
+    """The chunk indexes of a long recording (one chunk per flush) are not kept as Python objects: after a
+    warm-up, 1500 more chunks add < 100 kB of traced memory (0.76 MB with mcap's in-memory list), and the
+    summary written at close still indexes every chunk (an independent scan of the file finds as many)."""
+    import tracemalloc
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    data = serialize(sample_message("/joint_states", 0, np.random.default_rng(1)), SAMPLE_TOPIC_TYPES["/joint_states"])
+    bag = tmp_path / "long"
+    with BagWriter(bag, fsync=False, flush_interval_s=None) as w:
+        w.add_topic("/joint_states", SAMPLE_TOPIC_TYPES["/joint_states"])
+        for i in range(200):  # warm-up: caches, the channel's first chunk
+            w.write("/joint_states", data, i + 1)
+            w.flush()
+        tracemalloc.start()
+        try:
+            before = tracemalloc.take_snapshot()
+            for i in range(200, 1700):
+                w.write("/joint_states", data, i + 1)
+                w.flush()
+            grown = sum(s.size_diff for s in tracemalloc.take_snapshot().compare_to(before, "filename"))
+        finally:
+            tracemalloc.stop()
+    assert grown < 100_000, f"{grown} B for 1500 chunks"
+    with open(bag / "long_0.mcap", "rb") as stream:
+        indexes = make_reader(stream).get_summary().chunk_indexes  # type: ignore[union-attr]
+    with open(bag / "long_0.mcap", "rb") as stream:
+        scanned = [r for r in StreamReader(stream, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(indexes) == len(scanned) == 1700
+    assert [(c.message_start_time, c.message_end_time) for c in indexes] == [
+        (c.message_start_time, c.message_end_time) for c in scanned
+    ]
+    with AnyReader([bag]) as reader:
+        assert [t for _, t, _ in reader.messages()] == list(range(1, 1701))

@@ -17,14 +17,17 @@ silent gap.
 from __future__ import annotations
 
 import os
+import pickle
+import tempfile
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 
 from crs_pbvs.bag.errors import BagWriteError
@@ -145,6 +148,60 @@ class _Topic:
     count: int = 0
 
 
+class _SpooledChunkIndexes:
+    """The MCAP writer's chunk indexes (one per chunk, written into the summary at close), in an anonymous
+    temporary file instead of memory.
+
+    As Python objects they take ~870 B per chunk, and a recorder closes a chunk every ``flush_interval_s``
+    (1 s): memory grew ~3 MB per hour of recording, linearly (``scripts/soak.py`` found it with
+    tracemalloc). ``mcap.writer.Writer`` only appends to the list and iterates it in ``finish()``.
+    """
+
+    def __init__(self) -> None:
+        self._file = tempfile.TemporaryFile(prefix="crs_bag_chunk_index_")
+        self._count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        pickle.dump(
+            (index.chunk_length, index.chunk_start_offset, index.compression, index.compressed_size,
+             index.message_end_time, index.message_index_length, index.message_index_offsets,
+             index.message_start_time, index.uncompressed_size),
+            self._file,
+        )
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator[ChunkIndex]:
+        self._file.flush()
+        self._file.seek(0)
+        for _ in range(self._count):
+            (length, start, compression, compressed, end_time, mi_length, mi_offsets, start_time,
+             uncompressed) = pickle.load(self._file)
+            yield ChunkIndex(
+                chunk_length=length, chunk_start_offset=start, compression=compression, compressed_size=compressed,
+                message_end_time=end_time, message_index_length=mi_length, message_index_offsets=mi_offsets,
+                message_start_time=start_time, uncompressed_size=uncompressed,
+            )
+        self._file.seek(0, os.SEEK_END)
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _spool_chunk_indexes(writer: Writer) -> _SpooledChunkIndexes:
+    """Replace ``writer``'s in-memory chunk index list (mcap 1.6's ``Writer.__chunk_indices``)."""
+    if not isinstance(getattr(writer, "_Writer__chunk_indices", None), list):
+        raise BagWriteError(
+            "mcap.writer.Writer: expected a list attribute _Writer__chunk_indices (mcap==1.6.0 of requirements.txt), "
+            "found none: the installed mcap differs"
+        )
+    spool = _SpooledChunkIndexes()
+    writer._Writer__chunk_indices = spool  # type: ignore[attr-defined]
+    return spool
+
+
 class BagWriter:
     """rosbag2 MCAP bag writer (a context manager); see the module docstring for the format.
 
@@ -196,10 +253,13 @@ class BagWriter:
                 chunk_size=chunk_size,
                 compression=COMPRESSIONS[compression],
             )
+            self._chunk_indexes = _spool_chunk_indexes(self._mcap)
             self._mcap.start(profile=PROFILE, library=LIBRARY)
             if self.custom_data:  # on disk at once, so that repair_bag finds it after a crash
                 self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self.custom_data))
         except BagWriteError:
+            if hasattr(self, "_chunk_indexes"):
+                self._chunk_indexes.close()
             self._file.close()
             raise
 
@@ -378,6 +438,7 @@ class BagWriter:
             except BaseException as exc:
                 self._failure = _as_write_failure(exc, self.path)
             finally:
+                self._chunk_indexes.close()
                 try:
                     self._file.close()
                 except BagWriteError as exc:
