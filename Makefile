@@ -46,12 +46,12 @@ test-all: lint pytest-all
 
 # Shutdown stress test, long form: 4 copies x 100 cycles of the eight executables (each copy on a DDS domain of
 # its own) stopped by SIGINT/SIGTERM at random moments beside two busy processes (3200 stops; `make test-all`
-# runs 10 cycles: 320 stops). STRESS_SEED picks the signals and moments.
+# runs 10 cycles: 320 stops, or what an 8-minute budget allows). STRESS_SEED picks the signals and moments.
 STRESS_CYCLES ?= 100
 STRESS_COPIES ?= 4
 STRESS_SEED ?= 0
 stress: venv
-	CRS_STRESS_CYCLES=$(STRESS_CYCLES) CRS_STRESS_COPIES=$(STRESS_COPIES) CRS_STRESS_SEED=$(STRESS_SEED) \
+	CRS_STRESS_CYCLES=$(STRESS_CYCLES) CRS_STRESS_COPIES=$(STRESS_COPIES) CRS_STRESS_SEED=$(STRESS_SEED) CRS_STRESS_BUDGET_S=1e9 \
 		$(BIN)/python -m pytest test/test_shutdown_stress.py -x -q -s
 
 # Soak: the in-process graph + bag for 1 h of simulated time, then the multi-process graph + recorder for

@@ -34,6 +34,7 @@ import json
 import os
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -72,7 +73,10 @@ class Samples:
         end = self.t[-1] * warmup
         k = next(i for i, t in enumerate(self.t) if t >= end)
         k = min(k, len(self.t) - 2)
+        # The least-squares slope after the warm-up: a steady creep shows there even when the growth is small.
+        slope = statistics.linear_regression(self.t[k:], self.rss_mb[k:]).slope if len(self.t) - k >= 2 else 0.0
         return {
+            "rss_slope_mb_per_h": slope * 3600.0,
             "rss_warm_mb": self.rss_mb[k],
             "rss_last_mb": self.rss_mb[-1],
             "rss_growth_mb": self.rss_mb[-1] - self.rss_mb[k],
@@ -229,7 +233,10 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
         published.update(ast.literal_eval(match.group(1)))
         before.update(ast.literal_eval(match.group(2)))
     meta, independent = bag_counts(bag)
-    recorded_topics = set(meta)
+    # /tf is not published by any node: the recorder writes it into the bag from /joint_states (tf:=true).
+    from crs_pbvs.scene.tf import TF_TOPIC
+
+    recorded_topics = set(meta) - {TF_TOPIC}
     # A volatile subscription gets nothing its writer sent before the two had matched (DDS discovery; `ros2
     # bag record` alike); each publisher counts what it sent before its last subscription matched. Lost =
     # a message sent after that and not in the bag.
@@ -249,7 +256,8 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
         "before_matched": sum(before[t] for t in recorded_topics),
         "missing": {t: published[t] - meta[t] for t in recorded_topics if published[t] != meta[t]},
         "before_per_topic": {t: before[t] for t in recorded_topics if before[t]},
-        "recorded": sum(meta.values()),
+        "recorded": sum(meta[t] for t in recorded_topics),
+        "derived": meta[TF_TOPIC],
     }
     return figures, problems
 
@@ -267,7 +275,8 @@ def check_bounds(name: str, f: dict[str, object]) -> list[str]:
 def row(name: str, f: dict[str, object]) -> str:
     return (
         f"{name:<16} RSS {float(f['rss_warm_mb']):7.1f} -> {float(f['rss_last_mb']):7.1f} MB "  # type: ignore[arg-type]
-        f"(growth {float(f['rss_growth_mb']):+6.2f} MB, peak {float(f['rss_peak_after_warmup_mb']):7.1f})"  # type: ignore[arg-type]
+        f"(growth {float(f['rss_growth_mb']):+6.2f} MB, peak {float(f['rss_peak_after_warmup_mb']):7.1f}, "  # type: ignore[arg-type]
+        f"trend {float(f['rss_slope_mb_per_h']):+.2f} MB/h wall)"  # type: ignore[arg-type]
         f"   fds {f['fds_warm']} -> {f['fds_last']} (max {f['fds_max_after_warmup']})   {f['samples']} samples"
     )
 
@@ -281,8 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera-rate", type=float, default=0.0, help="in-process camera rate, Hz (0: scenario's)")
     parser.add_argument("--control-rate", type=float, default=0.0, help="in-process control rate, Hz (0: scenario's)")
     parser.add_argument("--command-timeout", type=float, default=0.5,
-                        help="multi-process robot_sim command_timeout, s (0.1 by default; on a shared, loaded "
-                        "machine commands come late and the arm warns, as it should)")
+                        help="multi-process robot_sim command_timeout, s (robot_sim's default is 0.1; on a shared "
+                        "machine at a load of 10-20 the controller process can be descheduled for longer, and then "
+                        "the arm stops and warns, as it should)")
     parser.add_argument("--period", type=float, default=5.0, help="sampling period, wall s")
     parser.add_argument("--warmup", type=float, default=0.2, help="fraction of each part that is warm-up")
     parser.add_argument("--bag", help=argparse.SUPPRESS)
@@ -312,8 +322,10 @@ def main(argv: list[str] | None = None) -> int:
             bag = figs.pop("bag")
             lines.append(f"multi-process: {args.wall_duration:g} s wall, {bag['published']} messages published on "
                          f"recorded topics, {bag['before_matched']} of them before the publisher had matched its "
-                         f"last subscription ({bag['before_per_topic'] or 'none'}), {bag['recorded']} in the bag "
-                         f"(published - recorded per topic: {bag['missing'] or 'none'})")
+                         f"last subscription ({bag['before_per_topic'] or 'none'}), {bag['recorded']} of them in the "
+                         f"bag "
+                         f"(published - recorded per topic: {bag['missing'] or 'none'}), "
+                         f"+ {bag['derived']} /tf written by the recorder")
             for name, f in figs.items():
                 problems += check_bounds(name, f)
                 lines.append("  " + row(name, f))
