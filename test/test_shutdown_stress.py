@@ -29,6 +29,7 @@ import os
 import random
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -58,7 +59,7 @@ BUDGET_S = float(os.environ.get("CRS_STRESS_BUDGET_S", "480"))  # no group is st
 MIN_STOPS = 32  # one group per copy: what even a machine under heavy load must reach within the budget
 MAX_DELAY_S = 2.0  # the signal comes 0..2 s after the process's node is in the ROS graph
 UP_TIMEOUT_S = 180.0  # 32 processes importing NumPy/SciPy/OpenCV/rclpy beside two busy loops on two cores
-EXIT_TIMEOUT_S = 30.0
+EXIT_TIMEOUT_S = 90.0  # a hang, not a slow exit: at a load of 20 one exit took > 30 s (finalisation ~1.3 s alone)
 #: What an unclean exit prints (Python tracebacks, rclpy's RCLError/RuntimeError, rcutils' [ERROR] lines,
 #: "The following exception was never retrieved" of rclpy's Task.__del__).
 UNCLEAN = re.compile(r"Traceback|Error|ERROR|exception")
@@ -138,6 +139,7 @@ class Started:
     sig: signal.Signals = signal.SIGINT
     signalled_at: float | None = None
     checked: bool = False  # exit code and output checked
+    exit_s: float = 0.0  # from the signal to the exit being seen, s
 
     def output(self) -> str:
         return (
@@ -252,7 +254,7 @@ def advance(group: Group, monitor: Node, now: float) -> bool:
         elif not s.checked:
             assert s.proc.returncode == 0, f"{group.label}, {s.sig.name}:\n{s.output()}"
             assert not s.unclean_lines(), f"{group.label}, {s.sig.name}:\n{s.output()}"
-            s.checked = True
+            s.checked, s.exit_s = True, now - s.signalled_at
     return all(s.checked for s in group.started)
 
 
@@ -264,6 +266,7 @@ def test_every_executable_exits_cleanly_on_signals_under_load(
     stops = 0
     recorded = 0
     signals: dict[str, int] = {"SIGINT": 0, "SIGTERM": 0}
+    exits: list[float] = []
     t0 = time.monotonic()
     groups: dict[int, Group | None] = {copy: None for copy in range(COPIES)}
     next_cycle = dict.fromkeys(range(COPIES), 0)
@@ -286,6 +289,7 @@ def test_every_executable_exits_cleanly_on_signals_under_load(
                     stops += len(group.started)
                     for s in group.started:
                         signals[s.sig.name] += 1
+                        exits.append(s.exit_s)
                     groups[copy] = None
             assert all(p.poll() is None for p in cpu_load), "a busy process died: the load was not there"
             time.sleep(0.01)  # polling the processes and the graph caches (filled by rmw's threads)
@@ -297,7 +301,8 @@ def test_every_executable_exits_cleanly_on_signals_under_load(
     caught = 1.0 - 0.99**stops
     print(f"{stops} clean stops ({signals}) of {COPIES * CYCLES * len(EXECUTABLES)} planned in {elapsed:.0f} s "
           f"(budget {BUDGET_S:g} s), {recorded} messages recorded; a 1 % race would have been caught with "
-          f"probability {caught:.0%}")
+          f"probability {caught:.0%}; exit after the signal: median {statistics.median(exits or [0]):.1f} s, "
+          f"max {max(exits or [0]):.1f} s")
     assert stops >= min(MIN_STOPS, COPIES * CYCLES * len(EXECUTABLES)), f"only {stops} stops within {BUDGET_S} s"
 
 

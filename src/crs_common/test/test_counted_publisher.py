@@ -1,0 +1,60 @@
+"""``CountedPublisher`` counts every message and, apart, those sent before its last subscription matched
+(the soak's measure of what a volatile recorder cannot have; ``scripts/soak.py``)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from std_msgs.msg import String
+
+from crs_common.ros.node import GraphNode
+
+pytestmark = pytest.mark.ros
+
+
+def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], timeout_s: float = 30.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.05)
+    return True
+
+
+def test_messages_sent_before_the_last_match_are_counted_apart() -> None:
+    context = Context()
+    rclpy.init(args=[], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    node = GraphNode("counting_publisher", (), context=context)
+    probe = rclpy.create_node("counting_probe", context=context)
+    try:
+        executor.add_node(node)
+        executor.add_node(probe)
+        pub = node.counted_publisher(String, "/counting_test", 10)
+        for _ in range(3):  # nobody listens yet
+            pub.publish(String(data="early"))
+        got: list[str] = []
+        probe.create_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
+        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+        for _ in range(4):
+            pub.publish(String(data="late"))
+        assert spin_until(executor, lambda: len(got) == 4)
+        second: list[str] = []
+        probe.create_subscription(String, "/counting_test", lambda m: second.append(m.data), 10)
+        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 2)
+        pub.publish(String(data="both"))
+        assert spin_until(executor, lambda: len(second) == 1 and len(got) == 5)
+        assert node.published["/counting_test"] == 8
+        # 3 before the first subscription, then 4 more before the second one: 7 before the last match.
+        assert node.published_before_matched["/counting_test"] == 7
+        assert got == ["late"] * 4 + ["both"] and second == ["both"]  # volatile: nothing from before a match
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
