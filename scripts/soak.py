@@ -149,8 +149,11 @@ def run_inprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, objec
         next_sample = t0
         while proc.poll() is None:
             now = time.monotonic()
-            samples.add(now - t0, proc.pid)
             done = out.read_text().splitlines()
+            finished = any(line.startswith("t_sim ") and float(line.split()[1]) >= args.sim_duration - 1e-6
+                           for line in done[-2:])
+            if not finished:  # the graph is closing: what it frees there is not the run's figure
+                samples.add(now - t0, proc.pid)
             memory = f"RSS {samples.rss_mb[-1]:.1f} MB, {samples.fds[-1]} fds" if samples.t else ""
             print(f"  inprocess: wall {now - t0:.0f} s, {done[-1] if done else 'starting'}, {memory}", flush=True)
             next_sample += args.period

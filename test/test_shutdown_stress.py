@@ -9,7 +9,7 @@ recorder on it and the player looping the reference bag on remapped topics. ``CR
 importing at a time (the others meanwhile wait for their signals and shut down); a finished group is
 replaced by the next, ``CRS_STRESS_CYCLES`` groups per copy (default 10: 4 x 10 x 8 = 320 stops), as many
 as ``CRS_STRESS_BUDGET_S`` (default 480 s) allows, at least one group per copy. Each process gets SIGINT or
-SIGTERM (drawn per process from ``CRS_STRESS_SEED``) 0-2 s after its own node appeared in the ROS graph.
+SIGTERM (drawn per process from ``CRS_STRESS_SEED``) 0-2 s after its group's nodes were all in the ROS graph.
 Every process of every group must exit 0 and print no ``Traceback``/``Error``/``ERROR``/``exception``, and
 every bag must be closed (its summary and metadata.yaml agree with an independent reader).
 
@@ -57,7 +57,7 @@ CYCLES = int(os.environ.get("CRS_STRESS_CYCLES", "10"))  # groups per copy
 SEED = int(os.environ.get("CRS_STRESS_SEED", "0"))
 BUDGET_S = float(os.environ.get("CRS_STRESS_BUDGET_S", "480"))  # no group is started after this, s
 MIN_STOPS = 32  # one group per copy: what even a machine under heavy load must reach within the budget
-MAX_DELAY_S = 2.0  # the signal comes 0..2 s after the process's node is in the ROS graph
+MAX_DELAY_S = 2.0  # the signal comes 0..2 s after the group's nodes are all in the ROS graph
 UP_TIMEOUT_S = 180.0  # 32 processes importing NumPy/SciPy/OpenCV/rclpy beside two busy loops on two cores
 EXIT_TIMEOUT_S = 90.0  # a hang, not a slow exit: at a load of 20 one exit took > 30 s (finalisation ~1.3 s alone)
 #: What an unclean exit prints (Python tracebacks, rclpy's RCLError/RuntimeError, rcutils' [ERROR] lines,
@@ -237,11 +237,14 @@ def advance(group: Group, monitor: Node, now: float) -> bool:
             if names is None:
                 names = set(monitor.get_node_names())
             if s.node_name in names:
-                rng = random.Random(f"{SEED}/{group.copy}/{group.cycle}/{s.name}")  # per process: reproducible draws
-                s.up_at, s.sig = now, rng.choice([signal.SIGINT, signal.SIGTERM])
-                s.signal_at = now + rng.uniform(0.0, MAX_DELAY_S)
+                s.up_at = now
             elif now - group.t_start > UP_TIMEOUT_S:
                 pytest.fail(f"{group.label}: {s.name} not in the ROS graph within {UP_TIMEOUT_S} s")
+        elif s.signal_at is None:
+            # The moments are drawn once the whole group is up, so that messages flow when the signals come.
+            if all(o.up_at is not None for o in group.started):
+                rng = random.Random(f"{SEED}/{group.copy}/{group.cycle}/{s.name}")  # per process: reproducible draws
+                s.sig, s.signal_at = rng.choice([signal.SIGINT, signal.SIGTERM]), now + rng.uniform(0.0, MAX_DELAY_S)
         elif s.signalled_at is None:
             if s.proc.poll() is not None:
                 pytest.fail(f"{group.label}: {s.name} exited before its signal:\n{s.output()}")
