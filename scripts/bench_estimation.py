@@ -27,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from crs_common.metrics import pose_error
 from crs_pose_estimation import (
     EstimationError,
     PoseEKF,
@@ -39,7 +40,7 @@ from crs_pose_estimation import (
     translation_rmse_bound,
 )
 from crs_pose_estimation.estimator import DEFAULT_FLAG_REPROJECTION_PX
-from crs_pose_estimation.evaluation import pose_errors, random_pose, random_smooth_trajectory
+from crs_pose_estimation.evaluation import random_pose, random_smooth_trajectory
 from crs_pose_estimation.ransac import posit_ransac
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -112,7 +113,7 @@ def part_a(n_poses: int, seed: int) -> tuple[list[str], dict[tuple[float, str], 
                     fails += 1
                     continue
                 flagged += reprojection_rms(T_est, uv) > FLAG_PX
-                a, b = pose_errors(T_est, T)
+                a, b = pose_error(T_est, T)
                 et.append(a)
                 er.append(b)
             row = {"t": rmse(et), "r": rmse(er), "t_max": max(et), "r_max": max(er), "fails": fails}
@@ -154,12 +155,12 @@ def part_b(n_traj: int, seed: int, skip_s: float = 1.0) -> tuple[list[str], dict
                 if k and est.nis is not None:
                     nis_all.append(est.nis)
                     dof.append(2 * est.n_points)
-                a, b = pose_errors(est.T_camera_object, T)
+                a, b = pose_error(est.T_camera_object, T)
                 errs["ekf"][0].append(a)
                 errs["ekf"][1].append(b)
                 for name, solve in SINGLE_FRAME.items():
                     try:
-                        a, b = pose_errors(solve(P_O, uv, CAMERA), T)
+                        a, b = pose_error(solve(P_O, uv, CAMERA), T)
                     except (EstimationError, RuntimeError, cv2.error):
                         continue
                     errs[name][0].append(a)

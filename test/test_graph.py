@@ -188,12 +188,19 @@ def _arm_stopped(graph: InProcessGraph) -> bool:
     return bool(np.all(_joint_velocities(graph) == 0.0))
 
 
-def test_dead_controller_stops_the_arm_within_the_command_timeout(graph: InProcessGraph) -> None:
+def _kill_while_servoing(
+    graph: InProcessGraph, victim: str, watcher: str, timeout_parameter: str
+) -> tuple[float, float]:
+    """Servo 0.5 s (the arm moving), kill node ``victim``; (the kill time, ``watcher``'s ``timeout_parameter``), s."""
     graph.step_until(lambda: graph.now >= 0.5, 1.0)
     assert not _arm_stopped(graph)
     killed_at = graph.now
-    graph.kill("pbvs_controller")
-    timeout = graph.nodes["robot_sim"].get_parameter("command_timeout").value
+    graph.kill(victim)
+    return killed_at, graph.nodes[watcher].get_parameter(timeout_parameter).value
+
+
+def test_dead_controller_stops_the_arm_within_the_command_timeout(graph: InProcessGraph) -> None:
+    killed_at, timeout = _kill_while_servoing(graph, "pbvs_controller", "robot_sim", "command_timeout")
     period = 1.0 / graph.scenario.control_rate
     assert graph.step_until(lambda: _arm_stopped(graph), timeout + 2 * period)
     assert graph.now - killed_at <= timeout + 2 * period
@@ -203,11 +210,7 @@ def test_dead_controller_stops_the_arm_within_the_command_timeout(graph: InProce
 
 
 def test_dead_estimator_stops_the_arm_and_a_new_one_resumes(graph: InProcessGraph) -> None:
-    graph.step_until(lambda: graph.now >= 0.5, 1.0)
-    assert not _arm_stopped(graph)
-    killed_at = graph.now
-    graph.kill("pose_estimator")
-    timeout = graph.nodes["pbvs_controller"].get_parameter("estimate_timeout").value
+    killed_at, timeout = _kill_while_servoing(graph, "pose_estimator", "pbvs_controller", "estimate_timeout")
     period = 1.0 / graph.scenario.control_rate
     frame = 1.0 / graph.scenario.camera_rate
     # The last estimate may be up to one frame old when the estimator dies.

@@ -18,6 +18,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import rclpy
@@ -195,12 +196,10 @@ def test_make_run(scratch: Path) -> None:
 @pytest.mark.slow
 @pytest.mark.ros
 @pytest.mark.timeout(1200)
-def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Path) -> None:
+def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Path, dask_servers: Any) -> None:
     """The README's scheduler and worker lines on 127.0.0.1 (a free port for 8786), its sweep against them,
     and the pandas example on the results; the servers are stopped at the end."""
     import socket
-
-    from distributed import Client
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -210,34 +209,14 @@ def test_cluster_lines_run_and_the_pandas_example_reads_the_results(scratch: Pat
     sweeps = [line for line in lines if line.startswith("crs-pbvs ") and "--scheduler" in line]
     loads = [line for line in lines if line.startswith("python scripts/examples/load_sweep.py")]
     assert [w.split()[1] for w in servers] == ["scheduler", "worker"] and len(sweeps) == 1 and len(loads) == 1
-    log = (scratch / "dask.log").open("w")
-    procs = []
-    try:
+    with dask_servers(scratch / "dask.log", _env(), cwd=scratch) as cluster:
         for line in servers:
             words = shlex.split(line)
-            procs.append(subprocess.Popen([str(BIN / words[0]), *words[1:]], cwd=scratch, env=_env(), stdout=log,
-                                          stderr=subprocess.STDOUT))  # fmt: skip
-        deadline = time.monotonic() + 120
-        while True:  # the scheduler takes a moment to listen
-            try:
-                client = Client(f"tcp://127.0.0.1:{port}", timeout=5)
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "the README's scheduler never listened"
-        with client:
-            client.wait_for_workers(2, timeout=180)
+            cluster.start([str(BIN / words[0]), *words[1:]])
+        cluster.wait_for_workers(f"tcp://127.0.0.1:{port}", 2)
         done = subprocess.run(shlex.split(sweeps[0]), cwd=scratch, env=_env(), capture_output=True, text=True,
                               timeout=900)  # fmt: skip
         assert done.returncode == 0, f"{sweeps[0]}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
-    finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-        log.close()
     words = shlex.split(loads[0])
     shown = subprocess.run([sys.executable, *words[1:]], cwd=scratch, env=_env(), capture_output=True, text=True,
                            timeout=120)  # fmt: skip

@@ -18,6 +18,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -64,40 +65,21 @@ def _wait(condition, timeout: float, what: str) -> None:
 
 
 @contextmanager
-def dask_cluster(tmp_path: Path, workers: int, env: dict[str, str] | None = None) -> Iterator[tuple[str, list]]:
+def dask_cluster(
+    dask_servers: Any, tmp_path: Path, workers: int, env: dict[str, str] | None = None
+) -> Iterator[tuple[str, list]]:
     """A ``dask scheduler`` and ``workers`` ``dask worker`` processes (no nanny, one thread) on 127.0.0.1."""
-    env = env or _env()
     scheduler_file = tmp_path / "scheduler.json"
-    logs = (tmp_path / "dask.log").open("w")
-    procs: list[subprocess.Popen] = []
-    try:
-        procs.append(subprocess.Popen(
-            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-             "--scheduler-file", str(scheduler_file)], stdout=logs, stderr=subprocess.STDOUT, env=env,
-        ))  # fmt: skip
+    with dask_servers(tmp_path / "dask.log", env or _env()) as servers:
+        servers.start([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                       "--scheduler-file", str(scheduler_file)])  # fmt: skip
         _wait(lambda: scheduler_file.exists() and scheduler_file.stat().st_size > 0, 120, "the scheduler file")
         address = json.loads(scheduler_file.read_text())["address"]
         for i in range(workers):
-            procs.append(subprocess.Popen(
-                [str(DASK), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                 "--host", "127.0.0.1", "--name", f"w{i}"], stdout=logs, stderr=subprocess.STDOUT, env=env,
-            ))  # fmt: skip
-        from distributed import Client
-
-        with Client(address, timeout=60) as client:
-            client.wait_for_workers(workers, timeout=180)
-        yield address, procs
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
-        logs.close()
+            servers.start([str(DASK), "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                           "--host", "127.0.0.1", "--name", f"w{i}"])  # fmt: skip
+        servers.wait_for_workers(address, workers)
+        yield address, servers.procs
 
 
 def _rows(folder: Path) -> list[dict]:
@@ -120,11 +102,11 @@ def _case_data(rows: list[dict]) -> dict[int, dict]:
 @pytest.mark.slow
 @pytest.mark.ros
 @pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
-def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_on_request(tmp_path):
+def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_on_request(tmp_path, dask_servers):
     (tmp_path / "tiny.yaml").write_text(TINY)
     local = _sweep("tiny.yaml", "--out", "local", "--jobs", "2", cwd=tmp_path)
     assert local.returncode == 0, local.stdout[-3000:] + local.stderr[-3000:]
-    with dask_cluster(tmp_path, 2) as (address, _):
+    with dask_cluster(dask_servers, tmp_path, 2) as (address, _):
         remote = _sweep("tiny.yaml", "--out", "remote", "--scheduler", address, "--bags", cwd=tmp_path)
     assert remote.returncode == 0, remote.stdout[-3000:] + remote.stderr[-3000:]
     a, b = _rows(tmp_path / "local"), _rows(tmp_path / "remote")
@@ -146,11 +128,11 @@ def test_a_cluster_of_two_workers_gives_the_local_results_bit_for_bit_and_bags_o
 @pytest.mark.slow
 @pytest.mark.ros
 @pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
-def test_a_worker_killed_mid_case_loses_only_that_attempt(tmp_path):
+def test_a_worker_killed_mid_case_loses_only_that_attempt(tmp_path, dask_servers):
     (tmp_path / "tiny.yaml").write_text(TINY.replace("duration: 0.5", "duration: 1.5"))
     from distributed import Client
 
-    with dask_cluster(tmp_path, 2) as (address, _), Client(address, timeout=60) as client:
+    with dask_cluster(dask_servers, tmp_path, 2) as (address, _), Client(address, timeout=60) as client:
         sweep = subprocess.Popen(
             [str(CRS_PBVS), "sweep", "tiny.yaml", "--out", "out", "--scheduler", address],
             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
@@ -250,7 +232,7 @@ def test_an_unreachable_scheduler_is_a_one_line_error(tmp_path):
 @pytest.mark.slow
 @pytest.mark.ros
 @pytest.mark.timeout(1200)  # several sweeps of tiny cases; minutes on a loaded shared machine
-def test_a_worker_with_other_software_is_refused_before_any_case_runs(tmp_path):
+def test_a_worker_with_other_software_is_refused_before_any_case_runs(tmp_path, dask_servers):
     # The worker's environment has another crs_pbvs distribution first on its path (what a stale install on
     # another machine looks like to importlib.metadata).
     fake = tmp_path / "site" / "crs_pbvs-9.9.9.dist-info"
@@ -258,7 +240,7 @@ def test_a_worker_with_other_software_is_refused_before_any_case_runs(tmp_path):
     (fake / "METADATA").write_text("Metadata-Version: 2.1\nName: crs_pbvs\nVersion: 9.9.9\n")
     (tmp_path / "tiny.yaml").write_text(TINY)
     worker_env = _env(PYTHONPATH=str(tmp_path / "site"))
-    with dask_cluster(tmp_path, 1, env=worker_env) as (address, _):
+    with dask_cluster(dask_servers, tmp_path, 1, env=worker_env) as (address, _):
         done = _sweep("tiny.yaml", "--out", "out", "--scheduler", address, cwd=tmp_path)
     _one_line_error(done, "runs other software than this client: crs_pbvs 0.1.0 here, 9.9.9 there")
     assert not (tmp_path / "out" / "results.parquet").exists()

@@ -20,10 +20,16 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-websockets</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- Imported, but without a rosdep key (rosdistro rosdep/python.yaml): mcap, mcap-ros2-support, pyarrow,
+       distributed (Dask), foxglove-sdk. They are pinned in the repository's requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -1,7 +1,8 @@
-"""Test scenes for the estimators: random poses in view, smooth trajectories, and pose error measures.
+"""Test scenes for the estimators: random poses in view and smooth trajectories.
 
 Used by the benchmark (``scripts/bench_estimation.py``), the figures and the tests, so that all three
-draw the same kind of scene. Poses are ``T_camera_object``; the camera is the paper's by default.
+draw the same kind of scene (errors: :func:`crs_common.metrics.pose_error`). Poses are
+``T_camera_object``; the camera is the paper's by default.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
-from crs_common.se3 import make_T, rotation_angle_between, rotation_zyx
+from crs_common.se3 import make_T, rotation_zyx
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -107,7 +108,3 @@ def random_smooth_trajectory(
             return traj
     raise EstimationError(f"random_smooth_trajectory: no fully visible path found in {max_tries} draws")
 
-
-def pose_errors(T_est: FloatArray, T_true: FloatArray) -> tuple[float, float]:
-    """Translation error (m, Euclidean) and rotation error (rad, angle of ``R_est R_true^T``)."""
-    return float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])), rotation_angle_between(T_est[:3, :3], T_true[:3, :3])

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
+from crs_common.metrics import pose_error
 from crs_common.se3 import T_to_euler, euler_to_T, make_T, rotation_zyx
 from crs_pose_estimation import EstimationError, NotEnoughPointsError, PoseEKF, TimestampError
 from crs_pose_estimation.ekf import DEFAULT_POINT_GATE_PROBABILITY, STATE_NAMES
-from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
+from crs_pose_estimation.evaluation import random_smooth_trajectory
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -80,7 +81,7 @@ def test_static_pose_exact_features_converges_below_1e_6() -> None:
         uv = image_features(CAM, T, P_O)
         for k in range(1, 121):
             T_est = f.update(uv, k / 30.0)
-        dt, dr = pose_errors(T_est, T)
+        dt, dr = pose_error(T_est, T)
         assert dt < 1e-6 and dr < 1e-6, (dt, dr)
 
 
@@ -96,7 +97,7 @@ def test_constant_velocity_exact_features_converges_below_1e_6() -> None:
         stamp = k / 30.0
         T = make_T(rotation_zyx(*(rates[3:] * stamp)) @ R0, start[:3] + rates[:3] * stamp)
         T_est = f.update(image_features(CAM, T, P_O), stamp)
-    dt, dr = pose_errors(T_est, T)
+    dt, dr = pose_error(T_est, T)
     assert dt < 1e-6 and dr < 1e-6, (dt, dr)
     assert f.recentres == 0 and np.allclose(f.chart_state[1::2], rates, atol=1e-5)
     assert np.allclose(f.chart_state[0::2], np.concatenate([T[:3, 3], rates[3:] * 6.0]), atol=1e-6)
@@ -116,8 +117,8 @@ def test_noisy_smooth_trajectory_beats_single_frame_and_nis_is_consistent() -> N
             uv = image_features(CAM, T, P_O, pixel_noise=sigma, rng=rng)
             T_est = f.update(uv, float(stamp))
             if stamp > 1.0:
-                e_ekf.append(pose_errors(T_est, T)[0])
-                e_posit.append(pose_errors(posit(P_O, uv, CAM), T)[0])
+                e_ekf.append(pose_error(T_est, T)[0])
+                e_posit.append(pose_error(posit(P_O, uv, CAM), T)[0])
                 nis.append(f.nis)
                 assert not f.rejected
     rmse = lambda e: math.sqrt(np.mean(np.square(e)))  # noqa: E731
@@ -170,7 +171,7 @@ def test_angle_wrapping_across_pi() -> None:
         T = euler_to_T(start + rates * k / 30.0)
         T_est = f.update(image_features(CAM, T, P_O), k / 30.0)
         assert -math.pi <= f.state[6] < math.pi
-    dt, dr = pose_errors(T_est, T)
+    dt, dr = pose_error(T_est, T)
     assert dt < 1e-6 and dr < 1e-6
     assert f.state[6] < 0  # wrapped past pi
 
@@ -219,7 +220,7 @@ def test_huge_outlier_is_gated_not_absorbed() -> None:
             assert not f.rejected and f.gated_points == 1 and f.n_points == 7
             assert f.point_mask.tolist() == [j != 5 for j in range(8)] and f.innovation.shape == (14,)
             assert f.nis < 50  # the NIS over the 7 points used is that of a good update
-        assert pose_errors(T_est, T)[0] < 1e-5
+        assert pose_error(T_est, T)[0] < 1e-5
         f.update(uv, 32 / 30.0)
         assert not f.rejected and f.gated_points == 0
 

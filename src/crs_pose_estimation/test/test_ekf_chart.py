@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 
+from crs_common.metrics import pose_error
 from crs_common.ros import conversions as rc
 from crs_common.se3 import euler_rate_matrix, euler_to_T, euler_zyx, make_T, rotation_zyx, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, PoseEKF
 from crs_pose_estimation.ekf import chart_change_jacobian, euler_rate_matrix_inverse
-from crs_pose_estimation.evaluation import pose_errors
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -84,7 +84,7 @@ def test_static_pose_at_gimbal_lock_is_tracked_below_1e_6(alpha_deg: float, thre
     for k in range(1, 121):
         T_est = f.update(uv, k / 30.0)
         assert not f.rejected
-    dt, dr = pose_errors(T_est, T)
+    dt, dr = pose_error(T_est, T)
     assert dt < 1e-6 and dr < 1e-6, (dt, dr)
     assert np.abs(f.state[1::2]).max() < 1e-6  # at rest
 
@@ -113,7 +113,7 @@ def test_slowly_rotating_pose_at_gimbal_lock_is_tracked_below_1e_6(
         assert not f.rejected
         phis.append(euler_zyx(T[:3, :3])[0])
         if t > 4.0:
-            worst = max(worst, *pose_errors(T_est, T))
+            worst = max(worst, *pose_error(T_est, T))
     assert worst < 1e-6, worst
     assert np.ptp(np.unwrap(phis)) > 0.2  # the global chart did swing
     # the filter's rates are the angular velocity: E(theta_c) dtheta_c = w
@@ -175,7 +175,7 @@ def test_chart_is_recentred_and_stays_small() -> None:
         T_est = f.update(image_features(CAM, T, P_O), k / 30.0)
         assert np.abs(f.chart_state[6::2]).max() <= 0.3
     assert f.recentres >= 4
-    assert pose_errors(T_est, T)[1] < 3e-3  # the lag of a constant-rate model on a fast rotation
+    assert pose_error(T_est, T)[1] < 3e-3  # the lag of a constant-rate model on a fast rotation
 
 
 def test_bad_recentre_threshold_is_refused() -> None:

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import chi2
 
+from crs_common.metrics import pose_error
 from crs_pose_estimation import PoseEKF, make_estimator
-from crs_pose_estimation.evaluation import pose_errors, random_smooth_trajectory
+from crs_pose_estimation.evaluation import random_smooth_trajectory
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.faults import FaultInjector, Faults
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -40,7 +41,7 @@ def _run(outlier_probability: float, seed: int) -> dict[str, float]:
             if not f.rejected:
                 nis.append(f.nis)
                 dof.append(2 * f.n_points)
-            err.append(pose_errors(T, traj.T_camera_object[k]))
+            err.append(pose_error(T, traj.T_camera_object[k]))
     e = np.asarray(err)
     return {
         "nis_ratio": float(np.sum(nis) / np.sum(dof)),
@@ -104,5 +105,5 @@ def test_the_estimator_reinitialises_robustly_after_a_lock_out() -> None:
             break
     assert out is not None and "re-initialised from posit_ransac" in out.message and "6 of 8 points" in out.message
     assert out.inliers is not None and out.inliers.tolist() == [j not in (2, 5) for j in range(8)]
-    assert max(pose_errors(out.T_camera_object, jumped)) < 1e-9
+    assert max(pose_error(out.T_camera_object, jumped)) < 1e-9
     assert chi2.ppf(1 - 1e-6, 2) > 27  # the per-point gate: -2 ln(1e-6) = 27.6

@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from crs_common.metrics import pose_error
 from crs_common.se3 import euler_to_T, make_T, rotvec_to_matrix
 from crs_pose_estimation import EstimationError, make_estimator
 from crs_pose_estimation.estimator import DEFAULT_MAX_CONSECUTIVE_REJECTIONS, EkfEstimator
-from crs_pose_estimation.evaluation import pose_errors
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
@@ -97,11 +97,11 @@ def test_recovery_after_a_burst_of_outliers_that_hid_a_jump() -> None:
     # the first clean frame already exceeds the limit (the burst's rejections count): re-initialised at once
     assert len(messages) == 1
     assert out.flagged and "re-initialised from posit_ransac" in out.message and "gate lock-out" in out.message
-    assert pose_errors(out.T_camera_object, truth((k - 1) / 30.0, jump))[0] < 1e-9
+    assert pose_error(out.T_camera_object, truth((k - 1) / 30.0, jump))[0] < 1e-9
     for k2 in range(k, k + 150):
         out = est.estimate(image_features(CAM, truth(k2 / 30.0, jump), P_O), k2 / 30.0)
         assert not out.flagged
-    dt, dr = pose_errors(out.T_camera_object, truth(k2 / 30.0, jump))
+    dt, dr = pose_error(out.T_camera_object, truth(k2 / 30.0, jump))
     assert dt < 1e-6 and dr < 1e-6, (dt, dr)
     assert est.reinitialisations == 1
 
@@ -127,7 +127,7 @@ def test_a_prediction_behind_the_camera_re_initialises() -> None:
     T = truth(0.1)
     out = est.estimate(image_features(CAM, T, P_O), 0.1)
     assert out.flagged and "prediction behind the camera" in out.message and est.reinitialisations == 1
-    assert pose_errors(out.T_camera_object, T)[0] < 1e-9
+    assert pose_error(out.T_camera_object, T)[0] < 1e-9
 
 
 def test_max_consecutive_rejections_is_validated() -> None:
@@ -146,4 +146,4 @@ def test_the_reinitialised_covariance_is_the_fisher_bound_at_gimbal_lock() -> No
     C = est.filter.pose_covariance_fixed_axes
     assert np.isfinite(C).all() and np.linalg.eigvalsh(C).min() > 0
     out = est.estimate(image_features(CAM, T, P_O), 1 / 30.0)
-    assert not out.flagged and pose_errors(out.T_camera_object, T)[1] < 1e-9
+    assert not out.flagged and pose_error(out.T_camera_object, T)[1] < 1e-9

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import crs_pose_estimation as pe
+from crs_common.metrics import pose_error
 from crs_common.se3 import rotvec_to_matrix
 from crs_pose_estimation import (
     ESTIMATOR_NAMES,
@@ -22,7 +23,7 @@ from crs_pose_estimation import (
     rotation_rmse_bound,
     translation_rmse_bound,
 )
-from crs_pose_estimation.evaluation import pose_errors, random_pose
+from crs_pose_estimation.evaluation import random_pose
 from crs_pose_estimation.geometry import pose_jacobian
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -57,7 +58,7 @@ def test_every_estimator_follows_the_protocol(name: str) -> None:
     assert isinstance(out, PoseEstimate) and out.stamp == 12.5 and out.estimator == name
     assert out.n_points == 8 and not out.flagged and out.reprojection_rms < 1e-4
     assert est.initialised
-    dt, dr = pose_errors(out.T_camera_object, T)
+    dt, dr = pose_error(out.T_camera_object, T)
     assert dt < 1e-6 and dr < 1e-6
     if name == "ekf":
         assert "initialised from posit_ransac" in out.message
@@ -89,7 +90,7 @@ def test_a_huge_outlier_is_flagged(name: str) -> None:
     if name in ("ekf", "posit_ransac"):  # robust: the outlier is left out (and said so), the pose is not suspect
         assert out.inliers is not None and out.inliers.tolist() == [j != 6 for j in range(8)]
         assert out.n_inliers == 7 and ("7 of 8" in out.message or "1 of 8 points gated out" in out.message)
-        assert pose_errors(out.T_camera_object, T)[0] < 1e-6
+        assert pose_error(out.T_camera_object, T)[0] < 1e-6
     else:
         assert out.flagged and out.message and out.inliers is None
 

@@ -6,8 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
+from crs_common.metrics import pose_error
 from crs_pose_estimation import NotEnoughPointsError, make_estimator
-from crs_pose_estimation.evaluation import pose_errors, random_pose
+from crs_pose_estimation.evaluation import random_pose
 from crs_pose_estimation.ransac import NotEnoughInliersError, posit_ransac_solve
 from crs_pose_estimation.refine import posit_refined_solve
 from crs_vision_sim.camera import PinholeCamera
@@ -38,7 +39,7 @@ def test_noise_free_images_with_outliers_give_the_exact_pose_and_the_true_inlier
         uv, truth = _with_outliers(image_features(CAM, T, P_O), k, rng)
         r = posit_ransac_solve(P_O, uv, CAM)
         assert r.inliers.tolist() == truth.tolist() and r.n_inliers == 8 - k
-        dt, dr = pose_errors(r.T_camera_object, T)
+        dt, dr = pose_error(r.T_camera_object, T)
         assert dt < 1e-9 and dr < 1e-9 and r.reprojection_rms < 1e-6
 
 
@@ -52,8 +53,8 @@ def test_with_30_percent_outliers_within_2x_of_its_outlier_free_accuracy() -> No
         uv = image_features(CAM, T, P_O, pixel_noise=1.0, rng=rng)
         k = min(3, int(rng.binomial(8, 0.3)))
         bad, _ = _with_outliers(uv, k, rng)
-        clean.append(pose_errors(posit_ransac_solve(P_O, uv, CAM).T_camera_object, T))
-        robust.append(pose_errors(posit_ransac_solve(P_O, bad, CAM).T_camera_object, T))
+        clean.append(pose_error(posit_ransac_solve(P_O, uv, CAM).T_camera_object, T))
+        robust.append(pose_error(posit_ransac_solve(P_O, bad, CAM).T_camera_object, T))
     rms_clean = np.sqrt(np.mean(np.square(clean), axis=0))
     rms_robust = np.sqrt(np.mean(np.square(robust), axis=0))
     assert np.all(rms_robust <= 2.0 * rms_clean), (rms_robust, rms_clean)
@@ -88,7 +89,7 @@ def test_agrees_with_opencv_solvepnpransac_on_the_same_inputs() -> None:
         T_cv[:3, :3], T_cv[:3, 3] = cv2.Rodrigues(rvec2)[0], tvec2.ravel()
         if np.array_equal(cv_inliers, r.inliers):
             agree += 1
-            dt, dr = pose_errors(r.T_camera_object, T_cv)
+            dt, dr = pose_error(r.T_camera_object, T_cv)
             assert dt < 1e-5 and dr < 1e-5  # the same maximum-likelihood pose (OpenCV's LM stops earlier)
         assert r.inliers.tolist() == truth.tolist()  # ours always finds the true consensus here
     assert agree >= 55  # OpenCV's randomised consensus finds the same set in (nearly) every case

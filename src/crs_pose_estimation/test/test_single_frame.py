@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from crs_common.metrics import pose_error
 from crs_common.validation import CrsValueError
 from crs_pose_estimation import (
     BehindCameraError,
@@ -20,7 +21,7 @@ from crs_pose_estimation import (
     posit_solve,
     refine_pose,
 )
-from crs_pose_estimation.evaluation import pose_errors, random_pose
+from crs_pose_estimation.evaluation import random_pose
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
@@ -55,7 +56,7 @@ def poses() -> list[np.ndarray]:
 def test_exact_features_recover_the_pose(name: str, poses: list[np.ndarray]) -> None:
     for T in poses:
         T_est = ESTIMATORS[name](P_O, cv_project(T), CAM)
-        dt, dr = pose_errors(T_est, T)
+        dt, dr = pose_error(T_est, T)
         assert dt < 1e-6 and dr < 1e-6, (name, dt, dr)
         assert np.allclose(T_est[:3, :3].T @ T_est[:3, :3], np.eye(3), atol=1e-12)
         assert np.linalg.det(T_est[:3, :3]) == pytest.approx(1.0, abs=1e-12)
@@ -85,7 +86,7 @@ def test_posit_first_iteration_is_the_scaled_orthographic_solution() -> None:
     T[:3, 3] = [0.03, -0.02, 0.7]
     uv = CAM.project_sop(P_O @ T[:3, :3].T + T[:3, 3], reference_depth=T[2, 3])
     res = posit_solve(P_O, uv, CAM, max_iterations=1, raise_on_failure=False)
-    dt, dr = pose_errors(res.T_camera_object, T)
+    dt, dr = pose_error(res.T_camera_object, T)
     assert res.iterations == 1 and dt < 1e-9 and dr < 1e-9
 
 
@@ -105,7 +106,7 @@ def test_noisy_refined_posit_matches_opencv_maximum_likelihood(poses: list[np.nd
         assert ours.reprojection_rms <= rms_cv + 1e-9
         T_ref = np.eye(4)
         T_ref[:3, :3], T_ref[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.ravel()
-        dt, dr = pose_errors(ours.T_camera_object, T_ref)
+        dt, dr = pose_error(ours.T_camera_object, T_ref)
         assert dt < 1e-4 and dr < 1e-4  # OpenCV's LM stops on its own (looser) criteria
 
 
@@ -115,7 +116,7 @@ def test_noisy_posit_and_epnp_stay_close_to_opencv(poses: list[np.ndarray]) -> N
         uv = cv_project(T) + rng.normal(0, 0.5, (8, 2))
         T_ref = cv_solve(uv)
         for fn in (posit, epnp):
-            dt, dr = pose_errors(fn(P_O, uv, CAM), T_ref)
+            dt, dr = pose_error(fn(P_O, uv, CAM), T_ref)
             assert dt < 0.03 * T[2, 3] and dr < np.radians(3.0)
 
 
@@ -126,7 +127,7 @@ def test_nan_rows_are_skipped_and_subsets_work(poses: list[np.ndarray]) -> None:
         hidden = rng.choice(8, size=3, replace=False)  # 5 of the cube's 8 vertices stay: not coplanar
         uv[hidden] = np.nan
         for name, fn in ESTIMATORS.items():
-            dt, dr = pose_errors(fn(P_O, uv, CAM), T)
+            dt, dr = pose_error(fn(P_O, uv, CAM), T)
             assert dt < 1e-6 and dr < 1e-6, name
 
 
@@ -174,7 +175,7 @@ def test_coplanar_points_are_refused_by_posit_but_not_epnp() -> None:
         posit(P_O, uv, CAM)
     with pytest.raises(DegenerateConfigurationError):
         posit_refined(P_O, uv, CAM)
-    dt, dr = pose_errors(epnp(P_O, uv, CAM), T)  # EPnP handles planar targets
+    dt, dr = pose_error(epnp(P_O, uv, CAM), T)  # EPnP handles planar targets
     assert dt < 1e-6 and dr < 1e-6
 
 

@@ -27,23 +27,38 @@ class JointStep:
     at_limit: NDArray[np.bool_]
 
 
-def integrate_joints(
-    q: ArrayLike,
-    qdot_command: ArrayLike,
-    dt: float,
-    joint_limits: ArrayLike = JOINT_LIMITS,
-    velocity_limits: ArrayLike = VELOCITY_LIMITS,
-) -> JointStep:
+@dataclass(frozen=True)
+class JointLimits:
+    """The arm's limits, checked once: positions ``[min, max]`` per joint (5, 2) rad, speeds (5,) rad/s."""
+
+    position: FloatArray
+    velocity: FloatArray
+
+    @classmethod
+    def checked(
+        cls, position: ArrayLike, velocity: ArrayLike, error: type[ValueError] = KinematicsError
+    ) -> JointLimits:
+        """The limits, or ``error`` unless min <= max for every joint and every speed limit is >= 0."""
+        lim = as_float_array(position, (N_JOINTS, 2), "joint limits [min, max] (rad)", error)
+        vmax = as_float_array(velocity, (N_JOINTS,), "velocity_limits (rad/s)", error)
+        if np.any(lim[:, 0] > lim[:, 1]):
+            raise error(f"joint limits: expected min <= max for every joint, got {lim.tolist()}")
+        if np.any(vmax < 0):
+            raise error(f"velocity_limits: expected values >= 0 rad/s, got {vmax.tolist()}")
+        return cls(lim, vmax)
+
+
+#: The CRS arm's own limits (:data:`~crs_robot_sim.kinematics.JOINT_LIMITS`, ``VELOCITY_LIMITS``).
+ARM_LIMITS = JointLimits.checked(JOINT_LIMITS, VELOCITY_LIMITS)
+
+
+def integrate_joints(q: ArrayLike, qdot_command: ArrayLike, dt: float, limits: JointLimits = ARM_LIMITS) -> JointStep:
     """Euler step ``q + dt * clip(qdot, -vmax, vmax)``, clamped into ``[q_min, q_max]``."""
     qv = as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", KinematicsError)
     cmd = as_float_array(qdot_command, (N_JOINTS,), "joint velocity command (rad/s)", KinematicsError)
-    lim = as_float_array(joint_limits, (N_JOINTS, 2), "joint limits (rad)", KinematicsError)
-    vmax = as_float_array(velocity_limits, (N_JOINTS,), "velocity limits (rad/s)", KinematicsError)
     if not (np.isfinite(dt) and dt > 0):
         raise KinematicsError(f"dt: expected a finite time step > 0 s, got {dt}")
-    if np.any(vmax < 0):
-        raise KinematicsError(f"velocity limits: expected values >= 0 rad/s, got {vmax.tolist()}")
-    return euler_step(qv, cmd, dt, lim, vmax)
+    return euler_step(qv, cmd, dt, limits.position, limits.velocity)
 
 
 def euler_step(q: FloatArray, qdot_command: FloatArray, dt: float, lim: FloatArray, vmax: FloatArray) -> JointStep:

@@ -28,63 +28,49 @@ from std_msgs.msg import Float64MultiArray
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
 from crs_common.ros.diagnostics import DiagnosticsSchedule
-from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
-from crs_common.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.ros.node import GraphNode, NodeConfig, ParameterValues, ParamSpec, run_node
+from crs_common.validation import FloatArray
 
-from .integrator import integrate_joints
+from .integrator import JointLimits, integrate_joints
 from .kinematics import JOINT_LIMITS, JOINT_NAMES, N_JOINTS, VELOCITY_LIMITS, forward_kinematics
 
 DEFAULT_INITIAL_Q = (0.24, 0.20, 1.47, -0.16, 0.54)
 
 
-class RobotSimConfigError(CrsValueError):
-    """An invalid robot_sim parameter value."""
-
-
 @dataclass(frozen=True)
-class RobotSimConfig:
+class RobotSimConfig(NodeConfig):
     """The robot_sim parameters, validated. Angles rad, velocities rad/s, times s, rates Hz."""
 
     initial_joint_positions: FloatArray
     control_rate: float
     command_timeout: float
-    joint_limits: FloatArray  # (5,2) [min, max]
-    velocity_limits: FloatArray  # (5,)
+    limits: JointLimits
     T_tool0_camera: FloatArray
     integration_substeps: int
     diagnostics_period: float
 
+    @property
+    def velocity_limits(self) -> FloatArray:
+        return self.limits.velocity
+
     @classmethod
-    def from_parameters(cls, p: dict[str, Any]) -> RobotSimConfig:
-        err = RobotSimConfigError
-        q0 = as_float_array(p["initial_joint_positions"], (N_JOINTS,), "initial_joint_positions (rad)", err)
-        lo = as_float_array(p["joint_limits_min"], (N_JOINTS,), "joint_limits_min (rad)", err)
-        hi = as_float_array(p["joint_limits_max"], (N_JOINTS,), "joint_limits_max (rad)", err)
-        vmax = as_float_array(p["velocity_limits"], (N_JOINTS,), "velocity_limits (rad/s)", err)
-        T_tool0_camera = pose_parameter(p, "hand_eye", err)
-        if np.any(lo > hi):
-            raise err(f"joint limits: expected joint_limits_min <= joint_limits_max, got {lo.tolist()} > {hi.tolist()}")
+    def read(cls, p: ParameterValues) -> RobotSimConfig:
+        q0 = p.array("initial_joint_positions", (N_JOINTS,), "rad")
+        lo, hi = p.array("joint_limits_min", (N_JOINTS,), "rad"), p.array("joint_limits_max", (N_JOINTS,), "rad")
+        limits = JointLimits.checked(np.column_stack([lo, hi]), p["velocity_limits"], p.error)
         if np.any((q0 < lo) | (q0 > hi)):
-            raise err(
+            raise p.error(
                 f"initial_joint_positions: expected values inside the joint limits [{lo.tolist()}, {hi.tolist()}], "
                 f"got {q0.tolist()}"
             )
-        if np.any(vmax < 0):
-            raise err(f"velocity_limits: expected values >= 0 rad/s, got {vmax.tolist()}")
-        for name in ("control_rate", "command_timeout", "diagnostics_period"):
-            if not float(p[name]) > 0:
-                raise err(f"{name}: expected a value > 0, got {p[name]}")
-        if int(p["integration_substeps"]) < 1:
-            raise err(f"integration_substeps: expected an integer >= 1, got {p['integration_substeps']}")
         return cls(
             initial_joint_positions=q0,
-            control_rate=float(p["control_rate"]),
-            command_timeout=float(p["command_timeout"]),
-            joint_limits=np.column_stack([lo, hi]),
-            velocity_limits=vmax,
-            T_tool0_camera=T_tool0_camera,
-            integration_substeps=int(p["integration_substeps"]),
-            diagnostics_period=float(p["diagnostics_period"]),
+            control_rate=p.positive("control_rate"),
+            command_timeout=p.positive("command_timeout"),
+            limits=limits,
+            T_tool0_camera=p.pose("hand_eye"),
+            integration_substeps=p.integer("integration_substeps", 1),
+            diagnostics_period=p.positive("diagnostics_period"),
         )
 
 
@@ -155,13 +141,7 @@ class RobotSimNode(GraphNode):
             elapsed = (now - last) * 1e-9
             q_before = self.q
             for _ in range(self.config.integration_substeps):
-                step = integrate_joints(
-                    self.q,
-                    command,
-                    elapsed / self.config.integration_substeps,
-                    self.config.joint_limits,
-                    self.config.velocity_limits,
-                )
+                step = integrate_joints(self.q, command, elapsed / self.config.integration_substeps, self.config.limits)
                 self.q = step.q
             self.qdot = (self.q - q_before) / elapsed  # the velocity the arm actually had over the period
         T_base_camera = forward_kinematics(self.q) @ self.config.T_tool0_camera

@@ -40,10 +40,11 @@ import signal
 import socket
 import sys
 import threading
+from abc import ABC, abstractmethod
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import Any, ClassVar, Generic, Self, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
@@ -71,12 +72,82 @@ def qos_profile(qos: Topic | TopicQos) -> QoSProfile:
     return QoSProfile(depth=spec.depth, durability=durability)
 
 
-def pose_parameter(values: dict[str, Any], name: str, error: type[ValueError]) -> FloatArray:
+def pose_parameter(values: Mapping[str, Any], name: str, error: type[ValueError]) -> FloatArray:
     """``T`` (4,4) of the pose parameter ``name``, [x y z (m), phi alpha psi (rad, ZYX Euler)].
 
     Anything but 6 finite numbers raises ``error``, naming the parameter.
     """
     return euler_to_T(as_float_array(values[name], (6,), f"{name} [x y z phi alpha psi] (m, rad)", error))
+
+
+class ParameterValues(Mapping[str, Any]):
+    """A node's parameter values as its configuration reads them (``p["name"]`` is the raw value).
+
+    Each reader converts one value and raises ``error``, the node's ``ValueError`` subclass, with a
+    message that names the parameter and says what was expected and what was received.
+    """
+
+    def __init__(self, values: Mapping[str, Any], error: type[ValueError]) -> None:
+        self._values = dict(values)
+        self.error = error
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def array(self, name: str, shape: tuple[int, ...], unit: str) -> FloatArray:
+        """A finite float array of ``shape``."""
+        return as_float_array(self[name], shape, f"{name} ({unit})", self.error)
+
+    def pose(self, name: str) -> FloatArray:
+        """``T`` (4,4) of a pose parameter; see :func:`pose_parameter`."""
+        return pose_parameter(self, name, self.error)
+
+    def positive(self, name: str) -> float:
+        """A number > 0 (rates, periods, timeouts)."""
+        value = float(self[name])
+        if not value > 0:
+            raise self.error(f"{name}: expected a value > 0, got {self[name]}")
+        return value
+
+    def integer(self, name: str, low: int) -> int:
+        """An integer >= ``low``."""
+        value = int(self[name])
+        if value < low:
+            raise self.error(f"{name}: expected an integer >= {low}, got {self[name]}")
+        return value
+
+
+class NodeConfig(ABC):
+    """Base of a node's configuration: a frozen dataclass built from the node's parameter values.
+
+    A subclass builds itself in :meth:`read` from a :class:`ParameterValues`; :meth:`from_parameters` is
+    what the node gives :meth:`GraphNode.watch_parameters`. Each subclass gets its own error class,
+    ``error``, named after it (``SceneConfig`` -> ``SceneConfigError``) and derived from the
+    ``error_base`` of its class statement (default :class:`CrsValueError`), e.g. the package's error:
+    ``class SceneConfig(NodeConfig, error_base=SceneError)``.
+    """
+
+    error: ClassVar[type[ValueError]]
+
+    def __init_subclass__(cls, *, error_base: type[ValueError] = CrsValueError, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        doc = f"An invalid parameter value of {cls.__name__}."
+        cls.error = type(f"{cls.__name__}Error", (error_base,), {"__doc__": doc, "__module__": cls.__module__})
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> Self:
+        return cls.read(ParameterValues(values, cls.error))
+
+    @classmethod
+    @abstractmethod
+    def read(cls, p: ParameterValues) -> Self:
+        """The configuration of the values ``p``, or ``cls.error`` naming the first invalid parameter."""
 
 
 @dataclass(frozen=True)

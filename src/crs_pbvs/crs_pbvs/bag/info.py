@@ -12,48 +12,31 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from crs_pbvs.bag.reader import open_bag
+from crs_pbvs.bag.metadata import TopicMetadata
+from crs_pbvs.bag.reader import BagContents, open_bag
 
 SERVICE_EVENT_SUFFIX = "/_service_event"
 
 
 @dataclass(frozen=True)
-class TopicInfo:
-    """One topic: name, ``pkg/msg/Type``, message count, serialisation format."""
-
-    name: str
-    type: str
-    message_count: int
-    serialization_format: str = "cdr"
-
-
-@dataclass(frozen=True)
-class BagInfo:
-    """What ``ros2 bag info`` reports; times in ns since the epoch of the log clock, size in bytes."""
+class BagInfo(BagContents):
+    """What ``ros2 bag info`` reports: the bag's contents (topics sorted by name) plus its files (size in
+    bytes), storage, ROS distribution, custom data and the message types not installed here."""
 
     path: Path
     files: tuple[str, ...]
     size_bytes: int
     storage_identifier: str
     ros_distro: str
-    start_ns: int
-    end_ns: int
-    message_count: int
-    topics: tuple[TopicInfo, ...]
-    chunk_compression: tuple[str, ...]
     custom_data: dict[str, str] | None
     unavailable_types: tuple[str, ...]
 
     @property
-    def duration_ns(self) -> int:
-        return self.end_ns - self.start_ns if self.message_count else 0
-
-    @property
-    def services(self) -> tuple[TopicInfo, ...]:
+    def services(self) -> tuple[TopicMetadata, ...]:
         return tuple(t for t in self.topics if t.name.endswith(SERVICE_EVENT_SUFFIX))
 
     @property
-    def plain_topics(self) -> tuple[TopicInfo, ...]:
+    def plain_topics(self) -> tuple[TopicMetadata, ...]:
         return tuple(t for t in self.topics if not t.name.endswith(SERVICE_EVENT_SUFFIX))
 
 
@@ -62,19 +45,16 @@ def bag_info(path: str | os.PathLike[str]) -> BagInfo:
     with open_bag(path) as reader:
         md = reader.metadata
         return BagInfo(
+            topics=tuple(sorted(reader.topic_metadata.values(), key=lambda t: t.name)),
+            message_count=reader.message_count,
+            start_ns=reader.start_ns,
+            end_ns=reader.end_ns,
+            compression=tuple(sorted({c for s in reader.summaries for c in s.compression})),
             path=reader.path,
             files=tuple(p.name for p in reader.mcap_paths),
             size_bytes=sum(p.stat().st_size for p in reader.mcap_paths),
             storage_identifier=md.storage_identifier if md is not None else "mcap",
             ros_distro=md.ros_distro if md is not None else "",
-            start_ns=reader.start_ns,
-            end_ns=reader.end_ns,
-            message_count=reader.message_count,
-            topics=tuple(
-                TopicInfo(t.name, t.type, t.message_count, t.serialization_format)
-                for t in sorted(reader.topic_metadata.values(), key=lambda t: t.name)
-            ),
-            chunk_compression=tuple(sorted({c for s in reader.summaries for c in s.compression})),
             custom_data=reader.custom_data,
             unavailable_types=tuple(sorted(reader.unavailable_types())),
         )
@@ -96,7 +76,7 @@ def format_time(ns: int) -> str:
     return f"{time.strftime('%b %e %Y %H:%M:%S', time.localtime(sec))}.{nsec:09d} ({sec}.{nsec:09d})"
 
 
-def _topic_line(t: TopicInfo, service: bool) -> str:
+def _topic_line(t: TopicMetadata, service: bool) -> str:
     """One row of ``ros2 bag info``'s topic (or, for a service's event topic, service) information."""
     if service:
         kind, name, type_name = "Service", t.name.removesuffix(SERVICE_EVENT_SUFFIX), t.type.removesuffix("_Event")
@@ -131,7 +111,7 @@ def format_bag_info(info: BagInfo) -> str:
     out += rows("Topic information:", [_topic_line(t, service=False) for t in info.plain_topics])
     out.append(f"{'Services:':<19}{len(info.services)}")
     out += rows("Service information:", [_topic_line(t, service=True) for t in info.services])
-    out.append(f"{'Compression:':<19}{', '.join(info.chunk_compression) or 'none'} (MCAP chunks)")
+    out.append(f"{'Compression:':<19}{', '.join(info.compression) or 'none'} (MCAP chunks)")
     if info.custom_data:
         out += rows("Custom data:", [f"{k}: {len(v)} characters" for k, v in sorted(info.custom_data.items())])
     if info.unavailable_types:

@@ -57,16 +57,27 @@ class DecodedMessage(NamedTuple):
 
 
 @dataclass(frozen=True)
-class McapSummary:
-    """What one MCAP file's summary says: channels as topic metadata, counts and times (ns)."""
+class BagContents:
+    """What a bag, or one of its MCAP files, holds by its summary: topics (with their message counts),
+    messages, first and last log time (ns; 0 without messages) and MCAP chunk compression."""
 
-    path: Path
     topics: tuple[TopicMetadata, ...]
     message_count: int
     start_ns: int
     end_ns: int
-    chunk_count: int
     compression: tuple[str, ...]
+
+    @property
+    def duration_ns(self) -> int:
+        return self.end_ns - self.start_ns if self.message_count else 0
+
+
+@dataclass(frozen=True)
+class McapSummary(BagContents):
+    """One MCAP file's summary: its contents plus where it is, its chunks, rosbag2 record and writer."""
+
+    path: Path
+    chunk_count: int
     rosbag2_metadata: BagMetadata | None
     library: str
 

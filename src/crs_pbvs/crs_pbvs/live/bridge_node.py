@@ -23,7 +23,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from crs_common.ros import interfaces as itf
-from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
+from crs_common.ros.node import GraphNode, NodeConfig, ParameterValues, ParamSpec, run_node
 from crs_common.validation import CrsValueError, FloatArray
 from crs_pbvs.bag.errors import MessageTypeError
 from crs_pbvs.bag.reader import message_class
@@ -45,12 +45,8 @@ PARAMETERS = (
 )
 
 
-class BridgeConfigError(CrsValueError):
-    """An invalid foxglove_bridge parameter value."""
-
-
 @dataclass(frozen=True)
-class BridgeConfig:
+class BridgeConfig(NodeConfig):
     host: str
     port: int
     topics: re.Pattern[str]
@@ -59,16 +55,14 @@ class BridgeConfig:
     discovery_period: float
 
     @classmethod
-    def from_parameters(cls, p: dict[str, Any]) -> BridgeConfig:
-        err = BridgeConfigError
+    def read(cls, p: ParameterValues) -> BridgeConfig:
         try:
             pattern = re.compile(p["topics"])
         except re.error as exc:
-            raise err(f"topics: expected a regular expression, got {p['topics']!r} ({exc})") from None
+            raise p.error(f"topics: expected a regular expression, got {p['topics']!r} ({exc})") from None
         if not isinstance(p["host"], str) or not p["host"]:
-            raise err(f"host: expected an address such as 127.0.0.1, got {p['host']!r}")
-        return cls(p["host"], int(p["port"]), pattern, pose_parameter(p, "hand_eye", err),
-                   pose_parameter(p, "object_pose", err),
+            raise p.error(f"host: expected an address such as 127.0.0.1, got {p['host']!r}")
+        return cls(p["host"], int(p["port"]), pattern, p.pose("hand_eye"), p.pose("object_pose"),
                    float(p["discovery_period"]))
 
 

@@ -25,7 +25,7 @@ from visualization_msgs.msg import MarkerArray
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
-from crs_common.ros.node import GraphNode, ParamSpec, pose_parameter, run_node
+from crs_common.ros.node import GraphNode, NodeConfig, ParameterValues, ParamSpec, run_node
 from crs_common.se3 import inverse
 from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES
@@ -50,12 +50,8 @@ PARAMETERS = (
 )
 
 
-class SceneConfigError(SceneError):
-    """An invalid scene parameter value."""
-
-
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(NodeConfig, error_base=SceneError):
     publish_rate: float
     T_base_object: FloatArray
     T_base_cameradesired: FloatArray
@@ -64,15 +60,13 @@ class SceneConfig:
     path_max_points: int
 
     @classmethod
-    def from_parameters(cls, p: dict[str, Any]) -> SceneConfig:
-        err = SceneConfigError
-        T_base_object = pose_parameter(p, "object_pose", err)
-        T_cd_o = pose_parameter(p, "desired_pose", err)
+    def read(cls, p: ParameterValues) -> SceneConfig:
+        T_base_object = p.pose("object_pose")
         return cls(
             publish_rate=float(p["publish_rate"]),
             T_base_object=T_base_object,
-            T_base_cameradesired=T_base_object @ inverse(T_cd_o),
-            T_tool0_camera=pose_parameter(p, "hand_eye", err),
+            T_base_cameradesired=T_base_object @ inverse(p.pose("desired_pose")),
+            T_tool0_camera=p.pose("hand_eye"),
             path_min_step=float(p["path_min_step"]),
             path_max_points=int(p["path_max_points"]),
         )

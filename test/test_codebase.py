@@ -1,0 +1,159 @@
+"""One home for each concept, checked on the source tree (no ROS needed; read with ``ast``, nothing imported).
+
+- every graph topic name of :mod:`crs_common.ros.interfaces` is a string literal in exactly one source file
+  outside the tests (``src/*/<pkg>/`` and ``scripts/``): the interface table itself;
+- ZYX Euler conversions (scipy's ``from_euler``/``as_euler`` with ``"ZYX"``/``"zyx"``) live in one module;
+- the pose-error metric is one function;
+- no two modules (in one package or in two) define a public top-level class or function of the same name;
+- every ``package.xml`` declares what its package imports (project and ROS packages, rosdep keys).
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.metadata
+import re
+import sys
+import xml.etree.ElementTree as ET
+from collections import defaultdict
+from pathlib import Path
+
+from crs_common.ros import interfaces as itf
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / "package.xml").is_file())
+
+
+def _modules(package: str) -> list[Path]:
+    """The package's library modules (``src/<pkg>/<pkg>/**.py``), tests excluded."""
+    return sorted((SRC / package / package).rglob("*.py"))
+
+
+def _source_files() -> list[Path]:
+    return [m for p in PACKAGES for m in _modules(p)] + sorted((ROOT / "scripts").rglob("*.py"))
+
+
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
+def _string_literals(tree: ast.Module) -> set[str]:
+    """Every string constant, including the literal parts of f-strings."""
+    return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
+
+
+def test_the_scan_sees_the_packages() -> None:
+    assert PACKAGES == ["crs_common", "crs_pbvs", "crs_pose_estimation", "crs_robot_sim", "crs_vision_sim"]
+    assert len(_source_files()) > 50
+
+
+def test_each_topic_name_is_a_literal_in_exactly_one_source_file() -> None:
+    table = SRC / "crs_common" / "crs_common" / "ros" / "interfaces.py"
+    literals = {path: _string_literals(_tree(path)) for path in _source_files()}
+    where: dict[str, list[str]] = {}
+    for name in itf.TOPICS:
+        where[name] = [str(p.relative_to(ROOT)) for p, lits in literals.items() if name in lits]
+    assert {n: w for n, w in where.items() if w != [str(table.relative_to(ROOT))]} == {}
+
+
+def _calls_with_zyx(tree: ast.Module, methods: set[str]) -> int:
+    """Calls ``<x>.from_euler("ZYX", ...)``-style: a method of ``methods`` with a ZYX axis string."""
+    count = 0
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr in methods:
+            args = [a.value for a in node.args if isinstance(a, ast.Constant) and isinstance(a.value, str)]
+            count += any(a.lower() == "zyx" for a in args)
+    return count
+
+
+def test_zyx_euler_conversions_live_in_one_module() -> None:
+    users = [p for p in _source_files() if _calls_with_zyx(_tree(p), {"from_euler", "as_euler"})]
+    assert [str(p.relative_to(ROOT)) for p in users] == ["src/crs_common/crs_common/se3.py"]
+
+
+def _public_top_level(path: Path) -> set[str]:
+    tree = _tree(path)
+    return {
+        n.name
+        for n in tree.body
+        if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef) and not n.name.startswith("_")
+    }
+
+
+def test_one_pose_error_function() -> None:
+    defined = [
+        (str(p.relative_to(ROOT)), name)
+        for p in _source_files()
+        for name in _public_top_level(p) | {n.name for n in ast.walk(_tree(p)) if isinstance(n, ast.FunctionDef)}
+        if re.fullmatch(r"_?pose_errors?", name)
+    ]
+    assert defined == [("src/crs_common/crs_common/metrics.py", "pose_error")]
+
+
+def test_no_public_name_is_defined_twice() -> None:
+    """Across packages and within one: each public top-level class or function name has one module. The
+    exception is ``main``, the console-script entry point every executable module has by convention."""
+    owners: dict[str, list[str]] = defaultdict(list)
+    for package in PACKAGES:
+        for module in _modules(package):
+            for name in _public_top_level(module) - {"main"}:
+                owners[name].append(str(module.relative_to(SRC)))
+    assert {name: where for name, where in owners.items() if len(where) > 1} == {}
+
+
+def _imported_packages(package: str) -> set[str]:
+    imported: set[str] = set()
+    for module in _modules(package):
+        for node in ast.walk(_tree(module)):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    return imported
+
+
+def _declared(package: str) -> set[str]:
+    root = ET.parse(SRC / package / "package.xml").getroot()
+    tags = ("depend", "exec_depend", "build_depend", "build_export_depend")
+    return {e.text.strip() for tag in tags for e in root.iter(tag) if e.text}
+
+
+#: rosdep keys (rosdistro's ``rosdep/python.yaml``) of the third-party modules the packages import.
+ROSDEP_KEYS = {
+    "numpy": "python3-numpy",
+    "scipy": "python3-scipy",
+    "cv2": "python3-opencv",
+    "yaml": "python3-yaml",
+    "matplotlib": "python3-matplotlib",
+    "websockets": "python3-websockets",
+    "rosbags": "python3-rosbags-pip",
+}
+#: ROS packages without wheels here (declared for a ROS install; never imported at run time here).
+ROS_WITHOUT_WHEELS = {"tf2_msgs"}
+
+
+def _requirements() -> set[str]:
+    lines = (ROOT / "requirements.txt").read_text(encoding="utf-8").splitlines()
+    return {re.split(r"[\[=<>~ ]", line.strip())[0].lower() for line in lines if line.strip() and line[0] != "#"}
+
+
+def test_every_package_xml_declares_what_its_package_imports() -> None:
+    """Project and ROS packages by name, other modules by rosdep key; a module without a rosdep key must at
+    least be pinned in requirements.txt (rosdep cannot install it)."""
+    from ament_index_python.packages import get_packages_with_prefixes
+
+    ros = set(get_packages_with_prefixes()) | ROS_WITHOUT_WHEELS | set(PACKAGES)
+    distributions = importlib.metadata.packages_distributions()
+    requirements = _requirements()
+    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+    missing: dict[str, list[str]] = {}
+    for package in PACKAGES:
+        declared = _declared(package)
+        for module in sorted(_imported_packages(package) - stdlib - {package}):
+            if module in ros or module in ROSDEP_KEYS:
+                if ROSDEP_KEYS.get(module, module) not in declared:
+                    missing.setdefault(package, []).append(ROSDEP_KEYS.get(module, module))
+            elif not {d.lower() for d in distributions.get(module, [])} & requirements:
+                missing.setdefault(package, []).append(f"{module} (neither a rosdep key nor in requirements.txt)")
+    assert missing == {}
