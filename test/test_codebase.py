@@ -157,3 +157,47 @@ def test_every_package_xml_declares_what_its_package_imports() -> None:
             elif not {d.lower() for d in distributions.get(module, [])} & requirements:
                 missing.setdefault(package, []).append(f"{module} (neither a rosdep key nor in requirements.txt)")
     assert missing == {}
+
+
+def _top_level_names(path: Path) -> set[str]:
+    """Classes, functions and assigned names at the top level of a module."""
+    names = _public_top_level(path)
+    for node in _tree(path).body:
+        if isinstance(node, ast.Assign | ast.AnnAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            names |= {t.id for t in targets if isinstance(t, ast.Name)}
+    return names
+
+
+def test_the_readme_concept_table_names_files_that_own_what_it_says() -> None:
+    """Each file of the README's concept table exists (one match under src/), and each name the concept
+    column quotes is defined at the top level of one of the row's files."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    table = readme.split("Where each concept of DESIGN.md lives", 1)[1].split("\n\n", 2)[1]
+    rows = [line.split("|")[1:3] for line in table.splitlines()[2:]]
+    assert len(rows) >= 20
+    library = [p for p in SRC.rglob("*.py") if "/test/" not in p.as_posix()]
+    problems = []
+    for concept, owner in rows:
+        files = []
+        for token in re.findall(r"`([^`]+\.py)`", owner):
+            matches = [p for p in library if p.as_posix().endswith("/" + token.removeprefix("src/"))]
+            if len(matches) != 1:
+                problems.append(f"{token}: {len(matches)} files")
+            files += matches
+        defined = set().union(*(_top_level_names(f) for f in files)) if files else set()
+        for name in re.findall(r"`([A-Za-z_]\w*)`", concept):
+            if name not in defined:
+                problems.append(f"{name} ({concept.strip()}): not defined in {owner.strip()}")
+    assert problems == []
+
+
+def test_the_package_graph_is_acyclic_with_the_core_at_the_bottom() -> None:
+    """What colcon orders the build by: the project dependencies of the package.xml files."""
+    deps = {p: _declared(p) & set(PACKAGES) for p in PACKAGES}
+    order: list[str] = []
+    while len(order) < len(PACKAGES):
+        ready = sorted(p for p in PACKAGES if p not in order and deps[p] <= set(order))
+        assert ready, f"a dependency cycle among {sorted(set(PACKAGES) - set(order))}"
+        order += ready
+    assert deps["crs_common"] == set() and order[0] == "crs_common" and order[-1] == "crs_pbvs"
