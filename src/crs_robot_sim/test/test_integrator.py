@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from crs_robot_sim.integrator import integrate_joints
+from crs_robot_sim.integrator import ARM_LIMITS, JointLimits, integrate_joints
 from crs_robot_sim.kinematics import JOINT_LIMITS, VELOCITY_LIMITS, KinematicsError
 
 
@@ -63,3 +63,26 @@ def test_the_step_is_the_clip_formula_over_random_inputs():
         np.testing.assert_array_equal(step.qdot, (q_next - q) / dt)
         held = (q_next != target) | (q_next <= lo) & (cmd < 0) | (q_next >= hi) & (cmd > 0)
         np.testing.assert_array_equal(step.at_limit, held)
+
+
+def test_limits_are_checked_once_with_the_callers_error():
+    class Mine(ValueError):
+        pass
+
+    lim = JOINT_LIMITS.copy()
+    lim[2] = lim[2, ::-1]
+    with pytest.raises(Mine, match="expected min <= max for every joint"):
+        JointLimits.checked(lim, VELOCITY_LIMITS, Mine)
+    with pytest.raises(KinematicsError, match="velocity_limits: expected values >= 0 rad/s"):
+        JointLimits.checked(JOINT_LIMITS, -VELOCITY_LIMITS)
+    with pytest.raises(KinematicsError, match=r"expected shape \(5,\), got \(4,\)"):
+        JointLimits.checked(JOINT_LIMITS, VELOCITY_LIMITS[:4])
+
+
+def test_the_step_honours_the_limits_it_is_given():
+    narrow = JointLimits.checked(np.column_stack([np.full(5, -0.1), np.full(5, 0.1)]), np.full(5, 0.2))
+    step = integrate_joints(np.zeros(5), np.array([1.0, -1.0, 0.1, 0.0, 0.0]), 1.0, narrow)
+    np.testing.assert_allclose(step.q, [0.1, -0.1, 0.1, 0.0, 0.0])  # speed 0.2 for 1 s, clamped at +-0.1
+    assert step.at_limit.tolist() == [True, True, True, False, False]
+    default = integrate_joints(np.zeros(5), np.full(5, 0.01), 1.0)
+    np.testing.assert_allclose(default.q, integrate_joints(np.zeros(5), np.full(5, 0.01), 1.0, ARM_LIMITS).q)
