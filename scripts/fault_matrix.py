@@ -27,6 +27,7 @@ import multiprocessing
 import subprocess
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,7 +51,7 @@ class Case:
 
 
 #: The order of the cells in the table and figure (other files follow, by name).
-CELL_ORDER = ("none", "outliers", "drops", "latency", "focal")
+CELL_ORDER = ("none", "outliers", "drops", "latency", "occlusion", "focal", "principal_point", "hand_eye")
 
 
 def _files(matrix: Path) -> list[Path]:
@@ -60,13 +61,30 @@ def _files(matrix: Path) -> list[Path]:
     return sorted(files, key=lambda f: CELL_ORDER.index(f.stem) if f.stem in CELL_ORDER else len(CELL_ORDER))
 
 
+def _level(value: Any) -> str:
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ",".join(f"{float(v):g}" for v in value) + "]"
+    return f"{float(value):g}"
+
+
 def _cell_name(stem: str, values: dict[str, Any]) -> str:
-    levels = [f"{v:g}" for k, v in values.items() if k.startswith("faults.") and stem != "none"]
+    levels = [_level(v) for k, v in values.items() if k.startswith("faults.") and stem != "none"]
     return " ".join([stem, *levels])
 
 
+def clopper_pearson_lower(successes: int, n: int, confidence: float = 0.95) -> float:
+    """The one-sided ``confidence`` lower bound of a binomial rate from ``successes`` of ``n`` (exact,
+    Clopper-Pearson: the p at which P(X >= successes | p) = 1 - confidence); 0 when there is no success."""
+    from scipy.stats import beta
+
+    if n <= 0 or not 0 <= successes <= n:
+        raise ValueError(f"clopper_pearson_lower: expected 0 <= successes <= n, n > 0, got {successes} of {n}")
+    return 0.0 if successes == 0 else float(beta.ppf(1.0 - confidence, successes, n - successes + 1))
+
+
 def build_cases(matrix: Path, *, starts: int | None = None, duration: float | None = None,
-                estimators: list[str] | None = None, cells: list[str] | None = None) -> list[Case]:
+                estimators: list[str] | None = None, cells: list[str] | None = None,
+                cell_starts: dict[str, int] | None = None) -> list[Case]:
     """The cases of every sweep file in ``matrix`` (a folder of sweep YAMLs, or one file), filtered."""
     files = _files(matrix)
     if not files:
@@ -74,8 +92,9 @@ def build_cases(matrix: Path, *, starts: int | None = None, duration: float | No
     out = []
     for path in files:
         spec = load_sweep(path)
-        if starts is not None:
-            spec = dataclasses.replace(spec, starts=starts)
+        n = (cell_starts or {}).get(path.stem, starts)
+        if n is not None:
+            spec = dataclasses.replace(spec, starts=n)
         if duration is not None:
             spec = dataclasses.replace(spec, scenario={**spec.scenario, "duration": duration})
         for c in build_sweep_cases(spec, source=str(path)):
@@ -136,7 +155,13 @@ def summarise(rows: list[dict[str, Any]], estimators: list[str], cells: list[str
                 "cell": cell,
                 "estimator": est,
                 "runs": len(group),
+                "converged": len(conv),
                 "convergence_rate": len(conv) / len(group),
+                "convergence_lower_95": clopper_pearson_lower(len(conv), len(group)),
+                "failures": ", ".join(
+                    f"{k}: {v}" for k, v in sorted(Counter(str(r.get("failure") or "did not converge")
+                                                           for r in group if not r["converged"]).items())
+                ),
                 "median_time_to_converge_s": (
                     float(np.median([r["time_to_converge_s"] for r in conv])) if conv else math.nan
                 ),
@@ -148,30 +173,40 @@ def summarise(rows: list[dict[str, Any]], estimators: list[str], cells: list[str
     return out
 
 
+def _starts_text(cases: list[Case]) -> str:
+    per_cell: dict[str, int] = {}
+    for c in cases:
+        per_cell[c.cell] = max(per_cell.get(c.cell, 0), c.start + 1)
+    counts = sorted(set(per_cell.values()))
+    return "/".join(str(n) for n in counts)
+
+
 def table(summary: list[dict[str, Any]], runner: str, wall: float, n: int, cases: list[Case]) -> str:
     base = cases[0].scenario
     setting = (
         f"gain {base.gain:g}/s, {base.duration:g} s runs, {base.pixel_noise:g} px noise, "
-        f"{1 + max(c.start for c in cases)} random starts per cell (the same in every cell)"
+        f"{_starts_text(cases)} random starts per cell (the same start poses in every cell, from the first)"
     )
     lines = [
         f"### Fault matrix (scripts/fault_matrix.py, {runner})",
         "",
         f"{n} runs: {setting}; {wall:.0f} s wall for the cases run this time. Converged: the true error within "
-        "0.5 mm and 0.5 deg at the end of the run and from the time to converge on.",
+        "0.5 mm and 0.5 deg at the end of the run and from the time to converge on. In brackets: the one-sided 95 % "
+        "lower confidence bound of the convergence rate (exact, Clopper-Pearson).",
         "",
-        "| fault cell | estimator | converged | median time to converge (s) | final error median / max (mm) "
-        "| final error median / max (deg) |",
-        "|---|---|---|---|---|---|",
+        "| fault cell | estimator | converged (95 % lower bound) | median time to converge (s) "
+        "| final error median / max (mm) | final error median / max (deg) | why not converged |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in summary:
         ttc = s["median_time_to_converge_s"]
         lines.append(
-            f"| {s['cell']} | {s['estimator']} | {s['convergence_rate'] * 100:.0f} % ({s['runs']}) | "
+            f"| {s['cell']} | {s['estimator']} | {s['converged']}/{s['runs']} "
+            f"({s['convergence_lower_95'] * 100:.0f} %) | "
             f"{'-' if math.isnan(ttc) else f'{ttc:.2f}'} | "
             f"{s['median_final_translation_error_m'] * 1e3:.3f} / {s['max_final_translation_error_m'] * 1e3:.3f} | "
             f"{math.degrees(s['median_final_rotation_error_rad']):.3f} / "
-            f"{math.degrees(s['max_final_rotation_error_rad']):.3f} |"
+            f"{math.degrees(s['max_final_rotation_error_rad']):.3f} | {s['failures'] or '-'} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -262,7 +297,8 @@ def _spec_with_overrides(path: Path, *, starts: int | None, duration: float | No
 
 
 def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, starts: int | None = None,
-             duration: float | None = None, estimators: list[str] | None = None) -> tuple[list[dict[str, Any]], float]:
+             duration: float | None = None, estimators: list[str] | None = None,
+             cell_starts: dict[str, int] | None = None) -> tuple[list[dict[str, Any]], float]:
     """Each sweep file through ``crs-pbvs sweep OUT/sweep_<name>.yaml --out OUT/sweep_<name>`` (resumable).
 
     The file run is the sweep file with the command line's overrides applied (written next to its results, so
@@ -271,12 +307,13 @@ def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, sta
     import pandas as pd
 
     files = _files(matrix)
+    if cells:  # run in the order given (the priority), tabulate in the table's order
+        files = sorted((f for f in files if f.stem in cells), key=lambda f: cells.index(f.stem))
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     for path in files:
-        if cells and path.stem not in cells:
-            continue
-        spec = _spec_with_overrides(path, starts=starts, duration=duration, estimators=estimators)
+        n = (cell_starts or {}).get(path.stem, starts)
+        spec = _spec_with_overrides(path, starts=n, duration=duration, estimators=estimators)
         if not spec.axes.get("estimator", [None]):
             continue
         folder = out / f"sweep_{path.stem}"
@@ -297,8 +334,21 @@ def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, sta
                 "time_to_converge_s": float(rec["time_to_converge_s"]) if rec["converged"] else math.nan,
                 "final_translation_error_m": float(rec["final_translation_error_m"]),
                 "final_rotation_error_rad": float(rec["final_rotation_error_rad"]),
+                "failure": str(rec.get("failure") or ""),
+                "wall_s": float(rec.get("wall_time_s", math.nan)),
             })  # fmt: skip
     return rows, time.perf_counter() - t0
+
+
+def _parse_cell_starts(text: str) -> dict[str, int]:
+    """``"outliers=30,focal=5"`` -> {"outliers": 30, "focal": 5}; a clear error for anything else."""
+    out: dict[str, int] = {}
+    for item in filter(None, text.split(",")):
+        name, _, value = item.partition("=")
+        if not name or not value.isdigit() or int(value) < 1:
+            raise SystemExit(f"--cell-starts: expected CELL=N with N >= 1, comma-separated, got {item!r}")
+        out[name] = int(value)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -307,6 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("out/fault_matrix"))
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (default 2: the machine is shared)")
     ap.add_argument("--starts", type=int, help="override the sweep files' number of random starts")
+    ap.add_argument("--cell-starts", default="",
+                    help="per-cell overrides of --starts, e.g. outliers=30,focal=5 (cells by file name)")
     ap.add_argument("--estimators", help="comma-separated subset of the estimators")
     ap.add_argument("--cells", help="comma-separated subset of the sweep files (by name, e.g. none,outliers)")
     ap.add_argument("--duration", type=float, help="override the base scenario's duration, s")
@@ -314,7 +366,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     estimators = args.estimators.split(",") if args.estimators else None
     cells = args.cells.split(",") if args.cells else None
-    cases = build_cases(args.matrix, starts=args.starts, duration=args.duration, estimators=estimators, cells=cells)
+    cell_starts = _parse_cell_starts(args.cell_starts)
+    cases = build_cases(args.matrix, starts=args.starts, duration=args.duration, estimators=estimators, cells=cells,
+                        cell_starts=cell_starts)
     if not cases:
         raise SystemExit("no case left after --estimators/--cells")
     est_order = list(dict.fromkeys(c.estimator for c in cases))
@@ -324,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.cli:
         rows, wall = _run_cli(args.matrix, args.out, args.jobs, cells, starts=args.starts, duration=args.duration,
-                              estimators=estimators)
+                              estimators=estimators, cell_starts=cell_starts)
         runner = "crs-pbvs sweep, in-process graph"
     else:
         rows, wall = _run_loop(cases, args.out, args.jobs)
