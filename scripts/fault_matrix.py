@@ -14,7 +14,10 @@ cell: convergence rate, median time to converge, median and max final error. Wri
 ``--out`` runs only the missing cases), ``table.md`` and ``fault_matrix.png``.
 
     .venv/bin/python scripts/fault_matrix.py [--matrix DIR] [--out DIR] [--jobs N] [--starts N]
-        [--estimators a,b] [--cells a,b] [--duration S] [--cli]
+        [--cell-starts CELL=N,...] [--estimators a,b] [--cells a,b] [--duration S] [--cli]
+
+``--cells`` also sets the order the cells run in (a priority when time is short); the table keeps
+:data:`CELL_ORDER`. Beside each convergence rate: the one-sided 95 % lower confidence bound (Clopper-Pearson).
 """
 
 from __future__ import annotations
@@ -223,8 +226,9 @@ def figure(summary: list[dict[str, Any]], estimators: list[str], cells: list[str
             g[estimators.index(s["estimator"]), cells.index(s["cell"])] = s[key]
         return g
 
+    conv, runs, low = grid("converged"), grid("runs"), grid("convergence_lower_95")
     panels = [
-        ("convergence_rate", "convergence rate", 1.0, "{:.0%}"),
+        ("convergence_rate", "convergence rate (converged/runs, 95 % lower bound)", 1.0, "{:.0%}"),
         ("median_time_to_converge_s", "median time to converge (s)", 1.0, "{:.1f}"),
         ("median_final_translation_error_m", "median final error (mm)", 1e3, "{:.2g}"),
     ]
@@ -239,7 +243,10 @@ def figure(summary: list[dict[str, Any]], estimators: list[str], cells: list[str
         for i in range(len(estimators)):
             for j in range(len(cells)):
                 if np.isfinite(g[i, j]):
-                    ax.text(j, i, fmt.format(g[i, j]), ha="center", va="center", color="w", fontsize=8)
+                    text = fmt.format(g[i, j])
+                    if key == "convergence_rate":  # k/n and the 95 % lower bound beside the rate
+                        text = f"{int(conv[i, j])}/{int(runs[i, j])}\n>= {low[i, j]:.0%}"
+                    ax.text(j, i, text, ha="center", va="center", color="w", fontsize=8)
         fig.colorbar(im, ax=ax, shrink=0.8)
     fig.suptitle("Fault matrix: estimator x camera fault (1 px noise; random starts)")
     fig.savefig(path, dpi=110)
