@@ -83,10 +83,11 @@ def test_a_latency_beyond_the_timeout_stops_the_arm() -> None:
 
 @pytest.mark.slow
 def test_calibration_errors_bias_the_final_pose_by_what_readme_states() -> None:
-    """Noise-free, POSIT: 2 % focal error moves the final camera mainly in depth by about 2 % of the 0.35 m
-    goal distance (README: < 8 mm); 5 px of principal-point error tilts it by about 5/600 rad (README:
-    < 1 deg); a hand-eye error changes the path but not the fixed point (README: within 1 mm and 0.5 deg;
-    the true error is measured with the true hand-eye transform, the law's with the configured one)."""
+    """From the default start (the fast tests below start at or near the goal): noise-free, POSIT, 2 % focal
+    error moves the final camera mainly in depth by about 2 % of the 0.35 m goal distance; 5 px of
+    principal-point error tilts it by about sqrt(2) 5/600 rad; a large hand-eye error (5 mm, 0.02 rad per
+    axis) changes the path but not the fixed point (the true error is measured with the true hand-eye
+    transform, the law's with the configured one)."""
     base = load_scenario().replace(gain=1.0, duration=12.0)
     focal = run_closed_loop(base.replace(faults={"focal_error": 0.02})).result
     assert 4e-3 < focal.final_translation_error < 8e-3 and focal.final_rotation_error < math.radians(0.5)
