@@ -3,6 +3,7 @@ parameters validated as a whole."""
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from typing import Any
 
@@ -22,13 +23,22 @@ from crs_robot_sim.robot_sim_node import RobotSimNode
 
 pytestmark = pytest.mark.ros
 SIM = Parameter("use_sim_time", value=True)
+_NAMES = itertools.count()
 
 
 class Harness(NodeHarness[RobotSimNode]):
     """The node under test plus a probe node, one executor, and the simulated clock in the test's hands."""
 
     def __init__(self, overrides: list[Parameter]) -> None:
-        super().__init__(lambda context: RobotSimNode(context=context, parameter_overrides=[SIM, *overrides]), [SIM])
+        # A node name of its own: rcl keeps one /rosout publisher per node name and process, and a "robot_sim" of
+        # another test (an in-process graph's, freed later by the garbage collector) unregisters it when it
+        # goes, after which this node's log lines, asserted on below, never reach /rosout (seen in random order).
+        name = f"robot_sim_under_test_{next(_NAMES)}"
+        super().__init__(
+            lambda context: RobotSimNode(context=context, parameter_overrides=[SIM, *overrides],
+                                         cli_args=["--ros-args", "-r", f"__node:={name}"]),
+            [SIM],
+        )
         self.joint_states: list[JointState] = []
         self.poses: list[Any] = []
         self.logs: list[str] = []
