@@ -297,47 +297,47 @@ def task_jacobian(R_Ed_B: FloatArray, J: FloatArray) -> FloatArray:
     return A
 
 
-@dataclass(frozen=True)
+@dataclass(eq=False)
 class DampedLeastSquares:
     """Stage 2: the weighted, damped least-squares problem ``min ||W A x - b||^2 + mu^2 ||x||^2`` by one SVD.
 
-    ``W A = U diag(s) V^T``; ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` below the threshold,
-    else 0. Since ``W`` is a multiple of I on each 3-block it commutes with ``blockdiag(R, R)``, so ``s``
-    are also the singular values of ``W J`` and ``condition_number`` is the one of ``W J`` (inf when
-    ``s_min <= 1e-12 s_max``). :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U^T b`` and
-    :meth:`inverse_diagonal` the diagonal of ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15
-    (s_max^2 + mu^2)`` dropped, as ``pinv``).
+    ``W J = U_J diag(s) V^T``; since ``W`` is a multiple of I on each 3-block it commutes with
+    ``blockdiag(R_Ed_B, R_Ed_B)``, so ``W A = (blockdiag(R_Ed_B) U_J) diag(s) V^T``: ``s`` are also the
+    singular values of ``W A`` and ``condition_number`` is the one of ``W J`` (inf when ``s_min <= 1e-12
+    s_max``). ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` below the threshold, else 0.
+    :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U_J^T blockdiag(R_B_Ed) b`` and :meth:`inverse_diagonal`
+    the diagonal of ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15 (s_max^2 + mu^2)`` dropped,
+    as ``pinv``).
     """
 
     WJ: FloatArray  # (6,5) W J
     R_Ed_B: FloatArray  # (3,3)
-    U: FloatArray  # (6,5) left singular vectors of W A
+    U_J: FloatArray  # (6,5) left singular vectors of W J
     s: FloatArray  # (5,) descending
     Vt: FloatArray  # (5,5)
     mu: float
     condition_number: float
+    inverse_spectrum: FloatArray  # (5,) 1 / (s^2 + mu^2), the dropped terms 0
+    gain: FloatArray  # (5,) s / (s^2 + mu^2), the dropped terms 0
+
+    @cached_property
+    def U(self) -> FloatArray:
+        """Left singular vectors of ``W A``: ``blockdiag(R_Ed_B) U_J`` (6,5), orthonormal columns."""
+        return task_jacobian(self.R_Ed_B, self.U_J)
 
     @cached_property
     def Aw(self) -> FloatArray:
         """``W A = blockdiag(R_Ed_B, R_Ed_B) W J`` (6,5), formed only when the joint-limit stage needs it."""
         return task_jacobian(self.R_Ed_B, self.WJ)
 
-    @cached_property
-    def _inverse_spectrum(self) -> FloatArray:
-        """``1 / (s^2 + mu^2)`` with the terms below ``1e-15 (s_max^2 + mu^2)`` set to 0 (as ``pinv``)."""
-        d = self.s * self.s + self.mu * self.mu
-        if float(d[-1]) > 1e-15 * float(d[0]):
-            return np.asarray(1.0 / d, dtype=np.float64)
-        keep = d > 1e-15 * float(d[0])
-        return np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
-
     def solve(self, b: FloatArray) -> FloatArray:
-        """x of the problem without joint-limit penalty (all joints active)."""
-        return np.asarray(self.Vt.T @ (self.s * self._inverse_spectrum * (self.U.T @ b)), dtype=np.float64)
+        """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``."""
+        rotated = (b.reshape(2, 3) @ self.R_Ed_B).reshape(6)  # rows b_k^T R_Ed_B = (R_B_Ed b_k)^T
+        return np.asarray(self.Vt.T @ (self.gain * (self.U_J.T @ rotated)), dtype=np.float64)
 
     def inverse_diagonal(self) -> FloatArray:
         """The diagonal (5,) of ``(A^T W^2 A + mu^2 I)^+``: ``sum_k V_ik^2 / (s_k^2 + mu^2)``."""
-        return np.asarray((self.Vt * self.Vt).T @ self._inverse_spectrum, dtype=np.float64)
+        return np.asarray((self.Vt * self.Vt).T @ self.inverse_spectrum, dtype=np.float64)
 
 
 def damped_weighted_least_squares(
@@ -345,20 +345,25 @@ def damped_weighted_least_squares(
 ) -> DampedLeastSquares:
     """Stage 2 set-up: one SVD, of ``W J`` (``w`` the diagonal of W); the condition number and the damping.
 
-    ``W A = blockdiag(R_Ed_B, R_Ed_B) W J``, so ``W A = (blockdiag(R) U) diag(s) V^T`` from the SVD of ``W J``:
-    the condition number depends on q only, exactly, whatever the error.
+    The SVD is of ``W J`` alone (``W A`` has the same singular values and ``V``), so the condition number
+    depends on q only, exactly, whatever the error.
     """
     WJ = w[:, None] * J
     U_J, s, Vt, info = dgesdd(WJ, compute_uv=1, full_matrices=0)  # LAPACK directly: a third of np.linalg.svd
     if info != 0:
         raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
-    U = task_jacobian(R_Ed_B, U_J)  # blockdiag(R_Ed_B) U_J, still orthonormal columns
-    s0, s_min = float(s[0]), float(s[-1])
-    cond = s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
+    s_list = s.tolist()
+    s0, s_min = s_list[0], s_list[-1]
+    cond = _condition_number(s0, s_min)
     mu = 0.0
     if damping > 0 and s_min < damping_threshold:
         mu = damping * math.sqrt(1.0 - (s_min / damping_threshold) ** 2)
-    return DampedLeastSquares(WJ, R_Ed_B, U, s, Vt, mu, cond)
+    d = [v * v + mu * mu for v in s_list]
+    floor = 1e-15 * d[0]
+    inv = [1.0 / v if v > floor else 0.0 for v in d]
+    return DampedLeastSquares(
+        WJ, R_Ed_B, U_J, s, Vt, mu, cond, np.array(inv), np.array([a * b for a, b in zip(s_list, inv, strict=True)])
+    )
 
 
 def _damped_solve(
@@ -402,7 +407,10 @@ def clearance(q: FloatArray, lim: FloatArray) -> float:
 
 
 _NONE_OVER = np.zeros(N_JOINTS, dtype=bool)
-_NONE_OVER.setflags(write=False)
+_NO_PENALTY = np.zeros(N_JOINTS)
+_ALL_ACTIVE = np.ones(N_JOINTS, dtype=bool)
+for _constant in (_NONE_OVER, _NO_PENALTY, _ALL_ACTIVE):  # the stages' results clear of every margin (shared)
+    _constant.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -421,19 +429,21 @@ def joint_limit_penalty(
     lim: FloatArray,
     vmax: FloatArray,
     margin: float,
+    clear: bool | None = None,
 ) -> JointLimitResult:
     """Stage 3: the joint-limit penalty ``H`` of the least-squares problem (module docstring, Safety).
 
     Inside ``margin`` of a limit the speed toward it (after the velocity scaling of stage 4) is capped at
     ``vmax d / margin``; a joint over its cap gets its penalty raised so that it just meets it
     (Sherman-Morrison on the diagonal of the inverse), a joint at its limit moving toward it is removed.
-    Away from every margin (the common case) this is the unpenalised solution of stage 2, unchanged.
+    Away from every margin (the common case) this is the unpenalised solution of stage 2, unchanged
+    (``clear``: that test, ``clearance(q, lim) >= margin > 0``, when the caller has made it already).
     """
     qdot = dls.solve(b)
+    if clearance(q, lim) >= margin > 0 if clear is None else clear:
+        return JointLimitResult(qdot, _NO_PENALTY, _ALL_ACTIVE)  # every cap is infinite: nothing to do
     penalty = np.zeros(N_JOINTS)
     active = np.ones(N_JOINTS, dtype=bool)
-    if clearance(q, lim) >= margin > 0:
-        return JointLimitResult(qdot, penalty, active)  # every cap is infinite: nothing to do
     diag = dls.inverse_diagonal()
     Aw = dls.Aw
     mu = dls.mu
@@ -460,17 +470,18 @@ def joint_limit_penalty(
 
 
 def scale_to_limits(
-    qdot: FloatArray, q: FloatArray, lim: FloatArray, vmax: FloatArray, margin: float
+    qdot: FloatArray, q: FloatArray, lim: FloatArray, vmax: FloatArray, margin: float, clear: bool | None = None
 ) -> tuple[FloatArray, float, NDArray[np.bool_]]:
     """Stage 4: whole-vector scaling into the per-joint speed limits, then into the joint-limit caps.
 
     Returns ``(qdot scaled, velocity_scale, over)`` with ``over`` the joints whose cap forced a further
-    scaling (what joint interactions left over after stage 3). Both scalings keep the direction.
+    scaling (what joint interactions left over after stage 3). Both scalings keep the direction. ``clear``
+    as in :func:`joint_limit_penalty`.
     """
     velocity_scale = _velocity_scale(qdot, vmax)
     if velocity_scale != 1.0:
         qdot = qdot * velocity_scale
-    if clearance(q, lim) >= margin > 0:
+    if clearance(q, lim) >= margin > 0 if clear is None else clear:
         return qdot, velocity_scale, _NONE_OVER
     cap = _approach_caps(np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0]), vmax, margin)
     over = np.abs(qdot) > cap
@@ -479,9 +490,17 @@ def scale_to_limits(
     return qdot, velocity_scale, over
 
 
+def _condition_number(s0: float, s_min: float) -> float:
+    """``s_max / s_min`` of ``W J``, inf when ``s_min <= 1e-12 max(1, s_max)`` (numerically singular)."""
+    return s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
+
+
 def _weighted_condition(J: FloatArray, w: FloatArray) -> float:
-    s = np.linalg.svd(w[:, None] * J, compute_uv=False)  # off the hot path (no estimate, near singularities)
-    return float(s[0] / s[-1]) if s[-1] > 1e-12 * max(1.0, float(s[0])) else math.inf
+    """The condition number of ``W J`` from its singular values alone (no estimate, the hold, the look-ahead)."""
+    _, s, _, info = dgesdd(w[:, None] * J, compute_uv=0, full_matrices=0)
+    if info != 0:
+        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
+    return _condition_number(float(s[0]), float(s[-1]))
 
 
 def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, w: FloatArray,
@@ -508,6 +527,14 @@ def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, 
     return 1.0
 
 
+def _joint_angles(q: ArrayLike) -> FloatArray:
+    """q (5,) rad as a finite float64 array: a float64 (5,) array with a finite sum is one (the hot path);
+    anything else goes through ``as_float_array`` and its error message."""
+    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype == np.float64 and math.isfinite(np.add.reduce(q)):
+        return q
+    return as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", ControlError)
+
+
 def _check_error(error: ArrayLike, name: str = "error") -> FloatArray:
     e = as_float_array(error, (6,), f"{name} [t (m); theta*u (rad)]", ControlError)
     theta = float(np.linalg.norm(e[3:]))
@@ -532,7 +559,7 @@ def compute_command(
     ``e(t) - e(t0) exp(-(t - t0)/tau)``. ``gain`` overrides the configured lambda (1/s).
     """
     cfg = DEFAULT_CONFIG if config is None else config
-    qv = as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", ControlError)
+    qv = _joint_angles(q)
     e = _check_error(error)
     e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
     lam = cfg.gain_for(e) if gain is None else float(gain)
@@ -547,19 +574,25 @@ _ALL_FALSE = (False,) * N_JOINTS
 def _command(
     qv: FloatArray, e: FloatArray, R_Ed_E: FloatArray, e_task: FloatArray, lam: float, cfg: ControllerConfig
 ) -> ControlOutput:
-    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda)."""
+    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda).
+
+    Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
+    speed scaling, inside the stage functions themselves: there is one implementation of the law.
+    """
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(qv)
     R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T  # = (R_B_E R_Ed_E^T)^T
     w = cfg.weights
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
-    if clearance(qv, lim) >= margin > 0:
-        return _command_clear(qv, e, R_Ed_B, J, e_task, lam, cfg)
     dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
-    limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin)
-    qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin)
+    clear = clearance(qv, lim) >= margin > 0
+    limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin, clear)
+    qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
-    qdot = qdot * singularity_scale
-    if limits.active.all() and not over.any() and not limits.penalty.any():
+    if singularity_scale != 1.0:
+        qdot = qdot * singularity_scale
+    if (limits.penalty is _NO_PENALTY and over is _NONE_OVER) or (  # identity: the stages' results when clear
+        limits.active.all() and not over.any() and not limits.penalty.any()
+    ):
         limited_joints = blocked_joints = _ALL_FALSE
     else:
         limited = (limits.penalty > 0) | ~limits.active | over
@@ -587,64 +620,6 @@ def _command(
         damping=dls.mu,
         limited_joints=limited_joints,
         blocked_joints=blocked_joints,
-    )
-
-
-def _command_clear(
-    qv: FloatArray, e: FloatArray, R_Ed_B: FloatArray, J: FloatArray, e_task: FloatArray, lam: float,
-    cfg: ControllerConfig,
-) -> ControlOutput:
-    """:func:`_command` with every joint farther than the margin from its limits (the common case).
-
-    The same arithmetic as the stages (so the same floats, tested in test/test_control_stages.py): stage 2's
-    SVD and solve, stage 3 returns that solution unchanged (every cap infinite), stage 4 only the speed
-    scaling, stage 5; without the stages' intermediate objects and the penalty bookkeeping.
-    """
-    w = cfg.weights
-    U_J, s, Vt, info = dgesdd(w[:, None] * J, compute_uv=1, full_matrices=0)
-    if info != 0:
-        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
-    s_list = s.tolist()
-    s0, s_min = s_list[0], s_list[-1]
-    cond = s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
-    mu = 0.0
-    damping, threshold = cfg.damping, cfg.damping_threshold
-    if damping > 0 and s_min < threshold:
-        mu = damping * math.sqrt(1.0 - (s_min / threshold) ** 2)
-    d = s * s + mu * mu
-    if float(d[-1]) > 1e-15 * float(d[0]):
-        inv = 1.0 / d
-    else:
-        keep = d > 1e-15 * float(d[0])
-        inv = np.where(keep, 1.0 / np.where(keep, d, 1.0), 0.0)
-    U = np.empty((6, 5))
-    U[:3] = R_Ed_B @ U_J[:3]
-    U[3:] = R_Ed_B @ U_J[3:]
-    qdot = Vt.T @ (s * inv * (U.T @ (-lam * w * e_task)))
-    velocity_scale = _velocity_scale(qdot, cfg.vmax)
-    if velocity_scale != 1.0:
-        qdot = qdot * velocity_scale
-    singularity_scale = singularity_stage(qv, qdot, cond, w, cfg)
-    qdot = qdot * singularity_scale
-    converged = cfg.is_converged(e)
-    if converged:
-        status = ControlStatus.CONVERGED
-    elif singularity_scale == 0.0:
-        status = ControlStatus.HALTED_SINGULARITY
-    elif singularity_scale < 1.0:
-        status = ControlStatus.DECELERATING_SINGULARITY
-    else:
-        status = ControlStatus.SERVOING
-    return ControlOutput(
-        joint_velocities=qdot + 0.0,  # no negative zeros
-        status=status,
-        error=e,
-        condition_number=cond,
-        gain=lam,
-        converged=converged,
-        velocity_scale=velocity_scale,
-        singularity_scale=singularity_scale,
-        damping=mu,
     )
 
 
@@ -814,7 +789,7 @@ class PBVSController:
             raise ControlError(f"t: expected a finite time in s, got {t!r}")
         if self._last_t is not None and t < self._last_t:
             raise ControlError(f"t: expected a time >= the previous step's {self._last_t} s, got {t} s (call reset)")
-        qv = as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", ControlError)
+        qv = _joint_angles(q)
         self._last_t = float(t)
         if self.start_time is None:
             self.start_time = float(t)
@@ -862,10 +837,10 @@ class PBVSController:
                 self._t0 = float(t)
             task = e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)
         lam = cfg.gain_for(e)
-        out = _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg)
-        if out.converged and self.converged_at is None:
+        converged = cfg.is_converged(e)
+        if converged and self.converged_at is None:
             self.converged_at = float(t)
-        elif not out.converged and not self._holding:
+        elif not converged and not self._holding:
             self.converged_at = None
         if cfg.hold_at_convergence:
             band_t, band_r = self.hold_band(cov)
@@ -873,22 +848,22 @@ class PBVSController:
             err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
             if self._holding and (err_t > cfg.resume_factor * band_t or err_r > cfg.resume_factor * band_r):
                 self._holding = False
-                if not out.converged:
+                if not converged:
                     self.converged_at = None
             elif not self._holding and err_t <= band_t and err_r <= band_r:
                 self._holding = True
-            if self._holding:
+            if self._holding:  # the command is zero: the law is not evaluated, only the condition number
                 if self.converged_at is None:
                     self.converged_at = float(t)
-                out = ControlOutput(
+                return ControlOutput(
                     joint_velocities=np.zeros(N_JOINTS),
                     status=ControlStatus.CONVERGED,
                     error=e,
-                    condition_number=out.condition_number,
-                    gain=out.gain,
+                    condition_number=_weighted_condition(kinematics.jacobian(qv), cfg.weights),
+                    gain=lam,
                     converged=True,
                 )
-        return out
+        return _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg)
 
 
 def _skew(v: FloatArray) -> FloatArray:

@@ -73,6 +73,25 @@ class _ObjectModel(NamedTuple):
     rows: tuple[tuple[float, float, float], ...]  # the visible points as Python floats, for the exact stop test
     upper: float  # max_j |P_j . g| <= upper |g| for every g (max_j |P_j|, rounded up)
     lower: float  # max_j |P_j . g| >= lower |g| for every g (sqrt(lambda_min(P^T P) / n), rounded down; may be 0)
+    cameras: dict[tuple[float, float, float, float], tuple[FloatArray, FloatArray]]  # see for_camera
+
+    def for_camera(self, fx: float, fy: float, u0: float, v0: float) -> tuple[FloatArray, FloatArray]:
+        """``(Gc (32, 2n), offset (32,))`` with ``Gc uv.ravel() + offset = (G xy).ravel()``, ``xy`` the normalised
+        coordinates ``((u - u0)/fx, (v - v0)/fy)``: the normalisation folded into G, once per camera."""
+        key = (fx, fy, u0, v0)
+        cached = self.cameras.get(key)
+        if cached is None:
+            G = self.G
+            n = G.shape[1]
+            Gc = np.zeros((16, 2, n, 2))
+            Gc[:, 0, :, 0] = G / fx
+            Gc[:, 1, :, 1] = G / fy
+            offset = np.stack([-(u0 / fx) * G.sum(axis=1), -(v0 / fy) * G.sum(axis=1)], axis=1).reshape(32)
+            Gc = Gc.reshape(32, 2 * n)
+            Gc.setflags(write=False)
+            offset.setflags(write=False)
+            cached = self.cameras[key] = (Gc, offset)
+        return cached
 
 
 _OBJECT_MODELS: dict[bytes, _ObjectModel] = {}
@@ -108,11 +127,40 @@ def _object_model(P: FloatArray, mask: NDArray[np.bool_]) -> _ObjectModel:
         P_h.setflags(write=False)
         G.setflags(write=False)
         rows = tuple((float(a), float(b), float(c)) for a, b, c in P.tolist())
-        model = _ObjectModel(P_h, G, rows, upper, lower)
+        model = _ObjectModel(P_h, G, rows, upper, lower, {})
         if len(_OBJECT_MODELS) >= _CACHE_SIZE:
             _OBJECT_MODELS.pop(next(iter(_OBJECT_MODELS)))
         _OBJECT_MODELS[key] = model
     return model
+
+
+def _checked_model(object_points: ArrayLike, image_points: ArrayLike) -> _ObjectModel | None:
+    """The cached model when both inputs are the hot path's, else None (then :func:`prepare` checks them).
+
+    The hot path: float64 arrays, the object points (n, 3) a model already checked and cached with every point
+    visible, the image points (n, 2) with a finite sum (so all finite: one NaN or infinity makes the sum
+    non-finite, and an overflowing sum just takes the checked path).
+    """
+    if not (
+        type(object_points) is np.ndarray
+        and type(image_points) is np.ndarray
+        and object_points.dtype == np.float64
+        and image_points.dtype == np.float64
+        and object_points.ndim == 2
+        and object_points.shape[1] == 3
+        and image_points.shape == (object_points.shape[0], 2)
+        and math.isfinite(np.add.reduce(image_points, axis=None))
+    ):
+        return None
+    n = object_points.shape[0]
+    mask = _ALL_VISIBLE.get(n)
+    if mask is None:
+        mask = _ALL_VISIBLE[n] = b"\x01" * n
+    return _OBJECT_MODELS.get(object_points.tobytes() + mask)
+
+
+#: ``mask.tobytes()`` of an all-visible mask of n points, by n
+_ALL_VISIBLE: dict[int, bytes] = {}
 
 
 def _eps_change(rows: tuple[tuple[float, float, float], ...], g0: float, g1: float, g2: float) -> float:
@@ -142,53 +190,61 @@ def posit_solve(
         raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
     if int(max_iterations) < 1:
         raise EstimationError(f"posit max_iterations: expected >= 1, got {max_iterations}")
-    P, uv, mask = prepare(object_points, image_points, 4, "posit")
-    model = _object_model(P, mask)
-    n = len(P)
+    model = _checked_model(object_points, image_points)
+    if model is None:  # not the hot path: the full checks (and their messages), then the model of the visible set
+        P, uv, mask = prepare(object_points, image_points, 4, "posit")
+        model = _object_model(P, mask)
+    else:
+        uv = image_points
     u0, v0 = camera.principal_point
     fx, fy = camera.fx, camera.fy
-    xy = (uv - (u0, v0)) / (fx, fy)  # normalised image coordinates (x_j, y_j)
+    n = len(model.rows)
     # [I; x0] = c_I + M_I w and [J; y0] = c_J + M_J w with c = B x (the SOP solve, eps = 0) and
-    # M_I = B diag(x) P (M_J likewise with y): all 32 numbers in one product, then plain floats.
-    rows = (model.G @ xy).tolist()
-    (i0, j0), (i1, j1), (i2, j2), (i3, j3) = rows[:4]
-    (a00, b00), (a01, b01), (a02, b02), (a10, b10), (a11, b11), (a12, b12) = rows[4:10]
-    (a20, b20), (a21, b21), (a22, b22), (a30, b30), (a31, b31), (a32, b32) = rows[10:]
+    # M_I = B diag(x) P (M_J likewise with y), x, y the normalised image coordinates: all 32 numbers in one
+    # product with the pixels (the normalisation folded into the cached matrix), then plain floats.
+    Gc, offset = model.for_camera(fx, fy, u0, v0)
+    (
+        i0, j0, i1, j1, i2, j2, i3, j3,
+        a00, b00, a01, b01, a02, b02, a10, b10, a11, b11, a12, b12,
+        a20, b20, a21, b21, a22, b22, a30, b30, a31, b31, a32, b32,
+    ) = (Gc @ uv.reshape(-1) + offset).tolist()  # fmt: skip
     # Stop test max_j |P_j . g| < tolerance: certainly met when upper |g| < tolerance, certainly not when
     # lower |g| >= tolerance; only in between is the per-point maximum needed (compared on |g|^2).
     surely_met = (tolerance / model.upper) ** 2
     surely_not = (tolerance / model.lower) ** 2 if model.lower > 0 else math.inf
+    rows = model.rows
+    sqrt = math.sqrt
     Ix, Iy, Iz, Jx, Jy, Jz = i0, i1, i2, j0, j1, j2  # the SOP solve: eps(0) = 0
     w0 = w1 = w2 = 0.0  # w = k / Z0 that went into this solve, eps = P w (eps(0) = 0)
     pf0 = pf1 = pf2 = pg0 = pg1 = pg2 = 0.0  # last (F(w), F(w) - w) for the acceleration
-    have_prev = False
+    have_prev = False  # a previous update to mix with (only when accelerating)
     change = math.inf
     iterations = 0
     converged = False
     s1 = s2 = 1.0
-    while True:
-        iterations += 1
-        s1 = math.sqrt(Ix * Ix + Iy * Iy + Iz * Iz)
-        s2 = math.sqrt(Jx * Jx + Jy * Jy + Jz * Jz)
-        if not (s1 > 0 and s2 > 0 and math.isfinite(s1 + s2)):
-            raise DegenerateConfigurationError(f"posit: the SOP solve gave a zero scale (S1 = {s1}, S2 = {s2})")
+    last = int(max_iterations)
+    for iterations in range(1, last + 1):  # noqa: B007 (the count is reported)
+        s1 = sqrt(Ix * Ix + Iy * Iy + Iz * Iz)
+        s2 = sqrt(Jx * Jx + Jy * Jy + Jz * Jz)
         # k = i x j = (I x J) / (S1 S2); eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2 (eqs. (12)-(14))
         kx, ky, kz = Iy * Jz - Iz * Jy, Iz * Jx - Ix * Jz, Ix * Jy - Iy * Jx
-        nk = math.sqrt(kx * kx + ky * ky + kz * kz)
-        if not nk > 1e-9 * s1 * s2:
+        nk = sqrt(kx * kx + ky * ky + kz * kz)
+        if not nk > 1e-9 * s1 * s2:  # false too for a zero or non-finite scale (then nk is 0 or NaN)
+            if not (s1 > 0 and s2 > 0 and math.isfinite(s1 + s2)):
+                raise DegenerateConfigurationError(f"posit: the SOP solve gave a zero scale (S1 = {s1}, S2 = {s2})")
             raise DegenerateConfigurationError("posit: i and j came out parallel (degenerate image)")
         h = 0.5 * (s1 + s2) / nk
         f0, f1, f2 = kx * h, ky * h, kz * h  # F(w): the w of the new eps
         g0, g1, g2 = f0 - w0, f1 - w1, f2 - w2
         gg = g0 * g0 + g1 * g1 + g2 * g2
-        if gg < surely_met or (gg < surely_not and _eps_change(model.rows, g0, g1, g2) < tolerance):
-            change = _eps_change(model.rows, g0, g1, g2)  # max_j |eps_j(n) - eps_j(n-1)|
+        if gg < surely_met or (gg < surely_not and _eps_change(rows, g0, g1, g2) < tolerance):
+            change = _eps_change(rows, g0, g1, g2)  # max_j |eps_j(n) - eps_j(n-1)|
             converged = True
             break
-        if iterations >= max_iterations:
-            change = _eps_change(model.rows, g0, g1, g2)
+        if iterations == last:
+            change = _eps_change(rows, g0, g1, g2)
             break
-        if accelerate and have_prev:
+        if have_prev:
             # Anderson mixing of the last two eps updates (type II, depth 1): same fixed point, fewer iterations
             d0, d1, d2 = g0 - pg0, g1 - pg1, g2 - pg2
             dd = d0 * d0 + d1 * d1 + d2 * d2
@@ -196,8 +252,13 @@ def posit_solve(
             w0, w1, w2 = f0 - gamma * (f0 - pf0), f1 - gamma * (f1 - pf1), f2 - gamma * (f2 - pf2)
         else:
             w0, w1, w2 = f0, f1, f2
-        pf0, pf1, pf2, pg0, pg1, pg2 = f0, f1, f2, g0, g1, g2
-        have_prev = True
+            have_prev = accelerate
+        pf0 = f0
+        pf1 = f1
+        pf2 = f2
+        pg0 = g0
+        pg1 = g1
+        pg2 = g2
         Ix = i0 + a00 * w0 + a01 * w1 + a02 * w2
         Iy = i1 + a10 * w0 + a11 * w1 + a12 * w2
         Iz = i2 + a20 * w0 + a21 * w1 + a22 * w2
@@ -217,13 +278,22 @@ def posit_solve(
         (Ix / s1, Iy / s1, Iz / s1), (Jx / s2, Jy / s2, Jz / s2)
     )
     T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
-    P_c = model.P_h @ T_camera_object[:3].T  # R P_j + t
-    if np.minimum.reduce(P_c[:, 2]) <= camera.min_depth:  # (z <= min_depth).any() in one reduction
+    # K [R t] (3,4): one product gives, per point, (u Z, v Z, Z) (K's last row is (0, 0, 1))
+    KRt = np.array(
+        [
+            [fx * r00 + u0 * r20, fx * r01 + u0 * r21, fx * r02 + u0 * r22, fx * x0 + u0 * z0],
+            [fy * r10 + v0 * r20, fy * r11 + v0 * r21, fy * r12 + v0 * r22, fy * y0 + v0 * z0],
+            [r20, r21, r22, z0],
+        ]
+    )
+    p = model.P_h @ KRt.T
+    depth = p[:, 2]
+    if np.minimum.reduce(depth) <= camera.min_depth:  # (z <= min_depth).any() in one reduction
         raise BehindCameraError(
             f"posit: expected every object point in front of the camera in the solved pose, got depths "
-            f"{np.round(P_c[:, 2], 4).tolist()} m"
+            f"{np.round(depth, 4).tolist()} m"
         )
-    r = (P_c[:, :2] / P_c[:, 2:] - xy) * (fx, fy)
+    r = p[:, :2] / p[:, 2:] - uv
     rms = math.sqrt(float(np.vdot(r, r)) / n)
     return PositResult(T_camera_object, iterations, change, rms, n, converged)
 

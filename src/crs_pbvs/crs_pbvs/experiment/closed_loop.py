@@ -33,9 +33,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 import crs_robot_sim.kinematics as kinematics
-from crs_common.se3 import inverse
+from crs_common.se3 import inverse, thetau_values
 from crs_common.validation import CrsValueError, FloatArray
 from crs_robot_sim.integrator import euler_step
 from crs_vision_sim.camera import PinholeCamera
@@ -43,7 +44,7 @@ from crs_vision_sim.faults import DelayLine, FaultInjector, estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 
-from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController, pbvs_error_unchecked
+from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController
 from .scenario import Scenario
 
 #: Estimator name that feeds the true ``T_camera_object`` to the controller (no estimation at all).
@@ -162,6 +163,14 @@ def run_closed_loop(
     def true_pose(q: FloatArray) -> FloatArray:
         return inverse(kinematics.forward_kinematics(q) @ T_E_C, check=False) @ T_B_O
 
+    def true_error(q: FloatArray) -> tuple[float, ...]:
+        """``[t; theta*u]`` of the true ``T_Ed_E = T_Ed_B T_B_E(q)``, as :func:`pbvs_error` of ``true_pose(q)``
+        (``T_E_C T_C_O = T_E_B T_B_O``, so ``T_Ed_E = (T_E_C T_Cd_O T_O_B) T_B_E``, the bracket fixed per run)."""
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), _ = (
+            T_Ed_B @ kinematics.forward_kinematics(q)
+        ).tolist()
+        return (x, y, z, *thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
+
     est: Any = None
     failure: type[Exception] = CrsValueError
     if name != EXACT:
@@ -175,6 +184,7 @@ def run_closed_loop(
         T_Cd_O = _make_estimator(name, cam_told, points, dict(estimator_options or {})).estimate(
             uv_d, 0.0
         ).T_camera_object
+    T_Ed_B = T_E_C @ T_Cd_O @ inverse(T_B_O, check=False)  # the true desired tool0 pose in base_link, inverted
     controller = PBVSController(cfg, T_Cd_O, T_E_C_told)
     controller.reset(0.0)
     if est is not None:
@@ -189,14 +199,15 @@ def run_closed_loop(
     q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
     n_points = len(points)
     n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
-    # the records, preallocated (rows filled per tick / per image, trimmed to what was reached)
-    rec_q = np.empty((n_ticks, kinematics.N_JOINTS))
-    rec_cmd = np.empty((n_ticks, kinematics.N_JOINTS))
-    rec_qdot = np.empty((n_ticks, kinematics.N_JOINTS))
-    rec_e = np.empty((n_ticks, 6))
-    rec_true = np.empty((n_ticks, 6))
-    rec_cond = np.empty(n_ticks)
-    rec_lim = np.empty((n_ticks, kinematics.N_JOINTS))
+    # the records: control-rate rows appended to lists (stacked once at the end), camera-rate ones preallocated
+    # (filled per image, trimmed to what was reached)
+    rec_q: list[FloatArray] = []
+    rec_cmd: list[FloatArray] = []
+    rec_qdot: list[FloatArray] = []
+    rec_e: list[FloatArray] = []
+    rec_true: list[tuple[float, ...]] = []
+    rec_cond: list[float] = []
+    rec_lim: list[NDArray[np.bool_]] = []
     rec_status: list[ControlStatus] = []
     cam_t = np.empty(n_frames)
     cam_true = np.empty((n_frames, 4, 4))
@@ -219,14 +230,14 @@ def run_closed_loop(
         usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
         out = controller.step(q, usable, t, latest_cov if usable is not None else None)
         step = euler_step(q, out.joint_velocities, dt, lim, vmax)  # limits checked by the config
-        rec_q[n] = q
-        rec_cmd[n] = out.joint_velocities
-        rec_qdot[n] = step.qdot
-        rec_e[n] = out.error
-        rec_true[n] = pbvs_error_unchecked(true_pose(q), T_Cd_O, T_E_C)
+        rec_q.append(q)
+        rec_cmd.append(out.joint_velocities)
+        rec_qdot.append(step.qdot)
+        rec_e.append(out.error)
+        rec_true.append(true_error(q))
         rec_status.append(out.status)
-        rec_cond[n] = out.condition_number
-        rec_lim[n] = step.at_limit
+        rec_cond.append(out.condition_number)
+        rec_lim.append(step.at_limit)
         ticks = n + 1
         if stop_when_converged and out.status is ControlStatus.CONVERGED:
             stopped = True
@@ -265,18 +276,20 @@ def run_closed_loop(
 
     # the largest excursion beyond the limits over the configurations after each completed step: the next
     # ticks' and, when the run was not stopped at convergence, the last one
-    after = rec_q[1:ticks] if stopped else np.vstack([rec_q[1:ticks], q[None, :]])
+    n_joints = kinematics.N_JOINTS
+    q_rows = np.array(rec_q, dtype=np.float64).reshape(ticks, n_joints)
+    after = q_rows[1:ticks] if stopped else np.vstack([q_rows[1:ticks], q[None, :]])
     max_violation = max(0.0, float(np.max(np.maximum(lim[:, 0] - after, after - lim[:, 1])))) if len(after) else 0.0
     traj = Trajectory(
         t=np.arange(ticks, dtype=np.float64) * dt,
-        q=rec_q[:ticks],
-        qdot_command=rec_cmd[:ticks],
-        qdot=rec_qdot[:ticks],
-        error=rec_e[:ticks],
-        true_error=rec_true[:ticks],
+        q=q_rows,
+        qdot_command=np.array(rec_cmd, dtype=np.float64).reshape(ticks, n_joints),
+        qdot=np.array(rec_qdot, dtype=np.float64).reshape(ticks, n_joints),
+        error=np.array(rec_e, dtype=np.float64).reshape(ticks, 6),
+        true_error=np.array(rec_true, dtype=np.float64).reshape(ticks, 6),
         status=tuple(rec_status),
-        condition_number=rec_cond[:ticks],
-        at_limit=rec_lim[:ticks],
+        condition_number=np.array(rec_cond, dtype=np.float64),
+        at_limit=np.array(rec_lim, dtype=np.float64).reshape(ticks, n_joints),
         t_camera=cam_t[:k_cam],
         T_camera_object_true=cam_true[:k_cam],
         T_camera_object_estimated=cam_est[:k_cam],
