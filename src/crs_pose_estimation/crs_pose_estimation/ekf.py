@@ -17,8 +17,8 @@ rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sig
 and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
 to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
 gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (LAPACK ``posv``, no explicit
-inverse); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
-and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
+inverse); the covariance update (eq. (23)) is ``P - (P C^T) K^T``, which for this gain equals the Joseph form
+``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested against it), and is symmetrised. Angles are wrapped into [-pi, pi) after
 every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
 
 The paper's tuning "r = 1000, q = 0.01" has no units. Our reading, available as
@@ -255,6 +255,7 @@ class PoseEKF:
         self._P_h[:, 3] = 1.0
         self._P_h_chart = self._P_h.copy()  # [R_ref P_o 1]: the model points seen in the chart
         self._R_ref = np.eye(3)
+        self._R_ref_rows = self._R_ref.tolist()
         self._pixel_var_eye: dict[int, FloatArray] = {}
         self._pixel_var = self.pixel_sigma**2
         self._all_points = np.ones(n_obj, dtype=bool)  # point_mask of a frame with every point used (read-only)
@@ -419,6 +420,7 @@ class PoseEKF:
 
     def _set_reference(self, R_ref: FloatArray) -> None:
         self._R_ref = R_ref
+        self._R_ref_rows = R_ref.tolist()
         self._P_h_chart[:, :3] = self.object_points @ R_ref.T
 
     def _recentre(self) -> None:
@@ -518,7 +520,8 @@ class PoseEKF:
         :meth:`update` (a rejected update keeps the prediction: symmetrised there).
         """
         cached = self._transition
-        if cached is not None and cached[0] == dt:  # the usual case: frames at a fixed rate
+        # the usual case: frames at a fixed rate, whose stamps k / rate give the same dt to within a few ulp
+        if cached is not None and abs(cached[0] - dt) <= 1e-12 * dt:
             _, A, At, Q = cached
         else:
             A = self._eye12.copy()
@@ -677,13 +680,12 @@ class PoseEKF:
         self._stamp = stamp
         if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
             return self._reject(x, P)
-        K = X[:, :12].T  # (12, 2m), eq. (21)
-        x += PHt @ X[:, 12]  # eq. (22): K nu (x is the prediction's own array)
-        IKH = self._eye12.copy()
-        IKH[:, :6] -= K @ Hp
-        Pn = IKH @ P @ IKH.T
-        Pn += self._pixel_var * (K @ K.T)  # eq. (23), Joseph form
-        Pn += Pn.T  # symmetrised: (Pn + Pn^T) / 2
+        # K = P H^T S^-1 = X[:, :12]^T (12, 2m), eq. (21); eq. (22): x += K nu (x is the prediction's own array)
+        x += PHt @ X[:, 12]
+        # eq. (23) as P - K (P H^T)^T = P - (P H^T) K^T: equal to the Joseph form (I - KH) P (I - KH)^T + K R K^T
+        # for this (optimal) gain, since K S K^T = K (P H^T)^T; symmetrised (Pn + Pn^T) / 2
+        Pn = P - PHt @ X[:, :12]
+        Pn += Pn.T
         Pn *= 0.5
         self._x, self._P = x, Pn
         self.rejected = False
@@ -711,18 +713,21 @@ class PoseEKF:
         cf, sf = math.cos(a), math.sin(a)
         ca, sa = math.cos(b), math.sin(b)
         cp, sp = math.cos(c), math.sin(c)
-        Rc = np.array(
-            (
-                (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
-                (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
-                (-sa, ca * sp, ca * cp),
-            )
-        )
-        T = np.empty((4, 4))
-        np.matmul(Rc, self._R_ref, out=T[:3, :3])
-        T[:3, 3] = self._x[:3]
-        T[3] = (0.0, 0.0, 0.0, 1.0)
-        return T
+        # R(theta_c) R_ref on floats: the rows of R(theta_c) (eq. (1)) times the columns of R_ref
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._R_ref_rows
+        tx, ty, tz = x[:3].tolist()
+        rows = []
+        for q0, q1, q2 in (
+            (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
+            (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
+            (-sa, ca * sp, ca * cp),
+        ):
+            rows.append([q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22])
+        rows[0].append(tx)
+        rows[1].append(ty)
+        rows[2].append(tz)
+        rows.append([0.0, 0.0, 0.0, 1.0])
+        return np.array(rows)
 
     def _pixel_variance_eye(self, dim: int) -> FloatArray:
         """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""
