@@ -141,3 +141,33 @@ def test_quaternions_equal_scipys_both_ways():
         T_from_position_quaternion([0, 0, 0], [0, 0, 0, 0])
     with pytest.raises(TransformError, match="translation"):
         T_from_position_quaternion([0, 0], [0, 0, 0, 1])
+
+
+def test_check_transform_fast_path_decides_as_the_full_checks():
+    """A float64 (4, 4) array takes the float-only path; a list of the same numbers the full checks: same verdicts,
+    also for NaN and infinity anywhere (each falls back to the full checks and their message)."""
+    cases = []
+    for R in random_rotations(50):
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = RNG.normal(size=3)
+        for scale in (0.0, 1e-7, 1e-5):
+            near = T.copy()
+            near[:3, :3] += scale * RNG.normal(size=(3, 3))
+            cases.append(near)
+        for value in (math.nan, math.inf, -math.inf):
+            bad = T.copy()
+            bad.flat[RNG.integers(16)] = value
+            cases.append(bad)
+        last = T.copy()
+        last[3, 3] = 1.0 + 1e-9  # inside allclose's tolerance: accepted by the full checks only
+        cases.append(last)
+    for T in cases:
+        try:
+            expected = check_transform(T.tolist())
+        except TransformError as exc:
+            with pytest.raises(TransformError) as info:
+                check_transform(T)
+            assert str(info.value) == str(exc)
+        else:
+            np.testing.assert_array_equal(check_transform(T), expected)

@@ -83,6 +83,11 @@ def _positive(name: str, value: float, unit: str, *, allow_zero: bool = False) -
         raise ControlError(f"{name}: expected a finite value {'>=' if allow_zero else '>'} 0 {unit}, got {value!r}")
 
 
+#: W = I (rotation_weight 1, the default): one shared read-only array, so that the law can skip multiplying by it
+_UNIT_WEIGHTS = np.ones(6)
+_UNIT_WEIGHTS.setflags(write=False)
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Parameters of the PBVS law and its safety layer (units in each comment).
@@ -172,9 +177,10 @@ class ControllerConfig:
         for attr, value in (
             ("vmax", vmax),
             ("limits", lim),
-            ("weights", np.array([1.0, 1.0, 1.0, *(3 * [self.rotation_weight])])),
+            ("weights", _UNIT_WEIGHTS if self.rotation_weight == 1.0 else np.repeat([1.0, self.rotation_weight], 3)),
         ):
-            value.setflags(write=False)
+            if value is not _UNIT_WEIGHTS:
+                value.setflags(write=False)
             object.__setattr__(self, attr, value)
 
     #: the arrays set in __post_init__: velocity limits (5,) rad/s, joint limits (5, 2) rad, diag of W (6,)
@@ -333,7 +339,7 @@ class DampedLeastSquares:
     def solve(self, b: FloatArray) -> FloatArray:
         """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``."""
         rotated = (b.reshape(2, 3) @ self.R_Ed_B).reshape(6)  # rows b_k^T R_Ed_B = (R_B_Ed b_k)^T
-        return np.asarray(self.Vt.T @ (self.gain * (self.U_J.T @ rotated)), dtype=np.float64)
+        return self.Vt.T @ (self.gain * (self.U_J.T @ rotated))  # type: ignore[no-any-return]
 
     def inverse_diagonal(self) -> FloatArray:
         """The diagonal (5,) of ``(A^T W^2 A + mu^2 I)^+``: ``sum_k V_ik^2 / (s_k^2 + mu^2)``."""
@@ -348,7 +354,7 @@ def damped_weighted_least_squares(
     The SVD is of ``W J`` alone (``W A`` has the same singular values and ``V``), so the condition number
     depends on q only, exactly, whatever the error.
     """
-    WJ = w[:, None] * J
+    WJ = J if w is _UNIT_WEIGHTS else w[:, None] * J  # (1.0 * x is x exactly)
     U_J, s, Vt, info = dgesdd(WJ, compute_uv=1, full_matrices=0)  # LAPACK directly: a third of np.linalg.svd
     if info != 0:
         raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
@@ -585,7 +591,8 @@ def _command(
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
     dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     clear = clearance(qv, lim) >= margin > 0
-    limits = joint_limit_penalty(dls, -lam * w * e_task, qv, lim, vmax, margin, clear)
+    b = e_task * -lam if w is _UNIT_WEIGHTS else -lam * w * e_task  # the same floats when W = I
+    limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, clear)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
     if singularity_scale != 1.0:

@@ -333,3 +333,14 @@ def test_with_noise_the_dead_band_does_not_chatter_more_than_the_hold_at_the_tol
     assert band.command_rms_after_convergence <= hold.command_rms_after_convergence * (1 + 1e-9)
     assert band.true_time_to_converge is not None
     assert band.final_translation_error <= TOL_T and band.final_rotation_error <= TOL_R
+
+
+def test_the_recorded_true_error_is_pbvs_error_of_the_true_pose(scenario):
+    """The loop's closed form ``T_Ed_E = (T_E_C T_Cd_O T_O_B) T_B_E(q)`` against :func:`pbvs_error` of the true pose."""
+    from crs_pbvs.control import pbvs_error
+
+    run = run_closed_loop(scenario.replace(duration=1.0), estimator=EXACT)
+    tr = run.trajectory
+    for q, e in zip(tr.q[::7], tr.true_error[::7], strict=True):
+        ref = pbvs_error(scenario.T_camera_object_at(q), run.T_cameradesired_object, scenario.T_tool0_camera)
+        np.testing.assert_allclose(e, ref, rtol=0, atol=1e-12)

@@ -18,8 +18,9 @@ and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all point
 to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
 gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (LAPACK ``posv``, no explicit
 inverse); the covariance update (eq. (23)) is ``P - (P C^T) K^T``, which for this gain equals the Joseph form
-``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested against it), and is symmetrised. Angles are wrapped into [-pi, pi) after
-every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
+``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested against it), and is symmetrised.
+Angles are wrapped into [-pi, pi) after every update (the measurement function is 2 pi periodic, so wrapping
+changes nothing else).
 
 The paper's tuning "r = 1000, q = 0.01" has no units. Our reading, available as
 :meth:`PoseEKF.with_paper_tuning`: ``R = r I`` in px^2 (a pixel noise of sqrt(1000) = 31.6 px) and a
@@ -722,7 +723,9 @@ class PoseEKF:
             (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
             (-sa, ca * sp, ca * cp),
         ):
-            rows.append([q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22])
+            rows.append(
+                [q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22]
+            )
         rows[0].append(tx)
         rows[1].append(ty)
         rows[2].append(tz)

@@ -223,7 +223,7 @@ def posit_solve(
     converged = False
     s1 = s2 = 1.0
     last = int(max_iterations)
-    for iterations in range(1, last + 1):  # noqa: B007 (the count is reported)
+    for iterations in range(1, last + 1):
         s1 = sqrt(Ix * Ix + Iy * Iy + Iz * Iz)
         s2 = sqrt(Jx * Jx + Jy * Jy + Jz * Jz)
         # k = i x j = (I x J) / (S1 S2); eps_j = P_j . k / Z0 with 1/Z0 = S = (S1 + S2)/2 (eqs. (12)-(14))

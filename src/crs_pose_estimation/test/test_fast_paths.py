@@ -128,6 +128,26 @@ def test_posit_fast_path_on_other_models_and_caps() -> None:
             assert_same_posit(P, uv, tolerance=1e-13)
 
 
+def test_posit_hot_path_equals_the_validated_path() -> None:
+    """Float64 arrays of a cached model skip the checks; lists (checked by prepare) give the same result bit for bit,
+    and a bad image still fails on the hot path's fall-back."""
+    for uv in noisy_images(20, 5, 1.0):
+        fast = posit_solve(P_O, uv, CAM)
+        checked = posit_solve(P_O.tolist(), uv.tolist(), CAM)
+        assert np.array_equal(fast.T_camera_object, checked.T_camera_object)
+        assert (fast.iterations, fast.eps_change, fast.reprojection_rms) == (
+            checked.iterations, checked.eps_change, checked.reprojection_rms,
+        )  # fmt: skip
+        # the reprojection RMS (computed in pixels) is eq. (2) of the returned pose
+        P_c = P_O @ fast.T_camera_object[:3, :3].T + fast.T_camera_object[:3, 3]
+        res = CAM.project(P_c) - uv
+        assert fast.reprojection_rms == pytest.approx(math.sqrt(np.mean(np.sum(res**2, axis=1))), rel=1e-9)
+    bad = uv.copy()
+    bad[1, 1] = math.inf
+    with pytest.raises(ValueError, match="infinity"):
+        posit_solve(P_O, bad, CAM)
+
+
 def test_stop_test_bounds_hold_for_every_direction() -> None:
     """``lower |g| <= max_j |P_j . g| <= upper |g|``, the premise of skipping the per-point maximum."""
     rng = np.random.default_rng(4)
