@@ -339,7 +339,7 @@ class DampedLeastSquares:
     def solve(self, b: FloatArray) -> FloatArray:
         """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``."""
         rotated = (b.reshape(2, 3) @ self.R_Ed_B).reshape(6)  # rows b_k^T R_Ed_B = (R_B_Ed b_k)^T
-        return self.Vt.T @ (self.gain * (self.U_J.T @ rotated))  # type: ignore[no-any-return]
+        return self.Vt.T @ (self.gain * (self.U_J.T @ rotated))
 
     def inverse_diagonal(self) -> FloatArray:
         """The diagonal (5,) of ``(A^T W^2 A + mu^2 I)^+``: ``sum_k V_ik^2 / (s_k^2 + mu^2)``."""

@@ -83,11 +83,11 @@ class _ObjectModel(NamedTuple):
         if cached is None:
             G = self.G
             n = G.shape[1]
-            Gc = np.zeros((16, 2, n, 2))
-            Gc[:, 0, :, 0] = G / fx
-            Gc[:, 1, :, 1] = G / fy
+            blocks = np.zeros((16, 2, n, 2))
+            blocks[:, 0, :, 0] = G / fx
+            blocks[:, 1, :, 1] = G / fy
             offset = np.stack([-(u0 / fx) * G.sum(axis=1), -(v0 / fy) * G.sum(axis=1)], axis=1).reshape(32)
-            Gc = Gc.reshape(32, 2 * n)
+            Gc = blocks.reshape(32, 2 * n)
             Gc.setflags(write=False)
             offset.setflags(write=False)
             cached = self.cameras[key] = (Gc, offset)
@@ -195,7 +195,7 @@ def posit_solve(
         P, uv, mask = prepare(object_points, image_points, 4, "posit")
         model = _object_model(P, mask)
     else:
-        uv = image_points
+        uv = image_points  # type: ignore[assignment]  # a float64 ndarray: checked by _checked_model
     u0, v0 = camera.principal_point
     fx, fy = camera.fx, camera.fy
     n = len(model.rows)
