@@ -296,13 +296,9 @@ class PoseEKF:
 
     @classmethod
     def with_paper_tuning(
-        cls,
-        camera: PinholeCamera,
-        object_points: ArrayLike = CUBE_POINTS,
-        r: float = PAPER_R,
-        q: float = PAPER_Q,
+        cls, camera: PinholeCamera, object_points: ArrayLike = CUBE_POINTS, r: float = PAPER_R, q: float = PAPER_Q,
         **options: object,
-    ) -> PoseEKF:
+    ) -> PoseEKF:  # fmt: skip
         """The paper's ``r = 1000, q = 0.01`` read as ``R = r I`` px^2 and a discrete ``Q = q I`` per step."""
         return cls(camera, object_points, pixel_sigma=math.sqrt(r), discrete_process_noise=q, **options)  # type: ignore[arg-type]
 
