@@ -27,10 +27,12 @@ Implementation note (speed; the results are those of the plain formulation to ro
 ``test/test_fast_paths.py``): ``[I; x0] = B (x (1 + eps))`` with ``B`` the pseudo-inverse of ``[P_o 1]``
 and ``eps = P_o w`` (``w = k / Z0``), so each iteration is ``c + M w`` with ``M = [B diag(x) P_o;
 B diag(y) P_o]`` fixed per image. ``B`` and the rows ``B[a, j] P_o[j, b]`` depend only on the model and
-the visible subset and are cached, so one product per image gives c and M; the loop then runs on plain
-floats (about 1.2 us per iteration here instead of ~5 us of NumPy calls). The stop test compares ``|g|`` of the
+the visible subset and are cached (with the camera's normalisation folded in, per camera), so one product
+with the pixels gives c and M; the loop then runs on plain floats. The stop test compares ``|g|`` of the
 change ``g`` of w against two per-model bounds of ``max_j |P_j . g|`` and evaluates that maximum only when
-``|g|`` is between them (about once per solve) and for the reported ``eps_change``.
+``|g|`` is between them (about once per solve) and for the reported ``eps_change``. Float64 arrays of a model
+already cached with every point visible skip the input checks (they were made when the model was cached; the
+image's finiteness is one reduction); anything else goes through :func:`.geometry.prepare`.
 """
 
 from __future__ import annotations
