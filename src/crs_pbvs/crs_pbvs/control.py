@@ -406,9 +406,9 @@ def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
-def clearance(q: FloatArray, lim: FloatArray) -> float:
-    """The smallest distance (rad) of any joint to either of its limits (negative outside)."""
-    lo_hi = lim.tolist()
+def clearance(q: FloatArray, lim: FloatArray | tuple[tuple[float, float], ...]) -> float:
+    """The smallest distance (rad) of any joint to either of its limits (5, 2) (negative outside)."""
+    lo_hi = lim.tolist() if type(lim) is np.ndarray else lim
     return min(min(v - lo, hi - v) for v, (lo, hi) in zip(q.tolist(), lo_hi, strict=True))
 
 
@@ -578,9 +578,16 @@ _ALL_FALSE = (False,) * N_JOINTS
 
 
 def _command(
-    qv: FloatArray, e: FloatArray, R_Ed_E: FloatArray, e_task: FloatArray, lam: float, cfg: ControllerConfig
+    qv: FloatArray,
+    e: FloatArray,
+    R_Ed_E: FloatArray,
+    e_task: FloatArray,
+    lam: float,
+    cfg: ControllerConfig,
+    converged: bool | None = None,
 ) -> ControlOutput:
-    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda).
+    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda; and
+    ``cfg.is_converged(e)`` when the caller knows it already).
 
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling, inside the stage functions themselves: there is one implementation of the law.
@@ -590,7 +597,7 @@ def _command(
     w = cfg.weights
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
     dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
-    clear = clearance(qv, lim) >= margin > 0
+    clear = clearance(qv, cfg.joint_limits) >= margin > 0  # the limits as floats: no conversion
     b = e_task * -lam if w is _UNIT_WEIGHTS else -lam * w * e_task  # the same floats when W = I
     limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, clear)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)
@@ -604,7 +611,8 @@ def _command(
     else:
         limited = (limits.penalty > 0) | ~limits.active | over
         limited_joints, blocked_joints = tuple(limited.tolist()), tuple((~limits.active).tolist())
-    converged = cfg.is_converged(e)
+    if converged is None:
+        converged = cfg.is_converged(e)
     if converged:
         status = ControlStatus.CONVERGED
     elif singularity_scale == 0.0:
@@ -844,15 +852,15 @@ class PBVSController:
                 self._t0 = float(t)
             task = e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)
         lam = cfg.gain_for(e)
-        converged = cfg.is_converged(e)
+        x, y, z, a, b, c = e.tolist()
+        err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
+        converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
         if converged and self.converged_at is None:
             self.converged_at = float(t)
         elif not converged and not self._holding:
             self.converged_at = None
         if cfg.hold_at_convergence:
             band_t, band_r = self.hold_band(cov)
-            x, y, z, a, b, c = e.tolist()
-            err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
             if self._holding and (err_t > cfg.resume_factor * band_t or err_r > cfg.resume_factor * band_r):
                 self._holding = False
                 if not converged:
@@ -870,7 +878,7 @@ class PBVSController:
                     gain=lam,
                     converged=True,
                 )
-        return _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg)
+        return _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg, converged)
 
 
 def _skew(v: FloatArray) -> FloatArray:
