@@ -291,18 +291,27 @@ def rotvec_to_matrix(w: FloatArray) -> FloatArray:
     return np.array(rotation_from_thetau_values(x, y, z))
 
 
-def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
-    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
+def rotation_zyx_rows(
+    phi: float, alpha: float, psi: float
+) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
+    """The rows of ``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) as plain floats: the one closed form.
+
+    Hot paths (the EKF's measurement model and pose output) multiply these floats directly instead of
+    building a (3,3) array; :func:`rotation_zyx` is the array form. Tested against scipy's ``from_euler("ZYX")``.
+    """
     cf, sf = math.cos(phi), math.sin(phi)
     ca, sa = math.cos(alpha), math.sin(alpha)
     cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp],
-            [sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp],
-            [-sa, ca * sp, ca * cp],
-        ]
+    return (
+        (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
+        (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
+        (-sa, ca * sp, ca * cp),
     )
+
+
+def rotation_zyx(phi: float, alpha: float, psi: float) -> FloatArray:
+    """``R = Rz(phi) Ry(alpha) Rx(psi)`` of eq. (1) in closed form (same as scipy's ``from_euler("ZYX")``)."""
+    return np.array(rotation_zyx_rows(phi, alpha, psi))
 
 
 def euler_zyx(R: FloatArray) -> tuple[float, float, float]:
@@ -323,6 +332,34 @@ def euler_rate_matrix(phi: float, alpha: float) -> FloatArray:
     cf, sf = math.cos(phi), math.sin(phi)
     ca, sa = math.cos(alpha), math.sin(alpha)
     return np.array([[0.0, -sf, cf * ca], [0.0, cf, sf * ca], [1.0, 0.0, -sa]])
+
+
+def euler_rate_matrix_inverse(phi: float, alpha: float) -> FloatArray:
+    """``E^-1`` (3,3) of :func:`euler_rate_matrix`: ZYX angle rates from the angular velocity.
+
+    ``dalpha = -sin(phi) w_x + cos(phi) w_y``, ``dpsi = (cos(phi) w_x + sin(phi) w_y) / cos(alpha)`` and
+    ``dphi = w_z + sin(alpha) dpsi``: infinite at alpha = +-pi/2 (gimbal lock).
+    """
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    inv_ca = 1.0 / ca if ca != 0.0 else math.inf
+    return np.array([[sa * cf * inv_ca, sa * sf * inv_ca, 1.0], [-sf, cf, 0.0], [cf * inv_ca, sf * inv_ca, 0.0]])
+
+
+def euler_rate_matrix_derivative(theta: ArrayLike, rate: ArrayLike) -> FloatArray:
+    """``d(E(theta) rate)/dtheta`` (3,3) for ``theta = (phi, alpha, psi)`` (E does not depend on psi)."""
+    t = np.asarray(theta, dtype=np.float64)
+    r = np.asarray(rate, dtype=np.float64)
+    phi, alpha, v1, v2 = float(t[0]), float(t[1]), float(r[1]), float(r[2])
+    cf, sf = math.cos(phi), math.sin(phi)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    return np.array(
+        [
+            [-cf * v1 - sf * ca * v2, -cf * sa * v2, 0.0],
+            [-sf * v1 + cf * ca * v2, -sf * sa * v2, 0.0],
+            [0.0, -ca * v2, 0.0],
+        ]
+    )
 
 
 def rotation_angle_between(R_a: FloatArray, R_b: FloatArray) -> float:

@@ -78,7 +78,15 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
-from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, rotation_zyx
+from crs_common.se3 import (
+    euler_rate_matrix,
+    euler_rate_matrix_derivative,
+    euler_rate_matrix_inverse,
+    euler_zyx,
+    make_T,
+    rotation_zyx,
+    rotation_zyx_rows,
+)
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -108,34 +116,6 @@ DEFAULT_RECENTRE_THRESHOLD = 0.3
 #: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
 PAPER_R = 1000.0
 PAPER_Q = 0.01
-
-
-def euler_rate_matrix_inverse(phi: float, alpha: float) -> FloatArray:
-    """``E^-1`` (3,3) of :func:`crs_common.se3.euler_rate_matrix`: ZYX angle rates from the angular velocity.
-
-    ``dalpha = -sin(phi) w_x + cos(phi) w_y``, ``dpsi = (cos(phi) w_x + sin(phi) w_y) / cos(alpha)`` and
-    ``dphi = w_z + sin(alpha) dpsi``: infinite at alpha = +-pi/2 (gimbal lock).
-    """
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    inv_ca = 1.0 / ca if ca != 0.0 else math.inf
-    return np.array([[sa * cf * inv_ca, sa * sf * inv_ca, 1.0], [-sf, cf, 0.0], [cf * inv_ca, sf * inv_ca, 0.0]])
-
-
-def euler_rate_matrix_derivative(theta: ArrayLike, rate: ArrayLike) -> FloatArray:
-    """``d(E(theta) rate)/dtheta`` (3,3) for ``theta = (phi, alpha, psi)`` (E does not depend on psi)."""
-    t = np.asarray(theta, dtype=np.float64)
-    r = np.asarray(rate, dtype=np.float64)
-    phi, alpha, v1, v2 = float(t[0]), float(t[1]), float(r[1]), float(r[2])
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    return np.array(
-        [
-            [-cf * v1 - sf * ca * v2, -cf * sa * v2, 0.0],
-            [-sf * v1 + cf * ca * v2, -sf * sa * v2, 0.0],
-            [0.0, -ca * v2, 0.0],
-        ]
-    )
 
 
 def chart_change_jacobian(
@@ -541,14 +521,11 @@ class PoseEKF:
         ``W`` is a buffer of the filter: only its 39 pose-dependent entries are written per call.
         """
         tx, ty, tz, phi, alpha, psi = pose.tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_zyx_rows(phi, alpha, psi)  # R of eq. (1)
         cf, sf = math.cos(phi), math.sin(phi)
         ca, sa = math.cos(alpha), math.sin(alpha)
         cp, sp = math.cos(psi), math.sin(psi)
         fx, fy, cx, cy = self._intrinsics
-        # rows of K R (R of eq. (1)); Z row = R row 2
-        r20, r21, r22 = -sa, ca * sp, ca * cp
-        r00, r01, r02 = cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp
-        r10, r11, r12 = sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp
         # dR/dalpha term by term; dR/dphi = [z]x R (rows -R1, R0, 0); dR/dpsi = R [x]x (columns 0, R2, -R1)
         a00, a01, a02 = -cf * sa, cf * ca * sp, cf * ca * cp
         a10, a11, a12 = -sf * sa, sf * ca * sp, sf * ca * cp
@@ -707,18 +684,11 @@ class PoseEKF:
         if max(abs(a), abs(b), abs(c)) > self.recentre_threshold:
             self._recentre()
             a = b = c = 0.0
-        cf, sf = math.cos(a), math.sin(a)
-        ca, sa = math.cos(b), math.sin(b)
-        cp, sp = math.cos(c), math.sin(c)
         # R(theta_c) R_ref on floats: the rows of R(theta_c) (eq. (1)) times the columns of R_ref
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._R_ref_rows
         tx, ty, tz = x[:3].tolist()
         rows = []
-        for q0, q1, q2 in (
-            (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
-            (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
-            (-sa, ca * sp, ca * cp),
-        ):
+        for q0, q1, q2 in rotation_zyx_rows(a, b, c):
             rows.append(
                 [q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22]
             )

@@ -15,9 +15,17 @@ import pytest
 
 from crs_common.metrics import pose_error
 from crs_common.ros import conversions as rc
-from crs_common.se3 import euler_rate_matrix, euler_to_T, euler_zyx, make_T, rotation_zyx, rotvec_to_matrix
+from crs_common.se3 import (
+    euler_rate_matrix,
+    euler_rate_matrix_inverse,
+    euler_to_T,
+    euler_zyx,
+    make_T,
+    rotation_zyx,
+    rotvec_to_matrix,
+)
 from crs_pose_estimation import EstimationError, PoseEKF
-from crs_pose_estimation.ekf import chart_change_jacobian, euler_rate_matrix_inverse
+from crs_pose_estimation.ekf import chart_change_jacobian
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
