@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import tempfile
 import time
@@ -127,19 +128,32 @@ def main(argv: list[str] | None = None) -> int:
     build = dict.fromkeys(("graph", "graph+bag"), math.inf)
     deliveries = 0
     counts: dict[str, int] = {}
+    worst = dict.fromkeys(CASES, 0.0)
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
         for r in range(args.rounds):
-            t0 = time.perf_counter()
+            wall: dict[str, float] = {}
+            cpu: dict[str, float] = {}
+            c0, t0 = time.process_time(), time.perf_counter()
             run_closed_loop(scenario)
-            best["loop"] = min(best["loop"], time.perf_counter() - t0)
-            b, w, traffic = run_graph(scenario, None, r)
-            best["graph"], build["graph"] = min(best["graph"], w), min(build["graph"], b)
-            b, w, _ = run_graph(scenario, Path(tmp), r)
-            best["graph+bag"], build["graph+bag"] = min(best["graph+bag"], w), min(build["graph+bag"], b)
-            w, deliveries = run_floor(traffic)
-            best["floor"] = min(best["floor"], w)
+            wall["loop"], cpu["loop"] = time.perf_counter() - t0, time.process_time() - c0
+            c0 = time.process_time()
+            b, wall["graph"], traffic = run_graph(scenario, None, r)
+            cpu["graph"] = time.process_time() - c0
+            build["graph"] = min(build["graph"], b)
+            c0 = time.process_time()
+            b, wall["graph+bag"], _ = run_graph(scenario, Path(tmp), r)
+            cpu["graph+bag"] = time.process_time() - c0
+            build["graph+bag"] = min(build["graph+bag"], b)
+            c0 = time.process_time()
+            wall["floor"], deliveries = run_floor(traffic)
+            cpu["floor"] = time.process_time() - c0
             counts = traffic["counts"]
-            print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{c} {best[c]:.3f} s" for c in CASES), file=sys.stderr)
+            for c in CASES:
+                best[c], worst[c] = min(best[c], wall[c]), max(worst[c], wall[c])
+            # this round's wall times (and the process CPU time, construction included for the graphs: a wall
+            # time well above it on a quiet machine is time spent waiting)
+            print(f"round {r + 1}/{args.rounds} (load {os.getloadavg()[0]:.1f}): "
+                  + ", ".join(f"{c} {wall[c]:.3f} s (cpu {cpu[c]:.3f})" for c in CASES), file=sys.stderr)
     floor_loop = best["floor"] + best["loop"]
     ratio_graph = best["graph"] / floor_loop
     ratio_bag = best["graph+bag"] / best["graph"]
@@ -148,13 +162,13 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Per run: {sum(counts.values())} messages published on {len(counts)} topics, {deliveries} deliveries.",
         "",
-        "| case | wall s | real-time factor |",
-        "|---|---|---|",
+        "| case | wall s (best) | wall s (worst) | real-time factor (best) |",
+        "|---|---|---|---|",
     ]
     for case in CASES:
-        lines.append(f"| {case} | {best[case]:.3f} | {args.duration / best[case]:.1f} |")
+        lines.append(f"| {case} | {best[case]:.3f} | {worst[case]:.3f} | {args.duration / best[case]:.1f} |")
     lines += [
-        f"| graph construction (discovery, not in the ratios) | {build['graph']:.3f} | |",
+        f"| graph construction (discovery, not in the ratios) | {build['graph']:.3f} | | |",
         "",
         "| ratio | measured | target |",
         "|---|---|---|",

@@ -4,8 +4,9 @@ Two chains run in the same run, in interleaved blocks of frames, so both see the
 
 - **graph**: ``vision_sim_node -> pose_estimator_node -> pbvs_controller_node`` (the real executables, the
   default scenario's parameters, ``camera_rate`` 100 Hz);
-- **relay**: three bare rclpy processes (this script with ``--relay-stage``) on ``/latency_relay/...`` topics that
-  only republish with a no-op conversion, the same hops and message types: PoseStamped -> PolygonStamped,
+- **relay**: three bare rclpy processes (this script with ``--relay-stage``) on ``/latency_relay/...`` topics, the
+  same hops, message types, QoS and executor (the nodes' ``run_node``) doing no work: raw subscriptions, and per
+  hop one message serialised at start-up whose stamp is patched in the bytes: PoseStamped -> PolygonStamped,
   PolygonStamped -> PoseStamped, PoseStamped (+ JointState) -> Float64MultiArray.
 
 The probe (this process) is the source and the sink. Every 10 ms it publishes ``/camera/pose`` (the camera at
@@ -54,71 +55,67 @@ JOINT_STATE_OFFSET_NS = 1_000  # the joint state follows its image by 1 us (the 
 
 
 def relay_stage(stage: int) -> int:
-    """One bare relay process: subscribe, convert with no work, republish (stage 1, 2 or 3)."""
+    """One bare relay process (stage 1, 2 or 3): the graph nodes' executable path (``run_node``: the same
+    SingleThreadedExecutor, spin loop and QoS), raw subscriptions and, per hop, one message of the graph's type
+    serialised once at start-up whose header stamp is patched in the bytes (CDR: the stamp follows the 4-byte
+    encapsulation header), so that a hop costs DDS and the executor only: the floor of the same hops."""
     import rclpy
     from geometry_msgs.msg import Point32, PolygonStamped, PoseStamped
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    from rclpy.node import Node
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from crs_common.ros import interfaces as itf
-    from crs_common.ros.node import qos_profile
-
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"latency_relay_{stage}")
-    qos = qos_profile(itf.FEATURES)
+    from crs_common.ros.node import qos_profile, run_node
 
     def name(topic: Any) -> str:
         return RELAY_PREFIX + topic.name
 
-    if stage == 1:  # camera: PoseStamped -> PolygonStamped of 8 points
-        pub = node.create_publisher(PolygonStamped, name(itf.FEATURES), qos)
+    def make_node() -> Node:
+        node = rclpy.create_node(f"latency_relay_{stage}")
 
-        def on_pose(msg: PoseStamped) -> None:
-            out = PolygonStamped(header=msg.header)
-            out.polygon.points = [Point32(x=float(msg.pose.position.x), y=float(j), z=0.0) for j in range(8)]
-            pub.publish(out)
+        def relay(sub_topic: Any, pub_topic: Any, template: Any) -> None:
+            """On every message of sub_topic: publish template (its stamp set to the message's) on pub_topic."""
+            out = bytearray(serialize_message(template))
+            pub = node.create_publisher(pub_topic.msg_type(), name(pub_topic), qos_profile(pub_topic))
 
-        node.create_subscription(PoseStamped, name(itf.CAMERA_POSE), on_pose, qos)
-    elif stage == 2:  # estimator: PolygonStamped -> PoseStamped
-        pub2 = node.create_publisher(PoseStamped, name(itf.OBJECT_POSE), qos)
+            def on_message(data: bytes) -> None:
+                out[4:12] = data[4:12]  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+                pub.publish(bytes(out))
 
-        def on_features(msg: PolygonStamped) -> None:
-            out = PoseStamped(header=msg.header)
-            out.pose.position.x = float(msg.polygon.points[0].x)
-            out.pose.orientation.w = 1.0
-            pub2.publish(out)
+            node.create_subscription(sub_topic.msg_type(), name(sub_topic), on_message, qos_profile(sub_topic),
+                                     raw=True)  # fmt: skip
 
-        node.create_subscription(PolygonStamped, name(itf.FEATURES), on_features, qos)
-    else:  # controller: the newest PoseStamped, on each JointState -> Float64MultiArray of 5 values
-        pub3 = node.create_publisher(Float64MultiArray, name(itf.JOINT_COMMANDS), qos)
-        latest: list[PoseStamped] = []
+        if stage == 1:  # camera: PoseStamped -> PolygonStamped of 8 points (u, v, 0)
+            features = PolygonStamped()
+            features.header.frame_id = itf.FEATURES.frame_id
+            features.polygon.points = [Point32(x=320.0 + j, y=240.0 + j, z=0.0) for j in range(8)]
+            relay(itf.CAMERA_POSE, itf.FEATURES, features)
+        elif stage == 2:  # estimator: PolygonStamped -> PoseStamped
+            pose = PoseStamped()
+            pose.header.frame_id = itf.OBJECT_POSE.frame_id
+            pose.pose.position.z = 0.35
+            pose.pose.orientation.w = 1.0
+            relay(itf.FEATURES, itf.OBJECT_POSE, pose)
+        else:  # controller: keeps the newest PoseStamped; on each JointState -> Float64MultiArray of 5 values
+            command = serialize_message(Float64MultiArray(data=[0.0] * 5))
+            pub = node.create_publisher(Float64MultiArray, name(itf.JOINT_COMMANDS), qos_profile(itf.JOINT_COMMANDS))
+            latest: list[bytes] = []
 
-        def on_estimate(msg: PoseStamped) -> None:
-            latest[:] = [msg]
+            def on_estimate(data: bytes) -> None:
+                latest[:] = [data]
 
-        def on_joint_state(msg: JointState) -> None:
-            p = latest[0].pose.position if latest else None
-            values = [0.0] * 5 if p is None else [p.x, p.y, p.z, 0.0, 0.0]
-            pub3.publish(Float64MultiArray(data=values))
+            def on_joint_state(data: bytes) -> None:
+                pub.publish(command)
 
-        node.create_subscription(PoseStamped, name(itf.OBJECT_POSE), on_estimate, qos)
-        node.create_subscription(JointState, name(itf.JOINT_STATES), on_joint_state, qos)
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-    except ExternalShutdownException:
-        pass
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
+            node.create_subscription(PoseStamped, name(itf.OBJECT_POSE), on_estimate, qos_profile(itf.OBJECT_POSE),
+                                     raw=True)  # fmt: skip
+            node.create_subscription(JointState, name(itf.JOINT_STATES), on_joint_state,
+                                     qos_profile(itf.JOINT_STATES), raw=True)  # fmt: skip
+        return node
+
+    return run_node(make_node, [], logger_name=f"latency_relay_{stage}")
 
 
 # -- where the time goes: the three nodes' callbacks in one process ------------------------------------------------

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CompressedImage
+from sensor_msgs.msg import CameraInfo, CompressedImage
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
@@ -174,14 +174,23 @@ class VisionSimNode(GraphNode):
         self._pub_image = self.topic_publisher(itf.CAMERA_IMAGE)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
+        self._info: tuple[PinholeCamera, CameraInfo] | None = None  # the told camera and its message
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
-        self._pub_info.publish(
-            rc.camera_info_msg(self._told_camera().camera_info(), self.now_ns(), itf.CAMERA_INFO.frame_id)
-        )
+        self._pub_info.publish(self._camera_info(self.now_ns()))
 
     def _apply(self, config: VisionSimConfig) -> None:
         self.config = config
         self.injector.faults = config.faults
+
+    def _camera_info(self, stamp: int) -> CameraInfo:
+        """The camera_info message of the told camera, stamped ``stamp``: built once per camera (it changes only
+        with the calibration-error parameters), then only its stamp is set (a publish serialises at once)."""
+        camera = self._told_camera()
+        if self._info is None or self._info[0] != camera:
+            self._info = (camera, rc.camera_info_msg(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        msg = self._info[1]
+        rc.fill_header(msg.header, stamp, itf.CAMERA_INFO.frame_id)
+        return msg
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
@@ -189,7 +198,7 @@ class VisionSimNode(GraphNode):
 
     def _deliver(self, stamp: int, uv: FloatArray) -> None:
         """Publish one frame's camera_info and features, stamped with the image time."""
-        self._pub_info.publish(rc.camera_info_msg(self._told_camera().camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        self._pub_info.publish(self._camera_info(stamp))
         self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
 
     def _on_camera_pose(self, msg: PoseStamped) -> None:

@@ -76,7 +76,21 @@ def seconds_to_stamp(t_s: float) -> TimeMsg:
 
 def header(stamp_ns: int, frame_id: str = "") -> Header:
     """A ``std_msgs/Header`` with the stamp in nanoseconds and the frame id."""
-    return Header(stamp=ns_to_stamp(stamp_ns), frame_id=frame_id)
+    return fill_header(Header(), stamp_ns, frame_id)
+
+
+def fill_header(h: Header, stamp_ns: int, frame_id: str = "") -> Header:
+    """Set ``h``'s stamp (ns >= 0) and frame id in place and return it.
+
+    The builders below fill the sub-messages a message constructor has already made (a constructor given
+    ``header=...`` still builds its default Header first, so passing sub-messages costs twice)."""
+    if stamp_ns < 0:
+        raise ConversionError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    h.stamp.sec = sec
+    h.stamp.nanosec = nanosec
+    h.frame_id = frame_id
+    return h
 
 
 # -- poses ----------------------------------------------------------------------------------------
@@ -84,14 +98,18 @@ def header(stamp_ns: int, frame_id: str = "") -> Header:
 
 def T_to_pose_msg(T_a_b: ArrayLike) -> Pose:
     """``T_a_b`` (4,4) -> ``geometry_msgs/Pose`` (position, quaternion x y z w)."""
+    return _fill_pose(Pose(), T_a_b)
+
+
+def _fill_pose(pose: Pose, T_a_b: ArrayLike) -> Pose:
     try:
         T = check_transform(T_a_b, "T_a_b")
+        qx, qy, qz, qw = quaternion_xyzw(T).tolist()
     except TransformError as exc:
         raise ConversionError(str(exc)) from exc
-    pose = Pose()
-    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in T[:3, 3])
-    qx, qy, qz, qw = (float(v) for v in quaternion_xyzw(T))
-    pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w = qx, qy, qz, qw
+    p, o = pose.position, pose.orientation
+    p.x, p.y, p.z = T[:3, 3].tolist()
+    o.x, o.y, o.z, o.w = qx, qy, qz, qw
     return pose
 
 
@@ -106,7 +124,10 @@ def pose_msg_to_T(pose: Pose) -> FloatArray:
 
 def T_to_pose_stamped(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> PoseStamped:
     """``T_a_b`` -> ``PoseStamped`` with ``header.frame_id = a``."""
-    return PoseStamped(header=header(stamp_ns, frame_id), pose=T_to_pose_msg(T_a_b))
+    msg = PoseStamped()
+    _fill_pose(msg.pose, T_a_b)
+    fill_header(msg.header, stamp_ns, frame_id)
+    return msg
 
 
 def pose_stamped_to_T(msg: PoseStamped) -> FloatArray:
@@ -119,8 +140,9 @@ def T_to_pose_with_covariance(
 ) -> PoseWithCovarianceStamped:
     """``T_a_b`` and a (6,6) covariance (row-major in the message: x, y, z, rot x, rot y, rot z)."""
     cov = as_float_array(covariance, (6, 6), "pose covariance (6, 6)", ConversionError)
-    msg = PoseWithCovarianceStamped(header=header(stamp_ns, frame_id))
-    msg.pose.pose = T_to_pose_msg(T_a_b)
+    msg = PoseWithCovarianceStamped()
+    fill_header(msg.header, stamp_ns, frame_id)
+    _fill_pose(msg.pose.pose, T_a_b)
     msg.pose.covariance = [float(v) for v in cov.reshape(-1)]
     return msg
 
@@ -147,8 +169,9 @@ def covariance_euler_zyx_to_fixed_axes(covariance: ArrayLike, T_a_b: ArrayLike) 
 def features_to_polygon(image_points: ArrayLike, stamp_ns: int, frame_id: str) -> PolygonStamped:
     """(N,2) pixels with NaN rows -> ``PolygonStamped`` with point j = (u_j, v_j, 0)."""
     uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
-    msg = PolygonStamped(header=header(stamp_ns, frame_id))
-    msg.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in uv]
+    msg = PolygonStamped()
+    fill_header(msg.header, stamp_ns, frame_id)
+    msg.polygon.points = [Point32(x=u, y=v, z=0.0) for u, v in uv.tolist()]
     return msg
 
 
@@ -169,9 +192,12 @@ def joint_state(names: Sequence[str], position: ArrayLike, velocity: ArrayLike, 
     n = len(names)
     q = as_float_array(position, (n,), "joint positions (rad)", ConversionError)
     qdot = as_float_array(velocity, (n,), "joint velocities (rad/s)", ConversionError)
-    return JointState(
-        header=header(stamp_ns), name=list(names), position=q.tolist(), velocity=qdot.tolist(), effort=[]
-    )
+    msg = JointState()
+    fill_header(msg.header, stamp_ns)
+    msg.name = list(names)
+    msg.position = q.tolist()
+    msg.velocity = qdot.tolist()
+    return msg
 
 
 def joint_positions(msg: JointState, names: Sequence[str]) -> FloatArray:
@@ -201,9 +227,10 @@ def command_values(msg: Float64MultiArray, n: int) -> FloatArray:
 def error_twist(error: ArrayLike, stamp_ns: int, frame_id: str) -> TwistStamped:
     """The PBVS error [t (m); theta*u (rad)] as ``TwistStamped`` (linear = t, angular = theta*u)."""
     e = as_float_array(error, (6,), "PBVS error [t; theta*u]", ConversionError)
-    msg = TwistStamped(header=header(stamp_ns, frame_id))
-    msg.twist.linear.x, msg.twist.linear.y, msg.twist.linear.z = (float(v) for v in e[:3])
-    msg.twist.angular.x, msg.twist.angular.y, msg.twist.angular.z = (float(v) for v in e[3:])
+    msg = TwistStamped()
+    fill_header(msg.header, stamp_ns, frame_id)
+    lin, ang = msg.twist.linear, msg.twist.angular
+    lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = e.tolist()
     return msg
 
 
@@ -241,7 +268,8 @@ class CameraInfoLike(Protocol):
 
 def camera_info_msg(fields: CameraInfoLike, stamp_ns: int, frame_id: str) -> CameraInfo:
     """``sensor_msgs/CameraInfo`` from the camera's fields (K, R, P row-major; distortion model and d)."""
-    msg = CameraInfo(header=header(stamp_ns, frame_id))
+    msg = CameraInfo()
+    fill_header(msg.header, stamp_ns, frame_id)
     msg.width = int(fields.width)
     msg.height = int(fields.height)
     msg.distortion_model = str(fields.distortion_model)
@@ -270,13 +298,21 @@ def diagnostic_status(
     name: str, level: bytes, message: str, values: Mapping[str, object] | None = None, hardware_id: str = ""
 ) -> DiagnosticStatus:
     """One ``DiagnosticStatus``; values become ``KeyValue`` strings (floats with full precision)."""
-    items = [KeyValue(key=str(k), value=_text(v)) for k, v in (values or {}).items()]
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id, values=items)
+    status = DiagnosticStatus()
+    status.level = level
+    status.name = name
+    status.message = message
+    status.hardware_id = hardware_id
+    status.values = [KeyValue(key=str(k), value=_text(v)) for k, v in (values or {}).items()]
+    return status
 
 
 def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
     """A ``DiagnosticArray`` with the given stamp."""
-    return DiagnosticArray(header=header(stamp_ns), status=list(statuses))
+    msg = DiagnosticArray()
+    fill_header(msg.header, stamp_ns)
+    msg.status = list(statuses)
+    return msg
 
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:

@@ -116,13 +116,15 @@ class GraphNode(Node):
 
     Publishers and subscriptions created through :meth:`counted_publisher` / :meth:`counted_subscription`
     count messages per topic in :attr:`published` and :attr:`received` (a message counts as received once
-    its callback has returned), which the in-process graph uses to know that a tick is complete.
+    its callback has returned), which the in-process graph uses to know that a tick is complete; with a
+    :attr:`ledger` set (by that graph) they also keep its count of deliveries still owed up to date.
     """
 
     def __init__(self, node_name: str, specs: Sequence[ParamSpec], **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self.published: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.ledger: DeliveryLedger | None = None
         self.subscribed_topics: set[str] = set()
         self._specs = {s.name: s for s in specs}
         for spec in specs:
@@ -177,6 +179,8 @@ class GraphNode(Node):
                 callback(msg)
             finally:
                 self.received[holder["topic"]] += 1
+                if self.ledger is not None:
+                    self.ledger.pending -= 1
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
         holder["topic"] = sub.topic_name
@@ -196,8 +200,20 @@ class GraphNode(Node):
         return int(self.get_clock().now().nanoseconds)
 
 
+class DeliveryLedger:
+    """The deliveries a set of :class:`GraphNode` still owes: a publish on a topic adds ``fanout[topic]`` (the
+    number of the set's nodes subscribed to it), a finished counted callback takes one off. O(1) per message,
+    so a graph can tell between two spins whether anything is still in flight (``pending > 0``)."""
+
+    __slots__ = ("fanout", "pending")
+
+    def __init__(self) -> None:
+        self.fanout: dict[str, int] = {}
+        self.pending = 0
+
+
 class CountedPublisher(Generic[MsgT]):
-    """A publisher that counts what it sends in its node's :attr:`GraphNode.published`."""
+    """A publisher that counts what it sends in its node's :attr:`GraphNode.published` (and ledger)."""
 
     def __init__(self, node: GraphNode, publisher: Publisher) -> None:
         self._node = node
@@ -206,7 +222,10 @@ class CountedPublisher(Generic[MsgT]):
 
     def publish(self, msg: MsgT) -> None:
         self.publisher.publish(msg)
-        self._node.published[self.topic_name] += 1
+        node = self._node
+        node.published[self.topic_name] += 1
+        if node.ledger is not None:
+            node.ledger.pending += node.ledger.fanout.get(self.topic_name, 0)
 
 
 SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)

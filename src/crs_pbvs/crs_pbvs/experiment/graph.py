@@ -42,7 +42,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.time import Time
 
-from crs_common.ros.node import GraphNode, tear_down
+from crs_common.ros.node import DeliveryLedger, GraphNode, tear_down
 from crs_common.validation import CrsValueError
 
 from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
@@ -108,6 +108,8 @@ class InProcessGraph(GraphRun):
         self._extra_nodes: list[Node] = []
         self._gone_published: Counter[str] = Counter()  # messages published by nodes since removed
         self._baseline: dict[int, Counter[str]] = {}  # per node added late: messages it could never receive
+        self._ledger = DeliveryLedger()  # deliveries in flight, kept by the nodes' counters (O(1) per message)
+        self._clocks: list[Any] | None = None  # every node's ROS clock, set on each tick
         try:
             params = scenario_parameters(self.scenario)
             classes = {
@@ -138,6 +140,7 @@ class InProcessGraph(GraphRun):
             self.executor = _make_executor(executor, self.context)
             for node in self.nodes.values():
                 self.executor.add_node(node)
+            self._reset_ledger()
             self._set_clocks(0)
             self._wait_for_matching()
             self._settle()
@@ -204,6 +207,7 @@ class InProcessGraph(GraphRun):
             self._baseline[id(node)] = baseline
         self.executor.add_node(node)
         self._set_node_clock(node, self._now_ns)
+        self._reset_ledger()
 
     def kill(self, name: str) -> None:
         """Remove a node from the graph and destroy it (its publishers disappear), as a crashed process."""
@@ -214,6 +218,7 @@ class InProcessGraph(GraphRun):
             self._gone_published.update(node.published)
         self.executor.remove_node(node)
         node.destroy_node()
+        self._reset_ledger()
 
     def respawn(self, name: str) -> Node:
         """Create a killed node of the graph again, with its scenario parameters (as a restarted process)."""
@@ -232,8 +237,13 @@ class InProcessGraph(GraphRun):
         clock.set_ros_time_override(Time(nanoseconds=ns, clock_type=clock.clock_type))
 
     def _set_clocks(self, ns: int) -> None:
-        for node in self._all_nodes():
-            self._set_node_clock(node, ns)
+        if self._clocks is None:  # (re)built after a node joins or leaves
+            for node in self._all_nodes():
+                self._set_node_clock(node, ns)  # checks that each is a ROS clock
+            self._clocks = [node.get_clock() for node in self._all_nodes()]
+        now = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)  # one stamp for every clock of the tick
+        for clock in self._clocks:
+            clock.set_ros_time_override(now)
         self._now_ns = ns
 
     def _graph_nodes(self) -> list[GraphNode]:
@@ -261,6 +271,33 @@ class InProcessGraph(GraphRun):
                 if got < sent:
                     problems.append(f"{node.get_name()} {topic} {got}/{sent}")
         return problems
+
+    def _reset_ledger(self) -> None:
+        """Fan-out per topic and deliveries owed, recomputed exactly (after a node joins or leaves)."""
+        self._clocks = None
+        nodes = self._graph_nodes()
+        fanout: Counter[str] = Counter()
+        for node in nodes:
+            fanout.update(node.subscribed_topics)
+            node.ledger = self._ledger
+        self._ledger.fanout = dict(fanout)
+        published = self._published()
+        pending = 0
+        for node in nodes:
+            baseline = self._baseline.get(id(node), Counter())
+            for topic in node.subscribed_topics:
+                pending += published[topic] - baseline[topic] - node.received[topic]
+        self._ledger.pending = pending
+
+    def _quiescent(self) -> bool:
+        """No delivery owed and no timer due. The ledger's count says when nothing is in flight; the per-topic
+        counters then confirm it (a foreign message could make up for a missing one in the count)."""
+        if self._ledger.pending > 0:
+            return False
+        if not self._balanced():
+            self._unbalanced()  # the count is met but a topic is short: some topic has a surplus, which raises
+            return False
+        return not self._due_timers()
 
     def _balanced(self) -> bool:
         """True when every subscribing node has finished every message the graph published (the fast form of
@@ -301,7 +338,7 @@ class InProcessGraph(GraphRun):
     def _settle(self) -> None:
         """Spin until no timer is due and every published message has been handled by every subscriber."""
         deadline = time.monotonic() + self.tick_timeout
-        while not self._balanced() or self._due_timers():  # timers only looked at once messages are done
+        while not self._quiescent():  # timers only looked at once messages are done
             self.executor.spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise GraphError(

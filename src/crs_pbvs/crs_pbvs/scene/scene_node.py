@@ -33,7 +33,7 @@ from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 from ..controller_node import DEFAULT_DESIRED_POSE
 from .geometry import CameraPath, SceneError, SceneState, scene_primitives
-from .markers import marker_array
+from .markers import MarkerArrayBuilder
 
 SCENE_TOPIC = itf.SCENE_MARKERS.name
 _CAMERA_POSES_KEPT = 256  # camera poses kept to place an estimate of a recent image
@@ -93,6 +93,7 @@ class SceneNode(GraphNode):
         self._path_ns = -1  # stamp of the newest camera pose on the path
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
         self._last_drawn_ns: int | None = None
+        self._markers = MarkerArrayBuilder()
         self.counted_subscription(JointState, itf.JOINT_STATES.name, self._on_joint_state)
         self.counted_subscription(PoseStamped, itf.CAMERA_POSE.name, self._on_camera_pose)
         self.counted_subscription(PoseStamped, itf.OBJECT_POSE.name, self._on_estimate)
@@ -162,7 +163,7 @@ class SceneNode(GraphNode):
     def _publish(self) -> None:
         if self._q is None:
             return
-        self._pub.publish(marker_array(scene_primitives(self.state()), self._stamp_ns))
+        self._pub.publish(self._markers.build(scene_primitives(self.state()), self._stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
