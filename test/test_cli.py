@@ -25,6 +25,7 @@ def run_cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.Completed
     )
 
 
+@pytest.mark.slow  # the whole 20 s scenario through `crs-pbvs run` in a subprocess, bag and 8 figures: CI
 @pytest.mark.ros
 def test_run_records_plots_and_summarises_a_converged_run(tmp_path):
     done = run_cli("run", "--out", str(tmp_path), "--name", "r", cwd=tmp_path)
