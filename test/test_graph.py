@@ -264,3 +264,21 @@ def test_bag_of_an_in_process_run_holds_every_message(scenario, tmp_path) -> Non
     for topic in ("/joint_states", "/camera/features", "/object_pose", "/joint_velocity_controller/commands"):
         assert counts[topic] == published[topic]
     assert late == 0
+
+
+def test_a_message_the_graph_did_not_publish_stops_the_run(graph: InProcessGraph) -> None:
+    """A command from outside the graph's nodes (another participant on the domain) is not taken for one of the
+    graph's: the tick's delivery count and per-topic check name it instead of completing the tick early."""
+    from crs_common.ros import interfaces as itf
+    from crs_common.ros.node import qos_profile
+
+    foreign = rclpy.create_node("foreign_commander", context=graph.context)
+    graph.add_node(foreign)
+    pub = foreign.create_publisher(itf.JOINT_COMMANDS.msg_type(), itf.JOINT_COMMANDS.name,
+                                   qos_profile(itf.JOINT_COMMANDS))  # fmt: skip
+    assert graph.spin_until(lambda: pub.get_subscription_count() >= 2, 10.0)  # robot_sim and the monitor
+    graph.step()
+    pub.publish(rc.command_array(np.zeros(len(JOINT_NAMES))))
+    with pytest.raises(GraphError, match=r"but the graph published \d+: another process"):
+        for _ in range(100):
+            graph.step()
