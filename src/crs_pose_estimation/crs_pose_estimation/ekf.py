@@ -17,9 +17,10 @@ rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sig
 and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
 to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
 gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (LAPACK ``posv``, no explicit
-inverse); the covariance update (eq. (23)) is written in Joseph form, ``(I - KC) P (I - KC)^T + K R K^T``,
-and symmetrised, so that it stays symmetric positive definite. Angles are wrapped into [-pi, pi) after
-every update (the measurement function is 2 pi periodic, so wrapping changes nothing else).
+inverse); the covariance update (eq. (23)) is ``P - (P C^T) K^T``, which for this gain equals the Joseph form
+``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested against it), and is symmetrised.
+Angles are wrapped into [-pi, pi) after every update (the measurement function is 2 pi periodic, so wrapping
+changes nothing else).
 
 The paper's tuning "r = 1000, q = 0.01" has no units. Our reading, available as
 :meth:`PoseEKF.with_paper_tuning`: ``R = r I`` in px^2 (a pixel noise of sqrt(1000) = 31.6 px) and a
@@ -77,7 +78,15 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
-from crs_common.se3 import euler_rate_matrix, euler_zyx, make_T, rotation_zyx
+from crs_common.se3 import (
+    euler_rate_matrix,
+    euler_rate_matrix_derivative,
+    euler_rate_matrix_inverse,
+    euler_zyx,
+    make_T,
+    rotation_zyx,
+    rotation_zyx_rows,
+)
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -107,34 +116,6 @@ DEFAULT_RECENTRE_THRESHOLD = 0.3
 #: Paper's values (units not stated there), see :meth:`PoseEKF.with_paper_tuning`.
 PAPER_R = 1000.0
 PAPER_Q = 0.01
-
-
-def euler_rate_matrix_inverse(phi: float, alpha: float) -> FloatArray:
-    """``E^-1`` (3,3) of :func:`crs_common.se3.euler_rate_matrix`: ZYX angle rates from the angular velocity.
-
-    ``dalpha = -sin(phi) w_x + cos(phi) w_y``, ``dpsi = (cos(phi) w_x + sin(phi) w_y) / cos(alpha)`` and
-    ``dphi = w_z + sin(alpha) dpsi``: infinite at alpha = +-pi/2 (gimbal lock).
-    """
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    inv_ca = 1.0 / ca if ca != 0.0 else math.inf
-    return np.array([[sa * cf * inv_ca, sa * sf * inv_ca, 1.0], [-sf, cf, 0.0], [cf * inv_ca, sf * inv_ca, 0.0]])
-
-
-def euler_rate_matrix_derivative(theta: ArrayLike, rate: ArrayLike) -> FloatArray:
-    """``d(E(theta) rate)/dtheta`` (3,3) for ``theta = (phi, alpha, psi)`` (E does not depend on psi)."""
-    t = np.asarray(theta, dtype=np.float64)
-    r = np.asarray(rate, dtype=np.float64)
-    phi, alpha, v1, v2 = float(t[0]), float(t[1]), float(r[1]), float(r[2])
-    cf, sf = math.cos(phi), math.sin(phi)
-    ca, sa = math.cos(alpha), math.sin(alpha)
-    return np.array(
-        [
-            [-cf * v1 - sf * ca * v2, -cf * sa * v2, 0.0],
-            [-sf * v1 + cf * ca * v2, -sf * sa * v2, 0.0],
-            [0.0, -ca * v2, 0.0],
-        ]
-    )
 
 
 def chart_change_jacobian(
@@ -255,6 +236,7 @@ class PoseEKF:
         self._P_h[:, 3] = 1.0
         self._P_h_chart = self._P_h.copy()  # [R_ref P_o 1]: the model points seen in the chart
         self._R_ref = np.eye(3)
+        self._R_ref_rows = self._R_ref.tolist()
         self._pixel_var_eye: dict[int, FloatArray] = {}
         self._pixel_var = self.pixel_sigma**2
         self._all_points = np.ones(n_obj, dtype=bool)  # point_mask of a frame with every point used (read-only)
@@ -294,13 +276,9 @@ class PoseEKF:
 
     @classmethod
     def with_paper_tuning(
-        cls,
-        camera: PinholeCamera,
-        object_points: ArrayLike = CUBE_POINTS,
-        r: float = PAPER_R,
-        q: float = PAPER_Q,
+        cls, camera: PinholeCamera, object_points: ArrayLike = CUBE_POINTS, r: float = PAPER_R, q: float = PAPER_Q,
         **options: object,
-    ) -> PoseEKF:
+    ) -> PoseEKF:  # fmt: skip
         """The paper's ``r = 1000, q = 0.01`` read as ``R = r I`` px^2 and a discrete ``Q = q I`` per step."""
         return cls(camera, object_points, pixel_sigma=math.sqrt(r), discrete_process_noise=q, **options)  # type: ignore[arg-type]
 
@@ -419,6 +397,7 @@ class PoseEKF:
 
     def _set_reference(self, R_ref: FloatArray) -> None:
         self._R_ref = R_ref
+        self._R_ref_rows = R_ref.tolist()
         self._P_h_chart[:, :3] = self.object_points @ R_ref.T
 
     def _recentre(self) -> None:
@@ -518,7 +497,8 @@ class PoseEKF:
         :meth:`update` (a rejected update keeps the prediction: symmetrised there).
         """
         cached = self._transition
-        if cached is not None and cached[0] == dt:  # the usual case: frames at a fixed rate
+        # the usual case: frames at a fixed rate, whose stamps k / rate give the same dt to within a few ulp
+        if cached is not None and abs(cached[0] - dt) <= 1e-12 * dt:
             _, A, At, Q = cached
         else:
             A = self._eye12.copy()
@@ -541,14 +521,11 @@ class PoseEKF:
         ``W`` is a buffer of the filter: only its 39 pose-dependent entries are written per call.
         """
         tx, ty, tz, phi, alpha, psi = pose.tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_zyx_rows(phi, alpha, psi)  # R of eq. (1)
         cf, sf = math.cos(phi), math.sin(phi)
         ca, sa = math.cos(alpha), math.sin(alpha)
         cp, sp = math.cos(psi), math.sin(psi)
         fx, fy, cx, cy = self._intrinsics
-        # rows of K R (R of eq. (1)); Z row = R row 2
-        r20, r21, r22 = -sa, ca * sp, ca * cp
-        r00, r01, r02 = cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp
-        r10, r11, r12 = sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp
         # dR/dalpha term by term; dR/dphi = [z]x R (rows -R1, R0, 0); dR/dpsi = R [x]x (columns 0, R2, -R1)
         a00, a01, a02 = -cf * sa, cf * ca * sp, cf * ca * cp
         a10, a11, a12 = -sf * sa, sf * ca * sp, sf * ca * cp
@@ -677,13 +654,12 @@ class PoseEKF:
         self._stamp = stamp
         if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
             return self._reject(x, P)
-        K = X[:, :12].T  # (12, 2m), eq. (21)
-        x += PHt @ X[:, 12]  # eq. (22): K nu (x is the prediction's own array)
-        IKH = self._eye12.copy()
-        IKH[:, :6] -= K @ Hp
-        Pn = IKH @ P @ IKH.T
-        Pn += self._pixel_var * (K @ K.T)  # eq. (23), Joseph form
-        Pn += Pn.T  # symmetrised: (Pn + Pn^T) / 2
+        # K = P H^T S^-1 = X[:, :12]^T (12, 2m), eq. (21); eq. (22): x += K nu (x is the prediction's own array)
+        x += PHt @ X[:, 12]
+        # eq. (23) as P - K (P H^T)^T = P - (P H^T) K^T: equal to the Joseph form (I - KH) P (I - KH)^T + K R K^T
+        # for this (optimal) gain, since K S K^T = K (P H^T)^T; symmetrised (Pn + Pn^T) / 2
+        Pn = P - PHt @ X[:, :12]
+        Pn += Pn.T
         Pn *= 0.5
         self._x, self._P = x, Pn
         self.rejected = False
@@ -708,21 +684,19 @@ class PoseEKF:
         if max(abs(a), abs(b), abs(c)) > self.recentre_threshold:
             self._recentre()
             a = b = c = 0.0
-        cf, sf = math.cos(a), math.sin(a)
-        ca, sa = math.cos(b), math.sin(b)
-        cp, sp = math.cos(c), math.sin(c)
-        Rc = np.array(
-            (
-                (cf * ca, cf * sa * sp - sf * cp, cf * sa * cp + sf * sp),
-                (sf * ca, sf * sa * sp + cf * cp, sf * sa * cp - cf * sp),
-                (-sa, ca * sp, ca * cp),
+        # R(theta_c) R_ref on floats: the rows of R(theta_c) (eq. (1)) times the columns of R_ref
+        (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._R_ref_rows
+        tx, ty, tz = x[:3].tolist()
+        rows = []
+        for q0, q1, q2 in rotation_zyx_rows(a, b, c):
+            rows.append(
+                [q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22]
             )
-        )
-        T = np.empty((4, 4))
-        np.matmul(Rc, self._R_ref, out=T[:3, :3])
-        T[:3, 3] = self._x[:3]
-        T[3] = (0.0, 0.0, 0.0, 1.0)
-        return T
+        rows[0].append(tx)
+        rows[1].append(ty)
+        rows[2].append(tz)
+        rows.append([0.0, 0.0, 0.0, 1.0])
+        return np.array(rows)
 
     def _pixel_variance_eye(self, dim: int) -> FloatArray:
         """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""

@@ -187,7 +187,8 @@ class GraphNode(Node):
 
     Publishers and subscriptions created through :meth:`counted_publisher` / :meth:`counted_subscription`
     count messages per topic in :attr:`published` and :attr:`received` (a message counts as received once
-    its callback has returned), which the in-process graph uses to know that a tick is complete.
+    its callback has returned), which the in-process graph uses to know that a tick is complete; with a
+    :attr:`ledger` set (by that graph) they also keep its count of deliveries still owed up to date.
     """
 
     def __init__(self, node_name: str, specs: Sequence[ParamSpec], **kwargs: Any) -> None:
@@ -195,6 +196,7 @@ class GraphNode(Node):
         self.published: Counter[str] = Counter()
         self.published_before_matched: Counter[str] = Counter()  # see CountedPublisher
         self.received: Counter[str] = Counter()
+        self.ledger: DeliveryLedger | None = None
         self.subscribed_topics: set[str] = set()
         self._specs = {s.name: s for s in specs}
         for spec in specs:
@@ -249,6 +251,8 @@ class GraphNode(Node):
                 callback(msg)
             finally:
                 self.received[holder["topic"]] += 1
+                if self.ledger is not None:
+                    self.ledger.pending -= 1
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
         holder["topic"] = sub.topic_name
@@ -268,8 +272,20 @@ class GraphNode(Node):
         return int(self.get_clock().now().nanoseconds)
 
 
+class DeliveryLedger:
+    """The deliveries a set of :class:`GraphNode` still owes: a publish on a topic adds ``fanout[topic]`` (the
+    number of the set's nodes subscribed to it), a finished counted callback takes one off. O(1) per message,
+    so a graph can tell between two spins whether anything is still in flight (``pending > 0``)."""
+
+    __slots__ = ("fanout", "pending")
+
+    def __init__(self) -> None:
+        self.fanout: dict[str, int] = {}
+        self.pending = 0
+
+
 class CountedPublisher(Generic[MsgT]):
-    """A publisher that counts what it sends in its node's :attr:`GraphNode.published`.
+    """A publisher that counts what it sends in its node's :attr:`GraphNode.published` (and ledger).
 
     It also counts, in :attr:`GraphNode.published_before_matched`, the messages it sent before it had
     matched the most subscriptions it has had so far: a volatile subscription gets nothing sent before its
@@ -293,7 +309,10 @@ class CountedPublisher(Generic[MsgT]):
             self._sent_before_match = self._sent
         self.publisher.publish(msg)
         self._sent += 1
-        self._node.published[self.topic_name] += 1
+        node = self._node
+        node.published[self.topic_name] += 1
+        if node.ledger is not None:
+            node.ledger.pending += node.ledger.fanout.get(self.topic_name, 0)
 
 
 SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
