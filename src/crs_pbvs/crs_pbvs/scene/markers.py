@@ -29,6 +29,18 @@ _TYPE_TO_KIND: dict[int, Kind] = {
 }  # fmt: skip
 
 
+def _style(m: Marker, primitive: Primitive) -> None:
+    """Write ``primitive``'s line width (or sphere size) and colour into ``m`` in place."""
+    w = float(primitive.width)
+    m.scale.x = w
+    if primitive.kind == "sphere_list":
+        m.scale.y = w
+        m.scale.z = w
+    r, g, b, a = primitive.colour
+    c = m.color
+    c.r, c.g, c.b, c.a = float(r), float(g), float(b), float(a)
+
+
 def primitive_marker(primitive: Primitive, stamp_ns: int) -> Marker:
     """One ADD marker of ``primitive`` in base_link."""
     m = Marker()
@@ -38,13 +50,8 @@ def primitive_marker(primitive: Primitive, stamp_ns: int) -> Marker:
     m.type = _KIND_TO_TYPE[primitive.kind]
     m.action = Marker.ADD
     m.pose.orientation.w = 1.0
-    w = float(primitive.width)
-    m.scale.x = w
-    if primitive.kind == "sphere_list":
-        m.scale.y = w
-        m.scale.z = w
-    r, g, b, a = primitive.colour
-    m.color = ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+    m.color = ColorRGBA()
+    _style(m, primitive)
     m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in primitive.points]
     return m
 
@@ -83,14 +90,7 @@ class MarkerArrayBuilder:
                 m = self._markers[primitive.name] = primitive_marker(primitive, stamp_ns)
             else:
                 rc.fill_header(m.header, stamp_ns, BASE_FRAME)
-                w = float(primitive.width)
-                m.scale.x = w
-                if primitive.kind == "sphere_list":
-                    m.scale.y = w
-                    m.scale.z = w
-                r, g, b, a = primitive.colour
-                c = m.color
-                c.r, c.g, c.b, c.a = float(r), float(g), float(b), float(a)
+                _style(m, primitive)
             out = []
             for x, y, z in np.asarray(primitive.points, dtype=np.float64).reshape(-1, 3).tolist():
                 xyz = (x, y, z)
