@@ -24,12 +24,20 @@ form on floats; they run on every estimate).
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from .validation import CrsValueError, FloatArray, as_float_array
+
+
+def _rotation() -> Any:
+    """scipy's ``Rotation`` class, imported on first use: ``scipy.spatial`` is about half of every node's
+    import time (0.5-1 s on this machine), and the nodes' hot paths use the closed forms below instead."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 class TransformError(CrsValueError):
@@ -59,7 +67,7 @@ def make_T(R_a_b: ArrayLike, t_a_b: ArrayLike, *, check: bool = True) -> FloatAr
 def euler_to_T(pose: ArrayLike) -> FloatArray:
     """``T_a_b`` from ``[x, y, z, phi, alpha, psi]``: translation (m) and ZYX Euler angles (rad), eq. (1)."""
     w = as_float_array(pose, (6,), "pose [x, y, z, phi, alpha, psi]", TransformError)
-    return make_T(Rotation.from_euler("ZYX", w[3:]).as_matrix(), w[:3])
+    return make_T(_rotation().from_euler("ZYX", w[3:]).as_matrix(), w[:3])
 
 
 def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
@@ -68,7 +76,7 @@ def T_to_euler(T_a_b: ArrayLike) -> FloatArray:
     At the Euler singularity (alpha = +-pi/2) scipy picks one of the equivalent angle sets.
     """
     T = check_transform(T_a_b)
-    euler = Rotation.from_matrix(T[:3, :3]).as_euler("ZYX")
+    euler = _rotation().from_matrix(T[:3, :3]).as_euler("ZYX")
     return np.concatenate([T[:3, 3], euler])
 
 
@@ -184,7 +192,7 @@ def thetau(R_a_b: ArrayLike) -> FloatArray:
     R = as_float_array(R_a_b, (3, 3), "rotation", TransformError)
     rows = R.ravel().tolist()
     if not _orthonormal_exact(*rows):
-        return np.asarray(Rotation.from_matrix(R).as_rotvec(), dtype=np.float64)
+        return np.asarray(_rotation().from_matrix(R).as_rotvec(), dtype=np.float64)
     return np.array(thetau_values(*rows))
 
 
@@ -197,7 +205,7 @@ def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
 def tu_to_T(tu: ArrayLike) -> FloatArray:
     """Inverse of :func:`T_to_tu`."""
     v = as_float_array(tu, (6,), "[t; theta*u]", TransformError)
-    return make_T(Rotation.from_rotvec(v[3:]).as_matrix(), v[:3])
+    return make_T(_rotation().from_rotvec(v[3:]).as_matrix(), v[:3])
 
 
 def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
@@ -209,7 +217,7 @@ def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
     T = check_transform(T_a_b)
     rows = T[:3, :3].ravel().tolist()
     if not _orthonormal_exact(*rows):
-        return np.asarray(Rotation.from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
+        return np.asarray(_rotation().from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
     x, y, z, w = quaternion_values(*rows)
     n = math.sqrt(x * x + y * y + z * z + w * w)
     return np.array([x / n, y / n, z / n, w / n])
