@@ -112,39 +112,42 @@ def _flag(rms: float, threshold: float) -> tuple[bool, str]:
     return False, ""
 
 
+@dataclass(frozen=True)
+class SingleFrameOptions:
+    """The options of the single-frame estimators (each field names the estimators that read it)."""
+
+    tolerance: float = POSIT_TOLERANCE  #: posit, posit_refined: POSIT's convergence tolerance
+    max_iterations: int = POSIT_MAX_ITERATIONS  #: posit, posit_refined: POSIT's iteration cap
+    refine_iterations: int = REFINE_MAX_ITERATIONS  #: posit_refined: Levenberg-Marquardt iteration cap
+    flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX  #: all: RMS (px) above which an estimate is flagged
+    ransac_threshold_px: float = DEFAULT_THRESHOLD_PX  #: posit_ransac: the consensus threshold, px
+    ransac_seed: int = 0  #: posit_ransac: seed of the minimal-set order
+
+
 class SingleFrameEstimator:
     """POSIT, refined POSIT, EPnP or POSIT in RANSAC behind :class:`PoseEstimator`; always initialised.
 
-    ``posit_ransac`` takes ``ransac_threshold_px`` (the consensus threshold, px) and ``ransac_seed``; its
-    minimal-set order is seeded, so the same image gives the same estimate.
+    ``options`` are the keywords of :class:`SingleFrameOptions`. ``posit_ransac``'s minimal-set order is
+    seeded (``ransac_seed``), so the same image gives the same estimate.
     """
 
     def __init__(
-        self,
-        name: str,
-        camera: PinholeCamera,
-        object_points: ArrayLike = CUBE_POINTS,
-        *,
-        tolerance: float = POSIT_TOLERANCE,
-        max_iterations: int = POSIT_MAX_ITERATIONS,
-        refine_iterations: int = REFINE_MAX_ITERATIONS,
-        flag_reprojection_px: float = DEFAULT_FLAG_REPROJECTION_PX,
-        ransac_threshold_px: float = DEFAULT_THRESHOLD_PX,
-        ransac_seed: int = 0,
+        self, name: str, camera: PinholeCamera, object_points: ArrayLike = CUBE_POINTS, **options: Any
     ) -> None:
         if name not in SINGLE_FRAME_NAMES:
             raise UnknownEstimatorError(
                 f"single-frame estimator: expected one of {', '.join(SINGLE_FRAME_NAMES)}, got {name!r}"
             )
+        o = SingleFrameOptions(**options)
         self.name = name
         self.camera = camera
         self.object_points = check_object_points(object_points)
-        self.tolerance = tolerance
-        self.max_iterations = max_iterations
-        self.refine_iterations = refine_iterations
-        self.flag_reprojection_px = float(flag_reprojection_px)
-        self.ransac_threshold_px = float(ransac_threshold_px)
-        self.ransac_seed = int(ransac_seed)
+        self.tolerance = o.tolerance
+        self.max_iterations = o.max_iterations
+        self.refine_iterations = o.refine_iterations
+        self.flag_reprojection_px = float(o.flag_reprojection_px)
+        self.ransac_threshold_px = float(o.ransac_threshold_px)
+        self.ransac_seed = int(o.ransac_seed)
 
     @property
     def initialised(self) -> bool:
