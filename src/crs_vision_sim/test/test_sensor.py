@@ -1,12 +1,13 @@
 """Simulated image features: exact projection, seeded noise, NaN rows for hidden points."""
 
+import cv2
 import numpy as np
 import pytest
 
 from crs_common.se3 import euler_to_T
 from crs_vision_sim.camera import CameraError, PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS, transform_points
-from crs_vision_sim.sensor import image_features
+from crs_vision_sim.sensor import FeatureProjector, image_features
 
 T_camera_object = euler_to_T([0.02, -0.03, 0.5, 0.3, -0.2, 0.1])
 
@@ -51,3 +52,72 @@ def test_noise_needs_a_generator_and_a_valid_sigma():
         image_features(PinholeCamera(), T_camera_object, pixel_noise=1.0)
     with pytest.raises(CameraError, match="pixel_noise"):
         image_features(PinholeCamera(), T_camera_object, pixel_noise=-1.0, rng=np.random.default_rng())
+
+
+def _random_poses(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Poses with the cube anywhere from well inside the image to straddling its borders or behind the camera."""
+    poses = []
+    for _ in range(n):
+        xyz = [rng.uniform(-0.6, 0.6), rng.uniform(-0.5, 0.5), rng.uniform(-0.1, 1.5)]
+        poses.append(euler_to_T([*xyz, *rng.uniform(-np.pi, np.pi, 3)]))
+    return poses
+
+
+def _general_path(cam, T, points, model):
+    """The masked general path the lean one replaces: transform, then PinholeCamera.features."""
+    return cam.features(transform_points(T, points), model=model, reference_depth=float(T[2, 3]))
+
+
+@pytest.mark.parametrize("model", ["perspective", "scaled_orthographic"])
+def test_lean_path_is_bit_identical_to_the_general_path_on_random_poses(model):
+    cam = PinholeCamera()
+    rng = np.random.default_rng(12)
+    projector = FeatureProjector(cam, CUBE_POINTS, model)
+    cases = {"all visible": 0, "some hidden": 0}
+    for T in _random_poses(rng, 3000):
+        expected = _general_path(cam, T, CUBE_POINTS, model)
+        np.testing.assert_array_equal(image_features(cam, T, model=model), expected)
+        np.testing.assert_array_equal(projector.project(T), expected)
+        cases["some hidden" if np.isnan(expected).any() else "all visible"] += 1
+    assert min(cases.values()) > 300, cases  # both branches exercised
+
+
+def test_lean_path_matches_opencv_project_points():
+    cam = PinholeCamera()
+    rng = np.random.default_rng(13)
+    projector = FeatureProjector(cam)
+    checked = 0
+    for T in _random_poses(rng, 2000):
+        uv = projector.project(T)
+        if np.isnan(uv).any():
+            continue
+        rvec, _ = cv2.Rodrigues(T[:3, :3])
+        ref, _ = cv2.projectPoints(CUBE_POINTS, rvec, T[:3, 3], cam.K, None)
+        np.testing.assert_allclose(uv, ref.reshape(-1, 2), rtol=1e-12, atol=1e-9)
+        checked += 1
+    assert checked > 300
+
+
+def test_projector_with_noise_draws_as_image_features():
+    cam = PinholeCamera()
+    poses = _random_poses(np.random.default_rng(14), 200)
+    projector = FeatureProjector(cam, CUBE_POINTS, pixel_noise=0.7, rng=np.random.default_rng(3))
+    rng = np.random.default_rng(3)
+    for T in poses:
+        np.testing.assert_array_equal(
+            projector.project(T), image_features(cam, T, pixel_noise=0.7, rng=rng)
+        )
+
+
+def test_projector_checks_its_inputs_once():
+    cam = PinholeCamera()
+    with pytest.raises(CameraError, match="projection model"):
+        FeatureProjector(cam, model="fisheye")  # type: ignore[arg-type]
+    with pytest.raises(CameraError, match="rng"):
+        FeatureProjector(cam, pixel_noise=1.0)
+    with pytest.raises(CameraError, match="points"):
+        FeatureProjector(cam, np.zeros((8, 2)))
+    with pytest.raises(CameraError, match="camera"):
+        FeatureProjector("camera")  # type: ignore[arg-type]
+    with pytest.raises(CameraError, match="projection model"):
+        image_features(cam, T_camera_object, model="fisheye")  # type: ignore[arg-type]
