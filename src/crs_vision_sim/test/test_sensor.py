@@ -104,9 +104,7 @@ def test_projector_with_noise_draws_as_image_features():
     projector = FeatureProjector(cam, CUBE_POINTS, pixel_noise=0.7, rng=np.random.default_rng(3))
     rng = np.random.default_rng(3)
     for T in poses:
-        np.testing.assert_array_equal(
-            projector.project(T), image_features(cam, T, pixel_noise=0.7, rng=rng)
-        )
+        np.testing.assert_array_equal(projector.project(T), image_features(cam, T, pixel_noise=0.7, rng=rng))
 
 
 def test_projector_checks_its_inputs_once():

@@ -1,7 +1,7 @@
 """The ROS-free closed-loop check: arm kinematics + camera + an estimator + the PBVS law, at fixed rates.
 
 A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step``, the
-Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features``, the
+Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features`` (as its checked-once ``FeatureProjector``), the
 estimators of ``crs_pose_estimation`` and :class:`crs_pbvs.control.PBVSController`), so that the law
 is tested in seconds without DDS.
 
@@ -42,7 +42,7 @@ from crs_robot_sim.integrator import euler_step
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.faults import DelayLine, FaultInjector, estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
-from crs_vision_sim.sensor import image_features
+from crs_vision_sim.sensor import FeatureProjector, image_features
 
 from ..control import ControlError, ControllerConfig, ControlStatus, PBVSController
 from .scenario import Scenario
@@ -213,6 +213,7 @@ def run_closed_loop(
     cam_true = np.empty((n_frames, 4, 4))
     cam_est = np.empty((n_frames, 4, 4))
     cam_uv = np.empty((n_frames, n_points, 2))
+    project = FeatureProjector(cam, points, model, noise, rng).project  # camera, points, model checked once
     image_faults = scenario.faults.image_faults  # without them the injector would hand every frame on unchanged
     latest: FloatArray | None = None
     latest_cov: FloatArray | None = None  # the estimate's covariance over [x y z w_x w_y w_z], where it has one
@@ -247,7 +248,7 @@ def run_closed_loop(
             t_img = k_cam * dt_cam
             q_img = q + (t_img - t) * step.qdot
             T_true = true_pose(q_img)
-            uv = image_features(cam, T_true, points, model, noise, rng)
+            uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
             dropped = False
             if image_faults:
                 frame = injector.apply(uv)
