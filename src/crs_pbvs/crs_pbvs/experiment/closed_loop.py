@@ -1,9 +1,9 @@
 """The ROS-free closed-loop check: arm kinematics + camera + an estimator + the PBVS law, at fixed rates.
 
 A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step``, the
-Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features`` (as its checked-once ``FeatureProjector``), the
-estimators of ``crs_pose_estimation`` and :class:`crs_pbvs.control.PBVSController`), so that the law
-is tested in seconds without DDS.
+Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features`` as its
+checked-once ``FeatureProjector``, the estimators of ``crs_pose_estimation`` and
+:class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
 
 Timing. Control ticks are ``t_n = n / control_rate``. At each tick the controller sees the latest pose
 estimate, its command is integrated over one control period (saturation and joint-limit clamping in the
