@@ -9,10 +9,14 @@ Two parts, run one after the other (``make soak`` runs both with the defaults):
   growing by design) is reset every simulated minute; what is measured is the nodes, the executor and the
   bag writer. Messages: the bag's per-topic counts (metadata.yaml and rosbags, an independent reader)
   against the graph's published counts.
-- ``multiprocess``: the four executables and the recorder as processes for ``--wall-duration`` s of wall
-  time (default 600). The nodes are stopped first (SIGINT, robot first), the recorder last, so that every
-  published message can reach the bag; messages: the bag's per-topic counts against the "published {...}"
-  line every node logs at shutdown.
+- ``multiprocess``: the four executables, the scene node and the recorder as processes for
+  ``--wall-duration`` s of wall time (default 600); the recorder starts first, the arm (which every other
+  node follows) last. The nodes are stopped first (SIGINT, robot first), the recorder last, so that every
+  published message can reach the bag. Messages: the bag's per-topic counts against the line every node
+  logs at shutdown, "published {...}, before the last subscription matched {...}": a volatile reader gets
+  nothing its writer sent before DDS discovery matched the two (``ros2 bag record`` alike), so what must
+  be in the bag is every message sent after its publisher's last subscription matched, exactly counted by
+  the publisher (``crs_common.ros.node.CountedPublisher``); fewer is a loss, more a foreign publisher.
 
 Each process's resident memory (VmRSS of /proc/<pid>/status) and open descriptors (/proc/<pid>/fd) are
 sampled every ``--period`` s; growth = last sample - the sample at the end of the warm-up (the first
@@ -30,6 +34,7 @@ import json
 import os
 import re
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -68,7 +73,10 @@ class Samples:
         end = self.t[-1] * warmup
         k = next(i for i, t in enumerate(self.t) if t >= end)
         k = min(k, len(self.t) - 2)
+        # The least-squares slope after the warm-up: a steady creep shows there even when the growth is small.
+        slope = statistics.linear_regression(self.t[k:], self.rss_mb[k:]).slope if len(self.t) - k >= 2 else 0.0
         return {
+            "rss_slope_mb_per_h": slope * 3600.0,
             "rss_warm_mb": self.rss_mb[k],
             "rss_last_mb": self.rss_mb[-1],
             "rss_growth_mb": self.rss_mb[-1] - self.rss_mb[k],
@@ -141,8 +149,11 @@ def run_inprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, objec
         next_sample = t0
         while proc.poll() is None:
             now = time.monotonic()
-            samples.add(now - t0, proc.pid)
             done = out.read_text().splitlines()
+            finished = any(line.startswith("t_sim ") and float(line.split()[1]) >= args.sim_duration - 1e-6
+                           for line in done[-2:])
+            if not finished:  # the graph is closing: what it frees there is not the run's figure
+                samples.add(now - t0, proc.pid)
             memory = f"RSS {samples.rss_mb[-1]:.1f} MB, {samples.fds[-1]} fds" if samples.t else ""
             print(f"  inprocess: wall {now - t0:.0f} s, {done[-1] if done else 'starting'}, {memory}", flush=True)
             next_sample += args.period
@@ -177,41 +188,8 @@ def run_inprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, objec
 # -- multi-process part ----------------------------------------------------------------------------------
 
 
-PUBLISHED_LINE = re.compile(r"published (\{.*\})")
-
-
-def process_start_ns(pid: int) -> int:
-    """Wall-clock start time of a process, ns since the epoch (/proc/<pid>/stat starttime + boot time)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    ticks = int(fields[19])  # field 22 of stat(5); the split starts at field 3
-    stat = Path("/proc/stat").read_text().splitlines()
-    boot = next(int(line.split()[1]) for line in stat if line.startswith("btime"))
-    return int((boot + ticks / os.sysconf("SC_CLK_TCK")) * 1e9)
-
-
-def start_up_allowance(bag: Path, robot_start_ns: int) -> dict[str, int]:
-    """Per topic, how many messages can have been published before the recorder had matched the publisher.
-
-    A volatile reader gets nothing a writer sent before DDS discovery matched them (``ros2 bag record``
-    alike). Everything in the graph follows the arm, which starts last, so a topic can have lost at most
-    its rate times (first recorded publish time - the arm's process start); the rate is the bag's.
-    """
-    from crs_pbvs.bag.reader import open_bag
-
-    first: dict[str, int] = {}
-    last: dict[str, int] = {}
-    count: Counter[str] = Counter()
-    with open_bag(bag) as reader:
-        for m in reader.messages():
-            first.setdefault(m.topic, m.publish_time_ns)
-            last[m.topic] = m.publish_time_ns
-            count[m.topic] += 1
-    out = {}
-    for topic, n in count.items():
-        span = (last[topic] - first[topic]) * 1e-9
-        rate = (n - 1) / span if span > 0 else 0.0
-        out[topic] = int(rate * max(0, first[topic] - robot_start_ns) * 1e-9) + 1
-    return out
+#: The line every GraphNode logs at shutdown (``crs_common.ros.node.run_node``).
+PUBLISHED_LINE = re.compile(r"published (\{[^}]*\}), before the last subscription matched (\{[^}]*\})")
 
 
 def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, dict[str, object]], list[str]]:
@@ -225,9 +203,9 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
     samples: dict[str, Samples] = {}
     published: Counter[str] = Counter()
     extra = {"robot_sim": ["-p", f"command_timeout:={args.command_timeout}"]}
+    # MultiProcessGraph starts the recorder first, the arm (which everything follows) last.
     with MultiProcessGraph(load_scenario(None), bag_dir=bag, extra_args=extra) as graph:
         t0 = time.monotonic()  # every process is up
-        robot_start_ns = process_start_ns(graph.processes["robot_sim"].pid)
         samples = {name: Samples() for name in graph.processes}
         end = t0 + args.wall_duration
         while time.monotonic() < end:
@@ -242,7 +220,8 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
             print(f"  multiprocess: wall {now - t0:.0f} s: {memory}", flush=True)
             graph.wait_for(lambda: False, min(args.period, max(0.0, end - time.monotonic())))
         # Nodes first (robot first, so the arm stops), each waited for; the recorder last.
-        order = [n for n in ("robot_sim", "pbvs_controller", "pose_estimator", "vision_sim") if n in graph.processes]
+        order = [n for n in ("robot_sim", "pbvs_controller", "pose_estimator", "vision_sim", "scene")
+                 if n in graph.processes]
         for name in [*order, "bag_recorder"]:
             proc = graph.processes[name]
             if proc.poll() is None:
@@ -252,16 +231,24 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
                 problems.append(f"multi-process: {name} exited {code}")
         logs = graph.logs()
     problems += [f"multi-process log: {line}" for line in log_problems(logs)]
+    before: Counter[str] = Counter()
     for match in PUBLISHED_LINE.finditer(logs):
         published.update(ast.literal_eval(match.group(1)))
+        before.update(ast.literal_eval(match.group(2)))
     meta, independent = bag_counts(bag)
-    recorded_topics = set(meta)
-    missing = {t: published[t] - meta[t] for t in published if t in recorded_topics and published[t] != meta[t]}
-    allowance = start_up_allowance(bag, robot_start_ns)
-    lost = {t: n for t, n in missing.items() if n < 0 or n > allowance.get(t, 0)}
+    # /tf is not published by any node: the recorder writes it into the bag from /joint_states (tf:=true).
+    from crs_pbvs.scene.tf import TF_TOPIC
+
+    recorded_topics = set(meta) - {TF_TOPIC}
+    # A volatile subscription gets nothing its writer sent before the two had matched (DDS discovery; `ros2
+    # bag record` alike); each publisher counts what it sent before its last subscription matched. Lost =
+    # a message sent after that and not in the bag.
+    lost = {t: published[t] - before[t] - meta[t] for t in recorded_topics if published[t] - before[t] > meta[t]}
+    surplus = {t: meta[t] - published[t] for t in recorded_topics if meta[t] > published[t]}
     if lost:
-        problems.append(f"multi-process bag: published - recorded per topic: {missing}, more than the messages "
-                        f"published before the recorder's first one could explain: {allowance}")
+        problems.append(f"multi-process bag: messages sent after the recorder matched and not recorded: {lost}")
+    if surplus:
+        problems.append(f"multi-process bag: more recorded than published (a foreign publisher?): {surplus}")
     if meta != independent:
         problems.append(f"multi-process bag: metadata.yaml {dict(meta)} != rosbags {dict(independent)}")
     figures: dict[str, dict[str, object]] = {}
@@ -269,9 +256,11 @@ def run_multiprocess(args: argparse.Namespace, work: Path) -> tuple[dict[str, di
         figures[name] = dict(s.figures(args.warmup))
     figures["bag"] = {
         "published": sum(published[t] for t in recorded_topics),
-        "recorded": sum(meta.values()),
-        "missing_at_start": missing,
-        "start_allowance": allowance,
+        "before_matched": sum(before[t] for t in recorded_topics),
+        "missing": {t: published[t] - meta[t] for t in recorded_topics if published[t] != meta[t]},
+        "before_per_topic": {t: before[t] for t in recorded_topics if before[t]},
+        "recorded": sum(meta[t] for t in recorded_topics),
+        "derived": meta[TF_TOPIC],
     }
     return figures, problems
 
@@ -289,7 +278,8 @@ def check_bounds(name: str, f: dict[str, object]) -> list[str]:
 def row(name: str, f: dict[str, object]) -> str:
     return (
         f"{name:<16} RSS {float(f['rss_warm_mb']):7.1f} -> {float(f['rss_last_mb']):7.1f} MB "  # type: ignore[arg-type]
-        f"(growth {float(f['rss_growth_mb']):+6.2f} MB, peak {float(f['rss_peak_after_warmup_mb']):7.1f})"  # type: ignore[arg-type]
+        f"(growth {float(f['rss_growth_mb']):+6.2f} MB, peak {float(f['rss_peak_after_warmup_mb']):7.1f}, "  # type: ignore[arg-type]
+        f"trend {float(f['rss_slope_mb_per_h']):+.2f} MB/h wall)"  # type: ignore[arg-type]
         f"   fds {f['fds_warm']} -> {f['fds_last']} (max {f['fds_max_after_warmup']})   {f['samples']} samples"
     )
 
@@ -303,8 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--camera-rate", type=float, default=0.0, help="in-process camera rate, Hz (0: scenario's)")
     parser.add_argument("--control-rate", type=float, default=0.0, help="in-process control rate, Hz (0: scenario's)")
     parser.add_argument("--command-timeout", type=float, default=0.5,
-                        help="multi-process robot_sim command_timeout, s (0.1 by default; on a shared, loaded "
-                        "machine commands come late and the arm warns, as it should)")
+                        help="multi-process robot_sim command_timeout, s (robot_sim's default is 0.1; on a shared "
+                        "machine at a load of 10-20 the controller process can be descheduled for longer, and then "
+                        "the arm stops and warns, as it should)")
     parser.add_argument("--period", type=float, default=5.0, help="sampling period, wall s")
     parser.add_argument("--warmup", type=float, default=0.2, help="fraction of each part that is warm-up")
     parser.add_argument("--bag", help=argparse.SUPPRESS)
@@ -332,10 +323,12 @@ def main(argv: list[str] | None = None) -> int:
             figs, p = run_multiprocess(args, work)
             problems += p
             bag = figs.pop("bag")
-            lines.append(f"multi-process: {args.wall_duration:g} s wall, "
-                         f"{bag['published']} messages published on recorded topics, {bag['recorded']} in the bag "
-                         f"(published before the recorder matched, per topic: {bag['missing_at_start'] or 'none'}; "
-                         f"bound {bag['start_allowance']})")
+            lines.append(f"multi-process: {args.wall_duration:g} s wall, {bag['published']} messages published on "
+                         f"recorded topics, {bag['before_matched']} of them before the publisher had matched its "
+                         f"last subscription ({bag['before_per_topic'] or 'none'}), {bag['recorded']} of them in the "
+                         f"bag "
+                         f"(published - recorded per topic: {bag['missing'] or 'none'}), "
+                         f"+ {bag['derived']} /tf written by the recorder")
             for name, f in figs.items():
                 problems += check_bounds(name, f)
                 lines.append("  " + row(name, f))

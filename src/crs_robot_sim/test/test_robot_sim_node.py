@@ -3,6 +3,7 @@ parameters validated as a whole."""
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from typing import Any
 
@@ -22,13 +23,22 @@ from crs_robot_sim.robot_sim_node import RobotSimNode
 
 pytestmark = pytest.mark.ros
 SIM = Parameter("use_sim_time", value=True)
+_NAMES = itertools.count()
 
 
 class Harness(NodeHarness[RobotSimNode]):
     """The node under test plus a probe node, one executor, and the simulated clock in the test's hands."""
 
     def __init__(self, overrides: list[Parameter]) -> None:
-        super().__init__(lambda context: RobotSimNode(context=context, parameter_overrides=[SIM, *overrides]), [SIM])
+        # A node name of its own: rcl keeps one /rosout publisher per node name and process, and a "robot_sim" of
+        # another test (an in-process graph's, freed later by the garbage collector) unregisters it when it
+        # goes, after which this node's log lines, asserted on below, never reach /rosout (seen in random order).
+        name = f"robot_sim_under_test_{next(_NAMES)}"
+        super().__init__(
+            lambda context: RobotSimNode(context=context, parameter_overrides=[SIM, *overrides],
+                                         cli_args=["--ros-args", "-r", f"__node:={name}"]),
+            [SIM],
+        )
         self.joint_states: list[JointState] = []
         self.poses: list[Any] = []
         self.logs: list[str] = []
@@ -109,6 +119,20 @@ def test_stale_command_stops_the_arm(harness: Harness) -> None:
     assert any("stale" in text for text in harness.logs) or harness.spin_until(
         lambda: any("stale" in text for text in harness.logs)
     )
+
+
+def test_a_late_tick_of_the_arm_itself_does_not_make_the_command_stale(harness: Harness) -> None:
+    """A tick that comes more than command_timeout after the previous one (this process was not scheduled):
+    the command fresh at the previous tick still applies; with no command after it, the next tick stops."""
+    harness.tick()
+    harness.command([0.2, 0.0, 0.0, 0.0, 0.0])
+    harness.tick()
+    timeout = harness.node.get_parameter("command_timeout").value
+    harness.now_ns += round(2 * timeout * 1e9) - round(1e9 / harness.node.config.control_rate)  # late by 2 timeouts
+    late = harness.tick()
+    assert late.velocity[0] == pytest.approx(0.2)
+    assert harness.tick().velocity[0] == 0.0  # no command came during the late period: stale now
+    assert harness.spin_until(lambda: any("stale" in t and "previous tick 0.010 s ago" in t for t in harness.logs))
 
 
 def test_wrong_length_command_is_rejected_with_a_reason(harness: Harness) -> None:
