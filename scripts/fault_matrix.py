@@ -42,6 +42,8 @@ from crs_pbvs.experiment.scenario import Scenario
 from crs_pbvs.experiment.sweep_grid import SweepSpec, load_sweep
 from crs_pbvs.experiment.sweep_grid import build_cases as build_sweep_cases
 
+#: crs-pbvs sweep's exit code when stopped by Ctrl-C or SIGTERM, every finished case on disk.
+INTERRUPTED = 130
 DEFAULT_MATRIX = Path(__file__).resolve().parents[1] / "sweeps" / "fault_matrix"
 
 
@@ -330,7 +332,13 @@ def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, sta
         cmd = [str(Path(sys.executable).with_name("crs-pbvs")), "sweep", str(sweep_file), "--out", str(folder),
                "--jobs", str(jobs)]  # fmt: skip
         print("$", " ".join(cmd), flush=True)
-        subprocess.run(cmd, check=True)
+        proc = subprocess.Popen(cmd)
+        try:
+            code = proc.wait()
+        except KeyboardInterrupt:  # the sweep got the same Ctrl-C: let it write its finished cases and exit
+            code = proc.wait()
+        if code not in (0, INTERRUPTED):
+            raise SystemExit(f"{' '.join(cmd)}: exit code {code}")
         for rec in pd.read_parquet(folder / "results.parquet").to_dict("records"):
             values = {str(k): v for k, v in rec.items() if str(k).startswith("faults.")}
             rows.append({
@@ -344,6 +352,9 @@ def _run_cli(matrix: Path, out: Path, jobs: int, cells: list[str] | None, *, sta
                 "failure": str(rec.get("failure") or ""),
                 "wall_s": float(rec.get("wall_time_s", math.nan)),
             })  # fmt: skip
+        if code == INTERRUPTED:  # Ctrl-C: the finished cases are on disk; tabulate them, run no further cell
+            print(f"interrupted: tabulating the finished cases (the same command again finishes {folder})")
+            break
     return rows, time.perf_counter() - t0
 
 
