@@ -194,6 +194,10 @@ def test_failure_reasons_come_from_the_controller_status_times():
     assert classify_failure(result(halted_singularity=1.0)) == "singularity"
     assert classify_failure(result(at_joint_limit=2.0, servoing=3.0)) == "joint limit"
     assert classify_failure(result(at_joint_limit=0.4, servoing=3.0)) == "too slow for the scenario duration"
+    misled = "estimate at the goal, true pose not (estimator bias or jitter)"
+    assert classify_failure(result(servoing=3.0, converged=4.0)) == misled
+    assert classify_failure(result(servoing=9.6, converged=0.4)) == "too slow for the scenario duration"
+    assert classify_failure(result(at_joint_limit=2.0, converged=4.0)) == "joint limit"  # in the order tested
     lost = SimpleNamespace(converged=False, status_time={"no_estimate": 3.0}, estimate_failures=5)
     assert classify_failure(lost) == "object out of view or estimator failed"
 

@@ -126,12 +126,18 @@ FAILURE_REASONS = (
     "object out of view or estimator failed",
     "singularity",
     "joint limit",
+    "estimate at the goal, true pose not (estimator bias or jitter)",
     "too slow for the scenario duration",
 )
 
 
 def classify_failure(result: Any) -> str:
-    """Why a run did not converge (``""`` when it did), from the controller's time per status (> 0.5 s counts)."""
+    """Why a run did not converge (``""`` when it did), from the controller's time per status (> 0.5 s counts).
+
+    A run whose controller spent over 0.5 s ``converged`` (the *estimated* error within tolerance) but whose
+    true error did not settle was misled by its estimates: a biased estimate (a calibration error) or one that
+    jumps in and out of the tolerance (outliers). Only what none of the reasons explains is "too slow".
+    """
     if result.converged:
         return ""
     statuses = {s for s, t in result.status_time.items() if t > 0.5}
@@ -141,7 +147,9 @@ def classify_failure(result: Any) -> str:
         return FAILURE_REASONS[1]
     if "at_joint_limit" in statuses:
         return FAILURE_REASONS[2]
-    return FAILURE_REASONS[3]
+    if "converged" in statuses:
+        return FAILURE_REASONS[3]
+    return FAILURE_REASONS[4]
 
 
 def warm_up() -> str:
