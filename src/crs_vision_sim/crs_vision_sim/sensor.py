@@ -17,7 +17,7 @@ from crs_common.se3 import check_transform
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera, ProjectionModel
-from .object_model import CUBE_POINTS, transform_points
+from .object_model import CUBE_POINTS
 
 
 def _check_noise(pixel_noise: float, rng: np.random.Generator | None) -> None:
@@ -28,20 +28,16 @@ def _check_noise(pixel_noise: float, rng: np.random.Generator | None) -> None:
 
 
 class FeatureProjector:
-    """:func:`image_features` for one camera, object and model, validated once at construction.
+    """:func:`image_features` for one camera, object and model, validated once at construction (the one
+    implementation: :func:`image_features` is a checked pose and one :meth:`project`).
 
     :meth:`project` trusts its pose (a finite rigid 4x4 float array, e.g. from the forward kinematics); the
     noise arguments are checked here. It is the hot path of the ROS-free closed loop.
     """
 
-    def __init__(
-        self,
-        camera: PinholeCamera,
-        object_points: ArrayLike = CUBE_POINTS,
-        model: ProjectionModel = "perspective",
-        pixel_noise: float = 0.0,
-        rng: np.random.Generator | None = None,
-    ) -> None:
+    def __init__(self, camera: PinholeCamera, object_points: ArrayLike = CUBE_POINTS,
+                 model: ProjectionModel = "perspective", pixel_noise: float = 0.0,
+                 rng: np.random.Generator | None = None) -> None:  # fmt: skip
         if not isinstance(camera, PinholeCamera):
             raise CameraError(f"camera: expected a PinholeCamera, got {type(camera).__name__}")
         if model not in PROJECTION_MODELS:
@@ -133,10 +129,4 @@ def image_features(
     Visibility is decided on the noise-free perspective image.
     """
     T = check_transform(T_camera_object, "T_camera_object")
-    if not (np.isfinite(pixel_noise) and pixel_noise >= 0):
-        raise CameraError(f"pixel_noise: expected a finite standard deviation >= 0 px, got {pixel_noise}")
-    P_c = transform_points(T, object_points)
-    if model not in PROJECTION_MODELS:
-        raise CameraError(f"projection model: expected one of {PROJECTION_MODELS}, got {model!r}")
-    _check_noise(pixel_noise, rng)
-    return _features(camera, _intrinsics(camera), P_c, model, float(T[2, 3]), pixel_noise, rng)
+    return FeatureProjector(camera, object_points, model, pixel_noise, rng).project(T)
