@@ -250,14 +250,21 @@ class GraphNode(Node):
             try:
                 callback(msg)
             finally:
-                self.received[holder["topic"]] += 1
-                if self.ledger is not None:
-                    self.ledger.pending -= 1
+                self.count_received(holder["topic"])
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
         holder["topic"] = sub.topic_name
         self.subscribed_topics.add(sub.topic_name)
         return sub
+
+    def count_received(self, topic: str) -> None:
+        """Count one message of ``topic`` as handled: in :attr:`received` and, for a topic this node subscribes
+        to (:attr:`subscribed_topics`), in the graph's :attr:`ledger`. A node whose subscriptions are not
+        :meth:`counted_subscription` (the bag recorder's own) calls this when its callback is done."""
+        self.received[topic] += 1
+        ledger = self.ledger
+        if ledger is not None and topic in self.subscribed_topics:
+            ledger.pending -= 1
 
     def topic_publisher(self, topic: Topic) -> CountedPublisher[Any]:
         """A counted publisher on a topic of the interface table, with the table's type and QoS."""

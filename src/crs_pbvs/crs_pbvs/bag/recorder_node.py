@@ -229,7 +229,7 @@ class BagRecorderNode(GraphNode):
     def _write_callback(self, topic: str) -> Callable[..., None]:
         clock = self.get_clock()
         writer = self.writer
-        received = self.received
+        count_received = self.count_received
         tf = self._tf if topic == itf.JOINT_STATES.name else None
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
@@ -248,7 +248,7 @@ class BagRecorderNode(GraphNode):
                     self.get_logger().error(f"recording stopped: {exc}")
                 raise
             finally:
-                received[topic] += 1
+                count_received(topic)
 
         return on_message
 
