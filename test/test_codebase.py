@@ -5,12 +5,14 @@
 - ZYX Euler conversions (scipy's ``from_euler``/``as_euler`` with ``"ZYX"``/``"zyx"``) live in one module;
 - the pose-error metric is one function;
 - no two modules (in one package or in two) define a public top-level class or function of the same name;
-- every ``package.xml`` declares what its package imports (project and ROS packages, rosdep keys).
+- every ``package.xml`` declares what its package imports (project and ROS packages, rosdep keys);
+- no library module imports ``scipy.stats`` when it is imported (it costs each process ~1.5 CPU-s).
 """
 
 from __future__ import annotations
 
 import ast
+import functools
 import importlib.metadata
 import re
 import sys
@@ -34,6 +36,7 @@ def _source_files() -> list[Path]:
     return [m for p in PACKAGES for m in _modules(p)] + sorted((ROOT / "scripts").rglob("*.py"))
 
 
+@functools.cache  # one parse per file for all the checks of the module (the trees are only read)
 def _tree(path: Path) -> ast.Module:
     return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
 
@@ -201,3 +204,29 @@ def test_the_package_graph_is_acyclic_with_the_core_at_the_bottom() -> None:
         assert ready, f"a dependency cycle among {sorted(set(PACKAGES) - set(order))}"
         order += ready
     assert deps["crs_common"] == set() and order[0] == "crs_common" and order[-1] == "crs_pbvs"
+
+
+def _import_time_imports(node: ast.AST) -> list[ast.Import | ast.ImportFrom]:
+    """The import statements that run when the module is imported: everywhere but inside function bodies."""
+    if isinstance(node, ast.Import | ast.ImportFrom):
+        return [node]
+    if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda):
+        return []
+    return [imp for child in ast.iter_child_nodes(node) for imp in _import_time_imports(child)]
+
+
+def test_no_module_imports_scipy_stats_at_import_time() -> None:
+    """``scipy.stats`` costs ~1.5 CPU-s to import, as much as the rest of a node's imports: every executable, each
+    multi-process test and each cycle of the shutdown stress test would pay it (the EKF's chi-square gate uses
+    ``scipy.special.gammaincinv``). Inside a function (imported when called) it is allowed."""
+    offenders = []
+    for path in _source_files():
+        for imp in _import_time_imports(_tree(path)):
+            if isinstance(imp, ast.Import):
+                modules = [a.name for a in imp.names]
+            else:
+                base = imp.module or ""
+                modules = [base, *(f"{base}.{a.name}" for a in imp.names)] if imp.level == 0 else []
+            if any(m == "scipy.stats" or m.startswith("scipy.stats.") for m in modules):
+                offenders.append(f"{path.relative_to(ROOT)}:{imp.lineno}")
+    assert offenders == []

@@ -76,7 +76,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv
-from scipy.stats import chi2
+from scipy.special import gammaincinv  # chi2.ppf without importing scipy.stats (~1.5 CPU-s per process)
 
 from crs_common.se3 import (
     euler_rate_matrix,
@@ -573,7 +573,7 @@ class PoseEKF:
             return math.inf
         gate = self._gates.get(dof)
         if gate is None:
-            gate = float(chi2.ppf(self.gate_probability, dof))
+            gate = float(2.0 * gammaincinv(0.5 * dof, self.gate_probability))  # = scipy.stats.chi2.ppf
             self._gates[dof] = gate
         return gate
 

@@ -4,6 +4,7 @@ kept, and the NIS of the updates stays chi-square consistent (mean = its degrees
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.stats import chi2
 
 from crs_common.metrics import pose_error
@@ -107,3 +108,13 @@ def test_the_estimator_reinitialises_robustly_after_a_lock_out() -> None:
     assert out.inliers is not None and out.inliers.tolist() == [j not in (2, 5) for j in range(8)]
     assert max(pose_error(out.T_camera_object, jumped)) < 1e-9
     assert chi2.ppf(1 - 1e-6, 2) > 27  # the per-point gate: -2 ln(1e-6) = 27.6
+
+
+def test_the_gates_are_scipy_stats_chi_square_quantiles() -> None:
+    """The frame gate is computed without importing scipy.stats (its import costs every process that starts
+    the pose estimator ~1.5 CPU-s): the same quantile as ``scipy.stats.chi2.ppf``, for every frame size."""
+    for probability in (0.5, 0.99, 0.9999, 1 - 1e-6):
+        f = PoseEKF(CAM, P_O, gate_probability=probability)
+        for dof in range(2, 17, 2):  # 2 per visible point, min_points..8
+            assert f._gate(dof) == pytest.approx(chi2.ppf(probability, dof), rel=1e-12)
+    assert PoseEKF(CAM, P_O, gate_probability=None)._gate(16) == np.inf
