@@ -1,5 +1,7 @@
 """The crs-pbvs command line: the README's run command end to end, plots from a bag, one-line errors."""
 
+import contextlib
+import io
 import os
 import signal
 import subprocess
@@ -10,7 +12,6 @@ import numpy as np
 import pytest
 
 from crs_pbvs import cli
-from crs_pbvs.experiment.plots import make_figures
 from crs_pbvs.experiment.rundata import load_run_data
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +40,18 @@ def test_run_records_plots_and_summarises_a_converged_run(tmp_path):
     assert final < 0.0005 and np.linalg.norm(data.error[0, :3]) > 0.1  # the error went from ~0.2 m to < 0.5 mm
 
 
-def test_reference_bag_data_is_a_converging_run(tmp_path):
+@pytest.fixture(scope="module")
+def reference_plot(tmp_path_factory: pytest.TempPathFactory) -> tuple[int, list[str], Path]:
+    """``crs-pbvs plot`` of the reference bag, run once for the module (8 figures cost ~12 CPU-s): the exit code,
+    the lines it printed (the written figures, in order) and the output folder."""
+    out = tmp_path_factory.mktemp("reference_plot") / "figs"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = cli.main(["plot", str(REFERENCE_BAG), "--out", str(out)])
+    return code, printed.getvalue().splitlines(), out
+
+
+def test_reference_bag_data_is_a_converging_run(reference_plot):
     data = load_run_data(REFERENCE_BAG)
     from crs_pbvs.bag.reader import open_bag
 
@@ -53,15 +65,18 @@ def test_reference_bag_data_is_a_converging_run(tmp_path):
     # the estimate tracks the truth (noise-free POSIT) and the last true pose is the desired one
     np.testing.assert_allclose(data.T_estimate[-1], data.T_true[-1], atol=1e-5)
     np.testing.assert_allclose(data.T_true[-1][:3, 3], data.T_desired[:3, 3], atol=1e-3)
-    written = make_figures(data, tmp_path)
-    assert [p.name for p in written][-1] == "overview.png"
+    # its figures (make_figures of this data, as the plot command writes them: the module's one plot run)
+    code, printed, _ = reference_plot
+    written = [Path(line) for line in printed]
+    assert code == 0 and [p.name for p in written][-1] == "overview.png"
     assert all(p.stat().st_size > 10_000 for p in written)
 
 
-def test_plot_command_writes_the_figures_of_a_bag(tmp_path, capsys):
-    assert cli.main(["plot", str(REFERENCE_BAG), "--out", str(tmp_path / "figs")]) == 0
-    assert len(list((tmp_path / "figs").glob("*.png"))) == 8
-    assert "overview.png" in capsys.readouterr().out
+def test_plot_command_writes_the_figures_of_a_bag(reference_plot):
+    code, printed, out = reference_plot
+    assert code == 0
+    assert len(list(out.glob("*.png"))) == 8
+    assert "overview.png" in "\n".join(printed)
 
 
 def test_info_prints_what_ros2_bag_info_prints(capsys):
@@ -166,19 +181,39 @@ def test_a_run_stopped_by_a_signal_leaves_a_closed_bag(signum, tmp_path):
         assert sum(1 for _ in reader.messages(["/pbvs/error"])) == reader.message_counts["/pbvs/error"]
 
 
-def test_compare_reestimates_the_reference_bag_with_posit_ransac(tmp_path):
-    """`crs-pbvs compare` takes the new estimator names (posit_ransac) next to the others: one row each."""
+def _cut_bag(source: Path, dest: Path, seconds: float) -> dict[str, int]:
+    """The first ``seconds`` of bag ``source`` (every topic, its QoS and custom data) as bag ``dest``; returns its
+    per-topic counts."""
+    from crs_pbvs.bag.reader import open_bag
+    from crs_pbvs.bag.writer import BagWriter
+
+    with open_bag(source) as reader:
+        with BagWriter(dest, custom_data=reader.custom_data, fsync=False) as writer:
+            for topic, type_name in reader.topics.items():
+                writer.add_topic(topic, type_name, reader.topic_metadata[topic].offered_qos_profiles)
+            for raw in reader.messages(end_ns=reader.start_ns + round(seconds * 1e9)):
+                writer.write(raw.topic, raw.data, raw.log_time_ns, raw.publish_time_ns)
+            return writer.message_counts
+
+
+def test_compare_reestimates_the_reference_bag_with_posit_ransac(tmp_path, capfd):
+    """`crs-pbvs compare` takes the new estimator names (posit_ransac) next to the others: one row each.
+
+    On the first 4 s of the reference bag (120 images; the whole bag's 601 cost ~15 CPU-s with three estimators):
+    none of the assertions needs the converged end. In this process (no second interpreter start-up); ``capfd``,
+    not ``capsys``: rclpy's EventsExecutor enables faulthandler, which needs a real stderr descriptor."""
+    bag = tmp_path / "reference_4s"
+    counts = _cut_bag(REFERENCE_BAG, bag, 4.0)
     out = tmp_path / "cmp"
-    done = run_cli("compare", str(REFERENCE_BAG), "--estimators", "posit,posit_ransac,ekf", "--out", str(out),
-                   cwd=tmp_path)  # fmt: skip
-    assert done.returncode == 0, done.stdout + done.stderr
-    rows = {line.split()[0]: line.split() for line in done.stdout.splitlines() if line.split()}
+    assert cli.main(["compare", str(bag), "--estimators", "posit,posit_ransac,ekf", "--out", str(out)]) == 0
+    stdout = capfd.readouterr().out
+    rows = {line.split()[0]: line.split() for line in stdout.splitlines() if line.split()}
     for name in ("posit", "posit_ransac", "ekf"):
         assert name in rows and int(rows[name][2]) == 0  # a row per estimator, no failures
-    assert int(rows["posit_ransac"][1]) == int(rows["posit"][1]) > 100  # every recorded image re-estimated
+    # every recorded image re-estimated
+    assert int(rows["posit_ransac"][1]) == int(rows["posit"][1]) == counts["/camera/features"] > 100
     # noise-free reference bag: posit_ransac (every point an inlier) is as exact as posit
     assert float(rows["posit_ransac"][4]) < 0.01 and float(rows["posit_ransac"][5]) < 0.01
     assert (tmp_path / "cmp_errors.png").stat().st_size > 0
-    bad = run_cli("compare", str(REFERENCE_BAG), "--estimators", "posit,ransac", "--out", str(tmp_path / "x"),
-                  cwd=tmp_path)  # fmt: skip
-    assert bad.returncode == 2 and "posit_ransac" in bad.stderr  # unknown name: the valid names listed
+    bad = cli.main(["compare", str(bag), "--estimators", "posit,ransac", "--out", str(tmp_path / "x")])
+    assert bad == 2 and "posit_ransac" in capfd.readouterr().err  # unknown name: the valid names listed
