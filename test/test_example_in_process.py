@@ -7,7 +7,7 @@ from crs_pbvs.experiment.scenario import load_scenario
 
 
 def test_the_arm_servos_to_the_desired_view_with_the_ekf():
-    scenario = load_scenario().replace(estimator="ekf", pixel_noise=0.5, seed=1, duration=25.0)
+    scenario = load_scenario().replace(estimator="ekf", pixel_noise=0.5, seed=1, duration=16.0)
     with InProcessGraph(scenario) as graph:  # the four nodes on one context, simulated /clock
         result = graph.run()  # as fast as the machine allows, deterministic for the seed
     assert result.converged, result.status_changes
