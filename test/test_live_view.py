@@ -45,9 +45,11 @@ DEADLINE_S = 60.0
 URL_LINE = re.compile(r"foxglove bridge: (ws://127\.0\.0\.1:(\d+))")
 
 
-@pytest.fixture()
+@pytest.fixture(scope="module")
 def bridge() -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
-    """foxglove_bridge_node on 127.0.0.1, any free port; stopped with SIGINT (exit code 0) at the end."""
+    """foxglove_bridge_node on 127.0.0.1, any free port, one process for the module's tests (each in-process graph
+    comes and goes under it, as a live view outlives runs; its start-up costs ~3 CPU-s); stopped with SIGINT
+    (exit code 0) at the end."""
     proc = subprocess.Popen(
         [executable("foxglove_bridge_node"), "--ros-args", "-p", "port:=0"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=child_environment(),
@@ -88,7 +90,11 @@ class Client:
     """A Foxglove WebSocket client on top of ``websockets.sync``: advertisements, subscriptions, data."""
 
     def __init__(self, url: str, subprotocol: str) -> None:
-        self.ws: ClientConnection = connect(url, subprotocols=[subprotocol], open_timeout=10)  # type: ignore[list-item]
+        # max_queue=None: frames the test has not read yet are buffered without limit; with the default (16) the
+        # client stops reading once the data that keeps coming fills it, and close() then waits its whole
+        # close_timeout (10 s) for the server's close frame queued behind that data.
+        self.ws: ClientConnection = connect(url, subprotocols=[subprotocol], open_timeout=10, # type: ignore[list-item]
+                                            max_queue=None)
         self.ws.__enter__()
         self.channels: dict[str, dict[str, Any]] = {}
         self.by_id: dict[int, str] = {}
