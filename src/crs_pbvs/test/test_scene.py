@@ -209,3 +209,26 @@ def test_marker_array_builder_equals_marker_array_over_a_moving_scene() -> None:
         built = builder.build(primitives, 1_000 * k)
         assert built == marker_array(primitives, 1_000 * k)
         assert [m.ns for m in built.markers[1:]] == [p.name for p in primitives]
+
+
+def test_joint_state_tf_quaternions_are_scipys_over_random_joints() -> None:
+    """The recorder's /tf rotation (the closed form of crs_common.se3, so that the recorder, the scene node and the
+    bridge do not import scipy.spatial) is scipy's ``Rotation.from_matrix(R).as_quat()`` of the arm's pose."""
+    store = typestore()
+    JointState = store.types["sensor_msgs/msg/JointState"]
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    conv = JointStateTf(T_TOOL0_CAMERA, T_BASE_OBJECT)
+    rng = np.random.default_rng(7)
+    for k in range(200):
+        q = _random_q(rng)
+        msg = JointState(header=Header(stamp=Time(sec=k, nanosec=0), frame_id=""), name=list(JOINT_NAMES),
+                         position=q, velocity=np.zeros(5), effort=np.zeros(0))
+        item = conv(bytes(store.serialize_cdr(msg, "sensor_msgs/msg/JointState")))
+        assert item is not None
+        tf = store.deserialize_cdr(item[1], "tf2_msgs/msg/TFMessage").transforms[0].transform
+        got = np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w])
+        T = np.eye(4)
+        for qi, (alpha, a, d) in zip(q, DH_TABLE, strict=True):
+            T = T @ dh_transform(qi, d, a, alpha)
+        np.testing.assert_allclose(got, Rotation.from_matrix(T[:3, :3]).as_quat(), atol=1e-12)

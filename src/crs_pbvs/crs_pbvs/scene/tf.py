@@ -15,7 +15,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from crs_common.ros import interfaces as itf
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
@@ -134,7 +133,7 @@ class JointStateTf:
             return None
         self._last_ns = stamp_ns
         T = forward_kinematics(q)
-        x, y, z, w = Rotation.from_matrix(T[:3, :3]).as_quat()
+        x, y, z, w = quaternion_xyzw(T).tolist()  # scipy's Rotation.as_quat in closed form (no scipy.spatial import)
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         stamp = self._time(sec=sec, nanosec=nanosec)
         for item in self._msg.transforms:
