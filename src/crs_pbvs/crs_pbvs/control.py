@@ -266,15 +266,42 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
     return pbvs_error_unchecked(T_C_O, T_Cd_O, T_E_C)
 
 
-def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """``(e, R_Ed_E)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal)."""
-    T_E_O = T_E_C @ T_C_O
-    R_E_O = T_E_O[:3, :3]
-    R_Ed_E = T_Ed_O[:3, :3] @ R_E_O.T  # T_Ed_E = T_Ed_O T_O_E
-    t_Ed_E = T_Ed_O[:3, 3] - R_Ed_E @ T_E_O[:3, 3]
-    x, y, z = thetau_values(*R_Ed_E.ravel().tolist())
-    e = np.array([*t_Ed_E.tolist(), x, y, z])
-    return e, R_Ed_E
+Rows = list[list[float]]
+
+
+def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, Rows]:
+    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal).
+
+    ``T_E_O = T_E_C T_C_O`` and ``T_Ed_E = T_Ed_O T_O_E``: ``R_Ed_E = R_Ed_O R_E_O^T``, ``t_Ed_E = t_Ed_O -
+    R_Ed_E t_E_O``, on Python floats (the products of 3x3 blocks cost less than numpy's call overhead).
+    """
+    (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az), _ = T_E_C.tolist()
+    (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = T_C_O.tolist()
+    (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz), _ = T_Ed_O.tolist()
+    # R_E_O = R_E_C R_C_O (rows e0, e1, e2), t_E_O = R_E_C t_C_O + t_E_C
+    e0 = (a00 * c00 + a01 * c10 + a02 * c20, a00 * c01 + a01 * c11 + a02 * c21, a00 * c02 + a01 * c12 + a02 * c22)
+    e1 = (a10 * c00 + a11 * c10 + a12 * c20, a10 * c01 + a11 * c11 + a12 * c21, a10 * c02 + a11 * c12 + a12 * c22)
+    e2 = (a20 * c00 + a21 * c10 + a22 * c20, a20 * c01 + a21 * c11 + a22 * c21, a20 * c02 + a21 * c12 + a22 * c22)
+    tx = a00 * cx + a01 * cy + a02 * cz + ax
+    ty = a10 * cx + a11 * cy + a12 * cz + ay
+    tz = a20 * cx + a21 * cy + a22 * cz + az
+    R = [
+        [d0 * f0 + d1 * f1 + d2 * f2 for f0, f1, f2 in (e0, e1, e2)]  # row i of R_Ed_O dotted with row j of R_E_O
+        for d0, d1, d2 in ((d00, d01, d02), (d10, d11, d12), (d20, d21, d22))
+    ]
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    x, y, z = thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
+    e = np.array(
+        [
+            dx - (r00 * tx + r01 * ty + r02 * tz),
+            dy - (r10 * tx + r11 * ty + r12 * tz),
+            dz - (r20 * tx + r21 * ty + r22 * tz),
+            x,
+            y,
+            z,
+        ]
+    )
+    return e, R
 
 
 def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArray) -> FloatArray:
@@ -289,6 +316,21 @@ def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArra
 # compute_command = task_jacobian -> damped_weighted_least_squares -> joint_limit_penalty -> scale_to_limits
 # -> singularity_stage. Each stage is a plain function on trusted arrays (tested on its own in
 # test/test_control_stages.py); the public functions validate their inputs once and call them.
+
+
+def desired_base_rotation(R_Ed_E: ArrayLike | Rows, T_B_E: ArrayLike | Rows) -> Rows:
+    """``R_Ed_B = R_Ed_E R_B_E^T`` (rows of Python floats) from ``R_Ed_E`` (3x3) and ``T_base_tool0`` (its
+    rotation block is read): the rotation of the task Jacobian (stage 1), on floats."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = (
+        R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E  # type: ignore[misc]
+    )
+    rows = T_B_E.tolist() if isinstance(T_B_E, np.ndarray) else T_B_E
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (r[:3] for r in rows[:3])  # type: ignore[index]
+    return [
+        [a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22],
+        [a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22],
+        [a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12, a20 * b20 + a21 * b21 + a22 * b22],
+    ]
 
 
 def task_jacobian(R_Ed_B: FloatArray, J: FloatArray) -> FloatArray:
@@ -317,14 +359,24 @@ class DampedLeastSquares:
     """
 
     WJ: FloatArray  # (6,5) W J
-    R_Ed_B: FloatArray  # (3,3)
+    R_rows: Rows  # R_Ed_B (3,3) as rows of floats
     U_J: FloatArray  # (6,5) left singular vectors of W J
     s: FloatArray  # (5,) descending
     Vt: FloatArray  # (5,5)
     mu: float
     condition_number: float
-    inverse_spectrum: FloatArray  # (5,) 1 / (s^2 + mu^2), the dropped terms 0
+    inverse_values: tuple[float, ...]  # (5,) 1 / (s^2 + mu^2), the dropped terms 0
     gain: FloatArray  # (5,) s / (s^2 + mu^2), the dropped terms 0
+
+    @property
+    def R_Ed_B(self) -> FloatArray:
+        """``R_Ed_B`` (3,3)."""
+        return np.array(self.R_rows)
+
+    @cached_property
+    def inverse_spectrum(self) -> FloatArray:
+        """(5,) ``1 / (s^2 + mu^2)``, the dropped terms 0 (formed only when the joint-limit stage needs it)."""
+        return np.array(self.inverse_values)
 
     @cached_property
     def U(self) -> FloatArray:
@@ -336,9 +388,20 @@ class DampedLeastSquares:
         """``W A = blockdiag(R_Ed_B, R_Ed_B) W J`` (6,5), formed only when the joint-limit stage needs it."""
         return task_jacobian(self.R_Ed_B, self.WJ)
 
-    def solve(self, b: FloatArray) -> FloatArray:
-        """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``."""
-        rotated = (b.reshape(2, 3) @ self.R_Ed_B).reshape(6)  # rows b_k^T R_Ed_B = (R_B_Ed b_k)^T
+    def solve(self, b: FloatArray | list[float]) -> FloatArray:
+        """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``.
+
+        ``blockdiag(R_B_Ed) b`` (the rows ``b_k^T R_Ed_B`` of the two 3-blocks ``b_k``) on floats."""
+        b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self.R_rows
+        rotated = [
+            b0 * r00 + b1 * r10 + b2 * r20,
+            b0 * r01 + b1 * r11 + b2 * r21,
+            b0 * r02 + b1 * r12 + b2 * r22,
+            b3 * r00 + b4 * r10 + b5 * r20,
+            b3 * r01 + b4 * r11 + b5 * r21,
+            b3 * r02 + b4 * r12 + b5 * r22,
+        ]
         return self.Vt.T @ (self.gain * (self.U_J.T @ rotated))
 
     def inverse_diagonal(self) -> FloatArray:
@@ -347,13 +410,15 @@ class DampedLeastSquares:
 
 
 def damped_weighted_least_squares(
-    J: FloatArray, R_Ed_B: FloatArray, w: FloatArray, damping: float, damping_threshold: float
+    J: FloatArray | Rows, R_Ed_B: FloatArray | Rows, w: FloatArray, damping: float, damping_threshold: float
 ) -> DampedLeastSquares:
     """Stage 2 set-up: one SVD, of ``W J`` (``w`` the diagonal of W); the condition number and the damping.
 
     The SVD is of ``W J`` alone (``W A`` has the same singular values and ``V``), so the condition number
-    depends on q only, exactly, whatever the error.
+    depends on q only, exactly, whatever the error. ``J`` (6,5) and ``R_Ed_B`` (3,3) as arrays or rows.
     """
+    J = np.array(J) if type(J) is list else J
+    R_rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
     WJ = J if w is _UNIT_WEIGHTS else w[:, None] * J  # (1.0 * x is x exactly)
     U_J, s, Vt, info = dgesdd(WJ, compute_uv=1, full_matrices=0)  # LAPACK directly: a third of np.linalg.svd
     if info != 0:
@@ -368,7 +433,7 @@ def damped_weighted_least_squares(
     floor = 1e-15 * d[0]
     inv = [1.0 / v if v > floor else 0.0 for v in d]
     return DampedLeastSquares(
-        WJ, R_Ed_B, U_J, s, Vt, mu, cond, np.array(inv), np.array([a * b for a, b in zip(s_list, inv, strict=True)])
+        WJ, R_rows, U_J, s, Vt, mu, cond, tuple(inv), np.array([a * b for a, b in zip(s_list, inv, strict=True)])
     )
 
 
@@ -430,7 +495,7 @@ class JointLimitResult:
 
 def joint_limit_penalty(
     dls: DampedLeastSquares,
-    b: FloatArray,
+    b: FloatArray | list[float],
     q: FloatArray,
     lim: FloatArray,
     vmax: FloatArray,
@@ -453,6 +518,7 @@ def joint_limit_penalty(
     diag = dls.inverse_diagonal()
     Aw = dls.Aw
     mu = dls.mu
+    b = np.asarray(b, dtype=np.float64)
     for _ in range(4 * N_JOINTS):
         toward = np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0])  # distance to the limit ahead
         moving = active & (qdot != 0.0)
@@ -570,7 +636,7 @@ def compute_command(
     e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
     lam = cfg.gain_for(e) if gain is None else float(gain)
     _positive("gain", lam, "1/s")
-    R_Ed_E = np.array(rotation_from_thetau_values(*e[3:].tolist()))
+    R_Ed_E = rotation_from_thetau_values(*e[3:].tolist())
     return _command(qv, e, R_Ed_E, e_task, lam, cfg)
 
 
@@ -580,7 +646,7 @@ _ALL_FALSE = (False,) * N_JOINTS
 def _command(
     qv: FloatArray,
     e: FloatArray,
-    R_Ed_E: FloatArray,
+    R_Ed_E: Rows,
     e_task: FloatArray,
     lam: float,
     cfg: ControllerConfig,
@@ -592,13 +658,13 @@ def _command(
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling, inside the stage functions themselves: there is one implementation of the law.
     """
-    T_B_E, J = kinematics.forward_kinematics_and_jacobian(qv)
-    R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T  # = (R_B_E R_Ed_E^T)^T
+    T_B_E, J = kinematics.forward_kinematics_and_jacobian_rows(qv)  # floats: T is read, J goes to LAPACK
+    R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # = (R_B_E R_Ed_E^T)^T
     w = cfg.weights
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
     dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
     clear = clearance(qv, cfg.joint_limits) >= margin > 0  # the limits as floats: no conversion
-    b = e_task * -lam if w is _UNIT_WEIGHTS else -lam * w * e_task  # the same floats when W = I
+    b = [v * -lam for v in e_task.tolist()] if w is _UNIT_WEIGHTS else -lam * w * e_task  # same floats at W = I
     limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, clear)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)
     singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
@@ -713,7 +779,7 @@ class PBVSController:
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
-        self._error_cache: tuple[bytes, FloatArray, FloatArray, FloatArray] | None = None  # (key, T_C_O, e, R_Ed_E)
+        self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows] | None = None  # (key, T_C_O, e, R_Ed_E)
 
     def reset(self, t: float | None = None) -> None:
         """Start again at time t (s): smooth start from the next error, no convergence, no time yet."""
@@ -836,7 +902,7 @@ class PBVSController:
             except TransformError as exc:
                 raise ControlError(str(exc)) from exc
             if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
-                e, R_Ed_E = np.zeros(6), np.eye(3)  # exactly at the goal: exactly zero
+                e, R_Ed_E = np.zeros(6), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # exactly zero
             else:
                 e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
             T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place

@@ -17,6 +17,7 @@ from crs_pbvs.control import (
     ControllerConfig,
     PBVSController,
     damped_weighted_least_squares,
+    desired_base_rotation,
     joint_limit_penalty,
     pbvs_error,
     scale_to_limits,
@@ -46,6 +47,15 @@ def stage_inputs(q, q_desired=Q_DESIRED):
     R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
     return e, R_Ed_E @ T_B_E[:3, :3].T, J
+
+
+def test_desired_base_rotation_is_the_matrix_product():
+    for _ in range(500):
+        R_Ed_E = rotation_from_thetau_values(*RNG.normal(0, 1, 3))
+        T_B_E = euler_to_T(RNG.normal(0, 1, 6))
+        R = desired_base_rotation(R_Ed_E, T_B_E)
+        np.testing.assert_allclose(np.array(R), np.array(R_Ed_E) @ T_B_E[:3, :3].T, atol=1e-15)
+        assert R == desired_base_rotation(np.array(R_Ed_E), T_B_E.tolist())  # arrays or rows: the same floats
 
 
 def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
@@ -230,7 +240,7 @@ def _staged_command(q, e, cfg):
     """The reference: the five public stages composed by hand (the form of the module docstring)."""
     R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
-    R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T
+    R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # R_Ed_E R_B_E^T on floats (tested below against numpy)
     lam = cfg.gain_for(e)
     dls = damped_weighted_least_squares(J, R_Ed_B, cfg.weights, cfg.damping, cfg.damping_threshold)
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin

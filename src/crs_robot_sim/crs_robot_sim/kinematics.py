@@ -171,6 +171,18 @@ def forward_kinematics_and_jacobian(q: ArrayLike) -> tuple[FloatArray, FloatArra
     return np.array(T), np.array(J)
 
 
+def forward_kinematics_and_jacobian_rows(q: ArrayLike) -> tuple[list[list[float]], list[list[float]]]:
+    """``(T_base_tool0, J)`` as rows of Python floats (4 x 4 and 6 x 5): the control step's form, which reads
+    a few entries of T and hands J to LAPACK (no array for T). The same closed form as
+    :func:`forward_kinematics_and_jacobian`."""
+    return _fk_jacobian_values(joint_values(q), True)
+
+
+def forward_kinematics_rows(q: ArrayLike) -> list[list[float]]:
+    """``T_base_tool0`` as rows (4 x 4) of Python floats: :func:`forward_kinematics` without the array."""
+    return _fk_jacobian_values(joint_values(q), False)[0]
+
+
 def jacobian_from_frames(q: ArrayLike) -> FloatArray:
     """The geometric Jacobian from the textbook product :func:`link_frames` (the reference form)."""
     frames = link_frames(q)

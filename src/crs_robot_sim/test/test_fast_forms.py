@@ -28,6 +28,10 @@ def test_closed_form_kinematics_equals_the_dh_product(wide):
         np.testing.assert_allclose(T, frames[-1], atol=1e-14)
         np.testing.assert_allclose(kin.jacobian(q), kin.jacobian_from_frames(q), atol=1e-14)
         np.testing.assert_allclose(J, kin.jacobian(q), atol=0)
+        T_rows, J_rows = kin.forward_kinematics_and_jacobian_rows(q)  # the same floats, as rows
+        np.testing.assert_array_equal(np.array(T_rows), T)
+        np.testing.assert_array_equal(np.array(J_rows), J)
+        np.testing.assert_array_equal(np.array(kin.forward_kinematics_rows(q)), T)
 
 
 def test_closed_form_jacobian_equals_finite_differences():
@@ -50,7 +54,13 @@ def test_fast_kinematics_rejects_bad_input_like_the_checked_path():
         (np.array([0.0, np.inf, 0.0, 0.0, 0.0]), "expected finite values"),
         ("abc", "expected a numeric array"),
     ):
-        for fn in (kin.forward_kinematics, kin.jacobian, kin.forward_kinematics_and_jacobian):
+        for fn in (
+            kin.forward_kinematics,
+            kin.jacobian,
+            kin.forward_kinematics_and_jacobian,
+            kin.forward_kinematics_and_jacobian_rows,
+            kin.forward_kinematics_rows,
+        ):
             with pytest.raises(kin.KinematicsError, match=match):
                 fn(bad)
     # lists, ints and float32 go through the general conversion and give the same result
