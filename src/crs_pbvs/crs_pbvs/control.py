@@ -53,7 +53,7 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg.lapack import dgesdd
+import cv2
 
 import crs_robot_sim.kinematics as kinematics
 from crs_common.se3 import TransformError, check_transform, rotation_from_thetau_values, thetau_values
@@ -420,11 +420,10 @@ def damped_weighted_least_squares(
     J = np.array(J) if type(J) is list else J
     R_rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
     WJ = J if w is _UNIT_WEIGHTS else w[:, None] * J  # (1.0 * x is x exactly)
-    U_J, s, Vt, info = dgesdd(WJ, compute_uv=1, full_matrices=0)  # LAPACK directly: a third of np.linalg.svd
-    if info != 0:
-        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
+    sv, U_J, Vt = cv2.SVDecomp(WJ)  # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call here
+    s = sv[:, 0]
     s_list = s.tolist()
-    s0, s_min = s_list[0], s_list[-1]
+    s0, s_min = _checked_extremes(s_list, J)
     cond = _condition_number(s0, s_min)
     mu = 0.0
     if damping > 0 and s_min < damping_threshold:
@@ -567,12 +566,19 @@ def _condition_number(s0: float, s_min: float) -> float:
     return s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
 
 
+def _checked_extremes(s: list[float], J: FloatArray) -> tuple[float, float]:
+    """``(s_max, s_min)`` of singular values in descending order, or a :class:`ControlError` when they are not
+    (a NaN, a negative value or a wrong order: the SVD failed)."""
+    s0, s_min = s[0], s[-1]
+    if not (s0 >= s_min >= 0.0 and all(a >= b for a, b in zip(s, s[1:], strict=False)) and math.isfinite(s0)):
+        raise ControlError(f"SVD of W J: expected finite singular values in descending order, got {s} at J = {J.tolist()}")
+    return s0, s_min
+
+
 def _weighted_condition(J: FloatArray, w: FloatArray) -> float:
     """The condition number of ``W J`` from its singular values alone (no estimate, the hold, the look-ahead)."""
-    _, s, _, info = dgesdd(w[:, None] * J, compute_uv=0, full_matrices=0)
-    if info != 0:
-        raise ControlError(f"SVD of W J: expected LAPACK dgesdd to converge, got info = {info} at J = {J.tolist()}")
-    return _condition_number(float(s[0]), float(s[-1]))
+    sv = cv2.SVDecomp(w[:, None] * J, flags=cv2.SVD_NO_UV)[0]
+    return _condition_number(*_checked_extremes(sv[:, 0].tolist(), J))
 
 
 def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, w: FloatArray,

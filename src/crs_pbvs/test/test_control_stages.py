@@ -75,6 +75,25 @@ def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
 
 
 @pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
+def test_the_svd_of_the_weighted_jacobian_is_lapacks(rotation_weight):
+    """OpenCV's Jacobi SVD (the hot path's) against numpy's LAPACK one over random, near-singular and singular q."""
+    w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
+    near = [np.array([a, b, c, d, 0.0]) for a, b, c, d in RNG.normal(0, 1e-3, (40, 4))]  # elbow straight, wrist over
+    wide = RNG.uniform(-2 * np.pi, 2 * np.pi, (200, 5))
+    for q in [*interior(300), *wide, *near, np.zeros(5)]:
+        J = kinematics.jacobian(q)
+        dls = damped_weighted_least_squares(J, np.eye(3), w, 0.03, 0.03)
+        WJ = w[:, None] * J
+        s_ref = np.linalg.svd(WJ, compute_uv=False)
+        np.testing.assert_allclose(dls.s, s_ref, rtol=0, atol=1e-13 * s_ref[0])
+        np.testing.assert_allclose((dls.U_J * dls.s) @ dls.Vt, WJ, atol=1e-14)
+        np.testing.assert_allclose(dls.U_J.T @ dls.U_J, np.eye(5), atol=1e-13)
+        np.testing.assert_allclose(dls.Vt @ dls.Vt.T, np.eye(5), atol=1e-13)
+        cond = s_ref[0] / s_ref[-1] if s_ref[-1] > 1e-12 * max(1.0, s_ref[0]) else math.inf
+        assert dls.condition_number == pytest.approx(cond, rel=1e-8)
+
+
+@pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
 def test_damped_least_squares_solves_the_normal_equations(rotation_weight):
     w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
     for q in [*interior(30), np.array([0.0, 0.3, 1e-4, 0.2, 0.0]), np.zeros(5)]:
