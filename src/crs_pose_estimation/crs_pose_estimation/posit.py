@@ -18,10 +18,15 @@ is solved for, as a fourth unknown, instead of being measured; so the reference 
 visible feature (the cube's origin is its centre). With exact features the fixed point is the exact pose.
 
 The iteration is a fixed-point map ``w -> F(w)`` on ``w = k / Z0`` (``eps = P_o w``); with
-``accelerate=True`` (default) each new ``w`` mixes the last two updates (Anderson acceleration, depth 1):
-the same fixed point and the same stop test, in about 40 % fewer iterations (the plain iteration
-converges slowly, oscillating, for objects near the edge of the field of view). ``accelerate=False``
-is the paper's plain iteration.
+``accelerate=True`` (default) each new ``w`` mixes the last three updates (Anderson acceleration, type II,
+depth 2): with ``g_n = F(w_n) - w_n``, ``gamma = argmin |g_n - dG gamma|`` over the columns ``g_n - g_(n-1)``,
+``g_n - g_(n-2)`` of ``dG`` and ``w_(n+1) = F(w_n) - dF gamma`` (``dF`` likewise of F), a multi-secant step on
+this 3-D map. The same fixed point and the same stop test, in about a quarter of the plain iteration's
+iterations (7 to 9 on random views of the cube, where depth 1 took 17 on average and up to 60: the plain
+iteration converges slowly, oscillating, for objects near the edge of the field of view). The least
+squares is a Gram-Schmidt QR of the two columns; when the second column is within 1e-10 (relative) of
+the first's span only the first is used (depth 1), and the first iteration after the SOP solve is plain.
+``accelerate=False`` is the paper's plain iteration.
 
 Implementation note (speed; the results are those of the plain formulation to rounding, see
 ``test/test_fast_paths.py``): ``[I; x0] = B (x (1 + eps))`` with ``B`` the pseudo-inverse of ``[P_o 1]``
@@ -219,7 +224,8 @@ def posit_solve(
     Ix, Iy, Iz, Jx, Jy, Jz = i0, i1, i2, j0, j1, j2  # the SOP solve: eps(0) = 0
     w0 = w1 = w2 = 0.0  # w = k / Z0 that went into this solve, eps = P w (eps(0) = 0)
     pf0 = pf1 = pf2 = pg0 = pg1 = pg2 = 0.0  # last (F(w), F(w) - w) for the acceleration
-    have_prev = False  # a previous update to mix with (only when accelerating)
+    qf0 = qf1 = qf2 = qg0 = qg1 = qg2 = 0.0  # the one before
+    n_prev = 0  # previous updates to mix with, at most 2 (0 when not accelerating)
     change = math.inf
     iterations = 0
     converged = False
@@ -246,21 +252,34 @@ def posit_solve(
         if iterations == last:
             change = _eps_change(rows, g0, g1, g2)
             break
-        if have_prev:
-            # Anderson mixing of the last two eps updates (type II, depth 1): same fixed point, fewer iterations
+        if n_prev:
+            # Anderson mixing (type II, depth 2): gamma = argmin |g - [d, c] gamma| by Gram-Schmidt QR of the
+            # columns d = g - g_(n-1), c = g - g_(n-2); then w = F - [F - F_(n-1), F - F_(n-2)] gamma
             d0, d1, d2 = g0 - pg0, g1 - pg1, g2 - pg2
-            dd = d0 * d0 + d1 * d1 + d2 * d2
-            gamma = (g0 * d0 + g1 * d1 + g2 * d2) / dd if dd > 0 else 0.0
-            w0, w1, w2 = f0 - gamma * (f0 - pf0), f1 - gamma * (f1 - pf1), f2 - gamma * (f2 - pf2)
+            r11 = sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if r11 > 0:
+                d0, d1, d2 = d0 / r11, d1 / r11, d2 / r11  # q1
+                b1 = (g0 * d0 + g1 * d1 + g2 * d2) / r11  # gamma_1 of depth 1
+                b2 = 0.0
+                if n_prev == 2:
+                    e0, e1, e2 = g0 - qg0, g1 - qg1, g2 - qg2
+                    r12 = d0 * e0 + d1 * e1 + d2 * e2
+                    h0, h1, h2 = e0 - r12 * d0, e1 - r12 * d1, e2 - r12 * d2
+                    r22 = sqrt(h0 * h0 + h1 * h1 + h2 * h2)
+                    if r22 > 1e-10 * sqrt(e0 * e0 + e1 * e1 + e2 * e2):
+                        b2 = (g0 * h0 + g1 * h1 + g2 * h2) / (r22 * r22)  # (q2 . g) / r22
+                        b1 -= r12 * b2 / r11
+                w0 = f0 - b1 * (f0 - pf0) - b2 * (f0 - qf0)
+                w1 = f1 - b1 * (f1 - pf1) - b2 * (f1 - qf1)
+                w2 = f2 - b1 * (f2 - pf2) - b2 * (f2 - qf2)
+            else:
+                w0, w1, w2 = f0, f1, f2
+            n_prev = 2
         else:
             w0, w1, w2 = f0, f1, f2
-            have_prev = accelerate
-        pf0 = f0
-        pf1 = f1
-        pf2 = f2
-        pg0 = g0
-        pg1 = g1
-        pg2 = g2
+            n_prev = int(accelerate)
+        qf0, qf1, qf2, qg0, qg1, qg2 = pf0, pf1, pf2, pg0, pg1, pg2
+        pf0, pf1, pf2, pg0, pg1, pg2 = f0, f1, f2, g0, g1, g2
         Ix = i0 + a00 * w0 + a01 * w1 + a02 * w2
         Iy = i1 + a10 * w0 + a11 * w1 + a12 * w2
         Iz = i2 + a20 * w0 + a21 * w1 + a22 * w2

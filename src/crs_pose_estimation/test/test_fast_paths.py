@@ -36,14 +36,15 @@ def reference_posit(
 ) -> tuple[np.ndarray, int, float, bool]:
     """Eqs. (8)-(14) as written: two least-squares solves per iteration, numpy vectors, SVD projection.
 
-    The acceleration is the documented Anderson mixing (depth 1) of ``w = k / Z0``; returns
-    ``(T_camera_object, iterations, eps_change, converged)``.
+    The acceleration is the documented Anderson mixing (type II, depth 2) of ``w = k / Z0``, its least squares
+    by ``np.linalg.lstsq`` over the columns ``g - g_(n-1)``, ``g - g_(n-2)`` (only the first when the second is
+    within 1e-10 of its span, as documented); returns ``(T_camera_object, iterations, eps_change, converged)``.
     """
     u0, v0 = CAM.principal_point
     x, y = (uv[:, 0] - u0) / CAM.fx, (uv[:, 1] - v0) / CAM.fy
     A = np.column_stack([P, np.ones(len(P))])
     w = np.zeros(3)
-    prev: tuple[np.ndarray, np.ndarray] | None = None
+    history: list[tuple[np.ndarray, np.ndarray]] = []  # the last two (F, g), newest last
     for iteration in range(1, max_iterations + 1):
         eps = P @ w
         sol_i = np.linalg.lstsq(A, x * (1.0 + eps), rcond=None)[0]  # [I; x0], eq. (10)
@@ -62,13 +63,18 @@ def reference_posit(
             T[:3, :3] = R
             T[:3, 3] = z0 * np.array([sol_i[3], sol_j[3], 1.0])  # eq. (9)
             return T, iteration, change, done
-        if accelerate and prev is not None:
-            d = g - prev[1]
-            gamma = float(g @ d / (d @ d)) if d @ d > 0 else 0.0
-            w_next = F - gamma * (F - prev[0])
-        else:
-            w_next = F
-        prev = (F, g)
+        w_next = F
+        if accelerate and history:
+            dG = np.column_stack([g - g_old for _, g_old in reversed(history)])  # g - g_(n-1), g - g_(n-2)
+            dF = np.column_stack([F - F_old for F_old, _ in reversed(history)])
+            if dG.shape[1] == 2:
+                d, c = dG[:, 0], dG[:, 1]
+                if np.linalg.norm(d) == 0 or np.linalg.norm(c - (c @ d) / (d @ d) * d) <= 1e-10 * np.linalg.norm(c):
+                    dG, dF = dG[:, :1], dF[:, :1]  # the second column adds nothing: depth 1
+            if np.linalg.norm(dG[:, 0]) > 0:
+                gamma = np.linalg.lstsq(dG, g, rcond=None)[0]
+                w_next = F - dF @ gamma
+        history = [*history[-1:], (F, g)]
         w = w_next
     raise AssertionError("unreachable")
 
