@@ -62,10 +62,17 @@ def integrate_joints(q: ArrayLike, qdot_command: ArrayLike, dt: float, limits: J
 
 
 def euler_step(q: FloatArray, qdot_command: FloatArray, dt: float, lim: FloatArray, vmax: FloatArray) -> JointStep:
-    """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks."""
-    # np.clip as its two ufuncs (the same values; np.clip's wrapper costs more than the work on 5 numbers)
-    lo, hi = lim[:, 0], lim[:, 1]
-    target = q + dt * np.minimum(np.maximum(qdot_command, -vmax), vmax)
-    q_next = np.minimum(np.maximum(target, lo), hi)
-    at_limit = (q_next != target) | (q_next <= lo) & (qdot_command < 0) | (q_next >= hi) & (qdot_command > 0)
-    return JointStep(q_next, (q_next - q) / dt, at_limit)
+    """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks.
+
+    On Python floats (five joints: cheaper than a dozen ufunc calls), the operations of the array form
+    ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, in the same order.
+    """
+    q_next: list[float] = []
+    at_limit: list[bool] = []
+    for qi, ci, (lo, hi), vi in zip(q.tolist(), qdot_command.tolist(), lim.tolist(), vmax.tolist(), strict=True):
+        target = qi + dt * min(max(ci, -vi), vi)
+        qn = min(max(target, lo), hi)
+        q_next.append(qn)
+        at_limit.append(qn != target or (qn <= lo and ci < 0) or (qn >= hi and ci > 0))
+    qa = np.array(q_next)
+    return JointStep(qa, (qa - q) / dt, np.array(at_limit))

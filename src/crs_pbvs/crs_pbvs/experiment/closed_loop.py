@@ -166,9 +166,16 @@ def run_closed_loop(
     def true_error(q: FloatArray) -> tuple[float, ...]:
         """``[t; theta*u]`` of the true ``T_Ed_E = T_Ed_B T_B_E(q)``, as :func:`pbvs_error` of ``true_pose(q)``
         (``T_E_C T_C_O = T_E_B T_B_O``, so ``T_Ed_E = (T_E_C T_Cd_O T_O_B) T_B_E``, the bracket fixed per run)."""
-        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), _ = (
-            T_Ed_B @ kinematics.forward_kinematics(q)
-        ).tolist()
+        (b00, b01, b02, bx), (b10, b11, b12, by), (b20, b21, b22, bz), _ = kinematics.forward_kinematics_rows(q)
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z) = (  # T_Ed_B T_B_E on floats
+            (
+                a0 * b00 + a1 * b10 + a2 * b20,
+                a0 * b01 + a1 * b11 + a2 * b21,
+                a0 * b02 + a1 * b12 + a2 * b22,
+                a0 * bx + a1 * by + a2 * bz + a3,
+            )
+            for a0, a1, a2, a3 in T_Ed_B_rows
+        )
         return (x, y, z, *thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
 
     est: Any = None
@@ -185,6 +192,7 @@ def run_closed_loop(
             uv_d, 0.0
         ).T_camera_object
     T_Ed_B = T_E_C @ T_Cd_O @ inverse(T_B_O, check=False)  # the true desired tool0 pose in base_link, inverted
+    T_Ed_B_rows = T_Ed_B[:3].tolist()
     controller = PBVSController(cfg, T_Cd_O, T_E_C_told)
     controller.reset(0.0)
     if est is not None:
