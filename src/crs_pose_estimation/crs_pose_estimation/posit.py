@@ -299,23 +299,21 @@ def posit_solve(
         (Ix / s1, Iy / s1, Iz / s1), (Jx / s2, Jy / s2, Jz / s2)
     )
     T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
-    # K [R t] (3,4): one product gives, per point, (u Z, v Z, Z) (K's last row is (0, 0, 1))
-    KRt = np.array(
-        [
-            [fx * r00 + u0 * r20, fx * r01 + u0 * r21, fx * r02 + u0 * r22, fx * x0 + u0 * z0],
-            [fy * r10 + v0 * r20, fy * r11 + v0 * r21, fy * r12 + v0 * r22, fy * y0 + v0 * z0],
-            [r20, r21, r22, z0],
-        ]
-    )
-    p = model.P_h @ KRt.T
-    depth = p[:, 2]
-    if np.minimum.reduce(depth) <= camera.min_depth:  # (z <= min_depth).any() in one reduction
-        raise BehindCameraError(
-            f"posit: expected every object point in front of the camera in the solved pose, got depths "
-            f"{np.round(depth, 4).tolist()} m"
-        )
-    r = p[:, :2] / p[:, 2:] - uv
-    rms = math.sqrt(float(np.vdot(r, r)) / n)
+    # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
+    min_depth = camera.min_depth
+    sq = 0.0
+    for (px, py, pz), (u, v) in zip(rows, uv.reshape(n, 2).tolist(), strict=True):
+        zc = r20 * px + r21 * py + r22 * pz + z0
+        if zc <= min_depth:
+            depths = (model.P_h[:, :3] @ np.array([r20, r21, r22]) + z0).tolist()
+            raise BehindCameraError(
+                f"posit: expected every object point in front of the camera in the solved pose, got depths "
+                f"{np.round(depths, 4).tolist()} m"
+            )
+        du = u0 + fx * ((r00 * px + r01 * py + r02 * pz + x0) / zc) - u
+        dv = v0 + fy * ((r10 * px + r11 * py + r12 * pz + y0) / zc) - v
+        sq += du * du + dv * dv
+    rms = math.sqrt(sq / n)
     return PositResult(T_camera_object, iterations, change, rms, n, converged)
 
 
