@@ -50,10 +50,11 @@ import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
+from itertools import pairwise
 
+import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-import cv2
 
 import crs_robot_sim.kinematics as kinematics
 from crs_common.se3 import TransformError, check_transform, rotation_from_thetau_values, thetau_values
@@ -318,14 +319,13 @@ def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArra
 # test/test_control_stages.py); the public functions validate their inputs once and call them.
 
 
-def desired_base_rotation(R_Ed_E: ArrayLike | Rows, T_B_E: ArrayLike | Rows) -> Rows:
+def desired_base_rotation(R_Ed_E: FloatArray | Rows, T_B_E: FloatArray | Rows) -> Rows:
     """``R_Ed_B = R_Ed_E R_B_E^T`` (rows of Python floats) from ``R_Ed_E`` (3x3) and ``T_base_tool0`` (its
-    rotation block is read): the rotation of the task Jacobian (stage 1), on floats."""
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = (
-        R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E  # type: ignore[misc]
-    )
-    rows = T_B_E.tolist() if isinstance(T_B_E, np.ndarray) else T_B_E
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (r[:3] for r in rows[:3])  # type: ignore[index]
+    rotation block is read), arrays or rows: the rotation of the task Jacobian (stage 1), on floats."""
+    a: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
+    t: Rows = T_B_E.tolist() if isinstance(T_B_E, np.ndarray) else T_B_E
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (r[:3] for r in t[:3])
     return [
         [a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22],
         [a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22],
@@ -417,13 +417,13 @@ def damped_weighted_least_squares(
     The SVD is of ``W J`` alone (``W A`` has the same singular values and ``V``), so the condition number
     depends on q only, exactly, whatever the error. ``J`` (6,5) and ``R_Ed_B`` (3,3) as arrays or rows.
     """
-    J = np.array(J) if type(J) is list else J
-    R_rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
-    WJ = J if w is _UNIT_WEIGHTS else w[:, None] * J  # (1.0 * x is x exactly)
-    sv, U_J, Vt = cv2.SVDecomp(WJ)  # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call here
+    Ja: FloatArray = np.array(J) if isinstance(J, list) else J
+    R_rows: Rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
+    WJ = Ja if w is _UNIT_WEIGHTS else w[:, None] * Ja  # (1.0 * x is x exactly)
+    sv, U_J, Vt = (np.asarray(m, dtype=np.float64) for m in cv2.SVDecomp(WJ))  # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call here
     s = sv[:, 0]
     s_list = s.tolist()
-    s0, s_min = _checked_extremes(s_list, J)
+    s0, s_min = _checked_extremes(s_list, Ja)
     cond = _condition_number(s0, s_min)
     mu = 0.0
     if damping > 0 and s_min < damping_threshold:
@@ -570,8 +570,10 @@ def _checked_extremes(s: list[float], J: FloatArray) -> tuple[float, float]:
     """``(s_max, s_min)`` of singular values in descending order, or a :class:`ControlError` when they are not
     (a NaN, a negative value or a wrong order: the SVD failed)."""
     s0, s_min = s[0], s[-1]
-    if not (s0 >= s_min >= 0.0 and all(a >= b for a, b in zip(s, s[1:], strict=False)) and math.isfinite(s0)):
-        raise ControlError(f"SVD of W J: expected finite singular values in descending order, got {s} at J = {J.tolist()}")
+    if not (s0 >= s_min >= 0.0 and all(a >= b for a, b in pairwise(s)) and math.isfinite(s0)):
+        raise ControlError(
+            f"SVD of W J: expected finite singular values in descending order, got {s} at J = {J.tolist()}"
+        )
     return s0, s_min
 
 
