@@ -420,7 +420,8 @@ def damped_weighted_least_squares(
     Ja: FloatArray = np.array(J) if isinstance(J, list) else J
     R_rows: Rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
     WJ = Ja if w is _UNIT_WEIGHTS else w[:, None] * Ja  # (1.0 * x is x exactly)
-    sv, U_J, Vt = (np.asarray(m, dtype=np.float64) for m in cv2.SVDecomp(WJ))  # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call here
+    # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call cost here (tested against LAPACK)
+    sv, U_J, Vt = (np.asarray(m, dtype=np.float64) for m in cv2.SVDecomp(WJ))
     s = sv[:, 0]
     s_list = s.tolist()
     s0, s_min = _checked_extremes(s_list, Ja)
