@@ -270,15 +270,22 @@ def pbvs_error(T_camera_object: ArrayLike, T_cameradesired_object: ArrayLike, T_
 Rows = list[list[float]]
 
 
-def _error_and_rotation(T_C_O: FloatArray, T_Ed_O: FloatArray, T_E_C: FloatArray) -> tuple[FloatArray, Rows]:
-    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal).
+def _error_and_rotation(
+    T_C_O: FloatArray, T_Ed_O: FloatArray | Rows, T_E_C: FloatArray | Rows
+) -> tuple[FloatArray, Rows]:
+    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal; it and
+    ``T_E_C`` as arrays or rows).
 
     ``T_E_O = T_E_C T_C_O`` and ``T_Ed_E = T_Ed_O T_O_E``: ``R_Ed_E = R_Ed_O R_E_O^T``, ``t_Ed_E = t_Ed_O -
     R_Ed_E t_E_O``, on Python floats (the products of 3x3 blocks cost less than numpy's call overhead).
     """
-    (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az), _ = T_E_C.tolist()
+    (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az) = (
+        T_E_C.tolist() if isinstance(T_E_C, np.ndarray) else T_E_C
+    )[:3]
     (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = T_C_O.tolist()
-    (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz), _ = T_Ed_O.tolist()
+    (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz) = (
+        T_Ed_O.tolist() if isinstance(T_Ed_O, np.ndarray) else T_Ed_O
+    )[:3]
     # R_E_O = R_E_C R_C_O (rows e0, e1, e2), t_E_O = R_E_C t_C_O + t_E_C
     e0 = (a00 * c00 + a01 * c10 + a02 * c20, a00 * c01 + a01 * c11 + a02 * c21, a00 * c02 + a01 * c12 + a02 * c22)
     e1 = (a10 * c00 + a11 * c10 + a12 * c20, a10 * c01 + a11 * c11 + a12 * c21, a10 * c02 + a11 * c12 + a12 * c22)
@@ -765,6 +772,7 @@ class PBVSController:
         if not isinstance(self.config, ControllerConfig):
             raise ControlError(f"config: expected a ControllerConfig, got {type(self.config).__name__}")
         self._T_Cd_O: FloatArray | None = None
+        self._goal_rows: tuple[FloatArray, Rows, Rows] | None = None  # (T_E_C, T_Ed_O rows, T_E_C rows)
         if T_cameradesired_object is not None:
             self.set_desired(T_cameradesired_object)
         try:
@@ -789,6 +797,7 @@ class PBVSController:
         self._holding = False
         self.converged_at: float | None = None
         self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows] | None = None  # (key, T_C_O, e, R_Ed_E)
+        self._goal_rows = None  # T_Ed_O changes with the goal
 
     def reset(self, t: float | None = None) -> None:
         """Start again at time t (s): smooth start from the next error, no convergence, no time yet."""
@@ -913,7 +922,14 @@ class PBVSController:
             if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
                 e, R_Ed_E = np.zeros(6), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # exactly zero
             else:
-                e, R_Ed_E = _error_and_rotation(T_C_O, self.T_tool0_camera @ self._T_Cd_O, self.T_tool0_camera)
+                goal = self._goal_rows
+                if goal is None or goal[0] is not self.T_tool0_camera:  # T_Ed_O = T_E_C T_Cd_O, once per goal
+                    goal = self._goal_rows = (
+                        self.T_tool0_camera,
+                        (self.T_tool0_camera @ self._T_Cd_O).tolist(),
+                        self.T_tool0_camera.tolist(),
+                    )
+                e, R_Ed_E = _error_and_rotation(T_C_O, goal[1], goal[2])
             T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
             self._error_cache = (T_C_O.tobytes(), T_C_O, e.copy(), R_Ed_E)
         cov = None
