@@ -48,6 +48,7 @@ from typing import Any, ClassVar, Generic, Self, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -197,6 +198,9 @@ class GraphNode(Node):
         self.published_before_matched: Counter[str] = Counter()  # see CountedPublisher
         self.received: Counter[str] = Counter()
         self.ledger: DeliveryLedger | None = None
+        #: per subscribed topic, the graph's messages this node could never receive (it joined late); set by the
+        #: graph with :attr:`ledger`, so that a surplus (a foreign message) is seen at the callback that has it
+        self.ledger_baseline: dict[str, int] = {}
         self.subscribed_topics: set[str] = set()
         self._specs = {s.name: s for s in specs}
         for spec in specs:
@@ -244,27 +248,39 @@ class GraphNode(Node):
         *,
         raw: bool = False,
     ) -> Any:
-        holder: dict[str, str] = {}
+        holder: list[str] = []
+        count_received = self.count_received
 
         def counted(msg: Any) -> None:
             try:
                 callback(msg)
             finally:
-                self.count_received(holder["topic"])
+                count_received(holder[0])
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
-        holder["topic"] = sub.topic_name
+        holder.append(sub.topic_name)
         self.subscribed_topics.add(sub.topic_name)
         return sub
 
     def count_received(self, topic: str) -> None:
         """Count one message of ``topic`` as handled: in :attr:`received` and, for a topic this node subscribes
         to (:attr:`subscribed_topics`), in the graph's :attr:`ledger`. A node whose subscriptions are not
-        :meth:`counted_subscription` (the bag recorder's own) calls this when its callback is done."""
-        self.received[topic] += 1
+        :meth:`counted_subscription` (the bag recorder's own) calls this when its callback is done.
+
+        With a ledger, a node that now has more messages of ``topic`` than the ledger's nodes published on it
+        (a foreign publisher on the domain) is noted in :attr:`DeliveryLedger.surplus` at once."""
+        received = self.received
+        got = received[topic] + 1
+        received[topic] = got
         ledger = self.ledger
         if ledger is not None and topic in self.subscribed_topics:
             ledger.pending -= 1
+            sent = ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0)
+            if got > sent and ledger.surplus is None:
+                ledger.surplus = (
+                    f"{self.get_name()} received {got} messages on {topic} but the graph published {sent}: "
+                    "another process in this ROS_DOMAIN_ID publishes on it (use a domain of your own)"
+                )
 
     def topic_publisher(self, topic: Topic) -> CountedPublisher[Any]:
         """A counted publisher on a topic of the interface table, with the table's type and QoS."""
@@ -276,19 +292,34 @@ class GraphNode(Node):
 
     def now_ns(self) -> int:
         """The node clock's time in integer nanoseconds (simulated time under ``use_sim_time``)."""
-        return int(self.get_clock().now().nanoseconds)
+        return clock_ns(self.get_clock())
+
+
+def clock_ns(clock: Clock) -> int:
+    """``clock.now().nanoseconds`` without building a ``Time`` (called for every message on hot paths)."""
+    handle = clock.handle
+    with handle:
+        return int(handle.get_now().nanoseconds)
 
 
 class DeliveryLedger:
     """The deliveries a set of :class:`GraphNode` still owes: a publish on a topic adds ``fanout[topic]`` (the
-    number of the set's nodes subscribed to it), a finished counted callback takes one off. O(1) per message,
-    so a graph can tell between two spins whether anything is still in flight (``pending > 0``)."""
+    number of the set's nodes subscribed to it) and counts in ``published[topic]``, a finished counted callback
+    takes one off ``pending``. O(1) per message, so a graph can tell between two spins whether anything is still
+    in flight (``pending > 0``).
 
-    __slots__ = ("fanout", "pending")
+    A callback that leaves its node with more messages of a topic than ``published`` (minus the node's
+    :attr:`GraphNode.ledger_baseline`) sets ``surplus`` (the message naming node and topic): a message from
+    outside the set. While ``surplus`` is None every (node, topic) pair has received at most what was sent, so
+    ``pending == 0`` means every pair is exactly balanced (a sum of non-negative terms is 0 only if each is)."""
+
+    __slots__ = ("fanout", "pending", "published", "surplus")
 
     def __init__(self) -> None:
         self.fanout: dict[str, int] = {}
         self.pending = 0
+        self.published: dict[str, int] = {}
+        self.surplus: str | None = None
 
 
 class CountedPublisher(Generic[MsgT]):
@@ -309,17 +340,20 @@ class CountedPublisher(Generic[MsgT]):
         self._sent_before_match = 0
 
     def publish(self, msg: MsgT) -> None:
-        matched = self.publisher.get_subscription_count()
+        publisher, node, topic = self.publisher, self._node, self.topic_name
+        matched = publisher.get_subscription_count()
         if matched > self._most_matched:  # a subscription matched since the last message
             self._most_matched = matched
-            self._node.published_before_matched[self.topic_name] += self._sent - self._sent_before_match
+            node.published_before_matched[topic] += self._sent - self._sent_before_match
             self._sent_before_match = self._sent
-        self.publisher.publish(msg)
+        publisher.publish(msg)
         self._sent += 1
-        node = self._node
-        node.published[self.topic_name] += 1
-        if node.ledger is not None:
-            node.ledger.pending += node.ledger.fanout.get(self.topic_name, 0)
+        node.published[topic] += 1
+        ledger = node.ledger
+        if ledger is not None:
+            ledger.pending += ledger.fanout.get(topic, 0)
+            published = ledger.published
+            published[topic] = published.get(topic, 0) + 1
 
 
 SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)

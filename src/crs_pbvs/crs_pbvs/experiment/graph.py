@@ -282,40 +282,30 @@ class InProcessGraph(GraphRun):
             node.ledger = self._ledger
         self._ledger.fanout = dict(fanout)
         published = self._published()
+        self._ledger.published = dict(published)
         pending = 0
         for node in nodes:
             baseline = self._baseline.get(id(node), Counter())
+            node.ledger_baseline = {topic: baseline[topic] for topic in node.subscribed_topics if baseline[topic]}
             for topic in node.subscribed_topics:
                 pending += published[topic] - baseline[topic] - node.received[topic]
         self._ledger.pending = pending
+        self._unbalanced()  # a surplus already there raises now; later ones the nodes' counters note in the ledger
 
-    def _quiescent(self) -> bool:
-        """No delivery owed and no timer due. The ledger's count says when nothing is in flight; the per-topic
-        counters then confirm it (a foreign message could make up for a missing one in the count)."""
-        if self._ledger.pending > 0:
+    def _quiescent(self, timers: list[Any]) -> bool:
+        """No delivery owed and no timer of ``timers`` due. The ledger's count says when nothing is in flight, and
+        its surplus check (run by the nodes' counters at each callback) that no foreign message made up for a
+        missing one in the count: then every subscribing node has finished every message the graph published
+        (the per-topic :meth:`_unbalanced`, in O(1) per message instead of per (node, topic) between spins)."""
+        ledger = self._ledger
+        if ledger.surplus is not None:
+            raise GraphError(ledger.surplus)
+        if ledger.pending != 0:  # (< 0 only with a surplus, which is raised above)
             return False
-        if not self._balanced():
-            self._unbalanced()  # the count is met but a topic is short: some topic has a surplus, which raises
-            return False
-        return not self._due_timers()
-
-    def _balanced(self) -> bool:
-        """True when every subscribing node has finished every message the graph published (the fast form of
-        ``not _unbalanced()``, run between every two spins; a surplus goes to :meth:`_unbalanced`, which raises)."""
-        nodes = self._graph_nodes()
-        published: dict[str, int] = dict(self._gone_published)
-        for node in nodes:
-            for topic, n in node.published.items():
-                published[topic] = published.get(topic, 0) + n
-        for node in nodes:
-            baseline = self._baseline.get(id(node))
-            received = node.received
-            for topic in node.subscribed_topics:
-                sent = published.get(topic, 0) - (baseline[topic] if baseline else 0)
-                got = received[topic]
-                if got != sent:
-                    if got > sent:
-                        self._unbalanced()  # raises, naming the node and topic
+        for timer in timers:
+            if not timer.is_canceled():
+                left = timer.time_until_next_call()
+                if left is not None and left <= 0:
                     return False
         return True
 
@@ -328,18 +318,18 @@ class InProcessGraph(GraphRun):
             if not timer.is_canceled() and timer.clock.clock_type == ClockType.ROS_TIME
         ]
 
-    def _due_timers(self) -> bool:
-        for timer in self._sim_timers():
-            left = timer.time_until_next_call()
-            if left is not None and left <= 0:
-                return True
-        return False
+    def _settle(self, timers: list[Any] | None = None) -> None:
+        """Spin until no timer is due and every published message has been handled by every subscriber.
 
-    def _settle(self) -> None:
-        """Spin until no timer is due and every published message has been handled by every subscriber."""
+        ``timers``: the graph's simulated-time timers (default: looked up now). A timer created by a callback
+        during the settling cannot be due before time moves (its first call is a period ahead), so the list
+        looked up when the tick starts is the list of every timer that can be due in it."""
+        if timers is None:
+            timers = self._sim_timers()
         deadline = time.monotonic() + self.tick_timeout
-        while not self._quiescent():  # timers only looked at once messages are done
-            self.executor.spin_once(timeout_sec=0.01)
+        spin_once = self.executor.spin_once
+        while not self._quiescent(timers):  # timers only looked at once messages are done
+            spin_once(timeout_sec=0.01)
             if time.monotonic() > deadline:
                 raise GraphError(
                     f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
@@ -369,11 +359,12 @@ class InProcessGraph(GraphRun):
         """Advance to the next timer event of the graph and complete its message chain; returns the time, s."""
         if self._closed:
             raise GraphError("step: the graph is closed")
-        waits = [w for w in (timer.time_until_next_call() for timer in self._sim_timers()) if w is not None]
+        timers = self._sim_timers()
+        waits = [w for w in (timer.time_until_next_call() for timer in timers) if w is not None]
         if not waits:
             raise GraphError("step: no timer is running in the graph, simulated time cannot advance")
         self._set_clocks(self._now_ns + max(0, min(waits)))
-        self._settle()
+        self._settle(timers)
         return self.now
 
     def step_until(self, condition: Callable[[], bool], timeout_sim_s: float) -> bool:
