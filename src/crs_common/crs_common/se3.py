@@ -223,20 +223,33 @@ def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
     return np.array([x / n, y / n, z / n, w / n])
 
 
+def _plain_floats(value: object, n: int) -> list[float] | None:
+    """``value`` as a list if it is a list or tuple of ``n`` finite Python floats (what :func:`as_float_array`
+    accepts as is), else None (then that check runs, with its error message)."""
+    if type(value) in (list, tuple):
+        items = list(value)  # type: ignore[call-overload]
+        if len(items) == n and all(type(v) is float and math.isfinite(v) for v in items):
+            return items
+    return None
+
+
 def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
     """``T_a_b`` from a position (3,) and a quaternion (x, y, z, w); the quaternion need not be unit.
 
     The rotation of the normalised quaternion in closed form (as scipy's ``Rotation.from_quat().as_matrix()``).
     """
-    q = as_float_array(quat_xyzw, (4,), "quaternion (x, y, z, w)", TransformError)
-    t = as_float_array(position, (3,), "translation", TransformError)
-    x, y, z, w = q.tolist()
+    q = _plain_floats(quat_xyzw, 4)  # message fields: checked without NumPy
+    t = _plain_floats(position, 3)
+    if q is None or t is None:
+        q = as_float_array(quat_xyzw, (4,), "quaternion (x, y, z, w)", TransformError).tolist()
+        t = as_float_array(position, (3,), "translation", TransformError).tolist()
+    x, y, z, w = q
+    tx, ty, tz = t
     norm = math.sqrt(x * x + y * y + z * z + w * w)
     if not norm > 1e-9:
-        raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {q.tolist()}")
+        raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {[x, y, z, w]}")
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-    tx, ty, tz = t.tolist()
     return np.array(
         [
             [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), tx],

@@ -13,6 +13,7 @@ rclpy, so cores and tests can use them without a ROS context. Conventions:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Protocol
 
@@ -202,6 +203,10 @@ def joint_state(names: Sequence[str], position: ArrayLike, velocity: ArrayLike, 
 
 def joint_positions(msg: JointState, names: Sequence[str]) -> FloatArray:
     """Positions of ``msg`` in the order of ``names`` (rad); raises if a joint is missing or NaN."""
+    if len(msg.position) == len(names) and tuple(msg.name) == tuple(names):  # the graph's own order
+        ordered = np.array(msg.position, dtype=np.float64)
+        if math.isfinite(float(ordered.sum())) or np.isfinite(ordered).all():
+            return ordered
     index = {name: i for i, name in enumerate(msg.name)}
     missing = [n for n in names if n not in index]
     if missing or len(msg.position) != len(msg.name):

@@ -39,7 +39,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 
 from crs_common.ros import interfaces as itf
-from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, run_node, spin_until_shutdown
+from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, clock_ns, run_node, spin_until_shutdown
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, as_float_array
 from crs_pbvs.bag.errors import BagError, BagWriteError
@@ -236,7 +236,7 @@ class BagRecorderNode(GraphNode):
             try:
                 if topic not in self._registered:
                     self._register(topic)
-                log_ns = clock.now().nanoseconds
+                log_ns = clock_ns(clock)
                 writer.write(topic, data, log_ns, publish_ns or log_ns)
                 if tf is not None:
                     self._write_tf(tf, data, log_ns)

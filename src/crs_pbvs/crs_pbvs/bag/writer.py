@@ -318,18 +318,21 @@ class BagWriter:
         ``publish_time_ns`` the sender's (defaults to the log time).
         """
         with self._lock:
-            self._check_open()
+            if self._closed or self._failure is not None:
+                self._check_open()
             entry = self._topics.get(topic)
             if entry is None:
                 raise BagWriteError(f"{self.path}: topic {topic!r} was not added (add_topic first)")
-            if not isinstance(cdr, bytes | bytearray | memoryview):
+            publish = log_time_ns if publish_time_ns is None else publish_time_ns
+            if type(cdr) is bytes and type(log_time_ns) is int and type(publish) is int and log_time_ns >= 0 <= publish:
+                pass  # the usual case, checked in one line; anything else gets the checks below, one by one
+            elif not isinstance(cdr, bytes | bytearray | memoryview):
                 raise BagWriteError(f"{self.path}: message on {topic}: expected CDR bytes, got {type(cdr).__name__}")
-            if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or log_time_ns < 0:
+            elif isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or log_time_ns < 0:
                 raise BagWriteError(
                     f"{self.path}: log time on {topic}: expected an integer >= 0 ns, got {log_time_ns!r}"
                 )
-            publish = log_time_ns if publish_time_ns is None else publish_time_ns
-            if isinstance(publish, bool) or not isinstance(publish, int) or publish < 0:
+            elif isinstance(publish, bool) or not isinstance(publish, int) or publish < 0:
                 raise BagWriteError(
                     f"{self.path}: publish time on {topic}: expected an integer >= 0 ns, got {publish!r}"
                 )

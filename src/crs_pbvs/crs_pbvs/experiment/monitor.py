@@ -10,6 +10,9 @@ from rclpy.serialization import deserialize_message
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
 from crs_common.ros.node import GraphNode, qos_profile
+from crs_common.se3 import T_from_position_quaternion, TransformError
+from crs_common.validation import CrsValueError
+from crs_pbvs.bag.cdr_peek import diagnostic_levels, pose_stamped
 
 from .outcome import RunAccumulator
 
@@ -48,8 +51,18 @@ class LatestMessages(Mapping[str, Any]):
         return len(self._raw)
 
 
-#: The topics whose messages feed the run's outcome (the monitor deserialises only these at once).
+#: The topics whose messages feed the run's outcome.
 _FED_TOPICS = frozenset({itf.TRUE_OBJECT_POSE.name, itf.OBJECT_POSE.name, itf.DIAGNOSTICS.name})
+_ERROR = rc.ERROR[0]
+
+
+def _stamped_T(data: bytes) -> tuple[int, Any]:
+    """(stamp ns, ``T_a_b``) of a raw ``PoseStamped`` (as ``rc.pose_stamped_to_T`` of the deserialised one)."""
+    stamp_ns, position, quaternion = pose_stamped(data)
+    try:
+        return stamp_ns, T_from_position_quaternion(position, quaternion)
+    except (TransformError, CrsValueError) as exc:
+        raise rc.ConversionError(f"pose message: {exc}") from exc
 
 
 class GraphMonitor(GraphNode):
@@ -82,22 +95,27 @@ class GraphMonitor(GraphNode):
                 self.tap(topic, data)
             if self.keep_messages:
                 self.messages[topic].append(bytes(data))
+            self.latest.put(topic, data)
             if topic in _FED_TOPICS:
-                msg = deserialize_message(data, msg_type)
-                self.latest.put(topic, data, msg)
-                self._feed(topic, msg)
-            else:
-                self.latest.put(topic, data)
+                self._feed(topic, data, msg_type)
 
         return on_message
 
-    def _feed(self, topic: str, msg: Any) -> None:
+    def _feed(self, topic: str, data: bytes, msg_type: Any) -> None:
+        """Feed the accumulator from the raw bytes: poses read in place (``cdr_peek``), a diagnostic array
+        deserialised only when it has a status the outcome uses (the controller's, an estimator error)."""
         acc = self.accumulator
         if topic == itf.TRUE_OBJECT_POSE.name:
-            acc.add_truth(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+            acc.add_truth(*_stamped_T(data))
         elif topic == itf.OBJECT_POSE.name:
-            acc.add_estimate(rc.stamp_to_ns(msg.header.stamp), rc.pose_stamped_to_T(msg))
+            acc.add_estimate(*_stamped_T(data))
         elif topic == itf.DIAGNOSTICS.name:
+            _, levels = diagnostic_levels(data)
+            if not any(name == "pbvs_controller" or (name == "pose_estimator" and level == _ERROR)
+                       for name, level in levels):
+                return
+            msg = deserialize_message(data, msg_type)
+            self.latest.put(topic, data, msg)
             for status in msg.status:
                 if status.name == "pbvs_controller":
                     values = rc.diagnostic_values(status)

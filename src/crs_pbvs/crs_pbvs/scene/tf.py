@@ -21,6 +21,7 @@ from crs_common.ros import interfaces as itf
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
 from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw
 from crs_common.validation import FloatArray
+from crs_pbvs.bag.cdr_peek import CdrPeekError, header_stamp_ns
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 
 from .geometry import SceneError
@@ -128,7 +129,15 @@ class JointStateTf:
         return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, q
 
     def __call__(self, joint_state_cdr: bytes) -> tuple[int, bytes] | None:
-        """(stamp ns, TFMessage CDR), or None when the previous one is younger than ``min_period_ns``."""
+        """(stamp ns, TFMessage CDR), or None when the previous one is younger than ``min_period_ns`` (told by the
+        stamp read in place: a joint state that yields no /tf is not deserialised)."""
+        if self._last_ns is not None and self.min_period_ns > 0:
+            try:
+                stamp_ns = header_stamp_ns(joint_state_cdr)
+            except CdrPeekError as exc:
+                raise SceneError(f"joint state: {exc}") from None
+            if stamp_ns - self._last_ns < self.min_period_ns:
+                return None
         stamp_ns, q = self.joint_positions(joint_state_cdr)
         if self._last_ns is not None and stamp_ns - self._last_ns < self.min_period_ns:
             return None

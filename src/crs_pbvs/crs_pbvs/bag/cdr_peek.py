@@ -1,0 +1,97 @@
+"""A few fields of raw CDR messages read in place, without deserialising the whole message.
+
+For the paths that take every message of the graph raw (the monitor, the recorder's ``/tf``) and need only a
+stamp, a pose or the names and levels of diagnostic statuses: ``struct`` at the offsets of the CDR layout
+(XCDR1, the 4-byte encapsulation header first, then every primitive aligned to its size relative to the
+end of that header; little or big endian as the header says). ``test_cdr_peek`` checks each reader against
+``rclpy`` deserialisation. Malformed bytes raise :class:`CdrPeekError`.
+"""
+
+from __future__ import annotations
+
+import struct
+
+from crs_common.validation import CrsValueError
+
+_ORIGIN = 4  # alignment is counted from the end of the encapsulation header
+_ENDIAN = {b"\x00\x00": ">", b"\x00\x01": "<"}
+_HEADER = {e: struct.Struct(e + "iI") for e in _ENDIAN.values()}
+_U32 = {e: struct.Struct(e + "I") for e in _ENDIAN.values()}
+_POSE = {e: struct.Struct(e + "7d") for e in _ENDIAN.values()}
+
+
+class CdrPeekError(CrsValueError):
+    """Bytes that are not the CDR of the expected message type."""
+
+
+def _endian(data: bytes | memoryview) -> str:
+    e = _ENDIAN.get(bytes(data[:2]))
+    if e is None:
+        raise CdrPeekError(f"CDR: expected an encapsulation header 00 00 or 00 01, got {bytes(data[:2]).hex()}")
+    return e
+
+
+def _align(offset: int, size: int) -> int:
+    return offset + (-(offset - _ORIGIN) % size)
+
+
+def _string(data: bytes | memoryview, offset: int, e: str) -> tuple[str, int]:
+    """(string, offset after it) of the CDR string at ``offset`` (uint32 length with the NUL, bytes)."""
+    offset = _align(offset, 4)
+    (n,) = _U32[e].unpack_from(data, offset)
+    start = offset + 4
+    if n == 0 or start + n > len(data):
+        raise CdrPeekError(f"CDR: string of {n} bytes at offset {offset} does not fit {len(data)} bytes")
+    return bytes(data[start : start + n - 1]).decode(), start + n
+
+
+def header_stamp_ns(data: bytes | memoryview) -> int:
+    """``header.stamp`` in ns of a message whose first field is a ``std_msgs/Header``."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a header stamp, got {len(data)} bytes") from exc
+    return sec * 1_000_000_000 + nanosec
+
+
+def pose_stamped(data: bytes | memoryview) -> tuple[int, tuple[float, float, float], tuple[float, float, float, float]]:
+    """(stamp ns, position (x, y, z), orientation (x, y, z, w)) of a ``geometry_msgs/PoseStamped``."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        px, py, pz, qx, qy, qz, qw = _POSE[e].unpack_from(data, _align(offset, 8))
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a geometry_msgs/PoseStamped, got {len(data)} bytes") from exc
+    return sec * 1_000_000_000 + nanosec, (px, py, pz), (qx, qy, qz, qw)
+
+
+def diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[tuple[str, int]]]:
+    """(stamp ns, [(status name, level), ...]) of a ``diagnostic_msgs/DiagnosticArray``."""
+    e = _endian(data)
+    u32 = _U32[e]
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        offset = _align(offset, 4)
+        (count,) = u32.unpack_from(data, offset)
+        offset += 4
+        statuses = []
+        for _ in range(count):
+            if offset >= len(data):
+                raise CdrPeekError(f"CDR: {count} diagnostic statuses do not fit {len(data)} bytes")
+            level = data[offset]
+            name, offset = _string(data, offset + 1, e)
+            _, offset = _string(data, offset, e)  # message
+            _, offset = _string(data, offset, e)  # hardware_id
+            offset = _align(offset, 4)
+            (n_values,) = u32.unpack_from(data, offset)
+            offset += 4
+            for _ in range(n_values):
+                _, offset = _string(data, offset, e)  # key
+                _, offset = _string(data, offset, e)  # value
+            statuses.append((name, int(level)))
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a diagnostic_msgs/DiagnosticArray, got {len(data)} bytes") from exc
+    return sec * 1_000_000_000 + nanosec, statuses
