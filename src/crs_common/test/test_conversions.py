@@ -106,3 +106,54 @@ def test_euler_covariance_maps_to_fixed_axis_rotations() -> None:
     out = rc.covariance_euler_zyx_to_fixed_axes(C, T_a_b)
     np.testing.assert_allclose(out[:3, :3], C[:3, :3])
     np.testing.assert_allclose(out[3:, 3:], E @ E.T, atol=1e-6)
+
+
+def test_serialized_without_stamp_ignores_the_stamp_and_nothing_else() -> None:
+    import struct
+
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import CameraInfo
+
+    def info(stamp_ns: int, frame: str, fx: float) -> bytes:
+        msg = rc.camera_info_msg(_FIELDS, stamp_ns, frame)
+        msg.k[0] = fx
+        return bytes(serialize_message(msg))
+
+    rng = np.random.default_rng(3)
+    for frame in ("", "c", "camera_optical_frame", "x" * 13):
+        stamps = [int(s) for s in rng.integers(0, (2**31 - 1) * 1_000_000_000, size=5)]  # int32 sec
+        data = [info(s, frame, 800.0) for s in stamps]
+        for s, d in zip(stamps, data, strict=True):  # the slice is the stamp, read independently with struct
+            assert struct.unpack("<iI", d[rc.CDR_STAMP]) == divmod(s, 1_000_000_000)
+        assert len({rc.serialized_without_stamp(d) for d in data}) == 1
+        assert rc.serialized_without_stamp(info(stamps[0], frame, 800.5)) != rc.serialized_without_stamp(data[0])
+        assert rc.serialized_without_stamp(info(stamps[0], frame + "_", 800.0)) != rc.serialized_without_stamp(data[0])
+    assert CameraInfo  # the type whose bytes these are
+    with pytest.raises(rc.ConversionError, match="expected at least 12 bytes, got 5"):
+        rc.serialized_without_stamp(b"\x00\x01\x00\x00\x07")
+
+
+class _Fields:
+    width, height, distortion_model = 640, 480, "plumb_bob"
+    d = [0.0] * 5
+    k = [800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0]
+    r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    p = [800.0, 0.0, 320.0, 0.0, 0.0, 800.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+
+
+_FIELDS = _Fields()
+
+
+def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
+    from rclpy.serialization import serialize_message
+
+    reused = rc.DiagnosticsMessage("est", hardware_id="hw")
+    frames = [
+        (5, rc.OK, "pose from 8 points", {"estimator": "posit", "n": 8, "rms": 0.1 + 0.2, "nis": None}),
+        (6, rc.WARN, "flagged", {"estimator": "ekf", "n": 6, "rms": np.float64(1.5), "nis": 2.0}),
+        (7, rc.ERROR, "no pose", {"estimator": "posit", "frames": 3}),  # another set of keys
+        (8, rc.OK, "pose from 7 points", {"estimator": "posit", "n": 7, "rms": 1e-300, "nis": float("nan")}),
+    ]
+    for stamp, level, message, values in frames:
+        fresh = rc.diagnostic_array(stamp, [rc.diagnostic_status("est", level, message, values, hardware_id="hw")])
+        assert bytes(serialize_message(reused.fill(stamp, level, message, values))) == bytes(serialize_message(fresh))

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PolygonStamped
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
@@ -76,6 +77,7 @@ class PoseEstimatorNode(GraphNode):
         super().__init__("pose_estimator", PARAMETERS, **kwargs)
         self.config: PoseEstimatorConfig = self.watch_parameters(PoseEstimatorConfig.from_parameters, self._apply)
         self.camera: PinholeCamera | None = None
+        self._info_bytes: bytes | None = None  # the last accepted camera_info, serialised, without its stamp
         self.estimator: Any = None  # made on the first frame, once the intrinsics are known
         self._last_estimate: tuple[FloatArray, float] | None = None  # (T_camera_object, stamp s)
         self.frames = 0
@@ -84,7 +86,8 @@ class PoseEstimatorNode(GraphNode):
         self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
         self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info)
+        self._diag_msg = rc.DiagnosticsMessage("pose_estimator", hardware_id="pose_estimator")  # one per frame
+        self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info_data, raw=True)
         self.topic_subscription(itf.FEATURES, self._on_features)
 
     def _apply(self, config: PoseEstimatorConfig) -> None:
@@ -92,15 +95,31 @@ class PoseEstimatorNode(GraphNode):
             self.get_logger().info(f"estimator {self.config.estimator} -> {config.estimator} from the next frame")
         self.config = config
 
-    def _on_camera_info(self, msg: CameraInfo) -> None:
+    def _on_camera_info_data(self, data: bytes) -> None:
+        """The serialised camera_info. It comes with every frame and changes only with the calibration: a message
+        whose bytes equal the last accepted one's but for the stamp is skipped, any other is deserialised and read
+        (a message with the same content in another encoding is read again, which costs time only)."""
+        try:
+            key = rc.serialized_without_stamp(data)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /camera/camera_info: {exc}", throttle_duration_sec=1.0)
+            return
+        if key == self._info_bytes:
+            return
+        if self._on_camera_info(deserialize_message(data, CameraInfo)):
+            self._info_bytes = key
+
+    def _on_camera_info(self, msg: CameraInfo) -> bool:
+        """Take the intrinsics of ``msg``; False (and a throttled error) if they are invalid."""
         try:
             camera = PinholeCamera.from_camera_info(np.asarray(msg.k), int(msg.width), int(msg.height))
         except CameraError as exc:
             self.get_logger().error(f"ignored /camera/camera_info: {exc}", throttle_duration_sec=1.0)
-            return
+            return False
         if camera != self.camera:
             self.camera = camera
             self.estimator = None  # rebuilt with the new intrinsics on the next frame
+        return True
 
     def _current_estimator(self, stamp_ns: int) -> Any:
         """The estimator for this frame; made anew after a switch or a change of intrinsics."""
@@ -163,8 +182,7 @@ class PoseEstimatorNode(GraphNode):
         self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
 
     def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
-        status = rc.diagnostic_status("pose_estimator", level, message, values, hardware_id="pose_estimator")
-        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+        self._pub_diag.publish(self._diag_msg.fill(stamp, level, message, values))
 
 
 def main(args: list[str] | None = None) -> int:

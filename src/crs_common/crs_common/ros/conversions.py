@@ -93,6 +93,19 @@ def fill_header(h: Header, stamp_ns: int, frame_id: str = "") -> Header:
     return h
 
 
+#: In a serialised (CDR) message that begins with a ``std_msgs/Header``: the bytes of ``header.stamp``, after the
+#: 4-byte encapsulation header (int32 sec, uint32 nanosec), followed by ``frame_id`` and the rest of the message.
+CDR_STAMP = slice(4, 12)
+
+
+def serialized_without_stamp(data: bytes) -> bytes:
+    """The serialised message ``data`` (CDR, beginning with a Header) without its stamp bytes: equal for two
+    messages exactly when they differ at most in their stamp (same encapsulation, frame id and content)."""
+    if len(data) < CDR_STAMP.stop:
+        raise ConversionError(f"serialised message: expected at least {CDR_STAMP.stop} bytes, got {len(data)}")
+    return data[: CDR_STAMP.start] + data[CDR_STAMP.stop :]
+
+
 # -- poses ----------------------------------------------------------------------------------------
 
 
@@ -313,6 +326,32 @@ def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> Dia
     fill_header(msg.header, stamp_ns)
     msg.status = list(statuses)
     return msg
+
+
+class DiagnosticsMessage:
+    """One node's ``DiagnosticArray`` of one status, for a node that publishes it on every frame: the message and
+    its ``KeyValue`` entries are built once per set of keys and refilled in place for each publish (a publish
+    serialises the message at once), the same content as :func:`diagnostic_array` of :func:`diagnostic_status`."""
+
+    def __init__(self, name: str, hardware_id: str = "") -> None:
+        self.name = name
+        self.hardware_id = hardware_id
+        self._messages: dict[tuple[str, ...], tuple[DiagnosticArray, list[KeyValue]]] = {}
+
+    def fill(self, stamp_ns: int, level: bytes, message: str, values: Mapping[str, object]) -> DiagnosticArray:
+        keys = tuple(str(k) for k in values)
+        cached = self._messages.get(keys)
+        if cached is None:
+            status = diagnostic_status(self.name, level, message, values, self.hardware_id)
+            cached = self._messages[keys] = (diagnostic_array(stamp_ns, [status]), list(status.values))
+        msg, entries = cached
+        fill_header(msg.header, stamp_ns)
+        status = msg.status[0]
+        status.level = level
+        status.message = message
+        for entry, value in zip(entries, values.values(), strict=True):
+            entry.value = _text(value)
+        return msg
 
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
