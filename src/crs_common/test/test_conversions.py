@@ -112,7 +112,6 @@ def test_serialized_without_stamp_ignores_the_stamp_and_nothing_else() -> None:
     import struct
 
     from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import CameraInfo
 
     def info(stamp_ns: int, frame: str, fx: float) -> bytes:
         msg = rc.camera_info_msg(_FIELDS, stamp_ns, frame)
@@ -128,17 +127,16 @@ def test_serialized_without_stamp_ignores_the_stamp_and_nothing_else() -> None:
         assert len({rc.serialized_without_stamp(d) for d in data}) == 1
         assert rc.serialized_without_stamp(info(stamps[0], frame, 800.5)) != rc.serialized_without_stamp(data[0])
         assert rc.serialized_without_stamp(info(stamps[0], frame + "_", 800.0)) != rc.serialized_without_stamp(data[0])
-    assert CameraInfo  # the type whose bytes these are
     with pytest.raises(rc.ConversionError, match="expected at least 12 bytes, got 5"):
         rc.serialized_without_stamp(b"\x00\x01\x00\x00\x07")
 
 
 class _Fields:
     width, height, distortion_model = 640, 480, "plumb_bob"
-    d = [0.0] * 5
-    k = [800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0]
-    r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    p = [800.0, 0.0, 320.0, 0.0, 0.0, 800.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+    d = (0.0,) * 5
+    k = (800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0)
+    r = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    p = (800.0, 0.0, 320.0, 0.0, 0.0, 800.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 
 _FIELDS = _Fields()

@@ -80,6 +80,10 @@ def test_pose_from_features_with_the_image_stamp(harness: Harness) -> None:
     assert diag.status[0].level == rc.OK and values["estimator"] == "posit" and values["n_points"] == "8"
 
 
+def _fx(harness: Harness) -> float | None:
+    return None if harness.node.camera is None else harness.node.camera.fx
+
+
 def test_camera_info_is_read_when_it_changes_and_restamped_copies_are_skipped(harness: Harness) -> None:
     import dataclasses
 
@@ -95,13 +99,13 @@ def test_camera_info_is_read_when_it_changes_and_restamped_copies_are_skipped(ha
     assert harness.node.camera is first and harness.node.estimator is estimator  # nothing rebuilt
     longer = dataclasses.replace(CAMERA, focal_length=CAMERA.focal_length * 1.1)
     harness.info.publish(rc.camera_info_msg(longer.camera_info(), 7, "camera_optical_frame"))
-    assert harness.spin_until(lambda: harness.node.camera is not None and harness.node.camera.fx == pytest.approx(longer.fx))
+    assert harness.spin_until(lambda: _fx(harness) == pytest.approx(longer.fx))
     harness.frame(longer.project(transform_points(T_true, CUBE_POINTS)), 2_000_000_000)
     assert harness.spin_until(lambda: len(harness.poses) == 2)
     assert harness.node.estimator is not estimator  # rebuilt with the new intrinsics
     np.testing.assert_allclose(rc.pose_stamped_to_T(harness.poses[-1]), T_true, atol=1e-6)
     harness.info.publish(rc.camera_info_msg(CAMERA.camera_info(), 8, "camera_optical_frame"))  # and back
-    assert harness.spin_until(lambda: harness.node.camera is not None and harness.node.camera.fx == pytest.approx(CAMERA.fx))
+    assert harness.spin_until(lambda: _fx(harness) == pytest.approx(CAMERA.fx))
 
 
 def test_a_failed_frame_publishes_nothing_and_says_why(harness: Harness) -> None:
