@@ -143,7 +143,11 @@ _FIELDS = _Fields()
 
 
 def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
-    from rclpy.serialization import serialize_message
+    """The refilled message equals a fresh one, also after a CDR round trip. (Not the raw CDR bytes: the serializer
+    leaves the alignment padding after a string uninitialised, so two equal messages may differ there; comparing
+    them failed once in a suite run, at the padding byte after the empty frame_id.)"""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message, serialize_message
 
     reused = rc.DiagnosticsMessage("est", hardware_id="hw")
     frames = [
@@ -154,4 +158,7 @@ def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
     ]
     for stamp, level, message, values in frames:
         fresh = rc.diagnostic_array(stamp, [rc.diagnostic_status("est", level, message, values, hardware_id="hw")])
-        assert bytes(serialize_message(reused.fill(stamp, level, message, values))) == bytes(serialize_message(fresh))
+        filled = reused.fill(stamp, level, message, values)
+        assert filled == fresh
+        a, b = bytes(serialize_message(filled)), bytes(serialize_message(fresh))
+        assert len(a) == len(b) and deserialize_message(a, DiagnosticArray) == deserialize_message(b, DiagnosticArray)
