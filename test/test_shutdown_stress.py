@@ -14,9 +14,9 @@ Every process of every group must exit 0 and print no ``Traceback``/``Error``/``
 every bag must be closed (its summary and metadata.yaml agree with an independent reader).
 
 A race that hits 1 % of stops is caught with probability 1 - 0.99**320 = 96 % by the 320 stops (the test
-prints the figure it reached). The machine bounds the rate: a group's start costs about 34 CPU-s (8
-interpreters importing NumPy/SciPy/OpenCV/rclpy; about half of the import time is ``crs_common.se3``
-importing ``scipy.spatial``), so 320 stops need about 1400 CPU-s, over 11 min of two whole cores; on this
+prints the figure it reached). The machine bounds the rate: a group costs about 15 CPU-s (8
+interpreters importing NumPy/SciPy/OpenCV/rclpy, running until the last node is up, and exiting; 25-35 CPU-s
+while the pose estimator imported ``scipy.stats``), so 320 stops need about 600 CPU-s; on this
 shared machine at a load average of 20 the 480 s budget gave the figure stated in the README. The issue's
 race hit 10 of 48 (21 %): caught in the first group against the old code. ``make stress`` runs 100 cycles
 per copy without a budget. A signal during start-up is tested separately: it exits 0 or with 128 + the signal number
