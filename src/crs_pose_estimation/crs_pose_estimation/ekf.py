@@ -16,10 +16,9 @@ rows are skipped), with independent noise of ``pixel_sigma`` px: ``R = pixel_sig
 (eq. (20)) is analytic: ``du = fx/Z (dX - (X/Z) dZ)``, ``dv = fy/Z (dY - (Y/Z) dZ)`` with ``dP_c/dt = I``
 and ``dP_c/d(phi, alpha, psi)`` from the closed-form derivatives of R, all points in one product (equal
 to :func:`.geometry.pose_jacobian` times ``E(phi, alpha)`` of :func:`crs_common.se3.euler_rate_matrix`). The
-gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (OpenCV's
-``DECOMP_CHOLESKY``, no explicit inverse); the covariance update (eq. (23)) is ``P - (P C^T) K^T``, which for
-this gain equals the Joseph form ``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested
-against it), and is symmetrised.
+gain and update are eqs. (21)-(22), ``[K^T | S^-1 nu]`` from one Cholesky solve (LAPACK ``posv``, no explicit
+inverse); the covariance update (eq. (23)) is ``P - (P C^T) K^T``, which for this gain equals the Joseph form
+``(I - KC) P (I - KC)^T + K R K^T`` (``K S K^T = K (P C^T)^T``; tested against it), and is symmetrised.
 Angles are wrapped into [-pi, pi) after every update (the measurement function is 2 pi periodic, so wrapping
 changes nothing else).
 
@@ -74,9 +73,9 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg.lapack import dposv
 from scipy.stats import chi2
 
 from crs_common.se3 import (
@@ -619,10 +618,9 @@ class PoseEKF:
         nu = np.subtract(z, g, out=B[12])
         S = Hp @ PHt[:6]
         S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
-        # [K^T | S^-1 nu] from one Cholesky solve of the SPD S (OpenCV's: about 60 % of LAPACK posv's call cost here;
-        # it reports a matrix that is not positive definite, as posv's info does); no explicit inverse
-        ok, X = cv2.solve(S, B.T, flags=cv2.DECOMP_CHOLESKY)
-        if not ok:
+        # [K^T | S^-1 nu] from one LAPACK posv (Cholesky of the SPD S; no explicit inverse)
+        _, X, info = dposv(S, B.T)
+        if info != 0:
             raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
         nis = float(nu @ X[:, 12])
         used = mask
@@ -647,9 +645,8 @@ class PoseEKF:
                     return self._reject(x, P)
                 rows = np.repeat(keep, 2)
                 nu, Hp, PHt = nu[rows], Hp[rows], PHt[:, rows]
-                rhs = np.concatenate((PHt, nu[None, :])).T
-                ok, X = cv2.solve(S[np.ix_(rows, rows)], rhs, flags=cv2.DECOMP_CHOLESKY)
-                if not ok:
+                _, X, info = dposv(S[np.ix_(rows, rows)], np.concatenate((PHt, nu[None, :])).T)
+                if info != 0:
                     raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
                 nis = float(nu @ X[:, 12])
         self.innovation, self.nis, self.n_points = nu, nis, m

@@ -1,8 +1,8 @@
 """The fast paths of POSIT and the EKF against plain, textbook references written out here (no shared shortcuts).
 
 POSIT's loop runs on plain floats with cached per-model matrices and a stop test that only computes the
-per-point maximum near the tolerance; the EKF builds its Jacobian in one product and solves by one Cholesky
-(OpenCV). These tests pin them to straightforward implementations of the same equations: the same
+per-point maximum near the tolerance; the EKF builds its Jacobian in one product and solves with LAPACK
+directly. These tests pin them to straightforward implementations of the same equations: the same
 iterations and the same poses (to rounding), the same filter states, covariances and NIS.
 """
 
