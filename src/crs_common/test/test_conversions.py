@@ -108,10 +108,11 @@ def test_euler_covariance_maps_to_fixed_axis_rotations() -> None:
     np.testing.assert_allclose(out[3:, 3:], E @ E.T, atol=1e-6)
 
 
-def test_serialized_without_stamp_ignores_the_stamp_and_nothing_else() -> None:
+def test_serialized_without_stamp_drops_the_stamp_and_nothing_else() -> None:
     import struct
 
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import CameraInfo
 
     def info(stamp_ns: int, frame: str, fx: float) -> bytes:
         msg = rc.camera_info_msg(_FIELDS, stamp_ns, frame)
@@ -124,9 +125,13 @@ def test_serialized_without_stamp_ignores_the_stamp_and_nothing_else() -> None:
         data = [info(s, frame, 800.0) for s in stamps]
         for s, d in zip(stamps, data, strict=True):  # the slice is the stamp, read independently with struct
             assert struct.unpack("<iI", d[rc.CDR_STAMP]) == divmod(s, 1_000_000_000)
-        assert len({rc.serialized_without_stamp(d) for d in data}) == 1
-        assert rc.serialized_without_stamp(info(stamps[0], frame, 800.5)) != rc.serialized_without_stamp(data[0])
-        assert rc.serialized_without_stamp(info(stamps[0], frame + "_", 800.0)) != rc.serialized_without_stamp(data[0])
+            key = rc.serialized_without_stamp(d)
+            assert len(key) == len(d) - 8 and key[:4] == d[:4] and key[4:] == d[12:]
+            # the stamp put back (any stamp) gives a message equal to the one serialised
+            back = deserialize_message(key[:4] + struct.pack("<iI", *divmod(s, 1_000_000_000)) + key[4:], CameraInfo)
+            assert back == deserialize_message(d, CameraInfo)
+        other = [info(stamps[0], frame, 800.5), info(stamps[0], frame + "_", 800.0)]  # content or frame changed
+        assert not {rc.serialized_without_stamp(d) for d in other} & {rc.serialized_without_stamp(d) for d in data}
     with pytest.raises(rc.ConversionError, match="expected at least 12 bytes, got 5"):
         rc.serialized_without_stamp(b"\x00\x01\x00\x00\x07")
 
@@ -143,7 +148,11 @@ _FIELDS = _Fields()
 
 
 def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
-    from rclpy.serialization import serialize_message
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    def wire(msg: DiagnosticArray) -> DiagnosticArray:  # what a subscriber gets (CDR padding bytes are not defined)
+        return deserialize_message(serialize_message(msg), DiagnosticArray)
 
     reused = rc.DiagnosticsMessage("est", hardware_id="hw")
     frames = [
@@ -154,4 +163,5 @@ def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
     ]
     for stamp, level, message, values in frames:
         fresh = rc.diagnostic_array(stamp, [rc.diagnostic_status("est", level, message, values, hardware_id="hw")])
-        assert bytes(serialize_message(reused.fill(stamp, level, message, values))) == bytes(serialize_message(fresh))
+        got = wire(reused.fill(stamp, level, message, values))
+        assert got == wire(fresh) and rc.diagnostic_values(got.status[0]) == rc.diagnostic_values(fresh.status[0])

@@ -98,7 +98,7 @@ class PoseEstimatorNode(GraphNode):
     def _on_camera_info_data(self, data: bytes) -> None:
         """The serialised camera_info. It comes with every frame and changes only with the calibration: a message
         whose bytes equal the last accepted one's but for the stamp is skipped, any other is deserialised and read
-        (a message with the same content in another encoding is read again, which costs time only)."""
+        (a message with the same content in another encoding or other padding bytes is read again: time only)."""
         try:
             key = rc.serialized_without_stamp(data)
         except rc.ConversionError as exc:

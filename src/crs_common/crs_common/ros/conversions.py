@@ -99,8 +99,10 @@ CDR_STAMP = slice(4, 12)
 
 
 def serialized_without_stamp(data: bytes) -> bytes:
-    """The serialised message ``data`` (CDR, beginning with a Header) without its stamp bytes: equal for two
-    messages exactly when they differ at most in their stamp (same encapsulation, frame id and content)."""
+    """The serialised message ``data`` (CDR, beginning with a Header) without its stamp bytes. Two messages with
+    equal results have the same encapsulation, frame id and content (they differ at most in their stamp); the
+    converse holds only where the serialiser writes the same padding bytes, so use it to skip work, never to
+    tell messages apart."""
     if len(data) < CDR_STAMP.stop:
         raise ConversionError(f"serialised message: expected at least {CDR_STAMP.stop} bytes, got {len(data)}")
     return data[: CDR_STAMP.start] + data[CDR_STAMP.stop :]
