@@ -17,6 +17,7 @@ from crs_pbvs.control import (
     ControllerConfig,
     PBVSController,
     damped_weighted_least_squares,
+    desired_base_rotation,
     joint_limit_penalty,
     pbvs_error,
     scale_to_limits,
@@ -48,6 +49,15 @@ def stage_inputs(q, q_desired=Q_DESIRED):
     return e, R_Ed_E @ T_B_E[:3, :3].T, J
 
 
+def test_desired_base_rotation_is_the_matrix_product():
+    for _ in range(500):
+        R_Ed_E = rotation_from_thetau_values(*RNG.normal(0, 1, 3))
+        T_B_E = euler_to_T(RNG.normal(0, 1, 6))
+        R = desired_base_rotation(R_Ed_E, T_B_E)
+        np.testing.assert_allclose(np.array(R), np.array(R_Ed_E) @ T_B_E[:3, :3].T, atol=1e-15)
+        assert R == desired_base_rotation(np.array(R_Ed_E), T_B_E.tolist())  # arrays or rows: the same floats
+
+
 def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
     h = 1e-7
     for q in interior(20):
@@ -62,6 +72,25 @@ def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
             fd = (ep - em) / (2 * h)
             np.testing.assert_allclose(A[:3, i], fd[:3], atol=1e-6)  # translation rows exactly
             np.testing.assert_allclose(A[3:, i], fd[3:], atol=0.05 * np.linalg.norm(fd[3:]) + 1e-6)  # up to L_w
+
+
+@pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
+def test_the_svd_of_the_weighted_jacobian_is_lapacks(rotation_weight):
+    """OpenCV's Jacobi SVD (the hot path's) against numpy's LAPACK one over random, near-singular and singular q."""
+    w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
+    near = [np.array([a, b, c, d, 0.0]) for a, b, c, d in RNG.normal(0, 1e-3, (40, 4))]  # elbow straight, wrist over
+    wide = RNG.uniform(-2 * np.pi, 2 * np.pi, (200, 5))
+    for q in [*interior(300), *wide, *near, np.zeros(5)]:
+        J = kinematics.jacobian(q)
+        dls = damped_weighted_least_squares(J, np.eye(3), w, 0.03, 0.03)
+        WJ = w[:, None] * J
+        s_ref = np.linalg.svd(WJ, compute_uv=False)
+        np.testing.assert_allclose(dls.s, s_ref, rtol=0, atol=1e-13 * s_ref[0])
+        np.testing.assert_allclose((dls.U_J * dls.s) @ dls.Vt, WJ, atol=1e-14)
+        np.testing.assert_allclose(dls.U_J.T @ dls.U_J, np.eye(5), atol=1e-13)
+        np.testing.assert_allclose(dls.Vt @ dls.Vt.T, np.eye(5), atol=1e-13)
+        cond = s_ref[0] / s_ref[-1] if s_ref[-1] > 1e-12 * max(1.0, s_ref[0]) else math.inf
+        assert dls.condition_number == pytest.approx(cond, rel=1e-8)
 
 
 @pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
@@ -230,7 +259,7 @@ def _staged_command(q, e, cfg):
     """The reference: the five public stages composed by hand (the form of the module docstring)."""
     R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
-    R_Ed_B = R_Ed_E @ T_B_E[:3, :3].T
+    R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # R_Ed_E R_B_E^T on floats (tested below against numpy)
     lam = cfg.gain_for(e)
     dls = damped_weighted_least_squares(J, R_Ed_B, cfg.weights, cfg.damping, cfg.damping_threshold)
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
