@@ -114,6 +114,8 @@ def test_serialized_without_stamp_drops_the_stamp_and_nothing_else() -> None:
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import CameraInfo
 
+    from crs_common.ros.cdr_peek import CDR_STAMP, CdrPeekError, serialized_without_stamp
+
     def info(stamp_ns: int, frame: str, fx: float) -> bytes:
         msg = rc.camera_info_msg(_FIELDS, stamp_ns, frame)
         msg.k[0] = fx
@@ -124,16 +126,16 @@ def test_serialized_without_stamp_drops_the_stamp_and_nothing_else() -> None:
         stamps = [int(s) for s in rng.integers(0, (2**31 - 1) * 1_000_000_000, size=5)]  # int32 sec
         data = [info(s, frame, 800.0) for s in stamps]
         for s, d in zip(stamps, data, strict=True):  # the slice is the stamp, read independently with struct
-            assert struct.unpack("<iI", d[rc.CDR_STAMP]) == divmod(s, 1_000_000_000)
-            key = rc.serialized_without_stamp(d)
+            assert struct.unpack("<iI", d[CDR_STAMP]) == divmod(s, 1_000_000_000)
+            key = serialized_without_stamp(d)
             assert len(key) == len(d) - 8 and key[:4] == d[:4] and key[4:] == d[12:]
             # the stamp put back (any stamp) gives a message equal to the one serialised
             back = deserialize_message(key[:4] + struct.pack("<iI", *divmod(s, 1_000_000_000)) + key[4:], CameraInfo)
             assert back == deserialize_message(d, CameraInfo)
         other = [info(stamps[0], frame, 800.5), info(stamps[0], frame + "_", 800.0)]  # content or frame changed
-        assert not {rc.serialized_without_stamp(d) for d in other} & {rc.serialized_without_stamp(d) for d in data}
-    with pytest.raises(rc.ConversionError, match="expected at least 12 bytes, got 5"):
-        rc.serialized_without_stamp(b"\x00\x01\x00\x00\x07")
+        assert not {serialized_without_stamp(d) for d in other} & {serialized_without_stamp(d) for d in data}
+    with pytest.raises(CdrPeekError, match="expected at least 12 bytes, got 5"):
+        serialized_without_stamp(b"\x00\x01\x00\x00\x07")
 
 
 class _Fields:

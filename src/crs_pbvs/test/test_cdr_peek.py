@@ -12,8 +12,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import JointState
 
+from crs_common.ros.cdr_peek import CdrPeekError, diagnostic_levels, header_stamp_ns, pose_stamped
 from crs_pbvs.bag.cdr import serialize
-from crs_pbvs.bag.cdr_peek import CdrPeekError, diagnostic_levels, header_stamp_ns, pose_stamped
 from crs_pbvs.bag.reader import message_class
 
 STORE = get_typestore(Stores.ROS2_JAZZY)

@@ -35,6 +35,7 @@ from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
+from crs_common.ros.cdr_peek import CdrPeekError, serialized_without_stamp
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -100,8 +101,8 @@ class PoseEstimatorNode(GraphNode):
         whose bytes equal the last accepted one's but for the stamp is skipped, any other is deserialised and read
         (a message with the same content in another encoding or other padding bytes is read again: time only)."""
         try:
-            key = rc.serialized_without_stamp(data)
-        except rc.ConversionError as exc:
+            key = serialized_without_stamp(data)
+        except CdrPeekError as exc:
             self.get_logger().error(f"ignored /camera/camera_info: {exc}", throttle_duration_sec=1.0)
             return
         if key == self._info_bytes:

@@ -94,21 +94,6 @@ def fill_header(h: Header, stamp_ns: int, frame_id: str = "") -> Header:
     return h
 
 
-#: In a serialised (CDR) message that begins with a ``std_msgs/Header``: the bytes of ``header.stamp``, after the
-#: 4-byte encapsulation header (int32 sec, uint32 nanosec), followed by ``frame_id`` and the rest of the message.
-CDR_STAMP = slice(4, 12)
-
-
-def serialized_without_stamp(data: bytes) -> bytes:
-    """The serialised message ``data`` (CDR, beginning with a Header) without its stamp bytes. Two messages with
-    equal results have the same encapsulation, frame id and content (they differ at most in their stamp); the
-    converse holds only where the serialiser writes the same padding bytes, so use it to skip work, never to
-    tell messages apart."""
-    if len(data) < CDR_STAMP.stop:
-        raise ConversionError(f"serialised message: expected at least {CDR_STAMP.stop} bytes, got {len(data)}")
-    return data[: CDR_STAMP.start] + data[CDR_STAMP.stop :]
-
-
 # -- poses ----------------------------------------------------------------------------------------
 
 

@@ -9,10 +9,10 @@ from rclpy.serialization import deserialize_message
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
+from crs_common.ros.cdr_peek import diagnostic_levels, pose_stamped
 from crs_common.ros.node import GraphNode, qos_profile
 from crs_common.se3 import T_from_position_quaternion, TransformError
 from crs_common.validation import CrsValueError
-from crs_pbvs.bag.cdr_peek import diagnostic_levels, pose_stamped
 
 from .outcome import RunAccumulator
 

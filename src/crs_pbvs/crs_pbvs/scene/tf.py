@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from crs_common.ros import interfaces as itf
+from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
 from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw
 from crs_common.validation import FloatArray
-from crs_pbvs.bag.cdr_peek import CdrPeekError, header_stamp_ns
 from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
 
 from .geometry import SceneError
