@@ -34,9 +34,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
@@ -145,8 +143,8 @@ class PBVSControllerNode(GraphNode):
         self._pub_command = self.topic_publisher(itf.JOINT_COMMANDS)
         self._pub_error = self.topic_publisher(itf.PBVS_ERROR)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate)
-        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state)
+        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate, raw=True)
+        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state, raw=True)
         self.create_service(Trigger, "~/capture_desired", self._on_capture_desired)
 
     def _apply(self, config: ControllerNodeConfig) -> None:
@@ -158,13 +156,13 @@ class PBVSControllerNode(GraphNode):
 
     # -- callbacks --------------------------------------------------------------------------------
 
-    def _on_estimate(self, msg: PoseStamped) -> None:
+    def _on_estimate(self, data: bytes) -> None:
         try:
-            T_camera_object = rc.pose_stamped_to_T(msg)
+            stamp, T_camera_object = rc.pose_stamped_cdr_to_T(data)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), self.now_ns(), T_camera_object))
+        self._estimates.append((stamp, self.now_ns(), T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
         """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,
@@ -177,9 +175,10 @@ class PBVSControllerNode(GraphNode):
                 best = (image_ns, T)
         return best
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_joint_state(self, data: bytes) -> None:
         try:
+            msg = rc.joint_state_fields(data)
+            stamp = msg.stamp_ns
             q = rc.joint_positions(msg, JOINT_NAMES)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
@@ -194,9 +193,9 @@ class PBVSControllerNode(GraphNode):
         T_camera_object = estimate[1] if estimate is not None and age <= self.config.estimate_timeout else None
         out = self.controller.step(q, T_camera_object, stamp * 1e-9)
         self.last_output = out
-        self._pub_command.publish(rc.command_array(out.joint_velocities))
-        if estimate is not None and T_camera_object is not None and np.all(np.isfinite(out.error)):
-            self._pub_error.publish(rc.error_twist(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
+        self._pub_command.publish(rc.command_array_cdr(out.joint_velocities))
+        if estimate is not None and T_camera_object is not None and all(map(math.isfinite, out.error.tolist())):
+            self._pub_error.publish(rc.error_twist_cdr(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
         self._publish_diagnostics(stamp, out, age)
 
     def _on_capture_desired(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

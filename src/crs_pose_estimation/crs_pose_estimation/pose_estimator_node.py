@@ -29,7 +29,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PolygonStamped
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo
 
@@ -89,7 +88,7 @@ class PoseEstimatorNode(GraphNode):
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
         self._diag_msg = rc.DiagnosticsMessage("pose_estimator", hardware_id="pose_estimator")  # one per frame
         self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info_data, raw=True)
-        self.topic_subscription(itf.FEATURES, self._on_features)
+        self.topic_subscription(itf.FEATURES, self._on_features, raw=True)
 
     def _apply(self, config: PoseEstimatorConfig) -> None:
         if config.estimator != self.config.estimator:
@@ -136,14 +135,18 @@ class PoseEstimatorNode(GraphNode):
         self.estimator = estimator
         return estimator
 
-    def _on_features(self, msg: PolygonStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_features(self, data: bytes) -> None:
+        try:
+            stamp, coords = rc.polygon_cdr_fields(data)
+        except rc.ConversionError as exc:  # not a PolygonStamped (no stamp to report a frame with)
+            self.get_logger().error(f"ignored /camera/features: {exc}", throttle_duration_sec=1.0)
+            return
         self.frames += 1
         if self.camera is None:
             self._fail(stamp, self.config.estimator, "no /camera/camera_info received yet: intrinsics unknown")
             return
         try:
-            image_points = rc.polygon_to_features(msg)
+            image_points = rc.coords_to_features(coords)
             estimator = self._current_estimator(stamp)
             est = estimator.estimate(image_points, stamp * 1e-9)
         except (EstimationError, rc.ConversionError) as exc:
@@ -151,7 +154,7 @@ class PoseEstimatorNode(GraphNode):
             return
         T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
         self._last_estimate = (T_camera_object, stamp * 1e-9)
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
+        self._pub_pose.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
             covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
             if covariance is None:

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
@@ -114,7 +113,7 @@ class RobotSimNode(GraphNode):
         self._pub_joints = self.topic_publisher(itf.JOINT_STATES)
         self._pub_pose = self.topic_publisher(itf.CAMERA_POSE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.JOINT_COMMANDS, self._on_command)
+        self.topic_subscription(itf.JOINT_COMMANDS, self._on_command, raw=True)
         self.create_timer(1.0 / self.config.control_rate, self._tick)
 
     def _apply(self, config: RobotSimConfig) -> None:
@@ -122,9 +121,9 @@ class RobotSimNode(GraphNode):
 
     # -- callbacks --------------------------------------------------------------------------------
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, data: bytes) -> None:
         try:
-            command = rc.command_values(msg, N_JOINTS)
+            command = rc.command_cdr_values(data, N_JOINTS)
         except rc.ConversionError as exc:
             self.rejected_commands += 1
             self.get_logger().error(f"rejected command on {itf.JOINT_COMMANDS.name}: {exc}", throttle_duration_sec=1.0)
@@ -145,8 +144,8 @@ class RobotSimNode(GraphNode):
                 self.q = step.q
             self.qdot = (self.q - q_before) / elapsed  # the velocity the arm actually had over the period
         T_base_camera = forward_kinematics(self.q) @ self.config.T_tool0_camera
-        self._pub_joints.publish(rc.joint_state(JOINT_NAMES, self.q, self.qdot, now))
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_base_camera, now, itf.CAMERA_POSE.frame_id))
+        self._pub_joints.publish(rc.joint_state_cdr(JOINT_NAMES, self.q, self.qdot, now))
+        self._pub_pose.publish(rc.T_to_pose_stamped_cdr(T_base_camera, now, itf.CAMERA_POSE.frame_id))
         if state != self._state:
             if state == "following commands":
                 self.get_logger().info(f"{self._state} -> {state}")

@@ -37,7 +37,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
 import crs_common.ros.conversions as rc
@@ -170,7 +169,7 @@ class VisionSimNode(GraphNode):
         self._pub_info = self.topic_publisher(itf.CAMERA_INFO)  # latched (the table's QoS)
         self._pub_truth = self.topic_publisher(itf.TRUE_OBJECT_POSE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose)
+        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
         self._pub_image = self.topic_publisher(itf.CAMERA_IMAGE)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
@@ -199,17 +198,21 @@ class VisionSimNode(GraphNode):
     def _deliver(self, stamp: int, uv: FloatArray) -> None:
         """Publish one frame's camera_info and features, stamped with the image time."""
         self._pub_info.publish(self._camera_info(stamp))
-        self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
+        self._pub_features.publish(rc.features_to_polygon_cdr(uv, stamp, itf.FEATURES.frame_id))
 
-    def _on_camera_pose(self, msg: PoseStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_camera_pose(self, data: bytes) -> None:
+        try:
+            stamp, position, quaternion = rc.pose_stamped_cdr_fields(data)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
+            return
         for image_stamp, image_points in self._in_flight.pop_due(stamp):  # frames whose latency has passed
             self._deliver(image_stamp, image_points)
         if stamp < self._next_frame_ns:
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
         try:
-            T_base_camera = rc.pose_stamped_to_T(msg)
+            T_base_camera = rc.pose_fields_to_T(position, quaternion)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
@@ -226,7 +229,7 @@ class VisionSimNode(GraphNode):
             self._in_flight.push(stamp + round(cfg.faults.latency * 1e9), (stamp, uv))
             for image_stamp, image_points in self._in_flight.pop_due(stamp):
                 self._deliver(image_stamp, image_points)
-        self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
+        self._pub_truth.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
         if cfg.image_rate > 0:

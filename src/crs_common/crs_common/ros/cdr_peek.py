@@ -10,6 +10,7 @@ end of that header; little or big endian as the header says). ``test_cdr_peek`` 
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 from crs_common.validation import CrsValueError
 
@@ -110,3 +111,83 @@ def diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[tuple[str, in
     except struct.error as exc:
         raise CdrPeekError(f"CDR: expected a diagnostic_msgs/DiagnosticArray, got {len(data)} bytes") from exc
     return sec * 1_000_000_000 + nanosec, statuses
+
+
+class JointStateFields(NamedTuple):
+    """The fields of a ``sensor_msgs/JointState`` read by :func:`joint_state` (named as the message's)."""
+
+    stamp_ns: int
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+
+
+def _doubles(data: bytes | memoryview, offset: int, e: str) -> tuple[tuple[float, ...], int]:
+    """(values, offset after them) of the CDR ``float64[]`` at ``offset``."""
+    offset = _align(offset, 4)
+    (n,) = _U32[e].unpack_from(data, offset)
+    offset += 4
+    if n == 0:
+        return (), offset
+    offset = _align(offset, 8)
+    if offset + 8 * n > len(data):
+        raise CdrPeekError(f"CDR: {n} float64 at offset {offset} do not fit {len(data)} bytes")
+    return struct.unpack_from(f"{e}{n}d", data, offset), offset + 8 * n
+
+
+def joint_state(data: bytes | memoryview) -> JointStateFields:
+    """Stamp, names, positions and velocities of a ``sensor_msgs/JointState`` (the effort is not read)."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        offset = _align(offset, 4)
+        (count,) = _U32[e].unpack_from(data, offset)
+        offset += 4
+        if count > len(data):
+            raise CdrPeekError(f"CDR: {count} joint names do not fit {len(data)} bytes")
+        names = []
+        for _ in range(count):
+            name, offset = _string(data, offset, e)
+            names.append(name)
+        position, offset = _doubles(data, offset, e)
+        velocity, offset = _doubles(data, offset, e)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a sensor_msgs/JointState, got {len(data)} bytes") from exc
+    return JointStateFields(sec * 1_000_000_000 + nanosec, tuple(names), position, velocity)
+
+
+def float64_multi_array(data: bytes | memoryview) -> tuple[float, ...]:
+    """The ``data`` of a ``std_msgs/Float64MultiArray`` (the layout's dimensions are skipped)."""
+    e = _endian(data)
+    u32 = _U32[e]
+    try:
+        (n_dims,) = u32.unpack_from(data, _ORIGIN)
+        offset = _ORIGIN + 4
+        if n_dims > len(data):
+            raise CdrPeekError(f"CDR: {n_dims} array dimensions do not fit {len(data)} bytes")
+        for _ in range(n_dims):
+            _, offset = _string(data, offset, e)  # label
+            offset = _align(offset, 4) + 8  # size, stride
+        values, _ = _doubles(data, offset + 4, e)  # after data_offset
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a std_msgs/Float64MultiArray, got {len(data)} bytes") from exc
+    return values
+
+
+def polygon_stamped(data: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, the points' coordinates x0, y0, z0, x1, ...) of a ``geometry_msgs/PolygonStamped`` (float32
+    values, as Python floats)."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        offset = _align(offset, 4)
+        (n,) = _U32[e].unpack_from(data, offset)
+        offset += 4
+        if offset + 12 * n > len(data):
+            raise CdrPeekError(f"CDR: {n} polygon points at offset {offset} do not fit {len(data)} bytes")
+        coords = struct.unpack_from(f"{e}{3 * n}f", data, offset)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a geometry_msgs/PolygonStamped, got {len(data)} bytes") from exc
+    return sec * 1_000_000_000 + nanosec, coords

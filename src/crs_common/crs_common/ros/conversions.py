@@ -9,6 +9,10 @@ rclpy, so cores and tests can use them without a ROS context. Conventions:
   NaN for a point that is not visible, so the index always names the object point (Point32 is float32:
   pixels survive to ~1e-4 px);
 - stamps are converted to and from integer nanoseconds (exact) or float seconds (for the cores).
+
+The ``*_cdr`` functions are the same conversions to and from serialised messages (the bytes a ``raw=True``
+subscription delivers and ``Publisher.publish(bytes)`` sends; :mod:`.cdr_peek` and :mod:`.cdr_write` hold the
+layout): the graph's nodes use them on every message, with the same checks and the same errors.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ from crs_common.se3 import (
     quaternion_xyzw,
 )
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
+
+from . import cdr_peek, cdr_write
 
 
 class ConversionError(CrsValueError):
@@ -117,10 +123,66 @@ def _fill_pose(pose: Pose, T_a_b: ArrayLike) -> Pose:
 def pose_msg_to_T(pose: Pose) -> FloatArray:
     """``geometry_msgs/Pose`` -> ``T_a_b`` (4,4); raises :class:`ConversionError` for NaN or a zero quaternion."""
     p, o = pose.position, pose.orientation
+    return pose_fields_to_T([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
+
+
+def pose_fields_to_T(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> FloatArray:
+    """A pose's position (x, y, z) and orientation (x, y, z, w) -> ``T_a_b``, as :func:`pose_msg_to_T`."""
     try:
-        return T_from_position_quaternion([p.x, p.y, p.z], [o.x, o.y, o.z, o.w])
+        return T_from_position_quaternion(position, quaternion_xyzw)
     except (TransformError, CrsValueError) as exc:
         raise ConversionError(f"pose message: {exc}") from exc
+
+
+def _peek_error(exc: cdr_peek.CdrPeekError) -> ConversionError:
+    return ConversionError(f"serialised message: {exc}")
+
+
+def pose_stamped_cdr_fields(data: bytes) -> tuple[int, tuple[float, ...], tuple[float, ...]]:
+    """(stamp ns, position, quaternion x y z w) of a serialised ``PoseStamped`` (for :func:`pose_fields_to_T`)."""
+    try:
+        return cdr_peek.pose_stamped(data)
+    except cdr_peek.CdrPeekError as exc:
+        raise _peek_error(exc) from exc
+
+
+def pose_stamped_cdr_to_T(data: bytes) -> tuple[int, FloatArray]:
+    """A serialised ``PoseStamped`` -> (stamp ns, ``T_a_b``), as :func:`pose_stamped_to_T`."""
+    stamp_ns, position, quaternion = pose_stamped_cdr_fields(data)
+    return stamp_ns, pose_fields_to_T(position, quaternion)
+
+
+def _pose_fields(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
+    """(position, quaternion x y z w) of a rigid ``T_a_b`` (checked)."""
+    try:
+        T = check_transform(T_a_b, "T_a_b")
+        quaternion = quaternion_xyzw(T).tolist()
+    except TransformError as exc:
+        raise ConversionError(str(exc)) from exc
+    return T[:3, 3].tolist(), quaternion
+
+
+def T_to_pose_stamped_cdr(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
+    """``T_a_b`` -> serialised ``PoseStamped`` with ``header.frame_id = a`` (as :func:`T_to_pose_stamped`)."""
+    position, quaternion = _pose_fields(T_a_b)
+    return cdr_write.pose_stamped(_checked_stamp(stamp_ns), frame_id, position, quaternion)
+
+
+def _checked_stamp(stamp_ns: int) -> int:
+    if stamp_ns < 0:
+        raise ConversionError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
+    return int(stamp_ns)
+
+
+def _floats(value: ArrayLike, n: int | None, name: str, *, allow_nan: bool = False) -> list[float]:
+    """``value`` as a list of n floats (None: any length), checked as :func:`as_float_array` checks it (whose
+    error it raises); a float64 vector of finite values, the nodes' case, is taken without a NumPy reduction."""
+    if type(value) is np.ndarray and value.ndim == 1 and value.dtype == np.float64 and (n is None or len(value) == n):
+        items: list[float] = value.tolist()
+        if math.isfinite(sum(items)):  # NaN or infinity anywhere (or an overflow): checked below
+            return items
+    shape = (n,)
+    return as_float_array(value, shape, name, ConversionError, allow_nan=allow_nan).tolist()  # type: ignore[no-any-return]
 
 
 def T_to_pose_stamped(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> PoseStamped:
@@ -176,9 +238,41 @@ def features_to_polygon(image_points: ArrayLike, stamp_ns: int, frame_id: str) -
     return msg
 
 
+def features_to_polygon_cdr(image_points: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
+    """(N,2) pixels with NaN rows -> serialised ``PolygonStamped`` (as :func:`features_to_polygon`)."""
+    uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
+    points = [(u, v, 0.0) for u, v in uv.tolist()]
+    try:
+        return cdr_write.polygon_stamped(_checked_stamp(stamp_ns), frame_id, points)
+    except cdr_peek.CdrPeekError as exc:
+        raise ConversionError(f"image points (N, 2), px: {exc}") from exc
+
+
+def polygon_cdr_fields(data: bytes) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, coordinates x0 y0 z0 x1 ...) of a serialised ``PolygonStamped`` (for :func:`coords_to_features`)."""
+    try:
+        return cdr_peek.polygon_stamped(data)
+    except cdr_peek.CdrPeekError as exc:
+        raise _peek_error(exc) from exc
+
+
+def coords_to_features(coords: Sequence[float]) -> FloatArray:
+    """A polygon's coordinates (x0, y0, z0, x1, ...) -> (N,2) pixels, as :func:`polygon_to_features`."""
+    return _features(np.array(coords, dtype=np.float64).reshape(-1, 3)[:, :2])
+
+
+def polygon_cdr_to_features(data: bytes) -> tuple[int, FloatArray]:
+    """A serialised ``PolygonStamped`` -> (stamp ns, (N,2) pixels), as :func:`polygon_to_features`."""
+    stamp_ns, coords = polygon_cdr_fields(data)
+    return stamp_ns, coords_to_features(coords)
+
+
 def polygon_to_features(msg: PolygonStamped) -> FloatArray:
     """``PolygonStamped`` -> (N,2) float64 pixels; a point with a NaN coordinate becomes a NaN row."""
-    uv = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2)
+    return _features(np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2))
+
+
+def _features(uv: FloatArray) -> FloatArray:
     if np.isinf(uv).any():
         raise ConversionError(f"features: expected finite pixels or NaN, got infinity in {uv.tolist()}")
     uv[np.isnan(uv).any(axis=1)] = np.nan
@@ -201,7 +295,33 @@ def joint_state(names: Sequence[str], position: ArrayLike, velocity: ArrayLike, 
     return msg
 
 
-def joint_positions(msg: JointState, names: Sequence[str]) -> FloatArray:
+def joint_state_cdr(names: Sequence[str], position: ArrayLike, velocity: ArrayLike, stamp_ns: int) -> bytes:
+    """A serialised ``JointState`` (as :func:`joint_state`)."""
+    n = len(names)
+    q = _floats(position, n, "joint positions (rad)")
+    qdot = _floats(velocity, n, "joint velocities (rad/s)")
+    return cdr_write.joint_state(_checked_stamp(stamp_ns), names, q, qdot)
+
+
+class JointStateLike(Protocol):
+    """What :func:`joint_positions` reads: a ``JointState`` or the fields of a serialised one
+    (:func:`joint_state_fields`)."""
+
+    @property
+    def name(self) -> Sequence[str]: ...
+    @property
+    def position(self) -> Sequence[float]: ...
+
+
+def joint_state_fields(data: bytes) -> cdr_peek.JointStateFields:
+    """Stamp (ns), names, positions and velocities of a serialised ``JointState`` (for :func:`joint_positions`)."""
+    try:
+        return cdr_peek.joint_state(data)
+    except cdr_peek.CdrPeekError as exc:
+        raise _peek_error(exc) from exc
+
+
+def joint_positions(msg: JointStateLike, names: Sequence[str]) -> FloatArray:
     """Positions of ``msg`` in the order of ``names`` (rad); raises if a joint is missing or NaN."""
     if len(msg.position) == len(names) and tuple(msg.name) == tuple(names):  # the graph's own order
         ordered = np.array(msg.position, dtype=np.float64)
@@ -229,6 +349,20 @@ def command_values(msg: Float64MultiArray, n: int) -> FloatArray:
     return as_float_array(list(msg.data), (n,), "joint velocity command (rad/s)", ConversionError)
 
 
+def command_array_cdr(values: ArrayLike) -> bytes:
+    """A serialised ``Float64MultiArray`` command (as :func:`command_array`)."""
+    return cdr_write.float64_multi_array(_floats(values, None, "joint velocity command (rad/s)"))
+
+
+def command_cdr_values(data: bytes, n: int) -> FloatArray:
+    """The n values of a serialised command (as :func:`command_values`)."""
+    try:
+        values = cdr_peek.float64_multi_array(data)
+    except cdr_peek.CdrPeekError as exc:
+        raise _peek_error(exc) from exc
+    return as_float_array(list(values), (n,), "joint velocity command (rad/s)", ConversionError)
+
+
 def error_twist(error: ArrayLike, stamp_ns: int, frame_id: str) -> TwistStamped:
     """The PBVS error [t (m); theta*u (rad)] as ``TwistStamped`` (linear = t, angular = theta*u)."""
     e = as_float_array(error, (6,), "PBVS error [t; theta*u]", ConversionError)
@@ -237,6 +371,12 @@ def error_twist(error: ArrayLike, stamp_ns: int, frame_id: str) -> TwistStamped:
     lin, ang = msg.twist.linear, msg.twist.angular
     lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = e.tolist()
     return msg
+
+
+def error_twist_cdr(error: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
+    """The PBVS error as a serialised ``TwistStamped`` (as :func:`error_twist`)."""
+    e = _floats(error, 6, "PBVS error [t; theta*u]")
+    return cdr_write.twist_stamped(_checked_stamp(stamp_ns), frame_id, e[:3], e[3:])
 
 
 def twist_to_error(msg: TwistStamped) -> FloatArray:

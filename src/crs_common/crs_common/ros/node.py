@@ -339,7 +339,8 @@ class CountedPublisher(Generic[MsgT]):
         self._sent = 0
         self._sent_before_match = 0
 
-    def publish(self, msg: MsgT) -> None:
+    def publish(self, msg: MsgT | bytes) -> None:
+        """Publish a message object, or its serialised bytes (rclpy's ``publish_raw``: no conversion)."""
         publisher, node, topic = self.publisher, self._node, self.topic_name
         matched = publisher.get_subscription_count()
         if matched > self._most_matched:  # a subscription matched since the last message

@@ -19,8 +19,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
 import crs_common.ros.conversions as rc
@@ -88,44 +86,45 @@ class SceneNode(GraphNode):
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
         self._last_drawn_ns: int | None = None
         self._markers = MarkerArrayBuilder()
-        self.counted_subscription(JointState, itf.JOINT_STATES.name, self._on_joint_state)
-        self.counted_subscription(PoseStamped, itf.CAMERA_POSE.name, self._on_camera_pose)
-        self.counted_subscription(PoseStamped, itf.OBJECT_POSE.name, self._on_estimate)
+        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state, raw=True)
+        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
+        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate, raw=True)
 
     def _apply(self, config: SceneConfig) -> None:
         self.config = config
         self.path.min_step = config.path_min_step
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
         try:
+            msg = rc.joint_state_fields(data)
             self._q = rc.joint_positions(msg, JOINT_NAMES)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
             return
-        self._stamp_ns = rc.stamp_to_ns(msg.header.stamp)
+        self._stamp_ns = msg.stamp_ns
         period_ns = round(1e9 / self.config.publish_rate)
         if self._last_drawn_ns is None or self._stamp_ns - self._last_drawn_ns >= period_ns:
             self._last_drawn_ns = self._stamp_ns
             self._catch_up(self._stamp_ns)
             self._publish()
 
-    def _on_camera_pose(self, msg: PoseStamped) -> None:
+    def _on_camera_pose(self, data: bytes) -> None:
         try:
-            T_base_camera = rc.pose_stamped_to_T(msg)
+            stamp, T_base_camera = rc.pose_stamped_cdr_to_T(data)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._camera_poses[rc.stamp_to_ns(msg.header.stamp)] = T_base_camera
+        self._camera_poses[stamp] = T_base_camera
         if len(self._camera_poses) > _CAMERA_POSES_KEPT:
             self._camera_poses.popitem(last=False)
 
-    def _on_estimate(self, msg: PoseStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
-        T_base_camera = self._camera_poses.get(stamp)
-        if T_base_camera is None:
-            return  # an image older than the poses kept: nothing to place it with
+    def _on_estimate(self, data: bytes) -> None:
         try:
-            self._estimates[stamp] = T_base_camera @ rc.pose_stamped_to_T(msg)
+            stamp, position, quaternion = rc.pose_stamped_cdr_fields(data)
+            T_base_camera = self._camera_poses.get(stamp)
+            if T_base_camera is None:
+                return  # an image older than the poses kept: nothing to place it with
+            self._estimates[stamp] = T_base_camera @ rc.pose_fields_to_T(position, quaternion)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
 

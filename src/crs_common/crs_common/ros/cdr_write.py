@@ -1,0 +1,166 @@
+"""The graph's hot messages written straight to CDR bytes, for ``Publisher.publish(bytes)``.
+
+A node that publishes a message object pays for building it (a Python object per sub-message and field
+setters with range checks), then rclpy walks it again to convert it to C and serialises that; a node that
+publishes the bytes skips both (``publish`` of ``bytes`` is rclpy's ``publish_raw``: the bytes go to DDS as
+they are, and a subscriber deserialises them as any other message). The layout is the one
+:mod:`crs_common.ros.cdr_peek` reads: XCDR1 little endian (encapsulation ``00 01 00 00``), every primitive
+aligned to its size counted from the end of that header, padding bytes zero. Each writer fixes what does
+not change between the messages of one publisher (frame id, joint names, sequence lengths) in a
+precompiled ``struct`` once, so a message costs one ``pack``. ``test_cdr_write`` checks every writer
+against rclpy's deserialisation and rosbags' (which rejects a byte too many or too few).
+
+Values are packed as given: the builders of :mod:`crs_common.ros.conversions` validate them first.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Sequence
+from functools import lru_cache
+
+from .cdr_peek import _ORIGIN, CdrPeekError, _align
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian, no options
+_STAMP = struct.Struct("<iI")
+_NS = 1_000_000_000
+
+
+def _string(offset: int, text: str) -> tuple[bytes, int]:
+    """(bytes, offset after them) of the CDR string ``text`` written at ``offset`` (padding to 4 first)."""
+    raw = text.encode()
+    pad = _align(offset, 4) - offset
+    return b"\x00" * pad + struct.pack("<I", len(raw) + 1) + raw + b"\x00", offset + pad + 4 + len(raw) + 1
+
+
+def _pad(offset: int, size: int) -> tuple[str, int]:
+    """(struct padding code, aligned offset) to bring ``offset`` to a multiple of ``size``."""
+    aligned = _align(offset, size)
+    return ("x" * (aligned - offset)), aligned
+
+
+def _stamp(stamp_ns: int) -> tuple[int, int]:
+    if stamp_ns < 0:
+        raise CdrPeekError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
+    sec, nanosec = divmod(stamp_ns, _NS)
+    return sec, nanosec
+
+
+@lru_cache(maxsize=64)
+def _frame(frame_id: str) -> tuple[bytes, int]:
+    """The ``frame_id`` string after the stamp of a Header, and the offset after it."""
+    return _string(_ORIGIN + 8, frame_id)
+
+
+class _HeaderThenDoubles:
+    """A message that is a Header followed by ``n`` float64 (PoseStamped: 7, TwistStamped: 6)."""
+
+    def __init__(self, frame_id: str, n: int) -> None:
+        frame, offset = _frame(frame_id)
+        pad, _ = _pad(offset, 8)
+        self._frame = frame
+        self._body = struct.Struct(f"<{pad}{n}d")
+
+    def pack(self, stamp_ns: int, values: Sequence[float]) -> bytes:
+        return _ENCAPSULATION + _STAMP.pack(*_stamp(stamp_ns)) + self._frame + self._body.pack(*values)
+
+
+@lru_cache(maxsize=64)
+def _pose_stamped(frame_id: str) -> _HeaderThenDoubles:
+    return _HeaderThenDoubles(frame_id, 7)
+
+
+@lru_cache(maxsize=64)
+def _twist_stamped(frame_id: str) -> _HeaderThenDoubles:
+    return _HeaderThenDoubles(frame_id, 6)
+
+
+def pose_stamped(stamp_ns: int, frame_id: str, position: Sequence[float], quaternion_xyzw: Sequence[float]) -> bytes:
+    """``geometry_msgs/PoseStamped``: position (x, y, z), orientation (x, y, z, w)."""
+    return _pose_stamped(frame_id).pack(stamp_ns, (*position, *quaternion_xyzw))
+
+
+def twist_stamped(stamp_ns: int, frame_id: str, linear: Sequence[float], angular: Sequence[float]) -> bytes:
+    """``geometry_msgs/TwistStamped``: linear (x, y, z), angular (x, y, z)."""
+    return _twist_stamped(frame_id).pack(stamp_ns, (*linear, *angular))
+
+
+def _double_sequence(offset: int, n: int) -> tuple[str, int]:
+    """struct code of a ``float64[]`` of n values at ``offset`` (its uint32 count is an argument) and the offset
+    after it."""
+    pad4, offset = _pad(offset, 4)
+    offset += 4
+    if n == 0:
+        return f"{pad4}I", offset
+    pad8, offset = _pad(offset, 8)
+    return f"{pad4}I{pad8}{n}d", offset + 8 * n
+
+
+@lru_cache(maxsize=16)
+def _joint_state(names: tuple[str, ...], frame_id: str) -> tuple[bytes, struct.Struct]:
+    frame, offset = _frame(frame_id)
+    pad, offset = _pad(offset, 4)
+    parts = [frame, b"\x00" * len(pad), struct.pack("<I", len(names))]
+    offset += 4
+    for name in names:
+        raw, offset = _string(offset, name)
+        parts.append(raw)
+    n = len(names)
+    position, offset = _double_sequence(offset, n)
+    velocity, offset = _double_sequence(offset, n)
+    effort, offset = _double_sequence(offset, 0)
+    return b"".join(parts), struct.Struct(f"<{position}{velocity}{effort}")
+
+
+def joint_state(
+    stamp_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float], frame_id: str = ""
+) -> bytes:
+    """``sensor_msgs/JointState`` with ``len(names)`` positions and velocities and no effort."""
+    n = len(names)
+    if len(position) != n or len(velocity) != n:
+        raise CdrPeekError(
+            f"joint state: expected {n} positions and velocities, got {len(position)} and {len(velocity)}"
+        )
+    head, body = _joint_state(tuple(names), frame_id)
+    return _ENCAPSULATION + _STAMP.pack(*_stamp(stamp_ns)) + head + body.pack(n, *position, n, *velocity, 0)
+
+
+@lru_cache(maxsize=16)
+def _float64_multi_array(n: int) -> struct.Struct:
+    # layout: dim[] (count 0), data_offset (uint32 0); then data[]
+    code, _ = _double_sequence(_ORIGIN + 8, n)
+    return struct.Struct(f"<II{code}")
+
+
+def float64_multi_array(data: Sequence[float]) -> bytes:
+    """``std_msgs/Float64MultiArray`` with an empty layout (no dimensions, offset 0) and ``data``."""
+    n = len(data)
+    return _ENCAPSULATION + _float64_multi_array(n).pack(0, 0, n, *data)
+
+
+@lru_cache(maxsize=16)
+def _polygon_stamped(frame_id: str, n: int) -> tuple[bytes, struct.Struct]:
+    frame, offset = _frame(frame_id)
+    pad, _ = _pad(offset, 4)
+    return frame, struct.Struct(f"<{pad}I{3 * n}f")
+
+
+def polygon_stamped(stamp_ns: int, frame_id: str, points: Sequence[tuple[float, float, float]]) -> bytes:
+    """``geometry_msgs/PolygonStamped`` of ``points`` (x, y, z), stored as float32 (rounded to nearest)."""
+    frame, body = _polygon_stamped(frame_id, len(points))
+    flat = [c for p in points for c in p]
+    try:
+        packed = body.pack(len(points), *flat)
+    except (struct.error, OverflowError) as exc:
+        raise CdrPeekError(f"polygon: expected float32 coordinates, got {flat!r:.120}") from exc
+    return _ENCAPSULATION + _STAMP.pack(*_stamp(stamp_ns)) + frame + packed
+
+
+def with_stamp(data: bytes, stamp_ns: int) -> bytes:
+    """The serialised message ``data`` (XCDR1, beginning with a Header) with its ``header.stamp`` set to
+    ``stamp_ns``: a message whose content is fixed (camera_info) is written once and restamped."""
+    sec, nanosec = _stamp(stamp_ns)
+    little = data[:2] == b"\x00\x01"
+    if not little and data[:2] != b"\x00\x00":
+        raise CdrPeekError(f"CDR: expected an encapsulation header 00 00 or 00 01, got {bytes(data[:2]).hex()}")
+    return data[:_ORIGIN] + struct.pack("<iI" if little else ">iI", sec, nanosec) + data[_ORIGIN + 8 :]
