@@ -210,3 +210,44 @@ def test_message_types_of_the_builders() -> None:
     ]
     for data, msg_type in pairs:
         assert isinstance(deserialize_message(data, msg_type), msg_type)
+
+
+def test_camera_info_matches_the_message_builder() -> None:
+    class Fields:
+        width, height, distortion_model = 1280, 1024, "plumb_bob"
+        d = [0.0, 0.1, -0.2, 0.0, 0.003]
+        k = RNG.normal(size=9)
+        r = np.eye(3).reshape(-1)
+        p = RNG.normal(size=12)
+
+    for frame_len in range(9):
+        ns = _stamp()
+        frame = "o" * frame_len
+        _check(rc.camera_info_cdr(Fields, ns, frame), rc.camera_info_msg(Fields, ns, frame), "sensor_msgs/msg/CameraInfo")
+    Fields.d = []
+    _check(rc.camera_info_cdr(Fields, 5, "c"), rc.camera_info_msg(Fields, 5, "c"), "sensor_msgs/msg/CameraInfo")
+    Fields.p = np.zeros(11)
+    with pytest.raises(rc.ConversionError, match="CameraInfo p"):
+        rc.camera_info_cdr(Fields, 5, "c")
+
+
+def test_features_from_bytes_are_a_contiguous_float64_array() -> None:
+    """OpenCV's solvePnP takes (N,2) points only from a contiguous array, as polygon_to_features returns it."""
+    _, uv = rc.polygon_cdr_to_features(rc.features_to_polygon_cdr(RNG.uniform(0, 100, size=(8, 2)), 0, "c"))
+    assert uv.shape == (8, 2) and uv.dtype == np.float64 and uv.flags.c_contiguous
+
+
+def test_diagnostic_array_matches_the_message_builders() -> None:
+    values = {"estimator": "posit", "n_points": 8, "reprojection_rms_px": 0.1 + 0.2, "flagged": False, "q": [1.0, 2.5],
+              "nan": float("nan"), "": ""}
+    for level in (rc.OK, rc.WARN, rc.ERROR, rc.STALE):
+        for name_len in range(9):
+            ns, name = _stamp(), "n" * name_len
+            expected = rc.diagnostic_array(ns, [rc.diagnostic_status(name, level, "m" * (name_len % 3), values, "hw")])
+            data = rc.diagnostic_array_cdr(ns, name, level, "m" * (name_len % 3), values, "hw")
+            _check(data, expected, "diagnostic_msgs/msg/DiagnosticArray")
+            assert cdr_peek.diagnostic_levels(data) == (ns, [(name, level[0])])
+    _check(rc.diagnostic_array_cdr(0, "x", rc.OK, ""), rc.diagnostic_array(0, [rc.diagnostic_status("x", rc.OK, "")]),
+           "diagnostic_msgs/msg/DiagnosticArray")
+    with pytest.raises(rc.ConversionError, match="diagnostic level"):
+        rc.diagnostic_array_cdr(0, "x", 0, "")  # type: ignore[arg-type]

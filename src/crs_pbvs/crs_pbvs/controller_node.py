@@ -235,8 +235,9 @@ class PBVSControllerNode(GraphNode):
             "estimate_age_s": age,
             "converged_at_s": self.controller.converged_at,
         }
-        status = rc.diagnostic_status("pbvs_controller", level, out.status.value, values, hardware_id="pbvs")
-        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(stamp, "pbvs_controller", level, out.status.value, values, hardware_id="pbvs")
+        )
 
 
 def main(args: list[str] | None = None) -> int:

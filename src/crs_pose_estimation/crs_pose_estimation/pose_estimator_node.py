@@ -86,7 +86,6 @@ class PoseEstimatorNode(GraphNode):
         self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
         self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self._diag_msg = rc.DiagnosticsMessage("pose_estimator", hardware_id="pose_estimator")  # one per frame
         self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info_data, raw=True)
         self.topic_subscription(itf.FEATURES, self._on_features, raw=True)
 
@@ -186,7 +185,7 @@ class PoseEstimatorNode(GraphNode):
         self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
 
     def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
-        self._pub_diag.publish(self._diag_msg.fill(stamp, level, message, values))
+        self._pub_diag.publish(rc.diagnostic_array_cdr(stamp, "pose_estimator", level, message, values, "pose_estimator"))
 
 
 def main(args: list[str] | None = None) -> int:

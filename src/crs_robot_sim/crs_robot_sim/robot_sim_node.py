@@ -186,8 +186,9 @@ class RobotSimNode(GraphNode):
             "qdot": np.round(self.qdot, 12).tolist(),
             "rejected_commands": self.rejected_commands,
         }
-        status = rc.diagnostic_status("robot_sim", level, state, values, hardware_id="crs_catalyst_5t_sim")
-        self._pub_diag.publish(rc.diagnostic_array(now, [status]))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(now, "robot_sim", level, state, values, hardware_id="crs_catalyst_5t_sim")
+        )
 
 
 def main(args: list[str] | None = None) -> int:

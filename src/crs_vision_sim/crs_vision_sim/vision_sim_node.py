@@ -37,10 +37,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sensor_msgs.msg import CameraInfo, CompressedImage
+from sensor_msgs.msg import CompressedImage
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
+from crs_common.ros.cdr_write import with_stamp
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import euler_to_T, inverse
@@ -173,7 +174,7 @@ class VisionSimNode(GraphNode):
         self._pub_image = self.topic_publisher(itf.CAMERA_IMAGE)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
-        self._info: tuple[PinholeCamera, CameraInfo] | None = None  # the told camera and its message
+        self._info: tuple[PinholeCamera, bytes] | None = None  # the told camera and its serialised message
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
         self._pub_info.publish(self._camera_info(self.now_ns()))
 
@@ -181,15 +182,13 @@ class VisionSimNode(GraphNode):
         self.config = config
         self.injector.faults = config.faults
 
-    def _camera_info(self, stamp: int) -> CameraInfo:
-        """The camera_info message of the told camera, stamped ``stamp``: built once per camera (it changes only
-        with the calibration-error parameters), then only its stamp is set (a publish serialises at once)."""
+    def _camera_info(self, stamp: int) -> bytes:
+        """The serialised camera_info of the told camera, stamped ``stamp``: written once per camera (it changes
+        only with the calibration-error parameters), then restamped."""
         camera = self._told_camera()
         if self._info is None or self._info[0] != camera:
-            self._info = (camera, rc.camera_info_msg(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
-        msg = self._info[1]
-        rc.fill_header(msg.header, stamp, itf.CAMERA_INFO.frame_id)
-        return msg
+            self._info = (camera, rc.camera_info_cdr(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        return with_stamp(self._info[1], stamp)
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
@@ -263,8 +262,9 @@ class VisionSimNode(GraphNode):
             **{name: getattr(self.config.faults, name) for name in FAULT_RANGES},
         }
         message = f"{visible} of {n} object points visible"
-        status = rc.diagnostic_status("vision_sim", level, message, values, hardware_id="simulated_camera")
-        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(stamp, "vision_sim", level, message, values, hardware_id="simulated_camera")
+        )
 
 
 def main(args: list[str] | None = None) -> int:

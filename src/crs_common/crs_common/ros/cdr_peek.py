@@ -114,7 +114,7 @@ def diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[tuple[str, in
 
 
 class JointStateFields(NamedTuple):
-    """The fields of a ``sensor_msgs/JointState`` read by :func:`joint_state` (named as the message's)."""
+    """The fields of a ``sensor_msgs/JointState`` read by :func:`peek_joint_state` (named as the message's)."""
 
     stamp_ns: int
     name: tuple[str, ...]
@@ -135,7 +135,7 @@ def _doubles(data: bytes | memoryview, offset: int, e: str) -> tuple[tuple[float
     return struct.unpack_from(f"{e}{n}d", data, offset), offset + 8 * n
 
 
-def joint_state(data: bytes | memoryview) -> JointStateFields:
+def peek_joint_state(data: bytes | memoryview) -> JointStateFields:
     """Stamp, names, positions and velocities of a ``sensor_msgs/JointState`` (the effort is not read)."""
     e = _endian(data)
     try:

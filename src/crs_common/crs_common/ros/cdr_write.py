@@ -75,12 +75,12 @@ def _twist_stamped(frame_id: str) -> _HeaderThenDoubles:
     return _HeaderThenDoubles(frame_id, 6)
 
 
-def pose_stamped(stamp_ns: int, frame_id: str, position: Sequence[float], quaternion_xyzw: Sequence[float]) -> bytes:
+def write_pose_stamped(stamp_ns: int, frame_id: str, position: Sequence[float], quaternion_xyzw: Sequence[float]) -> bytes:
     """``geometry_msgs/PoseStamped``: position (x, y, z), orientation (x, y, z, w)."""
     return _pose_stamped(frame_id).pack(stamp_ns, (*position, *quaternion_xyzw))
 
 
-def twist_stamped(stamp_ns: int, frame_id: str, linear: Sequence[float], angular: Sequence[float]) -> bytes:
+def write_twist_stamped(stamp_ns: int, frame_id: str, linear: Sequence[float], angular: Sequence[float]) -> bytes:
     """``geometry_msgs/TwistStamped``: linear (x, y, z), angular (x, y, z)."""
     return _twist_stamped(frame_id).pack(stamp_ns, (*linear, *angular))
 
@@ -112,7 +112,7 @@ def _joint_state(names: tuple[str, ...], frame_id: str) -> tuple[bytes, struct.S
     return b"".join(parts), struct.Struct(f"<{position}{velocity}{effort}")
 
 
-def joint_state(
+def write_joint_state(
     stamp_ns: int, names: Sequence[str], position: Sequence[float], velocity: Sequence[float], frame_id: str = ""
 ) -> bytes:
     """``sensor_msgs/JointState`` with ``len(names)`` positions and velocities and no effort."""
@@ -132,7 +132,7 @@ def _float64_multi_array(n: int) -> struct.Struct:
     return struct.Struct(f"<II{code}")
 
 
-def float64_multi_array(data: Sequence[float]) -> bytes:
+def write_float64_multi_array(data: Sequence[float]) -> bytes:
     """``std_msgs/Float64MultiArray`` with an empty layout (no dimensions, offset 0) and ``data``."""
     n = len(data)
     return _ENCAPSULATION + _float64_multi_array(n).pack(0, 0, n, *data)
@@ -145,7 +145,7 @@ def _polygon_stamped(frame_id: str, n: int) -> tuple[bytes, struct.Struct]:
     return frame, struct.Struct(f"<{pad}I{3 * n}f")
 
 
-def polygon_stamped(stamp_ns: int, frame_id: str, points: Sequence[tuple[float, float, float]]) -> bytes:
+def write_polygon_stamped(stamp_ns: int, frame_id: str, points: Sequence[tuple[float, float, float]]) -> bytes:
     """``geometry_msgs/PolygonStamped`` of ``points`` (x, y, z), stored as float32 (rounded to nearest)."""
     frame, body = _polygon_stamped(frame_id, len(points))
     flat = [c for p in points for c in p]
@@ -164,3 +164,97 @@ def with_stamp(data: bytes, stamp_ns: int) -> bytes:
     if not little and data[:2] != b"\x00\x00":
         raise CdrPeekError(f"CDR: expected an encapsulation header 00 00 or 00 01, got {bytes(data[:2]).hex()}")
     return data[:_ORIGIN] + struct.pack("<iI" if little else ">iI", sec, nanosec) + data[_ORIGIN + 8 :]
+
+
+class CdrBuffer:
+    """A message written field by field (XCDR1 little endian), for messages whose shape varies (a marker array) or
+    that are written once (camera_info): each call aligns, then appends; :meth:`bytes` is the message."""
+
+    def __init__(self) -> None:
+        self._data = bytearray(_ENCAPSULATION)
+
+    def _align(self, size: int) -> None:
+        pad = _align(len(self._data), size) - len(self._data)
+        if pad:
+            self._data += b"\x00" * pad
+
+    def header(self, stamp_ns: int, frame_id: str) -> None:
+        """A ``std_msgs/Header``: int32 sec, uint32 nanosec, string frame_id."""
+        self._align(4)
+        self._data += _STAMP.pack(*_stamp(stamp_ns))
+        self.string(frame_id)
+
+    def int32(self, value: int) -> None:
+        self._align(4)
+        self._data += struct.pack("<i", value)
+
+    def uint32(self, value: int) -> None:
+        self._align(4)
+        self._data += struct.pack("<I", value)
+
+    def boolean(self, value: bool) -> None:
+        self._data.append(1 if value else 0)
+
+    def octet(self, value: int) -> None:
+        """A ``byte``, ``uint8`` or ``char`` (0..255)."""
+        self._data.append(value)
+
+    def string(self, text: str) -> None:
+        raw = text.encode()
+        self.uint32(len(raw) + 1)
+        self._data += raw + b"\x00"
+
+    def float64s(self, values: Sequence[float]) -> None:
+        """A fixed-size ``float64[n]`` array, or the members of a struct of float64 (a Pose, a Vector3)."""
+        self._align(8)
+        self._data += struct.pack(f"<{len(values)}d", *values)
+
+    def float32s(self, values: Sequence[float]) -> None:
+        self._align(4)
+        self._data += struct.pack(f"<{len(values)}f", *values)
+
+    def float64_sequence(self, values: Sequence[float]) -> None:
+        """A ``float64[]`` (count, then the values)."""
+        self.uint32(len(values))
+        if len(values):
+            self.float64s(values)
+
+    def float64_block(self, count: int, block: bytes) -> None:
+        """A sequence of ``count`` structs of float64 only (``geometry_msgs/Point[]``) given as its little-endian
+        float64 bytes (``array.astype('<f8').tobytes()``)."""
+        self.uint32(count)
+        if count:
+            self._align(8)
+            self._data += block
+
+    def bytes(self) -> bytes:
+        return bytes(self._data)
+
+
+def write_camera_info(
+    stamp_ns: int,
+    frame_id: str,
+    width: int,
+    height: int,
+    distortion_model: str,
+    d: Sequence[float],
+    k: Sequence[float],
+    r: Sequence[float],
+    p: Sequence[float],
+) -> bytes:
+    """``sensor_msgs/CameraInfo`` (binning 0 and an all-zero region of interest, as the message's defaults)."""
+    if len(k) != 9 or len(r) != 9 or len(p) != 12:
+        raise CdrPeekError(f"camera_info: expected k, r, p of 9, 9, 12 values, got {len(k)}, {len(r)}, {len(p)}")
+    out = CdrBuffer()
+    out.header(stamp_ns, frame_id)
+    out.uint32(height)
+    out.uint32(width)
+    out.string(distortion_model)
+    out.float64_sequence(d)
+    out.float64s(k)
+    out.float64s(r)
+    out.float64s(p)
+    for _ in range(6):  # binning_x, binning_y, roi x_offset, y_offset, height, width
+        out.uint32(0)
+    out.boolean(False)  # roi.do_rectify
+    return out.bytes()

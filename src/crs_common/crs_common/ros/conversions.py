@@ -165,7 +165,7 @@ def _pose_fields(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
 def T_to_pose_stamped_cdr(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
     """``T_a_b`` -> serialised ``PoseStamped`` with ``header.frame_id = a`` (as :func:`T_to_pose_stamped`)."""
     position, quaternion = _pose_fields(T_a_b)
-    return cdr_write.pose_stamped(_checked_stamp(stamp_ns), frame_id, position, quaternion)
+    return cdr_write.write_pose_stamped(_checked_stamp(stamp_ns), frame_id, position, quaternion)
 
 
 def _checked_stamp(stamp_ns: int) -> int:
@@ -243,7 +243,7 @@ def features_to_polygon_cdr(image_points: ArrayLike, stamp_ns: int, frame_id: st
     uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
     points = [(u, v, 0.0) for u, v in uv.tolist()]
     try:
-        return cdr_write.polygon_stamped(_checked_stamp(stamp_ns), frame_id, points)
+        return cdr_write.write_polygon_stamped(_checked_stamp(stamp_ns), frame_id, points)
     except cdr_peek.CdrPeekError as exc:
         raise ConversionError(f"image points (N, 2), px: {exc}") from exc
 
@@ -258,7 +258,7 @@ def polygon_cdr_fields(data: bytes) -> tuple[int, tuple[float, ...]]:
 
 def coords_to_features(coords: Sequence[float]) -> FloatArray:
     """A polygon's coordinates (x0, y0, z0, x1, ...) -> (N,2) pixels, as :func:`polygon_to_features`."""
-    return _features(np.array(coords, dtype=np.float64).reshape(-1, 3)[:, :2])
+    return _features(np.ascontiguousarray(np.array(coords, dtype=np.float64).reshape(-1, 3)[:, :2]))
 
 
 def polygon_cdr_to_features(data: bytes) -> tuple[int, FloatArray]:
@@ -300,7 +300,7 @@ def joint_state_cdr(names: Sequence[str], position: ArrayLike, velocity: ArrayLi
     n = len(names)
     q = _floats(position, n, "joint positions (rad)")
     qdot = _floats(velocity, n, "joint velocities (rad/s)")
-    return cdr_write.joint_state(_checked_stamp(stamp_ns), names, q, qdot)
+    return cdr_write.write_joint_state(_checked_stamp(stamp_ns), names, q, qdot)
 
 
 class JointStateLike(Protocol):
@@ -316,7 +316,7 @@ class JointStateLike(Protocol):
 def joint_state_fields(data: bytes) -> cdr_peek.JointStateFields:
     """Stamp (ns), names, positions and velocities of a serialised ``JointState`` (for :func:`joint_positions`)."""
     try:
-        return cdr_peek.joint_state(data)
+        return cdr_peek.peek_joint_state(data)
     except cdr_peek.CdrPeekError as exc:
         raise _peek_error(exc) from exc
 
@@ -351,7 +351,7 @@ def command_values(msg: Float64MultiArray, n: int) -> FloatArray:
 
 def command_array_cdr(values: ArrayLike) -> bytes:
     """A serialised ``Float64MultiArray`` command (as :func:`command_array`)."""
-    return cdr_write.float64_multi_array(_floats(values, None, "joint velocity command (rad/s)"))
+    return cdr_write.write_float64_multi_array(_floats(values, None, "joint velocity command (rad/s)"))
 
 
 def command_cdr_values(data: bytes, n: int) -> FloatArray:
@@ -376,7 +376,7 @@ def error_twist(error: ArrayLike, stamp_ns: int, frame_id: str) -> TwistStamped:
 def error_twist_cdr(error: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
     """The PBVS error as a serialised ``TwistStamped`` (as :func:`error_twist`)."""
     e = _floats(error, 6, "PBVS error [t; theta*u]")
-    return cdr_write.twist_stamped(_checked_stamp(stamp_ns), frame_id, e[:3], e[3:])
+    return cdr_write.write_twist_stamped(_checked_stamp(stamp_ns), frame_id, e[:3], e[3:])
 
 
 def twist_to_error(msg: TwistStamped) -> FloatArray:
@@ -423,6 +423,16 @@ def camera_info_msg(fields: CameraInfoLike, stamp_ns: int, frame_id: str) -> Cam
     msg.r = as_float_array(fields.r, (9,), "CameraInfo r", ConversionError)
     msg.p = as_float_array(fields.p, (12,), "CameraInfo p", ConversionError)
     return msg
+
+
+def camera_info_cdr(fields: CameraInfoLike, stamp_ns: int, frame_id: str) -> bytes:
+    """A serialised ``sensor_msgs/CameraInfo`` (as :func:`camera_info_msg`)."""
+    k = as_float_array(fields.k, (9,), "CameraInfo k", ConversionError).tolist()
+    r = as_float_array(fields.r, (9,), "CameraInfo r", ConversionError).tolist()
+    p = as_float_array(fields.p, (12,), "CameraInfo p", ConversionError).tolist()
+    d = [float(v) for v in np.asarray(fields.d, dtype=np.float64).reshape(-1)]
+    return cdr_write.write_camera_info(_checked_stamp(stamp_ns), frame_id, int(fields.width), int(fields.height),
+                                 str(fields.distortion_model), d, k, r, p)
 
 
 # -- diagnostics ----------------------------------------------------------------------------------
@@ -484,6 +494,28 @@ class DiagnosticsMessage:
         for entry, value in zip(entries, values.values(), strict=True):
             entry.value = _text(value)
         return msg
+
+
+def diagnostic_array_cdr(
+    stamp_ns: int, name: str, level: bytes, message: str, values: Mapping[str, object] | None = None,
+    hardware_id: str = "",
+) -> bytes:
+    """A serialised ``DiagnosticArray`` of one status: :func:`diagnostic_array` of :func:`diagnostic_status`."""
+    if not isinstance(level, bytes) or len(level) != 1:
+        raise ConversionError(f"diagnostic level: expected one byte (OK, WARN, ERROR, STALE), got {level!r}")
+    out = cdr_write.CdrBuffer()
+    out.header(_checked_stamp(stamp_ns), "")
+    out.uint32(1)
+    out.octet(level[0])
+    out.string(name)
+    out.string(message)
+    out.string(hardware_id)
+    items = list((values or {}).items())
+    out.uint32(len(items))
+    for key, value in items:
+        out.string(str(key))
+        out.string(_text(value))
+    return out.bytes()
 
 
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:

@@ -15,7 +15,10 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 import crs_common.ros.conversions as rc
+from crs_common.ros.cdr_write import CdrBuffer
 from crs_common.ros.interfaces import BASE_FRAME
+
+from crs_common.validation import FloatArray
 
 from .geometry import Kind, Primitive
 
@@ -103,6 +106,53 @@ class MarkerArrayBuilder:
             markers.append(m)
         self._points = points
         return MarkerArray(markers=markers)
+
+
+def _marker_cdr(out: CdrBuffer, stamp_ns: int, ns: str, kind: int, action: int, scale: tuple[float, float, float],
+                colour: tuple[float, float, float, float], points: FloatArray | None) -> None:
+    """One ``visualization_msgs/Marker`` in base_link with an identity pose; every other field at its default."""
+    out.header(stamp_ns, BASE_FRAME)
+    out.string(ns)
+    out.int32(0)  # id
+    out.int32(kind)
+    out.int32(action)
+    out.float64s((0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # pose: identity
+    out.float64s(scale)
+    out.float32s(colour)
+    out.int32(0)  # lifetime: sec, nanosec
+    out.uint32(0)
+    out.boolean(False)  # frame_locked
+    if points is None:
+        out.float64_block(0, b"")
+    else:
+        out.float64_block(len(points), points.astype("<f8").tobytes())
+    out.uint32(0)  # colors
+    out.string("")  # texture_resource
+    out.header(0, "")  # texture: sensor_msgs/CompressedImage (header, format, data)
+    out.string("")
+    out.uint32(0)
+    out.uint32(0)  # uv_coordinates
+    out.string("")  # text
+    out.string("")  # mesh_resource
+    out.string("")  # mesh_file: filename, data
+    out.uint32(0)
+    out.boolean(False)  # mesh_use_embedded_materials
+
+
+def marker_array_cdr(primitives: list[Primitive], stamp_ns: int) -> bytes:
+    """:func:`marker_array` serialised (CDR bytes for ``Publisher.publish``; ``test_markers_cdr`` checks it against
+    the message): the points go in as one block of float64, not as a ``Point`` object each."""
+    out = CdrBuffer()
+    out.uint32(1 + len(primitives))
+    _marker_cdr(out, stamp_ns, "", Marker.ARROW, Marker.DELETEALL, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), None)
+    for p in primitives:
+        w = float(p.width)
+        scale = (w, w, w) if p.kind == "sphere_list" else (w, 0.0, 0.0)
+        r, g, b, a = p.colour
+        points = np.asarray(p.points, dtype=np.float64).reshape(-1, 3)
+        _marker_cdr(out, stamp_ns, p.name, _KIND_TO_TYPE[p.kind], Marker.ADD, scale,
+                    (float(r), float(g), float(b), float(a)), points)
+    return out.bytes()
 
 
 def primitives_from_markers(msg: Any) -> dict[str, Primitive]:

@@ -31,7 +31,7 @@ from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 from ..controller_node import DEFAULT_DESIRED_POSE
 from .geometry import CameraPath, SceneError, SceneState, scene_primitives
-from .markers import MarkerArrayBuilder
+from .markers import marker_array_cdr
 
 SCENE_TOPIC = itf.SCENE_MARKERS.name
 _CAMERA_POSES_KEPT = 256  # camera poses kept to place an estimate of a recent image
@@ -85,7 +85,6 @@ class SceneNode(GraphNode):
         self._path_ns = -1  # stamp of the newest camera pose on the path
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
         self._last_drawn_ns: int | None = None
-        self._markers = MarkerArrayBuilder()
         self.topic_subscription(itf.JOINT_STATES, self._on_joint_state, raw=True)
         self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
         self.topic_subscription(itf.OBJECT_POSE, self._on_estimate, raw=True)
@@ -156,7 +155,7 @@ class SceneNode(GraphNode):
     def _publish(self) -> None:
         if self._q is None:
             return
-        self._pub.publish(self._markers.build(scene_primitives(self.state()), self._stamp_ns))
+        self._pub.publish(marker_array_cdr(scene_primitives(self.state()), self._stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
