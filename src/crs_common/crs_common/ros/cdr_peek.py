@@ -38,12 +38,13 @@ def _align(offset: int, size: int) -> int:
 
 def _string(data: bytes | memoryview, offset: int, e: str) -> tuple[str, int]:
     """(string, offset after it) of the CDR string at ``offset`` (uint32 length with the NUL, bytes)."""
-    offset = _align(offset, 4)
+    offset += -(offset - _ORIGIN) % 4  # (_align inlined: this runs for every string of every message read)
     (n,) = _U32[e].unpack_from(data, offset)
     start = offset + 4
-    if n == 0 or start + n > len(data):
+    end = start + n
+    if n == 0 or end > len(data):
         raise CdrPeekError(f"CDR: string of {n} bytes at offset {offset} does not fit {len(data)} bytes")
-    return bytes(data[start : start + n - 1]).decode(), start + n
+    return str(data[start : end - 1], "utf-8"), end
 
 
 #: In a serialised (CDR) message that begins with a ``std_msgs/Header``: the bytes of ``header.stamp``, after the

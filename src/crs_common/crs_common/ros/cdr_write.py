@@ -23,6 +23,9 @@ from .cdr_peek import _ORIGIN, CdrPeekError, _align
 
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian, no options
 _STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+_ZEROS = tuple(b"\x00" * n for n in range(8))
 _NS = 1_000_000_000
 
 
@@ -174,9 +177,7 @@ class CdrBuffer:
         self._data = bytearray(_ENCAPSULATION)
 
     def _align(self, size: int) -> None:
-        pad = _align(len(self._data), size) - len(self._data)
-        if pad:
-            self._data += b"\x00" * pad
+        self._data += _ZEROS[-(len(self._data) - _ORIGIN) % size]
 
     def header(self, stamp_ns: int, frame_id: str) -> None:
         """A ``std_msgs/Header``: int32 sec, uint32 nanosec, string frame_id."""
@@ -185,12 +186,14 @@ class CdrBuffer:
         self.string(frame_id)
 
     def int32(self, value: int) -> None:
-        self._align(4)
-        self._data += struct.pack("<i", value)
+        data = self._data
+        data += _ZEROS[-(len(data) - _ORIGIN) % 4]
+        data += _I32.pack(value)
 
     def uint32(self, value: int) -> None:
-        self._align(4)
-        self._data += struct.pack("<I", value)
+        data = self._data
+        data += _ZEROS[-(len(data) - _ORIGIN) % 4]
+        data += _U32.pack(value)
 
     def boolean(self, value: bool) -> None:
         self._data.append(1 if value else 0)
@@ -201,8 +204,17 @@ class CdrBuffer:
 
     def string(self, text: str) -> None:
         raw = text.encode()
-        self.uint32(len(raw) + 1)
-        self._data += raw + b"\x00"
+        data = self._data
+        data += _ZEROS[-(len(data) - _ORIGIN) % 4]
+        data += _U32.pack(len(raw) + 1)
+        data += raw
+        data.append(0)
+
+    def aligned_bytes(self, block: bytes, alignment: int) -> None:
+        """Bytes already in CDR (a constant run of fields), written at a multiple of ``alignment``, the largest
+        alignment inside them (so that they are valid wherever they land)."""
+        self._align(alignment)
+        self._data += block
 
     def float64s(self, values: Sequence[float]) -> None:
         """A fixed-size ``float64[n]`` array, or the members of a struct of float64 (a Pose, a Vector3)."""

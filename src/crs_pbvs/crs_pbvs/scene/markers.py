@@ -126,6 +126,13 @@ def _marker_cdr(out: CdrBuffer, stamp_ns: int, ns: str, kind: int, action: int, 
         out.float64_block(0, b"")
     else:
         out.float64_block(len(points), points.astype("<f8").tobytes())
+    out.aligned_bytes(_MARKER_TAIL, 4)
+
+
+def _marker_tail() -> bytes:
+    """The fields of a Marker after its points, all at their defaults: the same bytes at any offset that is a multiple
+    of 4 (their largest alignment)."""
+    out = CdrBuffer()
     out.uint32(0)  # colors
     out.string("")  # texture_resource
     out.header(0, "")  # texture: sensor_msgs/CompressedImage (header, format, data)
@@ -137,6 +144,10 @@ def _marker_cdr(out: CdrBuffer, stamp_ns: int, ns: str, kind: int, action: int, 
     out.string("")  # mesh_file: filename, data
     out.uint32(0)
     out.boolean(False)  # mesh_use_embedded_materials
+    return out.bytes()[4:]  # without the encapsulation header (4 bytes: the offsets stay multiples of 4)
+
+
+_MARKER_TAIL = _marker_tail()
 
 
 def marker_array_cdr(primitives: list[Primitive], stamp_ns: int) -> bytes:
