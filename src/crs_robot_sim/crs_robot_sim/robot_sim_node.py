@@ -30,7 +30,7 @@ from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, NodeConfig, ParameterValues, ParamSpec, run_node
 from crs_common.validation import FloatArray
 
-from .integrator import JointLimits, integrate_joints
+from .integrator import JointLimits, euler_step
 from .kinematics import JOINT_LIMITS, JOINT_NAMES, N_JOINTS, VELOCITY_LIMITS, forward_kinematics
 
 DEFAULT_INITIAL_Q = (0.24, 0.20, 1.47, -0.16, 0.54)
@@ -139,9 +139,10 @@ class RobotSimNode(GraphNode):
         if last is not None and now > last:
             elapsed = (now - last) * 1e-9
             q_before = self.q
-            for _ in range(self.config.integration_substeps):
-                step = integrate_joints(self.q, command, elapsed / self.config.integration_substeps, self.config.limits)
-                self.q = step.q
+            limits, substeps = self.config.limits, self.config.integration_substeps
+            dt = elapsed / substeps  # > 0; the command was checked on arrival, q and the limits are the node's own
+            for _ in range(substeps):
+                self.q = euler_step(self.q, command, dt, limits.position, limits.velocity).q
             self.qdot = (self.q - q_before) / elapsed  # the velocity the arm actually had over the period
         T_base_camera = forward_kinematics(self.q) @ self.config.T_tool0_camera
         self._pub_joints.publish(rc.joint_state_cdr(JOINT_NAMES, self.q, self.qdot, now))

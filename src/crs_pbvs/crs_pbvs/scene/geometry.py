@@ -91,19 +91,18 @@ def frustum_segments(T_base_camera: ArrayLike, camera: PinholeCamera, depth: flo
         np.full(4, depth),
     ])
     corners = transform_points(T, corners_c)
-    origin = T[:3, 3]
-    segments = []
-    for i in range(4):
-        segments += [origin, corners[i]]
-    for i in range(4):
-        segments += [corners[i], corners[(i + 1) % 4]]
-    return np.array(segments)
+    segments = np.empty((16, 3))
+    segments[0:8:2] = T[:3, 3]  # the rays: origin, corner i
+    segments[1:8:2] = corners
+    segments[8::2] = corners  # the sides: corner i, corner i + 1
+    segments[9::2] = corners[[1, 2, 3, 0]]
+    return segments
 
 
 def cube_segments(T_base_object: ArrayLike, object_points: ArrayLike = CUBE_POINTS) -> FloatArray:
     """The cube's 12 edges as segments (24,3) in base_link."""
     P = transform_points(check_transform(T_base_object, "T_base_object"), object_points)
-    return np.array([P[k] for edge in CUBE_EDGES for k in edge])
+    return np.asarray(P)[_EDGE_ENDS]
 
 
 def scene_primitives(state: SceneState, camera: PinholeCamera | None = None) -> list[Primitive]:
@@ -133,6 +132,9 @@ def scene_primitives(state: SceneState, camera: PinholeCamera | None = None) -> 
     return parts
 
 
+_EDGE_ENDS = np.array([k for edge in CUBE_EDGES for k in edge])  # the ends of each edge in turn
+
+
 class CameraPath:
     """The camera origins so far, one kept every ``min_step`` m of motion, at most ``max_points`` (oldest
     dropped)."""
@@ -142,16 +144,25 @@ class CameraPath:
             raise SceneError(f"camera path: expected min_step >= 0 m and max_points >= 2, got {min_step}, {max_points}")
         self.min_step = float(min_step)
         self.max_points = int(max_points)
-        self._points: list[FloatArray] = []
+        self._buffer = np.empty((min(self.max_points, 256) * 2, 3))  # rows [start, end) are the path
+        self._start = self._end = 0
 
     def add(self, position: ArrayLike) -> None:
         p = as_float_array(position, (3,), "camera position (3,), m", SceneError)
-        if self._points and float(np.linalg.norm(p - self._points[-1])) < self.min_step:
+        if self._end > self._start and float(np.linalg.norm(p - self._buffer[self._end - 1])) < self.min_step:
             return
-        self._points.append(p)
-        if len(self._points) > self.max_points:
-            del self._points[0]
+        if self._end == len(self._buffer):  # full: move the kept rows to the front, or grow
+            kept = self._buffer[self._start : self._end]
+            if len(kept) * 2 > len(self._buffer):
+                self._buffer = np.empty((min(len(self._buffer) * 2, 2 * self.max_points + 2), 3))
+            self._buffer[: len(kept)] = kept.copy()
+            self._start, self._end = 0, len(kept)
+        self._buffer[self._end] = p
+        self._end += 1
+        if self._end - self._start > self.max_points:
+            self._start += 1
 
     @property
     def points(self) -> FloatArray:
-        return np.array(self._points).reshape(-1, 3)
+        """The kept camera origins (N,3), oldest first (a copy)."""
+        return self._buffer[self._start : self._end].copy()

@@ -27,6 +27,7 @@ from crs_common.ros.node import GraphNode, NodeConfig, ParameterValues, ParamSpe
 from crs_common.se3 import inverse
 from crs_common.validation import FloatArray
 from crs_robot_sim.kinematics import JOINT_NAMES
+from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
 from ..controller_node import DEFAULT_DESIRED_POSE
@@ -85,6 +86,7 @@ class SceneNode(GraphNode):
         self._path_ns = -1  # stamp of the newest camera pose on the path
         self._pub = self.counted_publisher(MarkerArray, SCENE_TOPIC)
         self._last_drawn_ns: int | None = None
+        self._camera = PinholeCamera()  # the frustum's camera (the paper's)
         self.topic_subscription(itf.JOINT_STATES, self._on_joint_state, raw=True)
         self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
         self.topic_subscription(itf.OBJECT_POSE, self._on_estimate, raw=True)
@@ -155,7 +157,7 @@ class SceneNode(GraphNode):
     def _publish(self) -> None:
         if self._q is None:
             return
-        self._pub.publish(marker_array_cdr(scene_primitives(self.state()), self._stamp_ns))
+        self._pub.publish(marker_array_cdr(scene_primitives(self.state(), self._camera), self._stamp_ns))
 
 
 def main(args: list[str] | None = None) -> int:
