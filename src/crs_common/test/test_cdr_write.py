@@ -101,7 +101,7 @@ def test_builders_reject_what_the_message_builders_reject() -> None:
         rc.T_to_pose_stamped_cdr(bad, 0, "f")
     with pytest.raises(rc.ConversionError, match=r"joint positions \(rad\): expected shape \(5,\)"):
         rc.joint_state_cdr(NAMES, np.zeros(4), np.zeros(5), 0)
-    with pytest.raises(rc.ConversionError, match="joint velocities.*finite"):
+    with pytest.raises(rc.ConversionError, match=r"joint velocities.*finite"):
         rc.joint_state_cdr(NAMES, np.zeros(5), np.array([0, 0, np.nan, 0, 0.0]), 0)
     with pytest.raises(rc.ConversionError, match="finite"):
         rc.command_array_cdr([0.0, np.inf])
@@ -215,7 +215,7 @@ def test_message_types_of_the_builders() -> None:
 def test_camera_info_matches_the_message_builder() -> None:
     class Fields:
         width, height, distortion_model = 1280, 1024, "plumb_bob"
-        d = [0.0, 0.1, -0.2, 0.0, 0.003]
+        d: tuple[float, ...] = (0.0, 0.1, -0.2, 0.0, 0.003)
         k = RNG.normal(size=9)
         r = np.eye(3).reshape(-1)
         p = RNG.normal(size=12)
@@ -223,8 +223,9 @@ def test_camera_info_matches_the_message_builder() -> None:
     for frame_len in range(9):
         ns = _stamp()
         frame = "o" * frame_len
-        _check(rc.camera_info_cdr(Fields, ns, frame), rc.camera_info_msg(Fields, ns, frame), "sensor_msgs/msg/CameraInfo")
-    Fields.d = []
+        expected = rc.camera_info_msg(Fields, ns, frame)
+        _check(rc.camera_info_cdr(Fields, ns, frame), expected, "sensor_msgs/msg/CameraInfo")
+    Fields.d = ()
     _check(rc.camera_info_cdr(Fields, 5, "c"), rc.camera_info_msg(Fields, 5, "c"), "sensor_msgs/msg/CameraInfo")
     Fields.p = np.zeros(11)
     with pytest.raises(rc.ConversionError, match="CameraInfo p"):
@@ -251,3 +252,17 @@ def test_diagnostic_array_matches_the_message_builders() -> None:
            "diagnostic_msgs/msg/DiagnosticArray")
     with pytest.raises(rc.ConversionError, match="diagnostic level"):
         rc.diagnostic_array_cdr(0, "x", 0, "")  # type: ignore[arg-type]
+
+
+def test_joint_state_reader_after_other_names_and_byte_orders() -> None:
+    """The reader's shortcut for the names of the previous message never returns another message's names."""
+    messages = []
+    for names in (NAMES, NAMES[:4], ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_rolL"), NAMES, ()):
+        msg = JointState(name=list(names), position=[float(i) for i in range(len(names))],
+                         velocity=[-float(i) for i in range(len(names))])
+        messages += [(bytes(serialize_message(msg)), msg), (_big_endian(msg, "sensor_msgs/msg/JointState"), msg)]
+    for _ in range(3):
+        for data, msg in messages:
+            fields = rc.joint_state_fields(data)
+            assert fields.name == tuple(msg.name) and fields.position == tuple(msg.position)
+            assert rc.joint_state_fields(memoryview(data)) == fields

@@ -185,7 +185,9 @@ class PoseEstimatorNode(GraphNode):
         self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
 
     def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
-        self._pub_diag.publish(rc.diagnostic_array_cdr(stamp, "pose_estimator", level, message, values, "pose_estimator"))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(stamp, "pose_estimator", level, message, values, hardware_id="pose_estimator")
+        )
 
 
 def main(args: list[str] | None = None) -> int:

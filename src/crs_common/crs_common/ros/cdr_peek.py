@@ -136,26 +136,40 @@ def _doubles(data: bytes | memoryview, offset: int, e: str) -> tuple[tuple[float
     return struct.unpack_from(f"{e}{n}d", data, offset), offset + 8 * n
 
 
+#: (encapsulation, the bytes from the frame id to the end of the names, the names) of the last joint state read
+_last_joint_names: tuple[bytes, bytes, tuple[str, ...]] = (b"", b"", ())
+
+
 def peek_joint_state(data: bytes | memoryview) -> JointStateFields:
-    """Stamp, names, positions and velocities of a ``sensor_msgs/JointState`` (the effort is not read)."""
+    """Stamp, names, positions and velocities of a ``sensor_msgs/JointState`` (the effort is not read).
+
+    A publisher sends the same frame id and names every time: when the bytes from the frame id to the end of the
+    names are those of the last message read (same byte order), its names are taken without reading them again."""
+    global _last_joint_names
     e = _endian(data)
     try:
         sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
-        _, offset = _string(data, _ORIGIN + 8, e)
-        offset = _align(offset, 4)
-        (count,) = _U32[e].unpack_from(data, offset)
-        offset += 4
-        if count > len(data):
-            raise CdrPeekError(f"CDR: {count} joint names do not fit {len(data)} bytes")
-        names = []
-        for _ in range(count):
-            name, offset = _string(data, offset, e)
-            names.append(name)
+        encapsulation, prefix, names = _last_joint_names
+        if prefix and type(data) is bytes and data.startswith(prefix, _ORIGIN + 8) and data[:2] == encapsulation:
+            offset = _ORIGIN + 8 + len(prefix)
+        else:
+            _, offset = _string(data, _ORIGIN + 8, e)
+            offset = _align(offset, 4)
+            (count,) = _U32[e].unpack_from(data, offset)
+            offset += 4
+            if count > len(data):
+                raise CdrPeekError(f"CDR: {count} joint names do not fit {len(data)} bytes")
+            read = []
+            for _ in range(count):
+                name, offset = _string(data, offset, e)
+                read.append(name)
+            names = tuple(read)
+            _last_joint_names = (bytes(data[:2]), bytes(data[_ORIGIN + 8 : offset]), names)
         position, offset = _doubles(data, offset, e)
         velocity, offset = _doubles(data, offset, e)
     except struct.error as exc:
         raise CdrPeekError(f"CDR: expected a sensor_msgs/JointState, got {len(data)} bytes") from exc
-    return JointStateFields(sec * 1_000_000_000 + nanosec, tuple(names), position, velocity)
+    return JointStateFields(sec * 1_000_000_000 + nanosec, names, position, velocity)
 
 
 def float64_multi_array(data: bytes | memoryview) -> tuple[float, ...]:

@@ -78,7 +78,9 @@ def _twist_stamped(frame_id: str) -> _HeaderThenDoubles:
     return _HeaderThenDoubles(frame_id, 6)
 
 
-def write_pose_stamped(stamp_ns: int, frame_id: str, position: Sequence[float], quaternion_xyzw: Sequence[float]) -> bytes:
+def write_pose_stamped(
+    stamp_ns: int, frame_id: str, position: Sequence[float], quaternion_xyzw: Sequence[float]
+) -> bytes:
     """``geometry_msgs/PoseStamped``: position (x, y, z), orientation (x, y, z, w)."""
     return _pose_stamped(frame_id).pack(stamp_ns, (*position, *quaternion_xyzw))
 

@@ -182,7 +182,7 @@ def _floats(value: ArrayLike, n: int | None, name: str, *, allow_nan: bool = Fal
         if math.isfinite(sum(items)):  # NaN or infinity anywhere (or an overflow): checked below
             return items
     shape = (n,)
-    return as_float_array(value, shape, name, ConversionError, allow_nan=allow_nan).tolist()  # type: ignore[no-any-return]
+    return as_float_array(value, shape, name, ConversionError, allow_nan=allow_nan).tolist()
 
 
 def T_to_pose_stamped(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> PoseStamped:

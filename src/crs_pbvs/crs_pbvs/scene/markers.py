@@ -17,7 +17,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 import crs_common.ros.conversions as rc
 from crs_common.ros.cdr_write import CdrBuffer
 from crs_common.ros.interfaces import BASE_FRAME
-
 from crs_common.validation import FloatArray
 
 from .geometry import Kind, Primitive
