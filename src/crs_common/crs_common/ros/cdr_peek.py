@@ -1,10 +1,12 @@
 """A few fields of raw CDR messages read in place, without deserialising the whole message.
 
-For the paths that take every message of the graph raw (the monitor, the recorder's ``/tf``) and need only a
-stamp, a pose or the names and levels of diagnostic statuses: ``struct`` at the offsets of the CDR layout
-(XCDR1, the 4-byte encapsulation header first, then every primitive aligned to its size relative to the
-end of that header; little or big endian as the header says). ``test_cdr_peek`` checks each reader against
-``rclpy`` deserialisation. Malformed bytes raise :class:`CdrPeekError`.
+For the paths that take messages raw and need only some fields: the monitor and the recorder's ``/tf`` (a stamp,
+a pose, the names and levels of diagnostic statuses), and the graph's nodes, whose hot subscriptions are raw
+(poses, joint states, commands, features; through the ``*_cdr`` conversions of :mod:`.conversions`, which add the
+checks): ``struct`` at the offsets of the CDR layout (XCDR1, the 4-byte encapsulation header first, then every
+primitive aligned to its size relative to the end of that header; little or big endian as the header says).
+``test_cdr_peek`` and ``test_cdr_write`` check each reader against ``rclpy`` deserialisation and rosbags'
+big-endian serialisation. Malformed bytes raise :class:`CdrPeekError`. :mod:`.cdr_write` writes the same layout.
 """
 
 from __future__ import annotations
