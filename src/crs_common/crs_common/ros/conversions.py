@@ -360,6 +360,8 @@ def command_cdr_values(data: bytes, n: int) -> FloatArray:
         values = cdr_peek.float64_multi_array(data)
     except cdr_peek.CdrPeekError as exc:
         raise _peek_error(exc) from exc
+    if len(values) == n and math.isfinite(sum(values)):  # the usual case, without NumPy's checks
+        return np.array(values, dtype=np.float64)
     return as_float_array(list(values), (n,), "joint velocity command (rad/s)", ConversionError)
 
 
