@@ -120,3 +120,16 @@ def test_scaled_orthographic_model_uses_the_object_origin_depth(harness: Harness
     z_ref = T_camera_object[2, 3]  # eq. (3): one depth, the object origin's, for every point
     expected = np.column_stack([640.0 + 600.0 * P_c[:, 0] / z_ref, 512.0 + 600.0 * P_c[:, 1] / z_ref])
     np.testing.assert_allclose(uv, expected, atol=2e-4)
+
+
+def test_each_frames_camera_info_keeps_its_own_stamp(harness: Harness) -> None:
+    """camera_info is written once per camera and restamped per frame: every message received keeps the stamp of
+    its frame (a later frame does not alter an earlier message) and the same intrinsics."""
+    T_base_camera = _camera_looking_at_object()
+    for k in range(12):
+        harness.pose(T_base_camera, 40_000_000 * k)
+        assert harness.spin_until(lambda k=k: len(harness.infos) >= k + 2)  # the latched start-up one, then a frame's
+    stamps = [rc.stamp_to_ns(i.header.stamp) for i in harness.infos[1:]]
+    assert stamps == [rc.stamp_to_ns(f.header.stamp) for f in harness.features] == [40_000_000 * k for k in range(12)]
+    assert all(list(i.k) == list(harness.infos[0].k) and i.header.frame_id == "camera_optical_frame"
+               for i in harness.infos)
