@@ -63,3 +63,21 @@ def test_serialised_marker_array_of_odd_parts() -> None:
     parts = [Primitive("n" * i, kind, np.arange(3.0 * i).reshape(-1, 3), (0.1, 0.2, 0.3, 0.4), 0.01 * i)
              for i, kind in enumerate(("line_strip", "line_list", "sphere_list") * 3)]
     _check(parts, 123_456_789_012)
+
+
+def test_joint_state_tf_writes_the_bytes_rosbags_writes() -> None:
+    """The recorder's /tf from a joint state (read in place, written with CdrBuffer) is byte for byte the TFMessage
+    that rosbags serialises from the same transforms (``tf_message_cdr`` of ``scene_transforms``)."""
+    import crs_common.ros.conversions as rc
+    from crs_pbvs.scene.tf import JointStateTf, scene_transforms, tf_message_cdr
+    from crs_robot_sim.kinematics import JOINT_NAMES
+
+    rng = np.random.default_rng(9)
+    conv = JointStateTf(T_TOOL0_CAMERA, T_BASE_OBJECT)
+    stamp = 0
+    for _ in range(50):
+        q = rng.uniform(JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+        stamp += int(rng.integers(1, 2**34))  # (stamps must not go back)
+        item = conv(rc.joint_state_cdr(JOINT_NAMES, q, np.zeros(5), stamp))
+        assert item is not None and item[0] == stamp
+        assert item[1] == tf_message_cdr(scene_transforms(stamp, q, T_TOOL0_CAMERA, T_BASE_OBJECT))

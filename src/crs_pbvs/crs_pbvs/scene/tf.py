@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from crs_common.ros import interfaces as itf
-from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns
+from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns, peek_joint_state
+from crs_common.ros.cdr_write import CdrBuffer
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
 from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw
 from crs_common.validation import FloatArray
@@ -99,8 +100,10 @@ def decode_tf(cdr: bytes) -> list[FrameTransform]:
 class JointStateTf:
     """``/joint_states`` CDR -> the ``/tf`` CDR of the same stamp, at most one every ``min_period_ns``.
 
-    Called for every recorded joint state, so it is lean: the two constant transforms are built once,
-    and per message only ``T_base_tool0`` (DH kinematics, its quaternion by scipy) and the stamps change.
+    Called for every recorded joint state, so it is lean: the joint state is read in place
+    (:func:`~crs_common.ros.cdr_peek.peek_joint_state`), the two constant transforms are converted once, and per
+    message only ``T_base_tool0`` (DH kinematics, its quaternion in closed form) and the stamps change; the message
+    is written with :class:`~crs_common.ros.cdr_write.CdrBuffer` (the bytes rosbags writes, ``test_scene``).
     """
 
     def __init__(self, T_tool0_camera: ArrayLike, T_base_object: ArrayLike, min_period_ns: int = 0) -> None:
@@ -110,22 +113,24 @@ class JointStateTf:
             raise SceneError(f"tf period: expected >= 0 ns, got {min_period_ns}")
         self.min_period_ns = int(min_period_ns)
         self._last_ns: int | None = None
-        self._store = typestore()
-        # a template message: the constant transforms filled in once
-        self._msg = self._store.deserialize_cdr(
-            tf_message_cdr(scene_transforms(0, np.zeros(5), self.T_tool0_camera, self.T_base_object)), TF_TYPE
-        )
-        self._time = self._store.types["builtin_interfaces/msg/Time"]
+        # the constant transforms as (parent, child, translation, quaternion x y z w), converted once
+        self._constant = [
+            (tf.parent, tf.child, tf.T_parent_child[:3, 3].tolist(), quaternion_xyzw(tf.T_parent_child).tolist())
+            for tf in scene_transforms(0, np.zeros(5), self.T_tool0_camera, self.T_base_object)[1:]
+        ]
 
     def joint_positions(self, joint_state_cdr: bytes) -> tuple[int, FloatArray]:
         """(stamp ns, q (5,) rad in the order of JOINT_NAMES) of a CDR JointState."""
-        msg = self._store.deserialize_cdr(joint_state_cdr, "sensor_msgs/msg/JointState")
+        try:
+            msg = peek_joint_state(joint_state_cdr)
+        except CdrPeekError as exc:
+            raise SceneError(f"joint state: {exc}") from None
         names = list(msg.name)
         try:
             q = np.array([msg.position[names.index(n)] for n in JOINT_NAMES], dtype=np.float64)
         except (ValueError, IndexError):
             raise SceneError(f"joint state: expected positions of {list(JOINT_NAMES)}, got names {names}") from None
-        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, q
+        return msg.stamp_ns, q
 
     def __call__(self, joint_state_cdr: bytes) -> tuple[int, bytes] | None:
         """(stamp ns, TFMessage CDR), or None when the previous one is younger than ``min_period_ns`` (told by the
@@ -142,12 +147,12 @@ class JointStateTf:
             return None
         self._last_ns = stamp_ns
         T = forward_kinematics(q)
-        x, y, z, w = quaternion_xyzw(T).tolist()  # scipy's Rotation.as_quat in closed form (no scipy.spatial import)
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        stamp = self._time(sec=sec, nanosec=nanosec)
-        for item in self._msg.transforms:
-            item.header.stamp = stamp
-        tool0 = self._msg.transforms[0].transform
-        tool0.translation.x, tool0.translation.y, tool0.translation.z = (float(v) for v in T[:3, 3])
-        tool0.rotation.x, tool0.rotation.y, tool0.rotation.z, tool0.rotation.w = float(x), float(y), float(z), float(w)
-        return stamp_ns, bytes(self._store.serialize_cdr(self._msg, TF_TYPE))
+        # scipy's Rotation.as_quat in closed form (no scipy.spatial import)
+        transforms = [(BASE_FRAME, TOOL_FRAME, T[:3, 3].tolist(), quaternion_xyzw(T).tolist()), *self._constant]
+        out = CdrBuffer()
+        out.uint32(len(transforms))
+        for parent, child, translation, rotation in transforms:  # geometry_msgs/TransformStamped
+            out.header(stamp_ns, parent)
+            out.string(child)
+            out.float64s((*translation, *rotation))
+        return stamp_ns, out.bytes()
