@@ -43,6 +43,7 @@ from crs_common.ros.node import GraphNode, ParamSpec, ShutdownRequest, clock_ns,
 from crs_common.se3 import euler_to_T
 from crs_common.validation import CrsValueError, as_float_array
 from crs_pbvs.bag.errors import BagError, BagWriteError
+from crs_pbvs.bag.msgdefs import message_definition
 from crs_pbvs.bag.qos import QosProfile, adapted_profile
 from crs_pbvs.bag.reader import message_class
 from crs_pbvs.bag.recording import (
@@ -131,6 +132,7 @@ class BagRecorderNode(GraphNode):
                     self._subscribe(topic, _SUBSCRIBED_TYPES[topic])
                 else:  # a tap: listed in the bag even if no message comes
                     self._types[topic] = _SUBSCRIBED_TYPES[topic]
+        self._load_definitions()
         self._discover()
         self._timer = self.create_timer(
             self.config.discovery_period_s, self._discover, clock=Clock(clock_type=ClockType.STEADY_TIME)
@@ -144,6 +146,11 @@ class BagRecorderNode(GraphNode):
             )
         self._check_done()
         self.get_logger().info(f"recording {len(self._types)} topics to {self.writer.path}")
+
+    def _load_definitions(self) -> None:
+        """Read the definitions of the listed topics' types now (cached), not at their first messages mid-run."""
+        for type_name in sorted({*self._types.values(), *([TF_TYPE] if self._tf else [])}):
+            message_definition(type_name)
 
     def _flush(self) -> None:
         """Write a chunk that has waited ``flush_interval`` s (a write error stops the recording visibly)."""
@@ -228,16 +235,20 @@ class BagRecorderNode(GraphNode):
 
     def _write_callback(self, topic: str) -> Callable[..., None]:
         clock = self.get_clock()
-        writer = self.writer
+        write = self.writer.write
         count_received = self.count_received
         tf = self._tf if topic == itf.JOINT_STATES.name else None
+        registered = False  # this topic's channel is in the bag (added at its first message, with the offered QoS)
 
         def on_message(data: bytes, publish_ns: int = 0) -> None:
+            nonlocal registered
             try:
-                if topic not in self._registered:
-                    self._register(topic)
+                if not registered:
+                    if topic not in self._registered:
+                        self._register(topic)
+                    registered = True
                 log_ns = clock_ns(clock)
-                writer.write(topic, data, log_ns, publish_ns or log_ns)
+                write(topic, data, log_ns, publish_ns or log_ns)
                 if tf is not None:
                     self._write_tf(tf, data, log_ns)
             except BagWriteError as exc:

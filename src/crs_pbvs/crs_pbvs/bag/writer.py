@@ -16,18 +16,23 @@ silent gap.
 
 from __future__ import annotations
 
+import itertools
 import os
 import pickle
+import struct
 import tempfile
 import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from mcap.records import ChunkIndex
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import ChunkIndex, MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from crs_pbvs.bag.errors import BagWriteError
@@ -202,6 +207,84 @@ def _spool_chunk_indexes(writer: Writer) -> _SpooledChunkIndexes:
     return spool
 
 
+#: A Message record's opcode and record length, then its fields before the data (channel, sequence, log, publish).
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS = _MESSAGE_HEAD.size - 9  # the record length without the data: 22 bytes
+_MESSAGE = int(Opcode.MESSAGE)
+
+
+class _MessageIndex(MessageIndex):
+    """The library's MessageIndex record, its (log time, offset) pairs packed in one ``struct`` call instead of two
+    calls per message when the chunk is closed; the same bytes (``test_bag_lean_writer``)."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        records = self.records
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(records) * 16)
+        stream.write(struct.pack(f"<{2 * len(records)}Q", *itertools.chain.from_iterable(records)))
+        stream.finish_record()
+
+
+class _ChunkMessages:
+    """``mcap.writer.Writer.add_message`` of a chunked writer, the per-message work in one function.
+
+    The library's ``add_message`` builds a ``Message`` object and serialises it field by field (seven calls of its
+    ``RecordBuilder``, each a ``struct.pack`` and a buffer write, then a seek back to patch the length): per message
+    that was most of what recording costs. Here the same Message record (one ``struct`` for its head, then the
+    data) goes into the library's open chunk, and the library's own state is updated exactly as ``add_message``
+    updates it: the file statistics, the chunk's time range, message count and message index. The library does
+    everything else (schemas, channels, closing a chunk over ``chunk_size``, its CRC and compression, the message
+    and chunk indexes (a message index packed at once: :class:`_MessageIndex`), the summary). The file is byte
+    for byte what ``Writer.add_message`` writes (``test_bag_lean_writer``). Uses private attributes of mcap 1.6
+    (requirements.txt pins mcap==1.6.0), checked at open.
+    """
+
+    def __init__(self, writer: Writer) -> None:
+        try:
+            self._builder = writer._Writer__chunk_builder  # type: ignore[attr-defined]
+            self._statistics = writer._Writer__statistics  # type: ignore[attr-defined]
+            self._chunk_size = int(writer._Writer__chunk_size)  # type: ignore[attr-defined]
+            self._finalize_chunk = writer._Writer__finalize_chunk  # type: ignore[attr-defined]
+            for have in (self._builder.record_writer._buffer.tell, self._builder.message_indices.get,
+                         self._statistics.channel_message_counts.get):
+                callable(have)
+            self._builder.num_messages + self._builder.message_start_time + self._builder.message_end_time
+            self._statistics.message_count + self._statistics.message_start_time + self._statistics.message_end_time
+        except AttributeError as exc:
+            raise BagWriteError(
+                "mcap.writer.Writer: expected the chunk builder, statistics and chunk size of mcap==1.6.0 "
+                f"(requirements.txt), missing {exc.name!r}: the installed mcap differs"
+            ) from None
+
+    def add(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        """``Writer.add_message(channel_id, log_time, data, publish_time, sequence)``."""
+        statistics = self._statistics
+        if statistics.message_count == 0 or log_time < statistics.message_start_time:
+            statistics.message_start_time = log_time
+        if log_time > statistics.message_end_time:
+            statistics.message_end_time = log_time
+        statistics.channel_message_counts[channel_id] += 1
+        statistics.message_count += 1
+        builder = self._builder
+        if builder.num_messages == 0 or log_time < builder.message_start_time:
+            builder.message_start_time = log_time
+        if log_time > builder.message_end_time:
+            builder.message_end_time = log_time
+        buffer = builder.record_writer._buffer  # a new one for each chunk
+        offset = buffer.tell()
+        index = builder.message_indices.get(channel_id)
+        if index is None:
+            index = builder.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+        index.records.append((log_time, offset))
+        builder.num_messages += 1
+        buffer.write(_MESSAGE_HEAD.pack(_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time,
+                                        publish_time))
+        buffer.write(data)
+        if buffer.tell() > self._chunk_size:
+            self._finalize_chunk()
+
+
 class BagWriter:
     """rosbag2 MCAP bag writer (a context manager); see the module docstring for the format.
 
@@ -254,6 +337,7 @@ class BagWriter:
                 compression=COMPRESSIONS[compression],
             )
             self._chunk_indexes = _spool_chunk_indexes(self._mcap)
+            self._add_message = _ChunkMessages(self._mcap).add
             self._mcap.start(profile=PROFILE, library=LIBRARY)
             if self.custom_data:  # on disk at once, so that repair_bag finds it after a crash
                 self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self.custom_data))
@@ -303,7 +387,7 @@ class BagWriter:
                     topic,
                     MESSAGE_ENCODING,
                     schema_id,
-                    {"offered_qos_profiles": profiles_to_yaml(qos), "topic_type_hash": definition.type_hash},
+                    {"offered_qos_profiles": _profiles_yaml(qos), "topic_type_hash": definition.type_hash},
                 )
             except BaseException as exc:
                 self._failure = _as_write_failure(exc, self.path)
@@ -317,29 +401,16 @@ class BagWriter:
         ``log_time_ns`` is the receive time (ns, the recorder's clock: simulated under use_sim_time),
         ``publish_time_ns`` the sender's (defaults to the log time).
         """
+        publish = log_time_ns if publish_time_ns is None else publish_time_ns
         with self._lock:
-            if self._closed or self._failure is not None:
-                self._check_open()
             entry = self._topics.get(topic)
-            if entry is None:
-                raise BagWriteError(f"{self.path}: topic {topic!r} was not added (add_topic first)")
-            publish = log_time_ns if publish_time_ns is None else publish_time_ns
-            if type(cdr) is bytes and type(log_time_ns) is int and type(publish) is int and log_time_ns >= 0 <= publish:
-                pass  # the usual case, checked in one line; anything else gets the checks below, one by one
-            elif not isinstance(cdr, bytes | bytearray | memoryview):
-                raise BagWriteError(f"{self.path}: message on {topic}: expected CDR bytes, got {type(cdr).__name__}")
-            elif isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or log_time_ns < 0:
-                raise BagWriteError(
-                    f"{self.path}: log time on {topic}: expected an integer >= 0 ns, got {log_time_ns!r}"
-                )
-            elif isinstance(publish, bool) or not isinstance(publish, int) or publish < 0:
-                raise BagWriteError(
-                    f"{self.path}: publish time on {topic}: expected an integer >= 0 ns, got {publish!r}"
-                )
+            if (entry is None or self._closed or self._failure is not None or type(cdr) is not bytes
+                    or type(log_time_ns) is not int or type(publish) is not int or log_time_ns < 0 or publish < 0):
+                cdr = self._checked(topic, cdr, log_time_ns, publish)  # the unusual case: raises or converts
+                entry = self._topics[topic]
             entry.count += 1
             try:
-                data = cdr if type(cdr) is bytes else bytes(cdr)
-                self._mcap.add_message(entry.channel_id, log_time_ns, data, publish, sequence=entry.count)
+                self._add_message(entry.channel_id, log_time_ns, cdr, publish, entry.count)
                 if self._flush_interval_s is not None:
                     now = time.monotonic()
                     if self._chunk_started is None:
@@ -352,8 +423,23 @@ class BagWriter:
                 entry.count -= 1
                 raise
             self._count += 1
-            self._first_ns = log_time_ns if self._first_ns is None else min(self._first_ns, log_time_ns)
-            self._last_ns = log_time_ns if self._last_ns is None else max(self._last_ns, log_time_ns)
+            if self._first_ns is None or log_time_ns < self._first_ns:
+                self._first_ns = log_time_ns
+            if self._last_ns is None or log_time_ns > self._last_ns:
+                self._last_ns = log_time_ns
+
+    def _checked(self, topic: str, cdr: Any, log_time_ns: Any, publish: Any) -> bytes:
+        """The checks of :meth:`write` one by one (lock held): raise the first that fails, else the data as bytes."""
+        self._check_open()
+        if topic not in self._topics:
+            raise BagWriteError(f"{self.path}: topic {topic!r} was not added (add_topic first)")
+        if not isinstance(cdr, bytes | bytearray | memoryview):
+            raise BagWriteError(f"{self.path}: message on {topic}: expected CDR bytes, got {type(cdr).__name__}")
+        if isinstance(log_time_ns, bool) or not isinstance(log_time_ns, int) or log_time_ns < 0:
+            raise BagWriteError(f"{self.path}: log time on {topic}: expected an integer >= 0 ns, got {log_time_ns!r}")
+        if isinstance(publish, bool) or not isinstance(publish, int) or publish < 0:
+            raise BagWriteError(f"{self.path}: publish time on {topic}: expected an integer >= 0 ns, got {publish!r}")
+        return bytes(cdr)
 
     def flush(self) -> None:
         """Close the current chunk and write it now (it is then recoverable after a crash)."""
@@ -465,6 +551,12 @@ class BagWriter:
             except BagWriteError:
                 if not isinstance(exc, BagWriteError):
                     raise
+
+
+@lru_cache(maxsize=64)
+def _profiles_yaml(profiles: tuple[QosProfile, ...]) -> str:
+    """``profiles_to_yaml``, once per distinct list (a recorder adds its topics at their first messages, mid-run)."""
+    return profiles_to_yaml(profiles)
 
 
 def _as_write_failure(exc: BaseException, path: Path) -> BagWriteError:

@@ -1,0 +1,84 @@
+"""The writer's per-message path (``writer._ChunkMessages``) against the library's ``Writer.add_message``."""
+
+from __future__ import annotations
+
+import io
+import random
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from crs_pbvs.bag.errors import BagWriteError
+from crs_pbvs.bag.writer import BagWriter, _ChunkMessages
+
+
+def _random_messages(seed: int, count: int) -> list[tuple[int, int, bytes, int, int]]:
+    rng = random.Random(seed)
+    out = []
+    for i in range(count):
+        log = rng.randrange(0, 10**12)  # not in order: the time ranges take min and max
+        size = rng.choice((0, 1, 7, 64, 300, rng.randrange(0, 6000)))
+        out.append((rng.randrange(1, 6), log, rng.randbytes(size), rng.randrange(0, 2**63), i % 2**32))
+    return out
+
+
+def _mcap_file(messages: list[tuple[int, int, bytes, int, int]], lean: bool, compression: CompressionType,
+               chunk_size: int) -> bytes:
+    stream = io.BytesIO()
+    writer = Writer(stream, chunk_size=chunk_size, compression=compression)
+    writer.start(profile="ros2", library="test")
+    schema = writer.register_schema("pkg/msg/T", "ros2msg", b"int32 a")
+    for i in range(1, 6):
+        assert writer.register_channel(f"/t{i}", "cdr", schema) == i
+    add = _ChunkMessages(writer).add if lean else writer.add_message
+    for n, (channel, log, data, publish, sequence) in enumerate(messages):
+        add(channel, log, data, publish, sequence)
+        if n % 997 == 996:
+            writer.flush()  # a chunk closed by the flush interval, between the size-closed ones
+    writer.finish()
+    return stream.getvalue()
+
+
+@pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD])
+@pytest.mark.parametrize("chunk_size", [1, 4096, 1024 * 1024])
+def test_lean_messages_are_the_bytes_of_add_message(compression: CompressionType, chunk_size: int) -> None:
+    messages = _random_messages(chunk_size, 3000)
+    lean = _mcap_file(messages, True, compression, chunk_size)
+    assert lean == _mcap_file(messages, False, compression, chunk_size)
+    # and read back by the library's reader with CRC checks: every message, in order of writing per channel
+    reader = make_reader(io.BytesIO(lean), validate_crcs=True)
+    summary = reader.get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(messages)
+    assert summary.statistics.message_start_time == min(m[1] for m in messages)
+    assert summary.statistics.message_end_time == max(m[1] for m in messages)
+    got = sorted((m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
+                 for _, _, m in reader.iter_messages(log_time_order=False))
+    assert got == sorted((c, s, log, p, d) for c, log, d, p, s in messages)
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd"])
+def test_bag_writer_file_is_that_of_the_library_path(tmp_path: Path, compression: str) -> None:
+    messages = _random_messages(7, 2000)
+    files = []
+    for variant in ("lean", "library"):
+        writer = BagWriter(tmp_path / variant / "bag", compression=compression, chunk_size=8192, fsync=False,
+                           flush_interval_s=None, custom_data={"k": "v"})
+        if variant == "library":
+            writer._add_message = writer._mcap.add_message  # type: ignore[method-assign]
+        for i in range(1, 6):
+            writer.add_topic(f"/t{i}", "std_msgs/msg/String")
+        for channel, log, data, publish, _ in messages:
+            writer.write(f"/t{channel}", data, log, publish)
+        writer.close()
+        files.append((tmp_path / variant / "bag" / "bag_0.mcap").read_bytes())
+        files.append((tmp_path / variant / "bag" / "metadata.yaml").read_bytes())
+    assert files[0] == files[2] and files[1] == files[3]
+
+
+def test_a_writer_without_the_expected_internals_is_refused() -> None:
+    writer = Writer(io.BytesIO(), use_chunking=False)
+    with pytest.raises(BagWriteError, match=r"mcap==1\.6\.0.*the installed mcap differs"):
+        _ChunkMessages(writer)
