@@ -196,6 +196,40 @@ def thetau(R_a_b: ArrayLike) -> FloatArray:
     return np.array(thetau_values(*rows))
 
 
+def thetau_many(R_a_b: ArrayLike) -> FloatArray:
+    """The rotation vectors theta*u (K, 3) rad of K orthonormal rotation matrices (K, 3, 3), theta in [0, pi]:
+    :func:`thetau_values` vectorised over a stack (the same formulas and branches, selected per row), for whole
+    recorded trajectories. Trusted input (orthonormal to rounding; only the shape and finiteness are checked)."""
+    R = as_float_array(R_a_b, (None, 3, 3), "rotations (K, 3, 3)", TransformError)
+    r00, r01, r02 = R[:, 0, 0], R[:, 0, 1], R[:, 0, 2]
+    r10, r11, r12 = R[:, 1, 0], R[:, 1, 1], R[:, 1, 2]
+    r20, r21, r22 = R[:, 2, 0], R[:, 2, 1], R[:, 2, 2]
+    tr = r00 + r11 + r22
+    # quaternion_values' four cases; np.argmax takes the first of equal values: the order of its tests
+    cases = np.stack(
+        [
+            np.stack([r21 - r12, r02 - r20, r10 - r01, 1.0 + tr], axis=1),
+            np.stack([1.0 - tr + 2.0 * r00, r10 + r01, r20 + r02, r21 - r12], axis=1),
+            np.stack([r10 + r01, 1.0 - tr + 2.0 * r11, r21 + r12, r02 - r20], axis=1),
+            np.stack([r20 + r02, r21 + r12, 1.0 - tr + 2.0 * r22, r10 - r01], axis=1),
+        ]
+    )
+    pick = np.argmax(np.stack([tr, r00, r11, r22], axis=1), axis=1)
+    quat = cases[pick, np.arange(len(R))]
+    x, y, z, w = quat.T
+    flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    quat = np.where(flip[:, None], -quat, quat)
+    x, y, z, w = quat.T
+    v = np.sqrt(x * x + y * y + z * z)
+    n = np.sqrt(v * v + w * w)
+    angle = 2.0 * np.arctan2(v, w)
+    a2 = angle * angle
+    scale = np.where(
+        angle <= 1e-3, (2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0) / n, angle / np.where(v > 0, v, 1.0)
+    )
+    return quat[:, :3] * scale[:, None]
+
+
 def T_to_tu(T_a_b: ArrayLike) -> FloatArray:
     """The 6-vector ``[t; theta*u]`` of ``T_a_b``: translation (m) then rotation vector (rad)."""
     T = check_transform(T_a_b)

@@ -19,6 +19,7 @@ from crs_common.se3 import (
     rotation_from_thetau_values,
     rotvec_to_matrix,
     thetau,
+    thetau_many,
     thetau_values,
 )
 
@@ -56,6 +57,21 @@ def test_thetau_equals_scipy_and_opencv_over_random_rotations():
         if np.linalg.norm(ours) > 1e-4:  # OpenCV's acos-based form rounds smaller angles to zero
             rvec = cv2.Rodrigues(R)[0].ravel()
             assert same_rotation_vector(ours, rvec, atol=1e-5), (ours, rvec)  # OpenCV: ~1e-6 near pi
+
+
+def test_thetau_many_equals_thetau_values_and_scipy_row_by_row():
+    """The vectorised form over a stack holding every branch (the four quaternion cases, tiny angles, pi)."""
+    R = np.array([*random_rotations(N), *special_rotations()])
+    R = np.concatenate([R, np.round(R, 0)[[np.allclose(r @ r.T, np.eye(3)) for r in np.round(R, 0)]]])  # exact axes
+    ours = thetau_many(R)
+    assert ours.shape == (len(R), 3)
+    for r, tu in zip(R, ours, strict=True):
+        ref = np.array(thetau_values(*r.ravel().tolist()))
+        assert same_rotation_vector(tu, ref, atol=4e-15), (tu, ref)
+        assert same_rotation_vector(tu, Rotation.from_matrix(r).as_rotvec(), atol=2e-15 + 1e-12 * np.pi)
+    assert thetau_many(np.zeros((0, 3, 3))).shape == (0, 3)
+    with pytest.raises(TransformError, match="expected shape"):
+        thetau_many(np.zeros((4, 3)))
 
 
 def test_thetau_at_exactly_pi_keeps_scipys_choice():

@@ -62,17 +62,28 @@ def integrate_joints(q: ArrayLike, qdot_command: ArrayLike, dt: float, limits: J
 
 
 def euler_step(q: FloatArray, qdot_command: FloatArray, dt: float, lim: FloatArray, vmax: FloatArray) -> JointStep:
-    """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks.
+    """:func:`integrate_joints` on trusted arrays (q (5,), command (5,), limits (5, 2), vmax (5,)): no checks."""
+    q_next, qdot, at_limit = euler_step_values(q.tolist(), qdot_command.tolist(), dt, lim.tolist(), vmax.tolist())
+    return JointStep(np.array(q_next), np.array(qdot), np.array(at_limit))
 
-    On Python floats (five joints: cheaper than a dozen ufunc calls), the operations of the array form
-    ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, in the same order.
+
+def euler_step_values(
+    q: list[float], qdot_command: list[float], dt: float, lim: list[list[float]], vmax: list[float]
+) -> tuple[list[float], list[float], list[bool]]:
+    """:func:`euler_step` on Python floats (q, command, vmax: 5 values; lim: 5 ``[min, max]`` pairs; trusted):
+    ``(q_next, qdot applied, at_limit)``, for loops that keep the state as floats (the ROS-free closed loop).
+
+    Five joints: cheaper than a dozen ufunc calls. The operations of the array form
+    ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, then ``(q_next - q) / dt``,
+    in the same order (IEEE arithmetic: the same floats as numpy's).
     """
     q_next: list[float] = []
+    qdot: list[float] = []
     at_limit: list[bool] = []
-    for qi, ci, (lo, hi), vi in zip(q.tolist(), qdot_command.tolist(), lim.tolist(), vmax.tolist(), strict=True):
+    for qi, ci, (lo, hi), vi in zip(q, qdot_command, lim, vmax, strict=True):
         target = qi + dt * min(max(ci, -vi), vi)
         qn = min(max(target, lo), hi)
         q_next.append(qn)
+        qdot.append((qn - qi) / dt)
         at_limit.append(qn != target or (qn <= lo and ci < 0) or (qn >= hi and ci > 0))
-    qa = np.array(q_next)
-    return JointStep(qa, (qa - q) / dt, np.array(at_limit))
+    return q_next, qdot, at_limit

@@ -183,6 +183,27 @@ def forward_kinematics_rows(q: ArrayLike) -> list[list[float]]:
     return _fk_jacobian_values(joint_values(q), False)[0]
 
 
+def forward_kinematics_many(q: ArrayLike) -> FloatArray:
+    """``T_base_tool0`` (K, 4, 4) for K configurations q (K, 5) rad: :func:`forward_kinematics` vectorised over
+    the rows (the closed form of Table 1 on arrays; equal to the per-row form to rounding), for evaluating a
+    whole recorded trajectory at once."""
+    qv = as_float_array(q, (None, N_JOINTS), "q (K, 5) joint angles, rad", KinematicsError)
+    q0, q1, q2, q3, q4 = qv.T
+    q12 = q1 + q2
+    q123 = q12 + q3
+    c0, s0, c4, s4 = np.cos(q0), np.sin(q0), np.cos(q4), np.sin(q4)
+    c123, s123 = np.cos(q123), np.sin(q123)
+    X = _A1 * np.cos(q1) + _A2 * np.cos(q12) - _D4 * s123  # o_5 in frame 1 (see _fk_jacobian_values)
+    Y = _A1 * np.sin(q1) + _A2 * np.sin(q12) + _D4 * c123
+    c4c, c4s, s4c, s4s = c4 * c123, c4 * s123, s4 * c123, s4 * s123
+    T = np.zeros((len(qv), 4, 4))
+    T[:, 0] = np.stack([c0 * c4c - s0 * s4, -c0 * s4c - s0 * c4, -c0 * s123, c0 * X], axis=1)
+    T[:, 1] = np.stack([s0 * c4c + c0 * s4, -s0 * s4c + c0 * c4, -s0 * s123, s0 * X], axis=1)
+    T[:, 2] = np.stack([c4s, -s4s, c123, Y + _D0], axis=1)
+    T[:, 3, 3] = 1.0
+    return T
+
+
 def jacobian_from_frames(q: ArrayLike) -> FloatArray:
     """The geometric Jacobian from the textbook product :func:`link_frames` (the reference form)."""
     frames = link_frames(q)

@@ -34,6 +34,19 @@ def test_closed_form_kinematics_equals_the_dh_product(wide):
         np.testing.assert_array_equal(np.array(kin.forward_kinematics_rows(q)), T)
 
 
+@pytest.mark.parametrize("wide", [False, True])
+def test_vectorised_forward_kinematics_equals_the_per_row_form(wide):
+    qs = configurations(N, wide)
+    many = kin.forward_kinematics_many(qs)
+    assert many.shape == (N, 4, 4)
+    for q, T in zip(qs, many, strict=True):
+        np.testing.assert_allclose(T, kin.forward_kinematics(q), atol=1e-15)
+        np.testing.assert_allclose(T, kin.link_frames(q)[-1], atol=1e-14)
+    assert kin.forward_kinematics_many(np.zeros((0, 5))).shape == (0, 4, 4)
+    with pytest.raises(kin.KinematicsError, match="expected shape"):
+        kin.forward_kinematics_many(np.zeros((3, 6)))
+
+
 def test_closed_form_jacobian_equals_finite_differences():
     h = 1e-6
     for q in configurations(100, wide=True):

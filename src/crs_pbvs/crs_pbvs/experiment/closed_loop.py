@@ -1,7 +1,7 @@
 """The ROS-free closed-loop check: arm kinematics + camera + an estimator + the PBVS law, at fixed rates.
 
-A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step``, the
-Euler step of ``integrate_joints`` on checked arrays, ``crs_vision_sim.sensor.image_features`` as its
+A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step_values``, the
+Euler step of ``integrate_joints`` on trusted floats, ``crs_vision_sim.sensor.image_features`` as its
 checked-once ``FeatureProjector``, the estimators of ``crs_pose_estimation`` and
 :class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
 
@@ -33,12 +33,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 import crs_robot_sim.kinematics as kinematics
-from crs_common.se3 import inverse, thetau_values
+from crs_common.se3 import inverse, thetau_many
 from crs_common.validation import CrsValueError, FloatArray
-from crs_robot_sim.integrator import euler_step
+from crs_robot_sim.integrator import euler_step_values
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.faults import DelayLine, FaultInjector, estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
@@ -163,21 +162,6 @@ def run_closed_loop(
     def true_pose(q: FloatArray) -> FloatArray:
         return inverse(kinematics.forward_kinematics(q) @ T_E_C, check=False) @ T_B_O
 
-    def true_error(q: FloatArray) -> tuple[float, ...]:
-        """``[t; theta*u]`` of the true ``T_Ed_E = T_Ed_B T_B_E(q)``, as :func:`pbvs_error` of ``true_pose(q)``
-        (``T_E_C T_C_O = T_E_B T_B_O``, so ``T_Ed_E = (T_E_C T_Cd_O T_O_B) T_B_E``, the bracket fixed per run)."""
-        (b00, b01, b02, bx), (b10, b11, b12, by), (b20, b21, b22, bz), _ = kinematics.forward_kinematics_rows(q)
-        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z) = (  # T_Ed_B T_B_E on floats
-            (
-                a0 * b00 + a1 * b10 + a2 * b20,
-                a0 * b01 + a1 * b11 + a2 * b21,
-                a0 * b02 + a1 * b12 + a2 * b22,
-                a0 * bx + a1 * by + a2 * bz + a3,
-            )
-            for a0, a1, a2, a3 in T_Ed_B_rows
-        )
-        return (x, y, z, *thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22))
-
     est: Any = None
     failure: type[Exception] = CrsValueError
     if name != EXACT:
@@ -192,7 +176,6 @@ def run_closed_loop(
             uv_d, 0.0
         ).T_camera_object
     T_Ed_B = T_E_C @ T_Cd_O @ inverse(T_B_O, check=False)  # the true desired tool0 pose in base_link, inverted
-    T_Ed_B_rows = T_Ed_B[:3].tolist()
     controller = PBVSController(cfg, T_Cd_O, T_E_C_told)
     controller.reset(0.0)
     if est is not None:
@@ -202,20 +185,20 @@ def run_closed_loop(
     n_ticks = math.floor(scenario.duration * scenario.control_rate + 1e-9) + 1
     dt_cam = 1.0 / scenario.camera_rate
     lim = cfg.limits
-    vmax = cfg.vmax
+    lim_rows, vmax_values = lim.tolist(), cfg.vmax.tolist()
 
     q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
+    q_values: list[float] = q.tolist()
     n_points = len(points)
     n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
     # the records: control-rate rows appended to lists (stacked once at the end), camera-rate ones preallocated
     # (filled per image, trimmed to what was reached)
-    rec_q: list[FloatArray] = []
+    rec_q: list[list[float]] = []
     rec_cmd: list[FloatArray] = []
-    rec_qdot: list[FloatArray] = []
+    rec_qdot: list[list[float]] = []
     rec_e: list[FloatArray] = []
-    rec_true: list[tuple[float, ...]] = []
     rec_cond: list[float] = []
-    rec_lim: list[NDArray[np.bool_]] = []
+    rec_lim: list[list[bool]] = []
     rec_status: list[ControlStatus] = []
     cam_t = np.empty(n_frames)
     cam_true = np.empty((n_frames, 4, 4))
@@ -238,15 +221,15 @@ def run_closed_loop(
                 latest, latest_t, latest_cov = T_arrived, t_arrived, cov_arrived
         usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
         out = controller.step(q, usable, t, latest_cov if usable is not None else None)
-        step = euler_step(q, out.joint_velocities, dt, lim, vmax)  # limits checked by the config
-        rec_q.append(q)
+        # the Euler step on floats (limits checked by the config); the true error is evaluated after the run
+        q_next, qdot, at_limit = euler_step_values(q_values, out.joint_velocities.tolist(), dt, lim_rows, vmax_values)
+        rec_q.append(q_values)
         rec_cmd.append(out.joint_velocities)
-        rec_qdot.append(step.qdot)
+        rec_qdot.append(qdot)
         rec_e.append(out.error)
-        rec_true.append(true_error(q))
         rec_status.append(out.status)
         rec_cond.append(out.condition_number)
-        rec_lim.append(step.at_limit)
+        rec_lim.append(at_limit)
         ticks = n + 1
         if stop_when_converged and out.status is ControlStatus.CONVERGED:
             stopped = True
@@ -254,7 +237,7 @@ def run_closed_loop(
         # images taken during [t, t + dt), estimated at once
         while k_cam * dt_cam < t + dt - 1e-12:
             t_img = k_cam * dt_cam
-            q_img = q + (t_img - t) * step.qdot
+            q_img = q + (t_img - t) * np.array(qdot)
             T_true = true_pose(q_img)
             uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
             dropped = False
@@ -281,7 +264,7 @@ def run_closed_loop(
             cam_est[k_cam] = T_est
             cam_uv[k_cam] = uv
             k_cam += 1
-        q = step.q
+        q, q_values = np.array(q_next), q_next
 
     # the largest excursion beyond the limits over the configurations after each completed step: the next
     # ticks' and, when the run was not stopped at convergence, the last one
@@ -295,7 +278,7 @@ def run_closed_loop(
         qdot_command=np.array(rec_cmd, dtype=np.float64).reshape(ticks, n_joints),
         qdot=np.array(rec_qdot, dtype=np.float64).reshape(ticks, n_joints),
         error=np.array(rec_e, dtype=np.float64).reshape(ticks, 6),
-        true_error=np.array(rec_true, dtype=np.float64).reshape(ticks, 6),
+        true_error=true_errors(q_rows, T_Ed_B),
         status=tuple(rec_status),
         condition_number=np.array(rec_cond, dtype=np.float64),
         at_limit=np.array(rec_lim, dtype=np.float64).reshape(ticks, n_joints),
@@ -310,6 +293,14 @@ def run_closed_loop(
         outlier_points=injector.outliers,
     )
     return ClosedLoopRun(traj, result, scenario, T_Cd_O)
+
+
+def true_errors(q: FloatArray, T_Ed_B: FloatArray) -> FloatArray:
+    """``[t; theta*u]`` (K, 6) of the true ``T_Ed_E = T_Ed_B T_B_E(q)`` for configurations q (K, 5), with
+    ``T_Ed_B = T_E_C T_Cd_O T_O_B`` fixed per run: :func:`pbvs_error` of the true pose at each q
+    (``T_E_C T_C_O = T_E_B T_B_O``), vectorised over the run."""
+    T_Ed_E = T_Ed_B @ kinematics.forward_kinematics_many(q)
+    return np.concatenate([T_Ed_E[:, :3, 3], thetau_many(T_Ed_E[:, :3, :3])], axis=1)
 
 
 def _summarise(
