@@ -47,10 +47,10 @@ straight, rank 4) the damping bounds the rates and the deceleration stops them.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
-from itertools import pairwise
 
 import cv2
 import numpy as np
@@ -332,7 +332,8 @@ def desired_base_rotation(R_Ed_E: FloatArray | Rows, T_B_E: FloatArray | Rows) -
     a: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
     t: Rows = T_B_E.tolist() if isinstance(T_B_E, np.ndarray) else T_B_E
     (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (r[:3] for r in t[:3])
+    t0, t1, t2 = t[0], t[1], t[2]
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = t0[0], t0[1], t0[2], t1[0], t1[1], t1[2], t2[0], t2[1], t2[2]
     return [
         [a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22],
         [a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22],
@@ -427,8 +428,9 @@ def damped_weighted_least_squares(
     Ja: FloatArray = np.array(J) if isinstance(J, list) else J
     R_rows: Rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
     WJ = Ja if w is _UNIT_WEIGHTS else w[:, None] * Ja  # (1.0 * x is x exactly)
-    # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call cost here (tested against LAPACK)
-    sv, U_J, Vt = (np.asarray(m, dtype=np.float64) for m in cv2.SVDecomp(WJ))
+    # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call cost here (tested against LAPACK); float64
+    # in, float64 out
+    sv, U_J, Vt = cv2.SVDecomp(WJ)
     s = sv[:, 0]
     s_list = s.tolist()
     s0, s_min = _checked_extremes(s_list, Ja)
@@ -474,14 +476,17 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
 
 def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
     """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it)."""
-    peak = max(abs(a) / b for a, b in zip(qdot.tolist(), vmax.tolist(), strict=True))
+    peak = max(map(operator.truediv, map(abs, qdot.tolist()), vmax.tolist()))
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
-def clearance(q: FloatArray, lim: FloatArray | tuple[tuple[float, float], ...]) -> float:
-    """The smallest distance (rad) of any joint to either of its limits (5, 2) (negative outside)."""
+def clearance(q: FloatArray | list[float], lim: FloatArray | tuple[tuple[float, float], ...]) -> float:
+    """The smallest distance (rad) of any joint (q as an array or floats) to either of its limits (5, 2)
+    (negative outside)."""
     lo_hi = lim.tolist() if type(lim) is np.ndarray else lim
-    return min(min(v - lo, hi - v) for v, (lo, hi) in zip(q.tolist(), lo_hi, strict=True))
+    qs = q.tolist() if type(q) is np.ndarray else q
+    lows, highs = zip(*lo_hi, strict=True)
+    return min(min(map(operator.sub, qs, lows)), min(map(operator.sub, highs, qs)))
 
 
 _NONE_OVER = np.zeros(N_JOINTS, dtype=bool)
@@ -578,7 +583,7 @@ def _checked_extremes(s: list[float], J: FloatArray) -> tuple[float, float]:
     """``(s_max, s_min)`` of singular values in descending order, or a :class:`ControlError` when they are not
     (a NaN, a negative value or a wrong order: the SVD failed)."""
     s0, s_min = s[0], s[-1]
-    if not (s0 >= s_min >= 0.0 and all(a >= b for a, b in pairwise(s)) and math.isfinite(s0)):
+    if not (s0 >= s_min >= 0.0 and all(map(operator.ge, s, s[1:])) and math.isfinite(s0)):
         raise ControlError(
             f"SVD of W J: expected finite singular values in descending order, got {s} at J = {J.tolist()}"
         )
@@ -674,12 +679,13 @@ def _command(
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling, inside the stage functions themselves: there is one implementation of the law.
     """
-    T_B_E, J = kinematics.forward_kinematics_and_jacobian_rows(qv)  # floats: T is read, J goes to LAPACK
+    q_values = qv.tolist()  # checked by the callers (_joint_angles)
+    T_B_E, J = kinematics.forward_kinematics_and_jacobian_values(q_values)  # floats: T is read, J goes to the SVD
     R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # = (R_B_E R_Ed_E^T)^T
     w = cfg.weights
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
     dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
-    clear = clearance(qv, cfg.joint_limits) >= margin > 0  # the limits as floats: no conversion
+    clear = clearance(q_values, cfg.joint_limits) >= margin > 0  # the limits as floats: no conversion
     b = [v * -lam for v in e_task.tolist()] if w is _UNIT_WEIGHTS else -lam * w * e_task  # same floats at W = I
     limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, clear)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)

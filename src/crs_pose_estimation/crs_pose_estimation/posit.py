@@ -184,6 +184,7 @@ def posit_solve(
     max_iterations: int = POSIT_MAX_ITERATIONS,
     accelerate: bool = True,
     raise_on_failure: bool = True,
+    diagnostics: bool = True,
 ) -> PositResult:
     """POSIT (eqs. (8)-(14)) on the usable image points: ``T_camera_object`` and its diagnostics.
 
@@ -191,7 +192,9 @@ def posit_solve(
     :class:`NotEnoughPointsError`, :class:`DegenerateConfigurationError`, :class:`BehindCameraError`
     (a point at z <= 0 in the result), or :class:`ConvergenceError` when the eps change is still above
     ``tolerance`` after ``max_iterations`` (with ``raise_on_failure=False`` a non-converged result is
-    returned with ``converged=False`` instead; the other errors are always raised).
+    returned with ``converged=False`` instead; the other errors are always raised). ``diagnostics=False``
+    skips what is only reported, ``reprojection_rms`` and (when converged) ``eps_change`` (both NaN then), for
+    callers that use only the pose; every check (convergence, the depth check) is made either way.
     """
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
@@ -246,7 +249,7 @@ def posit_solve(
         g0, g1, g2 = f0 - w0, f1 - w1, f2 - w2
         gg = g0 * g0 + g1 * g1 + g2 * g2
         if gg < surely_met or (gg < surely_not and _eps_change(rows, g0, g1, g2) < tolerance):
-            change = _eps_change(rows, g0, g1, g2)  # max_j |eps_j(n) - eps_j(n-1)|
+            change = _eps_change(rows, g0, g1, g2) if diagnostics else math.nan  # max_j |eps_j(n) - eps_j(n-1)|
             converged = True
             break
         if iterations == last:
@@ -301,20 +304,29 @@ def posit_solve(
     T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
     # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
     min_depth = camera.min_depth
+    if not diagnostics:
+        if min(r20 * px + r21 * py + r22 * pz for px, py, pz in rows) + z0 <= min_depth:
+            _behind_camera(model, r20, r21, r22, z0)
+        return PositResult(T_camera_object, iterations, change, math.nan, n, converged)
     sq = 0.0
     for (px, py, pz), (u, v) in zip(rows, uv.reshape(n, 2).tolist(), strict=True):
         zc = r20 * px + r21 * py + r22 * pz + z0
         if zc <= min_depth:
-            depths = (model.P_h[:, :3] @ np.array([r20, r21, r22]) + z0).tolist()
-            raise BehindCameraError(
-                f"posit: expected every object point in front of the camera in the solved pose, got depths "
-                f"{np.round(depths, 4).tolist()} m"
-            )
+            _behind_camera(model, r20, r21, r22, z0)
         du = u0 + fx * ((r00 * px + r01 * py + r02 * pz + x0) / zc) - u
         dv = v0 + fy * ((r10 * px + r11 * py + r12 * pz + y0) / zc) - v
         sq += du * du + dv * dv
     rms = math.sqrt(sq / n)
     return PositResult(T_camera_object, iterations, change, rms, n, converged)
+
+
+def _behind_camera(model: _ObjectModel, r20: float, r21: float, r22: float, z0: float) -> None:
+    """Raise :class:`BehindCameraError` with the depths (m) of the model's points in the solved pose."""
+    depths = (model.P_h[:, :3] @ np.array([r20, r21, r22]) + z0).tolist()
+    raise BehindCameraError(
+        f"posit: expected every object point in front of the camera in the solved pose, got depths "
+        f"{np.round(depths, 4).tolist()} m"
+    )
 
 
 def posit(
@@ -327,5 +339,5 @@ def posit(
 ) -> FloatArray:
     """``T_camera_object`` (4,4) by POSIT; see :func:`posit_solve` for the method, the errors and diagnostics."""
     return posit_solve(
-        object_points, image_points, camera, tolerance=tolerance, max_iterations=max_iterations
+        object_points, image_points, camera, tolerance=tolerance, max_iterations=max_iterations, diagnostics=False
     ).T_camera_object

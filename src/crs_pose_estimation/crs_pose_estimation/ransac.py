@@ -137,7 +137,7 @@ def posit_ransac_solve(
         try:
             T = posit_solve(
                 P, uv_sub, camera, tolerance=_HYPOTHESIS_TOLERANCE, max_iterations=_HYPOTHESIS_ITERATIONS,
-                raise_on_failure=False,
+                raise_on_failure=False, diagnostics=False,
             ).T_camera_object
         except EstimationError:  # coplanar set, no convergence, behind the camera: no hypothesis
             continue

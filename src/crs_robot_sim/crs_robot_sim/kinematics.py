@@ -178,6 +178,12 @@ def forward_kinematics_and_jacobian_rows(q: ArrayLike) -> tuple[list[list[float]
     return _fk_jacobian_values(joint_values(q), True)
 
 
+def forward_kinematics_and_jacobian_values(q: list[float]) -> tuple[list[list[float]], list[list[float]]]:
+    """:func:`forward_kinematics_and_jacobian_rows` on five trusted joint angles (Python floats, finite, rad):
+    no checks, for callers that validated q at their boundary."""
+    return _fk_jacobian_values(q, True)
+
+
 def forward_kinematics_rows(q: ArrayLike) -> list[list[float]]:
     """``T_base_tool0`` as rows (4 x 4) of Python floats: :func:`forward_kinematics` without the array."""
     return _fk_jacobian_values(joint_values(q), False)[0]
