@@ -75,14 +75,18 @@ def euler_step_values(
 
     Five joints: cheaper than a dozen ufunc calls. The operations of the array form
     ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, then ``(q_next - q) / dt``,
-    in the same order (IEEE arithmetic: the same floats as numpy's).
+    in the same order (IEEE arithmetic: the same floats as numpy's); ``min``/``max`` written as the comparisons
+    Python's builtins make (``max(a, b)`` is b only if ``b > a``, ``min(a, b)`` b only if ``b < a``).
     """
     q_next: list[float] = []
     qdot: list[float] = []
     at_limit: list[bool] = []
     for qi, ci, (lo, hi), vi in zip(q, qdot_command, lim, vmax, strict=True):
-        target = qi + dt * min(max(ci, -vi), vi)
-        qn = min(max(target, lo), hi)
+        c = -vi if -vi > ci else ci  # max(ci, -vi)
+        target = qi + dt * (vi if vi < c else c)  # min(., vi)
+        qn = lo if lo > target else target  # max(target, lo)
+        if hi < qn:  # min(., hi)
+            qn = hi
         q_next.append(qn)
         qdot.append((qn - qi) / dt)
         at_limit.append(qn != target or (qn <= lo and ci < 0) or (qn >= hi and ci > 0))
