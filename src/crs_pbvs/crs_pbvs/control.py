@@ -820,6 +820,7 @@ class PBVSController:
         self._last_e: FloatArray | None = None
         self._error_cache = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
+        self._noise_band: tuple[float, float] | None = None  # hold_band(None) of _noise_var, until it changes
 
     @property
     def noise_sigma(self) -> tuple[float, float]:
@@ -871,6 +872,7 @@ class PBVSController:
             self._noise_var = [
                 v if math.isnan(old) else old + k * (v - old) for old, v in zip(self._noise_var, samples, strict=True)
             ]
+            self._noise_band = None
         self._last_T_C_O = T_C_O
         self._last_key = key
         self._last_e = e
@@ -957,7 +959,13 @@ class PBVSController:
         elif not converged and not self._holding:
             self.converged_at = None
         if cfg.hold_at_convergence:
-            band_t, band_r = self.hold_band(cov)
+            if cov is not None:
+                band_t, band_r = self.hold_band(cov)
+            else:  # the measured noise changes with new estimates only
+                band = self._noise_band
+                if band is None:
+                    band = self._noise_band = self.hold_band(None)
+                band_t, band_r = band
             if self._holding and (err_t > cfg.resume_factor * band_t or err_r > cfg.resume_factor * band_r):
                 self._holding = False
                 if not converged:

@@ -196,6 +196,27 @@ def posit_solve(
     skips what is only reported, ``reprojection_rms`` and (when converged) ``eps_change`` (both NaN then), for
     callers that use only the pose; every check (convergence, the depth check) is made either way.
     """
+    return PositResult(
+        *_posit(object_points, image_points, camera, tolerance, max_iterations, accelerate, raise_on_failure,
+                diagnostics)
+    )  # fmt: skip
+
+
+_Solved = tuple[FloatArray, int, float, float, int, bool]  # the fields of PositResult
+
+
+def _posit(
+    object_points: ArrayLike,
+    image_points: ArrayLike,
+    camera: PinholeCamera,
+    tolerance: float,
+    max_iterations: int,
+    accelerate: bool,
+    raise_on_failure: bool,
+    diagnostics: bool,
+) -> _Solved:
+    """:func:`posit_solve` with its result as a tuple of :class:`PositResult`'s fields (what :func:`posit` needs
+    without the record)."""
     if not (tolerance > 0 and math.isfinite(tolerance)):
         raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
     if int(max_iterations) < 1:
@@ -305,9 +326,9 @@ def posit_solve(
     # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
     min_depth = camera.min_depth
     if not diagnostics:
-        if min(r20 * px + r21 * py + r22 * pz for px, py, pz in rows) + z0 <= min_depth:
+        if min([r20 * px + r21 * py + r22 * pz for px, py, pz in rows]) + z0 <= min_depth:
             _behind_camera(model, r20, r21, r22, z0)
-        return PositResult(T_camera_object, iterations, change, math.nan, n, converged)
+        return T_camera_object, iterations, change, math.nan, n, converged
     sq = 0.0
     for (px, py, pz), (u, v) in zip(rows, uv.reshape(n, 2).tolist(), strict=True):
         zc = r20 * px + r21 * py + r22 * pz + z0
@@ -317,7 +338,7 @@ def posit_solve(
         dv = v0 + fy * ((r10 * px + r11 * py + r12 * pz + y0) / zc) - v
         sq += du * du + dv * dv
     rms = math.sqrt(sq / n)
-    return PositResult(T_camera_object, iterations, change, rms, n, converged)
+    return T_camera_object, iterations, change, rms, n, converged
 
 
 def _behind_camera(model: _ObjectModel, r20: float, r21: float, r22: float, z0: float) -> None:
@@ -338,6 +359,4 @@ def posit(
     max_iterations: int = POSIT_MAX_ITERATIONS,
 ) -> FloatArray:
     """``T_camera_object`` (4,4) by POSIT; see :func:`posit_solve` for the method, the errors and diagnostics."""
-    return posit_solve(
-        object_points, image_points, camera, tolerance=tolerance, max_iterations=max_iterations, diagnostics=False
-    ).T_camera_object
+    return _posit(object_points, image_points, camera, tolerance, max_iterations, True, True, False)[0]

@@ -15,8 +15,9 @@ import pytest
 from scipy.stats import chi2
 
 from crs_common.se3 import euler_rate_matrix, euler_zyx, project_to_so3, rotation_zyx
-from crs_pose_estimation import PoseEKF, posit_solve
+from crs_pose_estimation import PoseEKF, posit, posit_solve
 from crs_pose_estimation.ekf import DEFAULT_GATE_PROBABILITY, EQ15_FROM_INTERNAL
+from crs_pose_estimation.errors import BehindCameraError
 from crs_pose_estimation.evaluation import random_pose, random_smooth_trajectory
 from crs_pose_estimation.geometry import orthonormal_rows, pose_jacobian
 from crs_pose_estimation.posit import _object_model
@@ -152,6 +153,34 @@ def test_posit_hot_path_equals_the_validated_path() -> None:
     bad[1, 1] = math.inf
     with pytest.raises(ValueError, match="infinity"):
         posit_solve(P_O, bad, CAM)
+
+
+def test_posit_without_diagnostics_is_the_same_solve_with_every_check() -> None:
+    """``diagnostics=False`` (what :func:`posit` and RANSAC's hypotheses use): the same pose, iterations and
+    convergence bit for bit, NaN for what is only reported; the depth check and the convergence check still raise."""
+    for k, uv in enumerate(noisy_images(60, 11, 1.0)):
+        if k % 3 == 1:
+            uv[[0, 5, 6]] = np.nan  # a visible subset: the checked path
+        full = posit_solve(P_O, uv, CAM)
+        lean = posit_solve(P_O, uv, CAM, diagnostics=False)
+        assert np.array_equal(lean.T_camera_object, full.T_camera_object)
+        assert np.array_equal(posit(P_O, uv, CAM), full.T_camera_object)
+        assert (lean.iterations, lean.n_points, lean.converged) == (full.iterations, full.n_points, full.converged)
+        assert math.isnan(lean.reprojection_rms) and math.isnan(lean.eps_change)
+        capped = posit_solve(P_O, uv, CAM, max_iterations=2, tolerance=1e-15, raise_on_failure=False, diagnostics=False)
+        assert not capped.converged and capped.eps_change > 1e-15  # not converged: its change is reported
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 0.6]
+    uv = CAM.project(P_O @ T[:3, :3].T + T[:3, 3])  # the near face at 0.55 m, the far one at 0.65 m
+    near_limit = PinholeCamera(min_depth=0.6)  # the same intrinsics; the near face counts as behind the camera
+    messages = []
+    for diagnostics in (True, False):
+        with pytest.raises(BehindCameraError, match="in front of the camera") as info:
+            posit_solve(P_O, uv, near_limit, diagnostics=diagnostics)
+        messages.append(str(info.value))
+    assert messages[0] == messages[1]
+    with pytest.raises(ValueError, match="within 2 iterations"):
+        posit(P_O, noisy_images(1, 3, 0.0)[0], CAM, max_iterations=2, tolerance=1e-15)
 
 
 def test_stop_test_bounds_hold_for_every_direction() -> None:
