@@ -57,12 +57,15 @@ class FeatureProjector:
         return _features(self.camera, self._intrinsics, P_c, self.model, float(T[2, 3]), self.pixel_noise, self.rng)
 
 
-_Intrinsics = tuple[float, float, float, float, int, int, float]
+#: (u0, v0, fx, fy, width, height, min_depth, [fx, fy], [u0, v0]): the camera's numbers, the last two as arrays
+_Intrinsics = tuple[float, float, float, float, int, int, float, FloatArray, FloatArray]
 
 
 def _intrinsics(camera: PinholeCamera) -> _Intrinsics:
     u0, v0 = camera.principal_point
-    return (float(u0), float(v0), camera.fx, camera.fy, camera.width, camera.height, camera.min_depth)
+    fx, fy = camera.fx, camera.fy
+    return (float(u0), float(v0), fx, fy, camera.width, camera.height, camera.min_depth, np.array([fx, fy]),
+            np.array([float(u0), float(v0)]))  # fmt: skip
 
 
 def _features(
@@ -90,26 +93,25 @@ def _lean_features(
     """The common case of :meth:`PinholeCamera.features`: every point in front of the camera and in the image.
 
     Returns None when some point is not (the caller then takes the masked general path). The pixels are
-    computed with the operations of :meth:`PinholeCamera._pixels` (``u0 + fx * (X / Z)``), so they are
-    bit-identical to the general path's.
+    computed with the operations of :meth:`PinholeCamera._pixels` (``u0 + fx * (X / Z)``, on both columns at
+    once; IEEE products and sums commute), so they are bit-identical to the general path's.
     """
-    u0, v0, fx, fy, width, height, min_depth = intrinsics
-    z = P_c[:, 2]
-    if not z.min() >= min_depth:  # also False for a NaN depth
+    _, _, _, _, width, height, min_depth, focal, centre = intrinsics
+    if not P_c[:, 2].min() >= min_depth:  # also False for a NaN depth
         return None
-    uv = np.empty((len(P_c), 2))
-    u = uv[:, 0]
-    v = uv[:, 1]
-    np.add(u0, fx * (P_c[:, 0] / z), out=u)
-    np.add(v0, fy * (P_c[:, 1] / z), out=v)
-    if not (u.min() >= 0 and u.max() < width and v.min() >= 0 and v.max() < height):  # NaN: False
+    uv = P_c[:, :2] / P_c[:, 2:]
+    uv *= focal
+    uv += centre
+    (u_min, v_min), (u_max, v_max) = uv.min(axis=0).tolist(), uv.max(axis=0).tolist()
+    if not (u_min >= 0 and u_max < width and v_min >= 0 and v_max < height):  # NaN: False
         return None
     if perspective:
         return uv
     if not reference_depth >= min_depth:
         return None
-    np.add(u0, fx * (P_c[:, 0] / reference_depth), out=u)
-    np.add(v0, fy * (P_c[:, 1] / reference_depth), out=v)
+    uv = P_c[:, :2] / reference_depth
+    uv *= focal
+    uv += centre
     return uv
 
 
