@@ -37,11 +37,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from sensor_msgs.msg import CameraInfo, CompressedImage
+from sensor_msgs.msg import CompressedImage
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
+from crs_common.ros.cdr_write import with_stamp
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import euler_to_T, inverse
@@ -170,11 +170,11 @@ class VisionSimNode(GraphNode):
         self._pub_info = self.topic_publisher(itf.CAMERA_INFO)  # latched (the table's QoS)
         self._pub_truth = self.topic_publisher(itf.TRUE_OBJECT_POSE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose)
+        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
         self._pub_image = self.topic_publisher(itf.CAMERA_IMAGE)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
-        self._info: tuple[PinholeCamera, CameraInfo] | None = None  # the told camera and its message
+        self._info: tuple[PinholeCamera, bytes] | None = None  # the told camera and its serialised message
         # Latched at start-up, so that the estimator knows the intrinsics before the first frame.
         self._pub_info.publish(self._camera_info(self.now_ns()))
 
@@ -182,15 +182,13 @@ class VisionSimNode(GraphNode):
         self.config = config
         self.injector.faults = config.faults
 
-    def _camera_info(self, stamp: int) -> CameraInfo:
-        """The camera_info message of the told camera, stamped ``stamp``: built once per camera (it changes only
-        with the calibration-error parameters), then only its stamp is set (a publish serialises at once)."""
+    def _camera_info(self, stamp: int) -> bytes:
+        """The serialised camera_info of the told camera, stamped ``stamp``: written once per camera (it changes
+        only with the calibration-error parameters), then restamped."""
         camera = self._told_camera()
         if self._info is None or self._info[0] != camera:
-            self._info = (camera, rc.camera_info_msg(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
-        msg = self._info[1]
-        rc.fill_header(msg.header, stamp, itf.CAMERA_INFO.frame_id)
-        return msg
+            self._info = (camera, rc.camera_info_cdr(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+        return with_stamp(self._info[1], stamp)
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
@@ -199,17 +197,21 @@ class VisionSimNode(GraphNode):
     def _deliver(self, stamp: int, uv: FloatArray) -> None:
         """Publish one frame's camera_info and features, stamped with the image time."""
         self._pub_info.publish(self._camera_info(stamp))
-        self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
+        self._pub_features.publish(rc.features_to_polygon_cdr(uv, stamp, itf.FEATURES.frame_id))
 
-    def _on_camera_pose(self, msg: PoseStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_camera_pose(self, data: bytes) -> None:
+        try:
+            stamp, position, quaternion = rc.pose_stamped_cdr_fields(data)
+        except rc.ConversionError as exc:
+            self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
+            return
         for image_stamp, image_points in self._in_flight.pop_due(stamp):  # frames whose latency has passed
             self._deliver(image_stamp, image_points)
         if stamp < self._next_frame_ns:
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
         try:
-            T_base_camera = rc.pose_stamped_to_T(msg)
+            T_base_camera = rc.pose_fields_to_T(position, quaternion)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
@@ -226,7 +228,7 @@ class VisionSimNode(GraphNode):
             self._in_flight.push(stamp + round(cfg.faults.latency * 1e9), (stamp, uv))
             for image_stamp, image_points in self._in_flight.pop_due(stamp):
                 self._deliver(image_stamp, image_points)
-        self._pub_truth.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
+        self._pub_truth.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
         visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
         self._publish_diagnostics(stamp, visible)
         if cfg.image_rate > 0:
@@ -260,8 +262,9 @@ class VisionSimNode(GraphNode):
             **{name: getattr(self.config.faults, name) for name in FAULT_RANGES},
         }
         message = f"{visible} of {n} object points visible"
-        status = rc.diagnostic_status("vision_sim", level, message, values, hardware_id="simulated_camera")
-        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(stamp, "vision_sim", level, message, values, hardware_id="simulated_camera")
+        )
 
 
 def main(args: list[str] | None = None) -> int:
