@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .validation import CrsValueError, FloatArray, as_float_array
+from .validation import FLOAT64, CrsValueError, FloatArray, as_float_array
 
 
 def _rotation() -> Any:
@@ -308,7 +308,7 @@ def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
     Last row ``[0, 0, 0, 1]`` (to ``np.allclose``'s default tolerances), ``|R^T R - I| <= ORTHONORMAL_TOL``
     and ``det R > 0``; evaluated on Python floats (a few microseconds: it runs on every estimate).
     """
-    if type(T_a_b) is np.ndarray and T_a_b.shape == (4, 4) and T_a_b.dtype == np.float64:
+    if type(T_a_b) is np.ndarray and T_a_b.shape == (4, 4) and T_a_b.dtype is FLOAT64:
         # the hot path: every test below on the 16 floats; any failure re-runs the full checks for the message
         (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), (a, b, c, d) = T_a_b.tolist()
         if (

@@ -13,6 +13,11 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
+#: numpy's float64 descriptor (a singleton): ``a.dtype is FLOAT64`` is the hot paths' quick test (a fraction of the
+#: cost of ``a.dtype == np.float64``); it is conservative: an equal but distinct descriptor (an unpickled array)
+#: fails it and takes the full checks.
+FLOAT64 = np.dtype(np.float64)
+
 
 class CrsValueError(ValueError):
     """Base of every invalid-input error raised by the project's core modules."""

@@ -58,7 +58,7 @@ from numpy.typing import ArrayLike, NDArray
 
 import crs_robot_sim.kinematics as kinematics
 from crs_common.se3 import TransformError, check_transform, rotation_from_thetau_values, thetau_values
-from crs_common.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.validation import FLOAT64, CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = kinematics.N_JOINTS
 
@@ -621,9 +621,10 @@ def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, 
 
 
 def _joint_angles(q: ArrayLike) -> FloatArray:
-    """q (5,) rad as a finite float64 array: a float64 (5,) array with a finite sum is one (the hot path);
+    """q (5,) rad as a finite float64 array: a float64 (5,) array with a finite sum is one (the hot path; the sum
+    of its values as floats: one NaN or infinity makes it non-finite, an overflow takes the checked path);
     anything else goes through ``as_float_array`` and its error message."""
-    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype == np.float64 and math.isfinite(np.add.reduce(q)):
+    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype is FLOAT64 and math.isfinite(sum(q.tolist())):
         return q
     return as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", ControlError)
 
@@ -918,7 +919,7 @@ class PBVSController:
             cached is not None
             and isinstance(T_camera_object, np.ndarray)
             and T_camera_object.shape == (4, 4)
-            and T_camera_object.dtype == np.float64
+            and T_camera_object.dtype is FLOAT64
             and T_camera_object.tobytes() == cached[0]
         ):
             T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]

@@ -87,7 +87,7 @@ from crs_common.se3 import (
     rotation_zyx,
     rotation_zyx_rows,
 )
-from crs_common.validation import FloatArray
+from crs_common.validation import FLOAT64, FloatArray
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
 
@@ -599,7 +599,7 @@ class PoseEKF:
         if (  # every point seen (the usual frame): one reduction tells, the mask is the constant all-true one
             type(image_points) is np.ndarray
             and image_points.shape == self._all_points_shape
-            and image_points.dtype == np.float64
+            and image_points.dtype is FLOAT64
             and math.isfinite(np.add.reduce(image_points, axis=None))
         ):
             uv, mask, m, full = image_points, self._all_points, len(self._all_points), True

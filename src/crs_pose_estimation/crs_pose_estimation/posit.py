@@ -49,7 +49,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from crs_common.validation import FloatArray
+from crs_common.validation import FLOAT64, FloatArray
 from crs_vision_sim.camera import PinholeCamera
 
 from .errors import BehindCameraError, ConvergenceError, DegenerateConfigurationError, EstimationError
@@ -151,8 +151,8 @@ def _checked_model(object_points: ArrayLike, image_points: ArrayLike) -> _Object
     if not (
         type(object_points) is np.ndarray
         and type(image_points) is np.ndarray
-        and object_points.dtype == np.float64
-        and image_points.dtype == np.float64
+        and object_points.dtype is FLOAT64
+        and image_points.dtype is FLOAT64
         and object_points.ndim == 2
         and object_points.shape[1] == 3
         and image_points.shape == (object_points.shape[0], 2)

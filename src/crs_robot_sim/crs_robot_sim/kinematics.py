@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from crs_common.validation import CrsValueError, FloatArray, as_float_array
+from crs_common.validation import FLOAT64, CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = 5
 JOINT_NAMES: tuple[str, ...] = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")
@@ -55,7 +55,7 @@ def joint_values(q: ArrayLike) -> list[float]:
     The common case (a float64 array of shape (5,)) costs well under a microsecond; anything else goes
     through :func:`crs_robot_sim.validation.as_float_array` and its error message.
     """
-    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype == np.float64:
+    if type(q) is np.ndarray and q.shape == (N_JOINTS,) and q.dtype is FLOAT64:
         values: list[float] = q.tolist()
     else:
         values = _joints(q).tolist()
