@@ -237,7 +237,8 @@ def run_closed_loop(
         # images taken during [t, t + dt), estimated at once
         while k_cam * dt_cam < t + dt - 1e-12:
             t_img = k_cam * dt_cam
-            q_img = q + (t_img - t) * np.array(qdot)
+            since = t_img - t  # s into the period: q + since * qdot on floats
+            q_img = np.array([qi + since * vi for qi, vi in zip(q_values, qdot, strict=True)])
             T_true = true_pose(q_img)
             uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
             dropped = False
