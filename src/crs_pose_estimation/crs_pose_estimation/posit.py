@@ -172,7 +172,7 @@ _ALL_VISIBLE: dict[int, bytes] = {}
 
 def _eps_change(rows: tuple[tuple[float, float, float], ...], g0: float, g1: float, g2: float) -> float:
     """``max_j |P_j . g|``: the largest change of the eps terms for the change g of ``w = k / Z0``."""
-    return max(abs(px * g0 + py * g1 + pz * g2) for px, py, pz in rows)
+    return max([abs(px * g0 + py * g1 + pz * g2) for px, py, pz in rows])
 
 
 def posit_solve(

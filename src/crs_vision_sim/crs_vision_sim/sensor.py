@@ -97,12 +97,12 @@ def _lean_features(
     once; IEEE products and sums commute), so they are bit-identical to the general path's.
     """
     _, _, _, _, width, height, min_depth, focal, centre = intrinsics
-    if not P_c[:, 2].min() >= min_depth:  # also False for a NaN depth
+    if not np.minimum.reduce(P_c[:, 2]) >= min_depth:  # also False for a NaN depth (NaN propagates)
         return None
     uv = P_c[:, :2] / P_c[:, 2:]
     uv *= focal
     uv += centre
-    (u_min, v_min), (u_max, v_max) = uv.min(axis=0).tolist(), uv.max(axis=0).tolist()
+    (u_min, v_min), (u_max, v_max) = np.minimum.reduce(uv).tolist(), np.maximum.reduce(uv).tolist()
     if not (u_min >= 0 and u_max < width and v_min >= 0 and v_max < height):  # NaN: False
         return None
     if perspective:
