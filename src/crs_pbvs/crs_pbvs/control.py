@@ -51,6 +51,7 @@ import operator
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
+from typing import cast
 
 import cv2
 import numpy as np
@@ -430,7 +431,7 @@ def damped_weighted_least_squares(
     WJ = Ja if w is _UNIT_WEIGHTS else w[:, None] * Ja  # (1.0 * x is x exactly)
     # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call cost here (tested against LAPACK); float64
     # in, float64 out
-    sv, U_J, Vt = cv2.SVDecomp(WJ)
+    sv, U_J, Vt = cast("tuple[FloatArray, FloatArray, FloatArray]", cv2.SVDecomp(WJ))
     s = sv[:, 0]
     s_list = s.tolist()
     s0, s_min = _checked_extremes(s_list, Ja)
