@@ -344,3 +344,22 @@ def test_the_recorded_true_error_is_pbvs_error_of_the_true_pose(scenario):
     for q, e in zip(tr.q[::7], tr.true_error[::7], strict=True):
         ref = pbvs_error(scenario.T_camera_object_at(q), run.T_cameradesired_object, scenario.T_tool0_camera)
         np.testing.assert_allclose(e, ref, rtol=0, atol=1e-12)
+
+
+def test_the_vectorised_true_error_is_pbvs_error_over_random_configurations(scenario):
+    """``true_errors`` (the loop's record, evaluated once after the run) against :func:`pbvs_error` of the true pose,
+    row by row, with a hand-eye offset and configurations anywhere inside the joint limits (large errors too)."""
+    from crs_common.se3 import inverse
+    from crs_pbvs.control import pbvs_error
+
+    s = dataclasses.replace(scenario, hand_eye=(0.01, -0.02, 0.05, 0.1, -0.2, 0.3))  # not a valid view: math only
+    rng = np.random.default_rng(31)
+    q = JOINT_LIMITS[:, 0] + rng.random((400, 5)) * (JOINT_LIMITS[:, 1] - JOINT_LIMITS[:, 0])
+    T_E_C, T_Cd_O = s.T_tool0_camera, s.T_cameradesired_object
+    errors = closed_loop.true_errors(q, T_E_C @ T_Cd_O @ inverse(s.T_base_object))
+    assert errors.shape == (400, 6)
+    for qi, e in zip(q, errors, strict=True):
+        ref = pbvs_error(s.T_camera_object_at(qi), T_Cd_O, T_E_C)
+        if abs(np.linalg.norm(ref[3:]) - np.pi) < 1e-6:  # theta = pi: u and -u are the same rotation
+            continue
+        np.testing.assert_allclose(e, ref, rtol=0, atol=1e-12)
