@@ -5,9 +5,9 @@ Two chains run in the same run, in interleaved blocks of frames, so both see the
 - **graph**: ``vision_sim_node -> pose_estimator_node -> pbvs_controller_node`` (the real executables, the
   default scenario's parameters, ``camera_rate`` 100 Hz);
 - **relay**: three bare rclpy processes (this script with ``--relay-stage``) on ``/latency_relay/...`` topics, the
-  same hops, message types, QoS and executor (the nodes' ``run_node``) doing no work: raw subscriptions, and per
-  hop one message serialised at start-up whose stamp is patched in the bytes: PoseStamped -> PolygonStamped,
-  PolygonStamped -> PoseStamped, PoseStamped (+ JointState) -> Float64MultiArray.
+  same hops, message types, QoS and executor (the nodes' ``run_node`` and its spin loop) doing no work: raw
+  subscriptions, and per hop one message serialised at start-up whose stamp is patched in the bytes:
+  PoseStamped -> PolygonStamped, PolygonStamped -> PoseStamped, PoseStamped (+ JointState) -> Float64MultiArray.
 
 The probe (this process) is the source and the sink. Every 10 ms it publishes ``/camera/pose`` (the camera at
 the scenario's start, fixed) stamped with the wall time of a 10 ms grid, and records the wall time just before
@@ -25,7 +25,9 @@ Each block waits for its commands (until the chain is quiet for 1 s, at most 15 
 frame is dropped when no command for it has arrived by the end of the run (p50/p99 are over the frames
 answered). ``without_estimate`` counts the dropped frames whose estimate never reached the probe (lost before
 the controller), ``stale`` the graph's commands computed from an older estimate (the joint state overtook the
-estimate). The script exits 1 if the graph dropped a frame, 2 if the p99 ratio misses ``--limit``.
+estimate). ``CPU per frame`` is each process's user + system time over the measured blocks divided by the
+frames of its chain (the work each chain costs the machine). The script exits 1 if the graph dropped a frame,
+2 if the p99 ratio misses ``--limit``.
 ``--profile N`` instead calls each node's callback N times in this process and prints the median cost against
 the relay's and a cProfile of each.
 """
@@ -56,7 +58,7 @@ JOINT_STATE_OFFSET_NS = 1_000  # the joint state follows its image by 1 us (the 
 
 def relay_stage(stage: int) -> int:
     """One bare relay process (stage 1, 2 or 3): the graph nodes' executable path (``run_node``: the same
-    SingleThreadedExecutor, spin loop and QoS), raw subscriptions and, per hop, one message of the graph's type
+    executor, spin loop and QoS), raw subscriptions and, per hop, one message of the graph's type
     serialised once at start-up whose header stamp is patched in the bytes (CDR: the stamp follows the 4-byte
     encapsulation header), so that a hop costs DDS and the executor only: the floor of the same hops."""
     import rclpy
@@ -287,6 +289,19 @@ def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess
     return procs
 
 
+def cpu_seconds(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, float]:
+    """User + system CPU time (s) each child has used so far (Linux ``/proc``; empty elsewhere)."""
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    out: dict[str, float] = {}
+    for name, p in procs.items():
+        try:
+            fields = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        out[name] = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14 and 15 of stat)
+    return out
+
+
 def stop_processes(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int | None]:
     for p in procs.values():
         if p.poll() is None:
@@ -463,15 +478,20 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmp_name)
         procs = start_processes(tmp, args)
         probe = None
+        cpu_ms: dict[str, float] = {}
         try:
             probe = Probe(args.rate)
             probe.wait_ready(args.ready_timeout)
+            cpu_before = cpu_seconds(procs)
             done = 0
             while done < args.frames:
                 n = min(args.block, args.frames - done)
                 for name in ("graph", "relay"):
                     probe.run_block(probe.chains[name], n, measure=True)
                 done += n
+            cpu_after = cpu_seconds(procs)
+            cpu_ms = {name: (cpu_after[name] - cpu_before[name]) * 1e3 / args.frames
+                      for name in cpu_after if name in cpu_before}  # fmt: skip
         finally:
             if probe is not None:
                 probe.close()
@@ -480,7 +500,7 @@ def main(argv: list[str] | None = None) -> int:
     report: dict[str, Any] = {name: summary(chain) for name, chain in probe.chains.items()}
     g, r = report["graph"], report["relay"]
     ratio = g["p99_ms"] / r["p99_ms"] if "p99_ms" in g and "p99_ms" in r else float("nan")
-    report.update(p99_ratio=ratio, limit=args.limit, load_average=list(load), exit_codes=codes,
+    report.update(cpu_ms_per_frame=cpu_ms, p99_ratio=ratio, limit=args.limit, load_average=list(load), exit_codes=codes,
                   estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
     print(f"multi-process latency at {args.rate:g} Hz, {args.frames} frames per chain, interleaved blocks "
           f"of {args.block} (load average at start {load[0]:.1f} {load[1]:.1f} {load[2]:.1f})")
@@ -492,6 +512,11 @@ def main(argv: list[str] | None = None) -> int:
         if "estimate_p99_ms" in s:
             print(f"         image -> estimate hop: p50 {s['estimate_p50_ms']:.2f} ms  "
                   f"p99 {s['estimate_p99_ms']:.2f} ms  frames without an estimate {s['without_estimate']}")
+    if cpu_ms:
+        graph_cpu = sum(v for k, v in cpu_ms.items() if not k.startswith("relay"))
+        relay_cpu = sum(v for k, v in cpu_ms.items() if k.startswith("relay"))
+        print(f"  CPU per frame: graph {graph_cpu:.2f} ms, relay {relay_cpu:.2f} ms ("
+              + ", ".join(f"{k} {v:.2f}" for k, v in cpu_ms.items()) + ")")
     print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})")
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -17,8 +17,11 @@ the recorder maps a write failure to exit 1). ``run_node``:
    under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
    wait set``);
 3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
-   ``run(node, request)``, by default :func:`spin_until_shutdown`: a SingleThreadedExecutor spun until the
-   request, woken by a guard condition of the node;
+   ``run(node, request)``, by default :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor`` spun
+   until the request, woken by a zero-period timer of the node that the request starts (the executor has
+   no guard conditions, and its ``spin()`` holds the GIL, so the loop is ``spin_once``, which releases it).
+   :func:`spin_until_shutdown` is the same loop on a SingleThreadedExecutor, woken by a guard condition,
+   for a node that needs what the EventsExecutor lacks (the recorder: message info);
 4. tears down in order: the executor is shut down first (no callback runs after it), then the node is
    destroyed (the recorder closes its bag there), then the context is shut down.
 
@@ -51,6 +54,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.clock import Clock
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -497,6 +501,41 @@ def _no_op() -> None:
     """The wake-up guard condition's callback: waking the executor is all it is for."""
 
 
+#: bound of one ``spin_once`` of :func:`spin_events_until_shutdown` (the timer wakes it at once; this only
+#: bounds the wait if the executor ever missed the timer's start)
+_EVENTS_POLL_S = 1.0
+
+
+def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
+    """Spin ``node`` on an ``EventsExecutor`` until ``request`` is set, then shut the executor down.
+
+    The executor of every node that needs nothing it lacks: it waits and dispatches in C++, about a tenth
+    of a SingleThreadedExecutor's CPU per message (which rebuilds a wait set in Python for every wait;
+    ``make bench-latency`` shows the CPU per frame of three nodes). It supports no guard condition and its
+    ``spin()`` holds the GIL while it waits (the signal watcher could not run), so the loop is
+    ``spin_once``, which releases it, and the wake-up is a timer of period 0 created stopped: the request
+    starts it (``reset``, thread-safe in rcl, seen by the executor at once), its first call stops it
+    again and ``spin_once`` returns. A request set just before ``spin_once`` is not lost (the timer is
+    then already due). No callback runs after this function returns.
+    """
+    executor = EventsExecutor(context=node.context)
+    timers: list[Any] = []
+    wake = node.create_timer(0.0, lambda: timers[0].cancel(), autostart=False)
+    timers.append(wake)
+    request.on_request(wake.reset)
+    executor.add_node(node)
+    try:
+        while not request.requested:
+            executor.spin_once(timeout_sec=_EVENTS_POLL_S)
+    except ExternalShutdownException:  # the context was shut down by someone else: stop as well
+        pass
+    finally:
+        request.remove(wake.reset)
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_timer(wake)
+
+
 def run_node(
     node_factory: Callable[[], NodeT],
     args: list[str] | None = None,
@@ -506,7 +545,7 @@ def run_node(
 ) -> int:
     """The ``main()`` of every executable: build the node, run it until SIGINT/SIGTERM, tear down in order.
 
-    ``run(node, request)`` (default :func:`spin_until_shutdown`) returns the exit code (None: 0) and must
+    ``run(node, request)`` (default :func:`spin_events_until_shutdown`) returns the exit code (None: 0) and must
     return soon after ``request`` is set. See the module docstring for the order and the exit codes.
     """
     request = install_shutdown_handlers()
@@ -517,7 +556,7 @@ def run_node(
     try:
         node = node_factory()
         if not request.requested:
-            code = (run or spin_until_shutdown)(node, request) or 0
+            code = (run or spin_events_until_shutdown)(node, request) or 0
     except ExternalShutdownException:
         pass
     except (CrsValueError, ParameterException) as exc:
