@@ -38,6 +38,7 @@ import argparse
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -133,6 +134,7 @@ def profile_callbacks(calls: int, top: int) -> int:
     import rclpy
     from geometry_msgs.msg import Point32, PolygonStamped
     from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
 
     import crs_common.ros.conversions as rc
     from crs_common.ros import interfaces as itf
@@ -166,15 +168,21 @@ def profile_callbacks(calls: int, top: int) -> int:
     def stamp(k: int) -> int:
         return t0 + k * 10_000_000
 
+    # the nodes take their chain inputs raw: each call gets the serialised message, its stamp patched in the bytes
+    camera_pose = serialize_message(rc.T_to_pose_stamped(T_base_camera, 0, itf.CAMERA_POSE.frame_id))
+    features = serialize_message(rc.features_to_polygon(uv, 0, itf.FEATURES.frame_id))
+    estimate = serialize_message(rc.T_to_pose_stamped(T_camera_object, 0, itf.OBJECT_POSE.frame_id))
+    joints = serialize_message(rc.joint_state(JOINT_NAMES, q, np.zeros(5), 0))
+
     def call_vision(k: int) -> None:
-        vision._on_camera_pose(rc.T_to_pose_stamped(T_base_camera, stamp(k), itf.CAMERA_POSE.frame_id))
+        vision._on_camera_pose(with_stamp(camera_pose, stamp(k)))
 
     def call_estimator(k: int) -> None:
-        estimator._on_features(rc.features_to_polygon(uv, stamp(k), itf.FEATURES.frame_id))
+        estimator._on_features(with_stamp(features, stamp(k)))
 
     def call_controller(k: int) -> None:
-        controller._on_estimate(rc.T_to_pose_stamped(T_camera_object, stamp(k), itf.OBJECT_POSE.frame_id))
-        controller._on_joint_state(rc.joint_state(JOINT_NAMES, q, np.zeros(5), stamp(k) + JOINT_STATE_OFFSET_NS))
+        controller._on_estimate(with_stamp(estimate, stamp(k)))
+        controller._on_joint_state(with_stamp(joints, stamp(k) + JOINT_STATE_OFFSET_NS))
 
     def call_relay(k: int) -> None:
         msg = rc.T_to_pose_stamped(T_base_camera, stamp(k), itf.CAMERA_POSE.frame_id)
@@ -215,12 +223,21 @@ def profile_callbacks(calls: int, top: int) -> int:
     return 0
 
 
+def with_stamp(data: bytes, stamp_ns: int) -> bytes:
+    """A serialised message (little-endian CDR beginning with a Header) with its stamp set to ``stamp_ns``."""
+    out = bytearray(data)
+    out[4:12] = struct.pack("<iI", *divmod(stamp_ns, 1_000_000_000))
+    return bytes(out)
+
+
 def scenario_camera_info(vision: Any) -> Any:
     return vision._told_camera().camera_info()
 
 
 def vision_features(vision: Any, T_base_camera: np.ndarray) -> Any:
     """The features vision_sim publishes for one camera pose (its own publisher, captured)."""
+    from rclpy.serialization import serialize_message
+
     import crs_common.ros.conversions as rc
     from crs_common.ros import interfaces as itf
 
@@ -228,7 +245,8 @@ def vision_features(vision: Any, T_base_camera: np.ndarray) -> Any:
     publish = vision._pub_features.publish
     vision._pub_features.publish = captured.append
     try:
-        vision._on_camera_pose(rc.T_to_pose_stamped(T_base_camera, 10**17, itf.CAMERA_POSE.frame_id))
+        msg = rc.T_to_pose_stamped(T_base_camera, 10**17, itf.CAMERA_POSE.frame_id)
+        vision._on_camera_pose(serialize_message(msg))
     finally:
         vision._pub_features.publish = publish
     return captured[0]

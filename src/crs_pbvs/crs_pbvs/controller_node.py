@@ -34,13 +34,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
+from crs_common.ros import raw_inputs
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import T_to_euler, euler_to_T
@@ -145,8 +144,8 @@ class PBVSControllerNode(GraphNode):
         self._pub_command = self.topic_publisher(itf.JOINT_COMMANDS)
         self._pub_error = self.topic_publisher(itf.PBVS_ERROR)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate)
-        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state)
+        self.topic_subscription(itf.OBJECT_POSE, self._on_estimate, raw=True)
+        self.topic_subscription(itf.JOINT_STATES, self._on_joint_state, raw=True)
         self.create_service(Trigger, "~/capture_desired", self._on_capture_desired)
 
     def _apply(self, config: ControllerNodeConfig) -> None:
@@ -158,13 +157,14 @@ class PBVSControllerNode(GraphNode):
 
     # -- callbacks --------------------------------------------------------------------------------
 
-    def _on_estimate(self, msg: PoseStamped) -> None:
+    def _on_estimate(self, data: bytes) -> None:
+        """One serialised ``/object_pose``, read in place (:mod:`crs_common.ros.raw_inputs`)."""
         try:
-            T_camera_object = rc.pose_stamped_to_T(msg)
+            stamp, T_camera_object = raw_inputs.pose_stamped_T(data)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._estimates.append((rc.stamp_to_ns(msg.header.stamp), self.now_ns(), T_camera_object))
+        self._estimates.append((stamp, self.now_ns(), T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
         """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,
@@ -177,10 +177,10 @@ class PBVSControllerNode(GraphNode):
                 best = (image_ns, T)
         return best
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_joint_state(self, data: bytes) -> None:
+        """One serialised ``/joint_states``, read in place (:mod:`crs_common.ros.raw_inputs`): one command."""
         try:
-            q = rc.joint_positions(msg, JOINT_NAMES)
+            stamp, q = raw_inputs.joint_positions(data, JOINT_NAMES)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
             return

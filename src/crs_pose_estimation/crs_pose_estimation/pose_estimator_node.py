@@ -29,13 +29,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PolygonStamped
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
-from crs_common.ros.cdr_peek import CdrPeekError, serialized_without_stamp
+from crs_common.ros import raw_inputs
+from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns, serialized_without_stamp
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -89,7 +89,7 @@ class PoseEstimatorNode(GraphNode):
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
         self._diag_msg = rc.DiagnosticsMessage("pose_estimator", hardware_id="pose_estimator")  # one per frame
         self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info_data, raw=True)
-        self.topic_subscription(itf.FEATURES, self._on_features)
+        self.topic_subscription(itf.FEATURES, self._on_features, raw=True)
 
     def _apply(self, config: PoseEstimatorConfig) -> None:
         if config.estimator != self.config.estimator:
@@ -136,14 +136,19 @@ class PoseEstimatorNode(GraphNode):
         self.estimator = estimator
         return estimator
 
-    def _on_features(self, msg: PolygonStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_features(self, data: bytes) -> None:
+        """One serialised ``/camera/features``, read in place (:mod:`crs_common.ros.raw_inputs`)."""
+        try:
+            stamp = header_stamp_ns(data)
+        except CdrPeekError as exc:
+            self.get_logger().error(f"ignored /camera/features: {exc}", throttle_duration_sec=1.0)
+            return
         self.frames += 1
         if self.camera is None:
             self._fail(stamp, self.config.estimator, "no /camera/camera_info received yet: intrinsics unknown")
             return
         try:
-            image_points = rc.polygon_to_features(msg)
+            _, image_points = raw_inputs.polygon_features(data)
             estimator = self._current_estimator(stamp)
             est = estimator.estimate(image_points, stamp * 1e-9)
         except (EstimationError, rc.ConversionError) as exc:

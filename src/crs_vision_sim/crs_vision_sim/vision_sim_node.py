@@ -37,10 +37,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import CameraInfo, CompressedImage
 
 import crs_common.ros.conversions as rc
+from crs_common.ros import cdr_peek, raw_inputs
 from crs_common.ros import interfaces as itf
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
@@ -170,7 +170,7 @@ class VisionSimNode(GraphNode):
         self._pub_info = self.topic_publisher(itf.CAMERA_INFO)  # latched (the table's QoS)
         self._pub_truth = self.topic_publisher(itf.TRUE_OBJECT_POSE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose)
+        self.topic_subscription(itf.CAMERA_POSE, self._on_camera_pose, raw=True)
         self._pub_image = self.topic_publisher(itf.CAMERA_IMAGE)
         self._traces = FeatureTraces()
         self._next_image_ns = 0
@@ -201,15 +201,21 @@ class VisionSimNode(GraphNode):
         self._pub_info.publish(self._camera_info(stamp))
         self._pub_features.publish(rc.features_to_polygon(uv, stamp, itf.FEATURES.frame_id))
 
-    def _on_camera_pose(self, msg: PoseStamped) -> None:
-        stamp = rc.stamp_to_ns(msg.header.stamp)
+    def _on_camera_pose(self, data: bytes) -> None:
+        """One serialised ``/camera/pose``: its stamp, and its pose when a frame is due, read in place
+        (:mod:`crs_common.ros.raw_inputs`: what the message conversion gives, without building the message)."""
+        try:
+            stamp = cdr_peek.header_stamp_ns(data)
+        except cdr_peek.CdrPeekError as exc:
+            self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
+            return
         for image_stamp, image_points in self._in_flight.pop_due(stamp):  # frames whose latency has passed
             self._deliver(image_stamp, image_points)
         if stamp < self._next_frame_ns:
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
         try:
-            T_base_camera = rc.pose_stamped_to_T(msg)
+            _, T_base_camera = raw_inputs.pose_stamped_T(data)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return

@@ -1,7 +1,9 @@
 """A few fields of raw CDR messages read in place, without deserialising the whole message.
 
 For the paths that take every message of the graph raw (the monitor, the recorder's ``/tf``) and need only a
-stamp, a pose or the names and levels of diagnostic statuses: ``struct`` at the offsets of the CDR layout
+stamp, a pose or the names and levels of diagnostic statuses, and for the nodes' inputs on the image ->
+estimate -> command chain (a pose, the features, the joint positions: deserialising one of these into rclpy's
+Python message objects costs 65-115 us, reading it here 5-10 us): ``struct`` at the offsets of the CDR layout
 (XCDR1, the 4-byte encapsulation header first, then every primitive aligned to its size relative to the
 end of that header; little or big endian as the header says). ``test_cdr_peek`` checks each reader against
 ``rclpy`` deserialisation. Malformed bytes raise :class:`CdrPeekError`.
@@ -11,13 +13,18 @@ from __future__ import annotations
 
 import struct
 
-from crs_common.validation import CrsValueError
+import numpy as np
+
+from crs_common.se3 import T_from_position_quaternion
+from crs_common.validation import CrsValueError, FloatArray
 
 _ORIGIN = 4  # alignment is counted from the end of the encapsulation header
 _ENDIAN = {b"\x00\x00": ">", b"\x00\x01": "<"}
 _HEADER = {e: struct.Struct(e + "iI") for e in _ENDIAN.values()}
 _U32 = {e: struct.Struct(e + "I") for e in _ENDIAN.values()}
 _POSE = {e: struct.Struct(e + "7d") for e in _ENDIAN.values()}
+_FLOAT32 = {e: np.dtype(e + "f4") for e in _ENDIAN.values()}
+_FLOAT64 = {e: np.dtype(e + "f8") for e in _ENDIAN.values()}
 
 
 class CdrPeekError(CrsValueError):
@@ -110,3 +117,57 @@ def diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[tuple[str, in
     except struct.error as exc:
         raise CdrPeekError(f"CDR: expected a diagnostic_msgs/DiagnosticArray, got {len(data)} bytes") from exc
     return sec * 1_000_000_000 + nanosec, statuses
+
+
+def pose_stamped_T(data: bytes | memoryview) -> tuple[int, FloatArray]:
+    """(stamp ns, ``T_a_b`` (4,4)) of a ``geometry_msgs/PoseStamped`` (a = its frame id): the rotation of the
+    normalised quaternion (:func:`crs_common.se3.T_from_position_quaternion`, which raises a ``ValueError``
+    subclass for a NaN or a zero quaternion)."""
+    stamp, position, quaternion = pose_stamped(data)
+    return stamp, T_from_position_quaternion(position, quaternion)
+
+
+def _sequence(data: bytes | memoryview, offset: int, e: str, itemsize: int, alignment: int) -> tuple[int, int, int]:
+    """(count, offset of the first item, offset after the last) of the CDR sequence at ``offset`` of items of
+    ``itemsize`` bytes whose first field is aligned to ``alignment``."""
+    offset = _align(offset, 4)
+    (n,) = _U32[e].unpack_from(data, offset)
+    start = _align(offset + 4, alignment) if n else offset + 4
+    end = start + n * itemsize
+    if end > len(data):
+        raise CdrPeekError(f"CDR: sequence of {n} items at offset {offset} does not fit {len(data)} bytes")
+    return n, start, end
+
+
+def polygon_points(data: bytes | memoryview) -> tuple[int, FloatArray]:
+    """(stamp ns, the points (N,3) as float64) of a ``geometry_msgs/PolygonStamped`` (Point32: float32 x, y, z)."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        n, start, _ = _sequence(data, offset, e, 12, 4)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a geometry_msgs/PolygonStamped, got {len(data)} bytes") from exc
+    points = np.frombuffer(data, dtype=_FLOAT32[e], count=3 * n, offset=start).reshape(n, 3)
+    return sec * 1_000_000_000 + nanosec, points.astype(np.float64)
+
+
+def joint_state(data: bytes | memoryview) -> tuple[int, tuple[str, ...], FloatArray]:
+    """(stamp ns, joint names, positions (float64)) of a ``sensor_msgs/JointState`` (velocities and efforts are
+    not read)."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        offset = _align(offset, 4)
+        (count,) = _U32[e].unpack_from(data, offset)
+        offset += 4
+        names = []
+        for _ in range(count):
+            name, offset = _string(data, offset, e)
+            names.append(name)
+        n, start, _ = _sequence(data, offset, e, 8, 8)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a sensor_msgs/JointState, got {len(data)} bytes") from exc
+    positions = np.frombuffer(data, dtype=_FLOAT64[e], count=n, offset=start).astype(np.float64)
+    return sec * 1_000_000_000 + nanosec, tuple(names), positions
