@@ -509,9 +509,10 @@ _EVENTS_POLL_S = 1.0
 def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
     """Spin ``node`` on an ``EventsExecutor`` until ``request`` is set, then shut the executor down.
 
-    The executor of every node that needs nothing it lacks: it waits and dispatches in C++, about a tenth
-    of a SingleThreadedExecutor's CPU per message (which rebuilds a wait set in Python for every wait;
-    ``make bench-latency`` shows the CPU per frame of three nodes). It supports no guard condition and its
+    The executor of every node that needs nothing it lacks: it waits and dispatches in C++, where a
+    SingleThreadedExecutor rebuilds a wait set in Python for every wait (``make bench-latency``: the relay's
+    three bare processes cost 1.9 ms of CPU per frame on it against 5.3 ms on a SingleThreadedExecutor,
+    measured on the same machine). It supports no guard condition and its
     ``spin()`` holds the GIL while it waits (the signal watcher could not run), so the loop is
     ``spin_once``, which releases it, and the wake-up is a timer of period 0 created stopped: the request
     starts it (``reset``, thread-safe in rcl, seen by the executor at once), its first call stops it
