@@ -89,4 +89,8 @@ def test_latency_benchmark_reports_both_chains_from_one_run(tmp_path):
     # stale: a joint state that overtook its estimate (a race under load); the relay has no /pbvs/error to check
     assert 0 <= g["stale"] <= g["answered"] and report["relay"]["stale"] == 0
     assert set(report["exit_codes"].values()) == {0}
+    if sys.platform.startswith("linux"):  # each process's CPU over the measured blocks, from /proc
+        cpu = report["cpu_ms_per_frame"]
+        assert set(cpu) == {"vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"}
+        assert all(v > 0 for v in cpu.values()) and "CPU per frame: graph" in done.stdout
     assert "p99 ratio graph / relay" in done.stdout and len(report["load_average"]) == 3

@@ -1,0 +1,89 @@
+"""``run_node``'s default spin (``spin_events_until_shutdown``): an EventsExecutor that dispatches the node's
+subscriptions and timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it (the request starts its
+wake-up timer; the wait's own bound is set to 60 s here), exit 0, no traceback; the wake-up timer is gone after the
+spin.
+
+Signal handlers are per process: each case runs ``run_node`` in a child Python process that reports on stdout.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+pytestmark = pytest.mark.ros
+
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    import rclpy
+    from std_msgs.msg import String
+    import crs_common.ros.node as crs_node
+    from crs_common.ros.node import GraphNode, run_node, spin_events_until_shutdown
+
+    crs_node._EVENTS_POLL_S = 60.0  # only the wake-up timer can end a wait in time
+
+    class Echo(GraphNode):
+        def __init__(self):
+            super().__init__("events_spin_echo", [])
+            self.ticks = 0
+            self.pub = self.create_publisher(String, "/events_spin_test", 10)
+            self.create_subscription(String, "/events_spin_test", self.on_message, 10)
+            self.timer = self.create_timer(0.01, self.on_tick)
+
+        def on_tick(self):
+            self.ticks += 1
+            self.pub.publish(String(data=str(self.ticks)))
+
+        def on_message(self, msg):
+            if msg.data == "5":
+                self.timer.cancel()  # from here on nothing wakes the executor but the shutdown request
+                print("spinning", flush=True)  # a timer fired and its message came back: both dispatched
+
+    def run(node, request):
+        timers = len(list(node.timers))
+        spin_events_until_shutdown(node, request)
+        print("stopped", timers, len(list(node.timers)), flush=True)
+
+    sys.exit(run_node(Echo, ["events_spin"], run=run))
+    """
+)
+
+
+def _readline(proc: subprocess.Popen[str], deadline: float) -> str:
+    assert proc.stdout is not None
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+        if ready:
+            return proc.stdout.readline().strip()
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+    raise AssertionError("no line from the child before the deadline")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_the_events_spin_dispatches_and_stops_at_once_on_a_signal(sig: signal.Signals) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ))  # fmt: skip
+    try:
+        assert _readline(proc, time.monotonic() + 120) == "spinning"
+        sent = time.monotonic()
+        proc.send_signal(sig)
+        words = _readline(proc, sent + 30).split()
+        stopped_after = time.monotonic() - sent
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    # the spin returned on the wake-up timer, not on its 60 s bound (a loaded machine may add some delay)
+    assert stopped_after < 20.0, f"the spin took {stopped_after:.2f} s to stop after {sig.name}"
+    assert words == ["stopped", "1", "1"], words  # the wake-up timer is destroyed with the spin: the node's only
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
