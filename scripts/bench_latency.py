@@ -38,7 +38,6 @@ import argparse
 import json
 import os
 import signal
-import struct
 import subprocess
 import sys
 import tempfile
@@ -138,6 +137,7 @@ def profile_callbacks(calls: int, top: int) -> int:
 
     import crs_common.ros.conversions as rc
     from crs_common.ros import interfaces as itf
+    from crs_common.ros.cdr_write import with_stamp
     from crs_pbvs.controller_node import PBVSControllerNode
     from crs_pbvs.experiment.parameters import scenario_parameters
     from crs_pbvs.experiment.scenario import load_scenario
@@ -221,13 +221,6 @@ def profile_callbacks(calls: int, top: int) -> int:
         node.destroy_node()
     context.try_shutdown()
     return 0
-
-
-def with_stamp(data: bytes, stamp_ns: int) -> bytes:
-    """A serialised message (little-endian CDR beginning with a Header) with its stamp set to ``stamp_ns``."""
-    out = bytearray(data)
-    out[4:12] = struct.pack("<iI", *divmod(stamp_ns, 1_000_000_000))
-    return bytes(out)
 
 
 def scenario_camera_info(vision: Any) -> Any:

@@ -39,7 +39,6 @@ from std_srvs.srv import Trigger
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
-from crs_common.ros import raw_inputs
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.se3 import T_to_euler, euler_to_T
@@ -158,9 +157,8 @@ class PBVSControllerNode(GraphNode):
     # -- callbacks --------------------------------------------------------------------------------
 
     def _on_estimate(self, data: bytes) -> None:
-        """One serialised ``/object_pose``, read in place (:mod:`crs_common.ros.raw_inputs`)."""
         try:
-            stamp, T_camera_object = raw_inputs.pose_stamped_T(data)
+            stamp, T_camera_object = rc.pose_stamped_cdr_to_T(data)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
@@ -178,9 +176,10 @@ class PBVSControllerNode(GraphNode):
         return best
 
     def _on_joint_state(self, data: bytes) -> None:
-        """One serialised ``/joint_states``, read in place (:mod:`crs_common.ros.raw_inputs`): one command."""
         try:
-            stamp, q = raw_inputs.joint_positions(data, JOINT_NAMES)
+            msg = rc.joint_state_fields(data)
+            stamp = msg.stamp_ns
+            q = rc.joint_positions(msg, JOINT_NAMES)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /joint_states: {exc}", throttle_duration_sec=1.0)
             return
@@ -194,9 +193,9 @@ class PBVSControllerNode(GraphNode):
         T_camera_object = estimate[1] if estimate is not None and age <= self.config.estimate_timeout else None
         out = self.controller.step(q, T_camera_object, stamp * 1e-9)
         self.last_output = out
-        self._pub_command.publish(rc.command_array(out.joint_velocities))
-        if estimate is not None and T_camera_object is not None and np.all(np.isfinite(out.error)):
-            self._pub_error.publish(rc.error_twist(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
+        self._pub_command.publish(rc.command_array_cdr(out.joint_velocities))
+        if estimate is not None and T_camera_object is not None and all(map(math.isfinite, out.error.tolist())):
+            self._pub_error.publish(rc.error_twist_cdr(out.error, estimate[0], itf.PBVS_ERROR.frame_id))
         self._publish_diagnostics(stamp, out, age)
 
     def _on_capture_desired(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -236,8 +235,9 @@ class PBVSControllerNode(GraphNode):
             "estimate_age_s": age,
             "converged_at_s": self.controller.converged_at,
         }
-        status = rc.diagnostic_status("pbvs_controller", level, out.status.value, values, hardware_id="pbvs")
-        self._pub_diag.publish(rc.diagnostic_array(stamp, [status]))
+        self._pub_diag.publish(
+            rc.diagnostic_array_cdr(stamp, "pbvs_controller", level, out.status.value, values, hardware_id="pbvs")
+        )
 
 
 def main(args: list[str] | None = None) -> int:

@@ -34,8 +34,7 @@ from sensor_msgs.msg import CameraInfo
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
-from crs_common.ros import raw_inputs
-from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns, serialized_without_stamp
+from crs_common.ros.cdr_peek import CdrPeekError, serialized_without_stamp
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -87,7 +86,6 @@ class PoseEstimatorNode(GraphNode):
         self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
         self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
-        self._diag_msg = rc.DiagnosticsMessage("pose_estimator", hardware_id="pose_estimator")  # one per frame
         self.topic_subscription(itf.CAMERA_INFO, self._on_camera_info_data, raw=True)
         self.topic_subscription(itf.FEATURES, self._on_features, raw=True)
 
@@ -137,10 +135,9 @@ class PoseEstimatorNode(GraphNode):
         return estimator
 
     def _on_features(self, data: bytes) -> None:
-        """One serialised ``/camera/features``, read in place (:mod:`crs_common.ros.raw_inputs`)."""
         try:
-            stamp = header_stamp_ns(data)
-        except CdrPeekError as exc:
+            stamp, coords = rc.polygon_cdr_fields(data)
+        except rc.ConversionError as exc:  # not a PolygonStamped (no stamp to report a frame with)
             self.get_logger().error(f"ignored /camera/features: {exc}", throttle_duration_sec=1.0)
             return
         self.frames += 1
@@ -148,7 +145,7 @@ class PoseEstimatorNode(GraphNode):
             self._fail(stamp, self.config.estimator, "no /camera/camera_info received yet: intrinsics unknown")
             return
         try:
-            _, image_points = raw_inputs.polygon_features(data)
+            image_points = rc.coords_to_features(coords)
             estimator = self._current_estimator(stamp)
             est = estimator.estimate(image_points, stamp * 1e-9)
         except (EstimationError, rc.ConversionError) as exc:
@@ -156,7 +153,7 @@ class PoseEstimatorNode(GraphNode):
             return
         T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
         self._last_estimate = (T_camera_object, stamp * 1e-9)
-        self._pub_pose.publish(rc.T_to_pose_stamped(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
+        self._pub_pose.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
             covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
             if covariance is None:
@@ -188,7 +185,7 @@ class PoseEstimatorNode(GraphNode):
         self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
 
     def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
-        self._pub_diag.publish(self._diag_msg.fill(stamp, level, message, values))
+        self._pub_diag.publish(rc.diagnostic_array_cdr(stamp, "pose_estimator", level, message, values, "pose_estimator"))
 
 
 def main(args: list[str] | None = None) -> int:

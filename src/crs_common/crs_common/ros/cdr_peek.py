@@ -1,9 +1,7 @@
 """A few fields of raw CDR messages read in place, without deserialising the whole message.
 
 For the paths that take every message of the graph raw (the monitor, the recorder's ``/tf``) and need only a
-stamp, a pose or the names and levels of diagnostic statuses, and for the nodes' inputs on the image ->
-estimate -> command chain (a pose, the features, the joint positions: deserialising one of these into rclpy's
-Python message objects costs 65-115 us, reading it here 5-10 us): ``struct`` at the offsets of the CDR layout
+stamp, a pose or the names and levels of diagnostic statuses: ``struct`` at the offsets of the CDR layout
 (XCDR1, the 4-byte encapsulation header first, then every primitive aligned to its size relative to the
 end of that header; little or big endian as the header says). ``test_cdr_peek`` checks each reader against
 ``rclpy`` deserialisation. Malformed bytes raise :class:`CdrPeekError`.
@@ -12,19 +10,15 @@ end of that header; little or big endian as the header says). ``test_cdr_peek`` 
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
-import numpy as np
-
-from crs_common.se3 import T_from_position_quaternion
-from crs_common.validation import CrsValueError, FloatArray
+from crs_common.validation import CrsValueError
 
 _ORIGIN = 4  # alignment is counted from the end of the encapsulation header
 _ENDIAN = {b"\x00\x00": ">", b"\x00\x01": "<"}
 _HEADER = {e: struct.Struct(e + "iI") for e in _ENDIAN.values()}
 _U32 = {e: struct.Struct(e + "I") for e in _ENDIAN.values()}
 _POSE = {e: struct.Struct(e + "7d") for e in _ENDIAN.values()}
-_FLOAT32 = {e: np.dtype(e + "f4") for e in _ENDIAN.values()}
-_FLOAT64 = {e: np.dtype(e + "f8") for e in _ENDIAN.values()}
 
 
 class CdrPeekError(CrsValueError):
@@ -44,12 +38,13 @@ def _align(offset: int, size: int) -> int:
 
 def _string(data: bytes | memoryview, offset: int, e: str) -> tuple[str, int]:
     """(string, offset after it) of the CDR string at ``offset`` (uint32 length with the NUL, bytes)."""
-    offset = _align(offset, 4)
+    offset += -(offset - _ORIGIN) % 4  # (_align inlined: this runs for every string of every message read)
     (n,) = _U32[e].unpack_from(data, offset)
     start = offset + 4
-    if n == 0 or start + n > len(data):
+    end = start + n
+    if n == 0 or end > len(data):
         raise CdrPeekError(f"CDR: string of {n} bytes at offset {offset} does not fit {len(data)} bytes")
-    return bytes(data[start : start + n - 1]).decode(), start + n
+    return str(data[start : end - 1], "utf-8"), end
 
 
 #: In a serialised (CDR) message that begins with a ``std_msgs/Header``: the bytes of ``header.stamp``, after the
@@ -119,42 +114,30 @@ def diagnostic_levels(data: bytes | memoryview) -> tuple[int, list[tuple[str, in
     return sec * 1_000_000_000 + nanosec, statuses
 
 
-def pose_stamped_T(data: bytes | memoryview) -> tuple[int, FloatArray]:
-    """(stamp ns, ``T_a_b`` (4,4)) of a ``geometry_msgs/PoseStamped`` (a = its frame id): the rotation of the
-    normalised quaternion (:func:`crs_common.se3.T_from_position_quaternion`, which raises a ``ValueError``
-    subclass for a NaN or a zero quaternion)."""
-    stamp, position, quaternion = pose_stamped(data)
-    return stamp, T_from_position_quaternion(position, quaternion)
+class JointStateFields(NamedTuple):
+    """The fields of a ``sensor_msgs/JointState`` read by :func:`peek_joint_state` (named as the message's)."""
+
+    stamp_ns: int
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
 
 
-def _sequence(data: bytes | memoryview, offset: int, e: str, itemsize: int, alignment: int) -> tuple[int, int, int]:
-    """(count, offset of the first item, offset after the last) of the CDR sequence at ``offset`` of items of
-    ``itemsize`` bytes whose first field is aligned to ``alignment``."""
+def _doubles(data: bytes | memoryview, offset: int, e: str) -> tuple[tuple[float, ...], int]:
+    """(values, offset after them) of the CDR ``float64[]`` at ``offset``."""
     offset = _align(offset, 4)
     (n,) = _U32[e].unpack_from(data, offset)
-    start = _align(offset + 4, alignment) if n else offset + 4
-    end = start + n * itemsize
-    if end > len(data):
-        raise CdrPeekError(f"CDR: sequence of {n} items at offset {offset} does not fit {len(data)} bytes")
-    return n, start, end
+    offset += 4
+    if n == 0:
+        return (), offset
+    offset = _align(offset, 8)
+    if offset + 8 * n > len(data):
+        raise CdrPeekError(f"CDR: {n} float64 at offset {offset} do not fit {len(data)} bytes")
+    return struct.unpack_from(f"{e}{n}d", data, offset), offset + 8 * n
 
 
-def polygon_points(data: bytes | memoryview) -> tuple[int, FloatArray]:
-    """(stamp ns, the points (N,3) as float64) of a ``geometry_msgs/PolygonStamped`` (Point32: float32 x, y, z)."""
-    e = _endian(data)
-    try:
-        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
-        _, offset = _string(data, _ORIGIN + 8, e)
-        n, start, _ = _sequence(data, offset, e, 12, 4)
-    except struct.error as exc:
-        raise CdrPeekError(f"CDR: expected a geometry_msgs/PolygonStamped, got {len(data)} bytes") from exc
-    points = np.frombuffer(data, dtype=_FLOAT32[e], count=3 * n, offset=start).reshape(n, 3)
-    return sec * 1_000_000_000 + nanosec, points.astype(np.float64)
-
-
-def joint_state(data: bytes | memoryview) -> tuple[int, tuple[str, ...], FloatArray]:
-    """(stamp ns, joint names, positions (float64)) of a ``sensor_msgs/JointState`` (velocities and efforts are
-    not read)."""
+def peek_joint_state(data: bytes | memoryview) -> JointStateFields:
+    """Stamp, names, positions and velocities of a ``sensor_msgs/JointState`` (the effort is not read)."""
     e = _endian(data)
     try:
         sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
@@ -162,12 +145,50 @@ def joint_state(data: bytes | memoryview) -> tuple[int, tuple[str, ...], FloatAr
         offset = _align(offset, 4)
         (count,) = _U32[e].unpack_from(data, offset)
         offset += 4
+        if count > len(data):
+            raise CdrPeekError(f"CDR: {count} joint names do not fit {len(data)} bytes")
         names = []
         for _ in range(count):
             name, offset = _string(data, offset, e)
             names.append(name)
-        n, start, _ = _sequence(data, offset, e, 8, 8)
+        position, offset = _doubles(data, offset, e)
+        velocity, offset = _doubles(data, offset, e)
     except struct.error as exc:
         raise CdrPeekError(f"CDR: expected a sensor_msgs/JointState, got {len(data)} bytes") from exc
-    positions = np.frombuffer(data, dtype=_FLOAT64[e], count=n, offset=start).astype(np.float64)
-    return sec * 1_000_000_000 + nanosec, tuple(names), positions
+    return JointStateFields(sec * 1_000_000_000 + nanosec, tuple(names), position, velocity)
+
+
+def float64_multi_array(data: bytes | memoryview) -> tuple[float, ...]:
+    """The ``data`` of a ``std_msgs/Float64MultiArray`` (the layout's dimensions are skipped)."""
+    e = _endian(data)
+    u32 = _U32[e]
+    try:
+        (n_dims,) = u32.unpack_from(data, _ORIGIN)
+        offset = _ORIGIN + 4
+        if n_dims > len(data):
+            raise CdrPeekError(f"CDR: {n_dims} array dimensions do not fit {len(data)} bytes")
+        for _ in range(n_dims):
+            _, offset = _string(data, offset, e)  # label
+            offset = _align(offset, 4) + 8  # size, stride
+        values, _ = _doubles(data, offset + 4, e)  # after data_offset
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a std_msgs/Float64MultiArray, got {len(data)} bytes") from exc
+    return values
+
+
+def polygon_stamped(data: bytes | memoryview) -> tuple[int, tuple[float, ...]]:
+    """(stamp ns, the points' coordinates x0, y0, z0, x1, ...) of a ``geometry_msgs/PolygonStamped`` (float32
+    values, as Python floats)."""
+    e = _endian(data)
+    try:
+        sec, nanosec = _HEADER[e].unpack_from(data, _ORIGIN)
+        _, offset = _string(data, _ORIGIN + 8, e)
+        offset = _align(offset, 4)
+        (n,) = _U32[e].unpack_from(data, offset)
+        offset += 4
+        if offset + 12 * n > len(data):
+            raise CdrPeekError(f"CDR: {n} polygon points at offset {offset} do not fit {len(data)} bytes")
+        coords = struct.unpack_from(f"{e}{3 * n}f", data, offset)
+    except struct.error as exc:
+        raise CdrPeekError(f"CDR: expected a geometry_msgs/PolygonStamped, got {len(data)} bytes") from exc
+    return sec * 1_000_000_000 + nanosec, coords
