@@ -133,7 +133,7 @@ def profile_callbacks(calls: int, top: int) -> int:
     import rclpy
     from geometry_msgs.msg import Point32, PolygonStamped
     from rclpy.parameter import Parameter
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     import crs_common.ros.conversions as rc
     from crs_common.ros import interfaces as itf
@@ -162,7 +162,7 @@ def profile_callbacks(calls: int, top: int) -> int:
     T_base_camera = forward_kinematics(q) @ scenario.T_tool0_camera
     T_camera_object = np.linalg.inv(T_base_camera) @ scenario.T_base_object
     estimator._on_camera_info(rc.camera_info_msg(scenario_camera_info(vision), 0, itf.CAMERA_INFO.frame_id))
-    uv = rc.polygon_to_features(vision_features(vision, T_base_camera))
+    uv = rc.polygon_to_features(deserialize_message(vision_features(vision, T_base_camera), PolygonStamped))
     t0 = 10**18
 
     def stamp(k: int) -> int:
@@ -228,7 +228,7 @@ def scenario_camera_info(vision: Any) -> Any:
 
 
 def vision_features(vision: Any, T_base_camera: np.ndarray) -> Any:
-    """The features vision_sim publishes for one camera pose (its own publisher, captured)."""
+    """The features vision_sim publishes for one camera pose (serialised; its own publisher, captured)."""
     from rclpy.serialization import serialize_message
 
     import crs_common.ros.conversions as rc
