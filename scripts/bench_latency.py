@@ -289,6 +289,7 @@ def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess
     params = write_params_file(scenario_parameters(scenario), tmp / "params.yaml")
     procs: dict[str, subprocess.Popen[bytes]] = {}
     env = child_environment()
+    env["CRS_EXECUTOR"] = args.executor  # both chains spin on the same executor (run_node's choice)
     for name in ("vision_sim", "pose_estimator", "pbvs_controller"):
         cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(params)]
         procs[name] = subprocess.Popen(cmd, stdout=open(tmp / f"{name}.log", "wb"), stderr=subprocess.STDOUT,
@@ -471,6 +472,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block", type=int, default=200, help="frames per interleaved block")
     parser.add_argument("--limit", type=float, default=1.5, help="target: graph p99 <= limit x relay p99")
     parser.add_argument("--estimator", default="posit", help="pose_estimator's estimator")
+    parser.add_argument("--executor", choices=("events", "single"), default="events",
+                        help="the executor of run_node in every process (CRS_EXECUTOR)")
     parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")
     parser.add_argument("--profile", type=int, metavar="CALLS", help="instead: profile the callbacks in-process")

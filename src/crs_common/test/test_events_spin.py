@@ -1,9 +1,10 @@
-"""``run_node``'s default spin (``spin_events_until_shutdown``): an EventsExecutor that dispatches the node's
-subscriptions and timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it (the request starts its
-wake-up timer; the wait's own bound is set to 60 s here), exit 0, no traceback; the wake-up timer is gone after the
-spin.
+"""``run_node``'s default spin (``spin_events_until_shutdown``): an EventsExecutor that
+dispatches the node's subscriptions and timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it
+(the request starts its wake-up timer; the wait's own bound is set to 60 s here), exit 0, no traceback; the
+wake-up timer is gone after the spin.
 
 Signal handlers are per process: each case runs ``run_node`` in a child Python process that reports on stdout.
+The choice by name (``default_spin``) and the refusal of an unknown one are tested here too.
 """
 
 from __future__ import annotations
@@ -87,3 +88,26 @@ def test_the_events_spin_dispatches_and_stops_at_once_on_a_signal(sig: signal.Si
     assert words == ["stopped", "1", "1"], words  # the wake-up timer is destroyed with the spin: the node's only
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+def test_the_executor_is_chosen_by_name_and_an_unknown_name_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    import crs_common.ros.node as crs_node
+    from crs_common.validation import CrsValueError
+
+    monkeypatch.delenv(crs_node.EXECUTOR_ENV, raising=False)
+    assert crs_node.default_spin() is crs_node.spin_events_until_shutdown
+    monkeypatch.setenv(crs_node.EXECUTOR_ENV, "single")
+    assert crs_node.default_spin() is crs_node.spin_until_shutdown
+    monkeypatch.setenv(crs_node.EXECUTOR_ENV, "multi")
+    with pytest.raises(CrsValueError, match="CRS_EXECUTOR: expected one of single, events, got 'multi'"):
+        crs_node.default_spin()
+
+
+def test_an_unknown_executor_stops_the_node_before_it_starts() -> None:
+    child = "import sys; from crs_common.ros.node import GraphNode, run_node; " \
+            "sys.exit(run_node(lambda: GraphNode('bad_executor', []), ['bad_executor']))"
+    proc = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "CRS_EXECUTOR": "multi"})  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "cannot start: CRS_EXECUTOR: expected one of single, events, got 'multi'" in proc.stderr + proc.stdout
+    assert "Traceback" not in proc.stderr

@@ -20,8 +20,9 @@ the recorder maps a write failure to exit 1). ``run_node``:
    ``run(node, request)``, by default :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor`` spun
    until the request, woken by a zero-period timer of the node that the request starts (the executor has
    no guard conditions, and its ``spin()`` holds the GIL, so the loop is ``spin_once``, which releases it).
-   :func:`spin_until_shutdown` is the same loop on a SingleThreadedExecutor, woken by a guard condition,
-   for a node that needs what the EventsExecutor lacks (the recorder: message info);
+   :func:`spin_until_shutdown` is the same loop on a SingleThreadedExecutor, woken by a guard condition, for
+   a node that needs what the EventsExecutor lacks (the recorder: message info), and for every node with
+   ``CRS_EXECUTOR=single`` (:data:`SPINS`);
 4. tears down in order: the executor is shut down first (no callback runs after it), then the node is
    destroyed (the recorder closes its bag there), then the context is shut down.
 
@@ -510,7 +511,7 @@ _EVENTS_POLL_S = 1.0
 def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
     """Spin ``node`` on an ``EventsExecutor`` until ``request`` is set, then shut the executor down.
 
-    The executor of every node that needs nothing it lacks: it waits and dispatches in C++, where a
+    ``run_node``'s default spin (:data:`SPINS`): it waits and dispatches in C++, where a
     SingleThreadedExecutor rebuilds a wait set in Python for every wait (``make bench-latency``: the relay's
     three bare processes cost 1.9 ms of CPU per frame on it against 5.3 ms on a SingleThreadedExecutor,
     measured on the same machine). It supports no guard condition and its
@@ -538,6 +539,26 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
         node.destroy_timer(wake)
 
 
+#: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
+#: (default ``events``). ``make bench-latency --executor single|events`` compares them on the three chain
+#: nodes: on a quiet machine (same session, two runs each) the EventsExecutor spin took 4.3-4.7 ms of CPU per
+#: frame against 8.9-9.3 ms and gave p99 5.8-8.3 ms against 9.1-13.0 ms, no frame dropped on either.
+SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
+    "single": spin_until_shutdown,
+    "events": spin_events_until_shutdown,
+}
+#: Environment variable naming the spin of :data:`SPINS` for ``run_node`` (``CRS_EXECUTOR=single``).
+EXECUTOR_ENV = "CRS_EXECUTOR"
+
+
+def default_spin() -> Callable[[Node, ShutdownRequest], None]:
+    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``events``)."""
+    name = os.environ.get(EXECUTOR_ENV) or "events"
+    if name not in SPINS:
+        raise CrsValueError(f"{EXECUTOR_ENV}: expected one of {', '.join(SPINS)}, got {name!r}")
+    return SPINS[name]
+
+
 def run_node(
     node_factory: Callable[[], NodeT],
     args: list[str] | None = None,
@@ -547,7 +568,8 @@ def run_node(
 ) -> int:
     """The ``main()`` of every executable: build the node, run it until SIGINT/SIGTERM, tear down in order.
 
-    ``run(node, request)`` (default :func:`spin_events_until_shutdown`) returns the exit code (None: 0) and must
+    ``run(node, request)`` (default :func:`default_spin`: :func:`spin_events_until_shutdown` unless
+    ``CRS_EXECUTOR`` says ``single``) returns the exit code (None: 0) and must
     return soon after ``request`` is set. See the module docstring for the order and the exit codes.
     """
     request = install_shutdown_handlers()
@@ -556,9 +578,10 @@ def run_node(
     node: NodeT | None = None
     code = 0
     try:
+        spin = run or default_spin()
         node = node_factory()
         if not request.requested:
-            code = (run or spin_events_until_shutdown)(node, request) or 0
+            code = spin(node, request) or 0
     except ExternalShutdownException:
         pass
     except (CrsValueError, ParameterException) as exc:
