@@ -9,7 +9,6 @@ big-endian one of random messages. Over random values, frame ids of every length
 
 from __future__ import annotations
 
-import struct
 from typing import Any
 
 import numpy as np
@@ -22,6 +21,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 import crs_common.ros.conversions as rc
 from crs_common.ros import cdr_peek, cdr_write
+from crs_common.ros.testing import message_fields
 from crs_common.se3 import euler_to_T
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -29,23 +29,12 @@ RNG = np.random.default_rng(12)
 NAMES = ("waist", "shoulder", "elbow", "wrist_pitch", "wrist_roll")
 
 
-def _fields(msg: Any) -> Any:
-    """A message as nested plain values, floats as their IEEE bits (so NaN == NaN and -0.0 != 0.0)."""
-    if hasattr(msg, "get_fields_and_field_types"):
-        return {name: _fields(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
-    if isinstance(msg, float):
-        return struct.pack("<d", msg)
-    if isinstance(msg, list | tuple) or hasattr(msg, "tolist"):
-        return [_fields(v) for v in (msg.tolist() if hasattr(msg, "tolist") else msg)]
-    return msg
-
-
 def _check(data: bytes, expected: Any, type_name: str) -> None:
     """``data`` read by rclpy and by rosbags equals ``expected`` (a message object, as a subscriber gets it: through
     rclpy's serialisation, which rounds float32 fields)."""
     assert isinstance(data, bytes)
     got = deserialize_message(data, type(expected))
-    assert _fields(got) == _fields(deserialize_message(serialize_message(expected), type(expected)))
+    assert message_fields(got) == message_fields(deserialize_message(serialize_message(expected), type(expected)))
     via_rosbags = STORE.deserialize_cdr(data, type_name)  # raises on a size mismatch
     assert bytes(STORE.serialize_cdr(via_rosbags, type_name)) == data  # zero padding, nothing more or less
 
@@ -158,7 +147,7 @@ def test_readers_match_deserialisation_in_both_byte_orders() -> None:
             for data in (bytes(serialize_message(polygon)), _big_endian(polygon, "geometry_msgs/msg/PolygonStamped")):
                 stamp, uv = rc.polygon_cdr_to_features(data)
                 assert stamp == rc.stamp_to_ns(polygon.header.stamp)
-                assert _fields(uv) == _fields(rc.polygon_to_features(polygon))
+                assert message_fields(uv) == message_fields(rc.polygon_to_features(polygon))
 
 
 def test_readers_round_trip_the_writers() -> None:
@@ -193,7 +182,7 @@ def test_with_stamp_sets_only_the_stamp() -> None:
     for ns in (0, 1, _stamp()):
         restamped = deserialize_message(cdr_write.with_stamp(data, ns), CameraInfo)
         info.header.stamp.sec, info.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        assert _fields(restamped) == _fields(info)
+        assert message_fields(restamped) == message_fields(info)
     with pytest.raises(cdr_peek.CdrPeekError, match="encapsulation"):
         cdr_write.with_stamp(b"\x09\x09\x00\x00" + data[4:], 0)
 

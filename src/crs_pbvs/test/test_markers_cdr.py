@@ -6,14 +6,12 @@ a scene with no parts at all."""
 
 from __future__ import annotations
 
-import struct
-from typing import Any
-
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from visualization_msgs.msg import MarkerArray
 
+from crs_common.ros.testing import message_fields
 from crs_common.se3 import euler_to_T
 from crs_pbvs.scene.geometry import CameraPath, Primitive, SceneState, scene_primitives
 from crs_pbvs.scene.markers import marker_array, marker_array_cdr
@@ -24,22 +22,11 @@ T_BASE_OBJECT = euler_to_T([-0.27, -0.01, 0.28, 0.0, 0.0, 0.0])
 T_TOOL0_CAMERA = euler_to_T([0.01, -0.02, 0.03, 0.1, -0.05, 0.2])
 
 
-def _fields(msg: Any) -> Any:
-    """A message as nested plain values, floats as their IEEE bits."""
-    if hasattr(msg, "get_fields_and_field_types"):
-        return {name: _fields(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
-    if isinstance(msg, float):
-        return struct.pack("<d", msg)
-    if isinstance(msg, list | tuple) or hasattr(msg, "tolist"):
-        return [_fields(v) for v in (msg.tolist() if hasattr(msg, "tolist") else msg)]
-    return msg
-
-
 def _check(primitives: list[Primitive], stamp_ns: int) -> None:
     data = marker_array_cdr(primitives, stamp_ns)
     expected = deserialize_message(serialize_message(marker_array(primitives, stamp_ns)), MarkerArray)  # float32
     got = deserialize_message(data, MarkerArray)
-    assert _fields(got) == _fields(expected)
+    assert message_fields(got) == message_fields(expected)
     plain = STORE.deserialize_cdr(data, "visualization_msgs/msg/MarkerArray")  # raises on a size mismatch
     assert bytes(STORE.serialize_cdr(plain, "visualization_msgs/msg/MarkerArray")) == data
     assert [m.ns for m in plain.markers[1:]] == [p.name for p in primitives]

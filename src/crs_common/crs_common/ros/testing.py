@@ -1,14 +1,16 @@
 """Test support shared by every package's node tests: one node under test and a probe node in an isolated
-rclpy Context, spun by one executor, with a wait-for-a-condition helper (a deadline, never a sleep).
+rclpy Context, spun by one executor, with a wait-for-a-condition helper (a deadline, never a sleep); and
+``message_fields``, a message's content as comparable plain values (the CDR writer and marker tests).
 
 Only tests import this module (it imports rclpy); no library or node module may import it.
 """
 
 from __future__ import annotations
 
+import struct
 import time
 from collections.abc import Callable, Sequence
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
@@ -18,6 +20,18 @@ from rclpy.parameter import Parameter
 from crs_common.ros.node import tear_down
 
 NodeT = TypeVar("NodeT", bound=Node)
+
+
+def message_fields(msg: Any) -> Any:
+    """A message as nested plain values, floats as their IEEE bits (so NaN == NaN and -0.0 != 0.0): two messages
+    hold the same content when their ``message_fields`` are equal."""
+    if hasattr(msg, "get_fields_and_field_types"):
+        return {name: message_fields(getattr(msg, name)) for name in msg.get_fields_and_field_types()}
+    if isinstance(msg, float):
+        return struct.pack("<d", msg)
+    if isinstance(msg, list | tuple) or hasattr(msg, "tolist"):
+        return [message_fields(v) for v in (msg.tolist() if hasattr(msg, "tolist") else msg)]
+    return msg
 
 
 class NodeHarness(Generic[NodeT]):
