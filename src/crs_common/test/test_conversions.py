@@ -147,23 +147,3 @@ class _Fields:
 
 
 _FIELDS = _Fields()
-
-
-def test_diagnostics_message_serialises_as_a_fresh_message() -> None:
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.serialization import deserialize_message, serialize_message
-
-    def wire(msg: DiagnosticArray) -> DiagnosticArray:  # what a subscriber gets (CDR padding bytes are not defined)
-        return deserialize_message(serialize_message(msg), DiagnosticArray)
-
-    reused = rc.DiagnosticsMessage("est", hardware_id="hw")
-    frames = [
-        (5, rc.OK, "pose from 8 points", {"estimator": "posit", "n": 8, "rms": 0.1 + 0.2, "nis": None}),
-        (6, rc.WARN, "flagged", {"estimator": "ekf", "n": 6, "rms": np.float64(1.5), "nis": 2.0}),
-        (7, rc.ERROR, "no pose", {"estimator": "posit", "frames": 3}),  # another set of keys
-        (8, rc.OK, "pose from 7 points", {"estimator": "posit", "n": 7, "rms": 1e-300, "nis": float("nan")}),
-    ]
-    for stamp, level, message, values in frames:
-        fresh = rc.diagnostic_array(stamp, [rc.diagnostic_status("est", level, message, values, hardware_id="hw")])
-        got = wire(reused.fill(stamp, level, message, values))
-        assert got == wire(fresh) and rc.diagnostic_values(got.status[0]) == rc.diagnostic_values(fresh.status[0])

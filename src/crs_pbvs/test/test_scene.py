@@ -191,26 +191,6 @@ def test_joint_state_tf_follows_a_joint_state_and_its_period() -> None:
     np.testing.assert_allclose(tool0.T_parent_child[:3, 3], _dh_origins(Q0 + 0.1)[-1], atol=1e-12)
 
 
-def test_marker_array_builder_equals_marker_array_over_a_moving_scene() -> None:
-    """The builder (reused markers and points) publishes what marker_array builds, field by field, also after
-    parts move, the path grows and the estimate appears and disappears."""
-    from crs_pbvs.scene.markers import MarkerArrayBuilder
-
-    rng = np.random.default_rng(5)
-    builder = MarkerArrayBuilder()
-    path = CameraPath(0.0, 50)
-    for k in range(12):
-        q = _random_q(rng) if k % 3 else Q0
-        path.add(rng.normal(size=3))
-        estimate = T_BASE_OBJECT if k % 4 < 2 else None
-        state = SceneState(q=q, T_tool0_camera=T_TOOL0_CAMERA, T_base_object=T_BASE_OBJECT,
-                           T_base_object_estimate=estimate, camera_path=path.points)  # fmt: skip
-        primitives = scene_primitives(state)
-        built = builder.build(primitives, 1_000 * k)
-        assert built == marker_array(primitives, 1_000 * k)
-        assert [m.ns for m in built.markers[1:]] == [p.name for p in primitives]
-
-
 def test_joint_state_tf_quaternions_are_scipys_over_random_joints() -> None:
     """The recorder's /tf rotation (the closed form of crs_common.se3, so that the recorder, the scene node and the
     bridge do not import scipy.spatial) is scipy's ``Rotation.from_matrix(R).as_quat()`` of the arm's pose."""

@@ -472,32 +472,6 @@ def diagnostic_array(stamp_ns: int, statuses: Iterable[DiagnosticStatus]) -> Dia
     return msg
 
 
-class DiagnosticsMessage:
-    """One node's ``DiagnosticArray`` of one status, for a node that publishes it on every frame: the message and
-    its ``KeyValue`` entries are built once per set of keys and refilled in place for each publish (a publish
-    serialises the message at once), the same content as :func:`diagnostic_array` of :func:`diagnostic_status`."""
-
-    def __init__(self, name: str, hardware_id: str = "") -> None:
-        self.name = name
-        self.hardware_id = hardware_id
-        self._messages: dict[tuple[str, ...], tuple[DiagnosticArray, list[KeyValue]]] = {}
-
-    def fill(self, stamp_ns: int, level: bytes, message: str, values: Mapping[str, object]) -> DiagnosticArray:
-        keys = tuple(str(k) for k in values)
-        cached = self._messages.get(keys)
-        if cached is None:
-            status = diagnostic_status(self.name, level, message, values, self.hardware_id)
-            cached = self._messages[keys] = (diagnostic_array(stamp_ns, [status]), list(status.values))
-        msg, entries = cached
-        fill_header(msg.header, stamp_ns)
-        status = msg.status[0]
-        status.level = level
-        status.message = message
-        for entry, value in zip(entries, values.values(), strict=True):
-            entry.value = _text(value)
-        return msg
-
-
 def diagnostic_array_cdr(
     stamp_ns: int, name: str, level: bytes, message: str, values: Mapping[str, object] | None = None,
     hardware_id: str = "",

@@ -66,47 +66,6 @@ def marker_array(primitives: list[Primitive], stamp_ns: int) -> MarkerArray:
     return MarkerArray(markers=[clear, *(primitive_marker(p, stamp_ns) for p in primitives)])
 
 
-class MarkerArrayBuilder:
-    """:func:`marker_array` for a publisher that draws the scene again and again (the scene node, 10 Hz).
-
-    The messages it returns are equal field by field to :func:`marker_array`'s; it reuses the ``Marker``
-    of each namespace and the ``Point`` of every coordinate triple drawn in the previous array (the camera
-    path, the true cube and the desired frustum do not move), so an array costs new objects only for what
-    moved. A returned array is valid until the next :meth:`build` (a publish serialises it at once).
-    """
-
-    def __init__(self) -> None:
-        self._markers: dict[str, Marker] = {}
-        self._points: dict[tuple[float, float, float], Point] = {}
-        self._clear = Marker()
-        self._clear.action = Marker.DELETEALL
-
-    def build(self, primitives: list[Primitive], stamp_ns: int) -> MarkerArray:
-        old = self._points
-        points: dict[tuple[float, float, float], Point] = {}
-        markers = [self._clear]
-        rc.fill_header(self._clear.header, stamp_ns, BASE_FRAME)
-        for primitive in primitives:
-            m = self._markers.get(primitive.name)
-            if m is None or m.type != _KIND_TO_TYPE[primitive.kind]:
-                m = self._markers[primitive.name] = primitive_marker(primitive, stamp_ns)
-            else:
-                rc.fill_header(m.header, stamp_ns, BASE_FRAME)
-                _style(m, primitive)
-            out = []
-            for x, y, z in np.asarray(primitive.points, dtype=np.float64).reshape(-1, 3).tolist():
-                xyz = (x, y, z)
-                p = points.get(xyz) or old.get(xyz)
-                if p is None:
-                    p = Point(x=x, y=y, z=z)
-                points[xyz] = p
-                out.append(p)
-            m.points = out
-            markers.append(m)
-        self._points = points
-        return MarkerArray(markers=markers)
-
-
 def _marker_cdr(out: CdrBuffer, stamp_ns: int, ns: str, kind: int, action: int, scale: tuple[float, float, float],
                 colour: tuple[float, float, float, float], points: FloatArray | None) -> None:
     """One ``visualization_msgs/Marker`` in base_link with an identity pose; every other field at its default."""
