@@ -1,4 +1,4 @@
-"""``run_node``'s default spin (``spin_events_until_shutdown``): an EventsExecutor that
+"""``run_node``'s spin with ``CRS_EXECUTOR=events`` (``spin_events_until_shutdown``): an EventsExecutor that
 dispatches the node's subscriptions and timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it
 (the request starts its wake-up timer; the wait's own bound is set to 60 s here), exit 0, no traceback; the
 wake-up timer is gone after the spin.
@@ -95,9 +95,9 @@ def test_the_executor_is_chosen_by_name_and_an_unknown_name_is_refused(monkeypat
     from crs_common.validation import CrsValueError
 
     monkeypatch.delenv(crs_node.EXECUTOR_ENV, raising=False)
-    assert crs_node.default_spin() is crs_node.spin_events_until_shutdown
-    monkeypatch.setenv(crs_node.EXECUTOR_ENV, "single")
     assert crs_node.default_spin() is crs_node.spin_until_shutdown
+    monkeypatch.setenv(crs_node.EXECUTOR_ENV, "events")
+    assert crs_node.default_spin() is crs_node.spin_events_until_shutdown
     monkeypatch.setenv(crs_node.EXECUTOR_ENV, "multi")
     with pytest.raises(CrsValueError, match="CRS_EXECUTOR: expected one of single, events, got 'multi'"):
         crs_node.default_spin()

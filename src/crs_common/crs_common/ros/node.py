@@ -17,12 +17,12 @@ the recorder maps a write failure to exit 1). ``run_node``:
    under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
    wait set``);
 3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
-   ``run(node, request)``, by default :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor`` spun
-   until the request, woken by a zero-period timer of the node that the request starts (the executor has
-   no guard conditions, and its ``spin()`` holds the GIL, so the loop is ``spin_once``, which releases it).
-   :func:`spin_until_shutdown` is the same loop on a SingleThreadedExecutor, woken by a guard condition, for
-   a node that needs what the EventsExecutor lacks (the recorder: message info), and for every node with
-   ``CRS_EXECUTOR=single`` (:data:`SPINS`);
+   ``run(node, request)``, by default :func:`spin_until_shutdown`: a SingleThreadedExecutor spun until the
+   request, woken by a guard condition. With ``CRS_EXECUTOR=events`` (:data:`SPINS`) it is
+   :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor``, woken by a zero-period timer of the node
+   that the request starts (the executor has no guard conditions, and its ``spin()`` holds the GIL, so the
+   loop is ``spin_once``, which releases it); half the CPU per message, but see :data:`SPINS` for why it is
+   not the default;
 4. tears down in order: the executor is shut down first (no callback runs after it), then the node is
    destroyed (the recorder closes its bag there), then the context is shut down.
 
@@ -511,7 +511,7 @@ _EVENTS_POLL_S = 1.0
 def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
     """Spin ``node`` on an ``EventsExecutor`` until ``request`` is set, then shut the executor down.
 
-    ``run_node``'s default spin (:data:`SPINS`): it waits and dispatches in C++, where a
+    ``run_node``'s spin with ``CRS_EXECUTOR=events`` (:data:`SPINS`): it waits and dispatches in C++, where a
     SingleThreadedExecutor rebuilds a wait set in Python for every wait (``make bench-latency``: the relay's
     three bare processes cost 1.9 ms of CPU per frame on it against 5.3 ms on a SingleThreadedExecutor,
     measured on the same machine). It supports no guard condition and its
@@ -540,20 +540,22 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
 
 
 #: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
-#: (default ``events``). ``make bench-latency --executor single|events`` compares them on the three chain
-#: nodes: on a quiet machine (same session, two runs each) the EventsExecutor spin took 4.3-4.7 ms of CPU per
-#: frame against 8.9-9.3 ms and gave p99 5.8-8.3 ms against 9.1-13.0 ms, no frame dropped on either.
+#: (default ``single``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
+#: nodes: on a quiet machine the EventsExecutor spin took half the CPU per frame (4.3-5.1 ms against 8.9-10.5)
+#: with p99 from 5.8 ms, but it is not the default: in the shutdown stress test of a fresh-clone CI run
+#: (``test/test_shutdown_stress.py``, 320 stops) one ``bag_player_node`` on it was still running 90 s after
+#: SIGTERM, where the SingleThreadedExecutor spin has passed every such run.
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
 }
-#: Environment variable naming the spin of :data:`SPINS` for ``run_node`` (``CRS_EXECUTOR=single``).
+#: Environment variable naming the spin of :data:`SPINS` for ``run_node`` (``CRS_EXECUTOR=events``).
 EXECUTOR_ENV = "CRS_EXECUTOR"
 
 
 def default_spin() -> Callable[[Node, ShutdownRequest], None]:
-    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``events``)."""
-    name = os.environ.get(EXECUTOR_ENV) or "events"
+    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``single``)."""
+    name = os.environ.get(EXECUTOR_ENV) or "single"
     if name not in SPINS:
         raise CrsValueError(f"{EXECUTOR_ENV}: expected one of {', '.join(SPINS)}, got {name!r}")
     return SPINS[name]
@@ -568,8 +570,8 @@ def run_node(
 ) -> int:
     """The ``main()`` of every executable: build the node, run it until SIGINT/SIGTERM, tear down in order.
 
-    ``run(node, request)`` (default :func:`default_spin`: :func:`spin_events_until_shutdown` unless
-    ``CRS_EXECUTOR`` says ``single``) returns the exit code (None: 0) and must
+    ``run(node, request)`` (default :func:`default_spin`: :func:`spin_until_shutdown` unless ``CRS_EXECUTOR``
+    says ``events``) returns the exit code (None: 0) and must
     return soon after ``request`` is set. See the module docstring for the order and the exit codes.
     """
     request = install_shutdown_handlers()
