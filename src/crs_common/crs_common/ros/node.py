@@ -542,9 +542,8 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
 #: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
 #: (default ``single``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
 #: nodes: on a quiet machine the EventsExecutor spin took half the CPU per frame (4.3-5.1 ms against 8.9-10.5)
-#: with p99 from 5.8 ms, but it is not the default: in the shutdown stress test of a fresh-clone CI run
-#: (``test/test_shutdown_stress.py``, 320 stops) one ``bag_player_node`` on it was still running 90 s after
-#: SIGTERM, where the SingleThreadedExecutor spin has passed every such run.
+#: with p99 from 5.8 ms, but two of its five runs had stalls of 3 s and ~190 commands on a stale estimate, and
+#: it has not yet been through a passing shutdown stress run as every node's spin, so it is not the default.
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
