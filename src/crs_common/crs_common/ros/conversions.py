@@ -61,11 +61,16 @@ def stamp_to_ns(stamp: TimeMsg) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _checked_stamp(stamp_ns: int) -> int:
+    """``stamp_ns`` as an int, or a :class:`ConversionError` if it is negative (every stamp written here)."""
+    if stamp_ns < 0:
+        raise ConversionError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
+    return int(stamp_ns)
+
+
 def ns_to_stamp(ns: int) -> TimeMsg:
     """Integer nanoseconds (>= 0) -> ``builtin_interfaces/Time``."""
-    if ns < 0:
-        raise ConversionError(f"stamp: expected a time >= 0 ns, got {ns}")
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    sec, nanosec = divmod(_checked_stamp(ns), 1_000_000_000)
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
@@ -91,9 +96,7 @@ def fill_header(h: Header, stamp_ns: int, frame_id: str = "") -> Header:
 
     The builders below fill the sub-messages a message constructor has already made (a constructor given
     ``header=...`` still builds its default Header first, so passing sub-messages costs twice)."""
-    if stamp_ns < 0:
-        raise ConversionError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    sec, nanosec = divmod(_checked_stamp(stamp_ns), 1_000_000_000)
     h.stamp.sec = sec
     h.stamp.nanosec = nanosec
     h.frame_id = frame_id
@@ -166,12 +169,6 @@ def T_to_pose_stamped_cdr(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> byt
     """``T_a_b`` -> serialised ``PoseStamped`` with ``header.frame_id = a`` (as :func:`T_to_pose_stamped`)."""
     position, quaternion = _pose_fields(T_a_b)
     return cdr_write.write_pose_stamped(_checked_stamp(stamp_ns), frame_id, position, quaternion)
-
-
-def _checked_stamp(stamp_ns: int) -> int:
-    if stamp_ns < 0:
-        raise ConversionError(f"stamp: expected a time >= 0 ns, got {stamp_ns}")
-    return int(stamp_ns)
 
 
 def _floats(value: ArrayLike, n: int | None, name: str, *, allow_nan: bool = False) -> list[float]:
