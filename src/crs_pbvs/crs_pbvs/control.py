@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 import operator
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
@@ -327,21 +328,6 @@ def pbvs_error_unchecked(T_C_O: FloatArray, T_Cd_O: FloatArray, T_E_C: FloatArra
 # test/test_control_stages.py); the public functions validate their inputs once and call them.
 
 
-def desired_base_rotation(R_Ed_E: FloatArray | Rows, T_B_E: FloatArray | Rows) -> Rows:
-    """``R_Ed_B = R_Ed_E R_B_E^T`` (rows of Python floats) from ``R_Ed_E`` (3x3) and ``T_base_tool0`` (its
-    rotation block is read), arrays or rows: the rotation of the task Jacobian (stage 1), on floats."""
-    a: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
-    t: Rows = T_B_E.tolist() if isinstance(T_B_E, np.ndarray) else T_B_E
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    t0, t1, t2 = t[0], t[1], t[2]
-    b00, b01, b02, b10, b11, b12, b20, b21, b22 = t0[0], t0[1], t0[2], t1[0], t1[1], t1[2], t2[0], t2[1], t2[2]
-    return [
-        [a00 * b00 + a01 * b01 + a02 * b02, a00 * b10 + a01 * b11 + a02 * b12, a00 * b20 + a01 * b21 + a02 * b22],
-        [a10 * b00 + a11 * b01 + a12 * b02, a10 * b10 + a11 * b11 + a12 * b12, a10 * b20 + a11 * b21 + a12 * b22],
-        [a20 * b00 + a21 * b01 + a22 * b02, a20 * b10 + a21 * b11 + a22 * b12, a20 * b20 + a21 * b21 + a22 * b22],
-    ]
-
-
 def task_jacobian(R_Ed_B: FloatArray, J: FloatArray) -> FloatArray:
     """Stage 1: ``A = blockdiag(R_Ed_B, R_Ed_B) J`` (6x5), the derivative of ``e`` w.r.t. q (eq. (28)).
 
@@ -354,97 +340,223 @@ def task_jacobian(R_Ed_B: FloatArray, J: FloatArray) -> FloatArray:
     return A
 
 
+_EPS = float(np.finfo(np.float64).eps)
+
+#: ``(c, s, p, r, |p|, |r|)`` of :func:`_waist_roll_block`
+RollBlock = tuple[float, float, list[float], list[float], float, float]
+
+
+def _waist_roll_block(X: float, c123: float, s123: float, w: float) -> RollBlock:
+    """The SVD of the waist/roll block of ``W J_1`` (rows ``(v_z, w_x, w_y)``, columns ``(q0, q4)``), ``[[-X, 0],
+    [0, -w s123], [w, w c123]]``, by one-sided Jacobi rotations of its two columns until they are orthogonal to
+    rounding (``|a.b| <= eps |a| |b|``; one rotation, and a second one for an ill-conditioned block).
+
+    Returns ``(c, s, p, r, |p|, |r|)``: ``V = [[c, s], [-s, c]]``, the rotated columns ``p`` and ``r`` (3 floats
+    each, ``U = [p / |p|, r / |r|]``) and their norms, the block's singular values."""
+    p0, p1, p2 = -X, 0.0, w  # column q0
+    r0, r1, r2 = 0.0, -w * s123, w * c123  # column q4
+    c, s = 1.0, 0.0
+    for _ in range(4):
+        alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
+        gamma = p0 * r0 + p1 * r1 + p2 * r2
+        if abs(gamma) <= _EPS * math.sqrt(alpha * beta):  # also a zero column
+            break
+        zeta = (beta - alpha) / (2.0 * gamma)
+        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)  # the smaller root of t^2 + 2 zeta t = 1
+        cs = 1.0 / math.sqrt(1.0 + t * t)
+        sn = cs * t
+        p0, p1, p2, r0, r1, r2 = (
+            cs * p0 - sn * r0, cs * p1 - sn * r1, cs * p2 - sn * r2,
+            sn * p0 + cs * r0, sn * p1 + cs * r1, sn * p2 + cs * r2,
+        )  # fmt: skip
+        c, s = c * cs - s * sn, s * cs + c * sn
+    else:
+        alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
+    return c, s, [p0, p1, p2], [r0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
+
+
+def _planar_block(arm: kinematics.ArmValues, w: float) -> FloatArray:
+    """The planar block of ``W J_1`` (rows ``(v_x, v_y, w_z)``, columns ``(q1, q2, q3)``), 3x3."""
+    X, Y, dx2, dy2, dx3, dy3 = arm[6:]
+    return np.array([[-Y, -dy2, -dy3], [X, dx2, dx3], [w, w, w]])
+
+
 @dataclass(eq=False)
 class DampedLeastSquares:
-    """Stage 2: the weighted, damped least-squares problem ``min ||W A x - b||^2 + mu^2 ||x||^2`` by one SVD.
+    """Stage 2: the weighted, damped least-squares problem ``min ||W A x - b||^2 + mu^2 ||x||^2`` by the SVD of
+    ``W J``, in the two blocks of the arm's structure.
 
-    ``W J = U_J diag(s) V^T``; since ``W`` is a multiple of I on each 3-block it commutes with
-    ``blockdiag(R_Ed_B, R_Ed_B)``, so ``W A = (blockdiag(R_Ed_B) U_J) diag(s) V^T``: ``s`` are also the
-    singular values of ``W A`` and ``condition_number`` is the one of ``W J`` (inf when ``s_min <= 1e-12
-    s_max``). ``mu^2 = damping^2 (1 - (s_min / damping_threshold)^2)`` below the threshold, else 0.
-    :meth:`solve` gives ``x = V diag(s / (s^2 + mu^2)) U_J^T blockdiag(R_B_Ed) b`` and :meth:`inverse_diagonal`
-    the diagonal of ``(A^T W^2 A + mu^2 I)^+`` (terms with ``s^2 + mu^2 <= 1e-15 (s_max^2 + mu^2)`` dropped,
-    as ``pinv``).
+    In link frame 1 (:func:`crs_robot_sim.kinematics.arm_values`) ``J = blockdiag(R_B_1, R_B_1) J_1`` and ``J_1`` is
+    block diagonal up to a permutation: a 3x3 planar block (joints 1-3 on ``(v_x, v_y, w_z)``) and a 3x2 waist/roll
+    block (joints 0 and 4 on ``(v_z, w_x, w_y)``). ``W`` is a multiple of I on each 3-block, so it commutes with the
+    rotations: ``W A = blockdiag(R_Ed_1, R_Ed_1) W J_1`` and the singular values of ``W A`` and ``W J`` are the union
+    of the blocks' (the planar one by OpenCV's Jacobi SVD, the other by one Jacobi rotation); ``condition_number`` is
+    the one of ``W J`` (inf when ``s_min <= 1e-12 max(1, s_max)``). ``mu^2 = damping^2 (1 - (s_min /
+    damping_threshold)^2)`` below the threshold, else 0. :meth:`solve` rotates ``b`` into frame 1 (``R_1_Ed =
+    R_1_E R_Ed_E^T``) and solves each block, ``x = V diag(s / (s^2 + mu^2)) U^T b_1``; :meth:`inverse_diagonal` is
+    the diagonal of ``(A^T W^2 A + mu^2 I)^+``; terms with ``s^2 + mu^2 <= 1e-15 (s_max^2 + mu^2)`` are dropped, as
+    ``pinv``. ``s``, ``U_J``, ``Vt`` (the SVD of ``W J`` in ``base_link``, descending) are formed on demand.
     """
 
-    WJ: FloatArray  # (6,5) W J
-    R_rows: Rows  # R_Ed_B (3,3) as rows of floats
-    U_J: FloatArray  # (6,5) left singular vectors of W J
-    s: FloatArray  # (5,) descending
-    Vt: FloatArray  # (5,5)
+    arm: kinematics.ArmValues
+    R_Ed_E: Rows
+    rotation_weight: float
+    s_planar: list[float]  # (3,) descending
+    U_planar: Rows  # 3x3, rows (v_x, v_y, w_z)
+    Vt_planar: Rows  # 3x3, columns (q1, q2, q3)
+    roll: RollBlock  # (c, s, p, r, |p|, |r|) of _waist_roll_block
     mu: float
     condition_number: float
-    inverse_values: tuple[float, ...]  # (5,) 1 / (s^2 + mu^2), the dropped terms 0
-    gain: FloatArray  # (5,) s / (s^2 + mu^2), the dropped terms 0
+    inv_planar: tuple[float, float, float]  # 1 / (s^2 + mu^2), the dropped terms 0
+    inv_roll: tuple[float, float]
 
-    @property
-    def R_Ed_B(self) -> FloatArray:
-        """``R_Ed_B`` (3,3)."""
-        return np.array(self.R_rows)
+    def rotate(self, b: FloatArray | list[float]) -> list[float]:
+        """``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats, rows ``[v; w]`` of frame 1), ``b`` in the desired frame."""
+        b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
+        (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = self.R_Ed_E
+        _, _, c4, s4, c123, s123 = self.arm[:6]
+        out: list[float] = []
+        for x, y, z in ((b0, b1, b2), (b3, b4, b5)):
+            u, v, t = x * e00 + y * e10 + z * e20, x * e01 + y * e11 + z * e21, x * e02 + y * e12 + z * e22
+            cu = c4 * u - s4 * v  # R_1_E (u, v, t), R_1_E of kinematics.arm_values
+            out += [c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v]
+        return out
 
-    @cached_property
-    def inverse_spectrum(self) -> FloatArray:
-        """(5,) ``1 / (s^2 + mu^2)``, the dropped terms 0 (formed only when the joint-limit stage needs it)."""
-        return np.array(self.inverse_values)
-
-    @cached_property
-    def U(self) -> FloatArray:
-        """Left singular vectors of ``W A``: ``blockdiag(R_Ed_B) U_J`` (6,5), orthonormal columns."""
-        return task_jacobian(self.R_Ed_B, self.U_J)
-
-    @cached_property
-    def Aw(self) -> FloatArray:
-        """``W A = blockdiag(R_Ed_B, R_Ed_B) W J`` (6,5), formed only when the joint-limit stage needs it."""
-        return task_jacobian(self.R_Ed_B, self.WJ)
+    def solve_values(self, b: FloatArray | list[float]) -> list[float]:
+        """x (5 floats) of the problem without joint-limit penalty (all joints active) for ``b`` (desired frame)."""
+        vx, vy, vz, wx, wy, wz = self.rotate(b)
+        (u00, u01, u02), (u10, u11, u12), (u20, u21, u22) = self.U_planar
+        i0, i1, i2 = self.inv_planar
+        s0, s1, s2 = self.s_planar
+        y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
+        y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
+        y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
+        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.Vt_planar
+        c, s, (p0, p1, p2), (r0, r1, r2), _, _ = self.roll
+        ip, ir = self.inv_roll
+        yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
+        yr = ir * (r0 * vz + r1 * wx + r2 * wy)
+        return [
+            c * yp + s * yr,
+            a0 * y0 + b0 * y1 + d0 * y2,
+            a1 * y0 + b1 * y1 + d1 * y2,
+            a2 * y0 + b2 * y1 + d2 * y2,
+            c * yr - s * yp,
+        ]
 
     def solve(self, b: FloatArray | list[float]) -> FloatArray:
-        """x of the problem without joint-limit penalty (all joints active); ``U^T b = U_J^T blockdiag(R_B_Ed) b``.
-
-        ``blockdiag(R_B_Ed) b`` (the rows ``b_k^T R_Ed_B`` of the two 3-blocks ``b_k``) on floats."""
-        b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self.R_rows
-        rotated = [
-            b0 * r00 + b1 * r10 + b2 * r20,
-            b0 * r01 + b1 * r11 + b2 * r21,
-            b0 * r02 + b1 * r12 + b2 * r22,
-            b3 * r00 + b4 * r10 + b5 * r20,
-            b3 * r01 + b4 * r11 + b5 * r21,
-            b3 * r02 + b4 * r12 + b5 * r22,
-        ]
-        return self.Vt.T @ (self.gain * (self.U_J.T @ rotated))
+        """:meth:`solve_values` as an array (5,)."""
+        return np.array(self.solve_values(b))
 
     def inverse_diagonal(self) -> FloatArray:
         """The diagonal (5,) of ``(A^T W^2 A + mu^2 I)^+``: ``sum_k V_ik^2 / (s_k^2 + mu^2)``."""
-        return np.asarray((self.Vt * self.Vt).T @ self.inverse_spectrum, dtype=np.float64)
+        c, s = self.roll[0], self.roll[1]
+        ip, ir = self.inv_roll
+        planar = [
+            sum(row[j] ** 2 * inv for row, inv in zip(self.Vt_planar, self.inv_planar, strict=True)) for j in range(3)
+        ]
+        return np.array([c * c * ip + s * s * ir, *planar, s * s * ip + c * c * ir])
+
+    # -- the full factors, formed on demand (the joint-limit stage, tests) --
+
+    @cached_property
+    def WJ_1(self) -> FloatArray:
+        """``W J_1`` (6,5): the weighted Jacobian in link frame 1 (rows ``[v; w]``)."""
+        _, _, _, _, c123, s123, X, Y, dx2, dy2, dx3, dy3 = self.arm
+        w = self.rotation_weight
+        return np.array(
+            [
+                [0.0, -Y, -dy2, -dy3, 0.0],
+                [0.0, X, dx2, dx3, 0.0],
+                [-X, 0.0, 0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0, 0.0, -w * s123],
+                [w, 0.0, 0.0, 0.0, w * c123],
+                [0.0, w, w, w, 0.0],
+            ]
+        )
+
+    @cached_property
+    def _order(self) -> list[tuple[float, int]]:
+        """(singular value, k) in descending order: k = 0..2 planar, 3 and 4 the waist/roll block's p and r."""
+        return sorted(zip([*self.s_planar, *self.roll[4:]], range(5), strict=True), key=lambda v: -v[0])
+
+    @property
+    def s(self) -> FloatArray:
+        """(5,) the singular values of ``W J``, descending."""
+        return np.array([v for v, _ in self._order])
+
+    @cached_property
+    def Vt(self) -> FloatArray:
+        """(5,5) right singular vectors (rows), in the order of :attr:`s`."""
+        c, s = self.roll[0], self.roll[1]
+        rows = [[0.0, *r, 0.0] for r in self.Vt_planar] + [[c, 0.0, 0.0, 0.0, -s], [s, 0.0, 0.0, 0.0, c]]
+        return np.array([rows[k] for _, k in self._order])
+
+    @cached_property
+    def U_1(self) -> FloatArray:
+        """(6,5) left singular vectors of ``W J_1`` (frame 1), orthonormal columns, in the order of :attr:`s`."""
+        U = np.zeros((6, 5))
+        U[[0, 1, 5], :3] = np.array(self.U_planar)
+        p, r = np.array(self.roll[2]), np.array(self.roll[3])
+        sp, sr = self.roll[4], self.roll[5]
+        if sp > 0 and sr > 0:
+            p, r = p / sp, r / sr
+        elif sp > 0 or sr > 0:  # one column is zero: any unit vector orthogonal to the other (rank deficient)
+            keep = p / sp if sp > 0 else r / sr
+            other = np.cross(keep, np.eye(3)[int(np.argmin(np.abs(keep)))])
+            p, r = (keep, other / np.linalg.norm(other)) if sp > 0 else (other / np.linalg.norm(other), keep)
+        else:
+            p, r = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+        U[[2, 3, 4], 3], U[[2, 3, 4], 4] = p, r
+        return U[:, [k for _, k in self._order]]
+
+    @cached_property
+    def R_base_1(self) -> FloatArray:
+        c0, s0 = self.arm[0], self.arm[1]
+        return np.array([[c0, 0.0, s0], [s0, 0.0, -c0], [0.0, 1.0, 0.0]])
+
+    @property
+    def U_J(self) -> FloatArray:
+        """(6,5) left singular vectors of ``W J`` (``base_link``): ``blockdiag(R_B_1, R_B_1) U_1``."""
+        return task_jacobian(self.R_base_1, self.U_1)
+
+    @property
+    def WJ(self) -> FloatArray:
+        """``W J`` (6,5) in ``base_link``."""
+        return task_jacobian(self.R_base_1, self.WJ_1)
 
 
 def damped_weighted_least_squares(
-    J: FloatArray | Rows, R_Ed_B: FloatArray | Rows, w: FloatArray, damping: float, damping_threshold: float
-) -> DampedLeastSquares:
-    """Stage 2 set-up: one SVD, of ``W J`` (``w`` the diagonal of W); the condition number and the damping.
+    arm: kinematics.ArmValues, R_Ed_E: FloatArray | Rows, rotation_weight: float, damping: float,
+    damping_threshold: float,
+) -> DampedLeastSquares:  # fmt: skip
+    """Stage 2 set-up: the SVD of ``W J`` by blocks (``arm`` from :func:`crs_robot_sim.kinematics.arm_values`,
+    ``W = diag(1, 1, 1, w_r, w_r, w_r)``), the condition number and the damping; ``R_Ed_E`` (3x3, array or rows)
+    rotates the right-hand sides (:meth:`DampedLeastSquares.rotate`).
 
-    The SVD is of ``W J`` alone (``W A`` has the same singular values and ``V``), so the condition number
-    depends on q only, exactly, whatever the error. ``J`` (6,5) and ``R_Ed_B`` (3,3) as arrays or rows.
+    The singular values are those of ``W J`` alone, so the condition number depends on q only, exactly, whatever
+    the error.
     """
-    Ja: FloatArray = np.array(J) if isinstance(J, list) else J
-    R_rows: Rows = R_Ed_B.tolist() if isinstance(R_Ed_B, np.ndarray) else R_Ed_B
-    WJ = Ja if w is _UNIT_WEIGHTS else w[:, None] * Ja  # (1.0 * x is x exactly)
-    # OpenCV's one-sided Jacobi SVD: an eighth of LAPACK dgesdd's call cost here (tested against LAPACK); float64
-    # in, float64 out
-    sv, U_J, Vt = cast("tuple[FloatArray, FloatArray, FloatArray]", cv2.SVDecomp(WJ))
-    s = sv[:, 0]
-    s_list = s.tolist()
-    s0, s_min = _checked_extremes(s_list, Ja)
+    R_rows: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
+    w = rotation_weight
+    # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
+    sv, U, Vt = cast("tuple[FloatArray, FloatArray, FloatArray]", cv2.SVDecomp(_planar_block(arm, w)))
+    (a,), (b,), (c,) = sv.tolist()
+    roll = _waist_roll_block(arm[6], arm[4], arm[5], w)
+    sp, sr = roll[4], roll[5]
+    s0, s_min = _checked_extremes([a, b, c], sp, sr, arm)
     cond = _condition_number(s0, s_min)
     mu = 0.0
     if damping > 0 and s_min < damping_threshold:
         mu = damping * math.sqrt(1.0 - (s_min / damping_threshold) ** 2)
-    d = [v * v + mu * mu for v in s_list]
-    floor = 1e-15 * d[0]
-    inv = [1.0 / v if v > floor else 0.0 for v in d]
+    m2 = mu * mu
+    floor = 1e-15 * (s0 * s0 + m2)
+    da, db, dc, dp, dr = a * a + m2, b * b + m2, c * c + m2, sp * sp + m2, sr * sr + m2
     return DampedLeastSquares(
-        WJ, R_rows, U_J, s, Vt, mu, cond, tuple(inv), np.array([a * b for a, b in zip(s_list, inv, strict=True)])
-    )
+        arm, R_rows, w, [a, b, c], U.tolist(), Vt.tolist(), roll, mu, cond,
+        (1.0 / da if da > floor else 0.0, 1.0 / db if db > floor else 0.0, 1.0 / dc if dc > floor else 0.0),
+        (1.0 / dp if dp > floor else 0.0, 1.0 / dr if dr > floor else 0.0),
+    )  # fmt: skip
 
 
 def _damped_solve(
@@ -475,9 +587,10 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
     return np.where(distance < margin, vmax * np.clip(distance, 0.0, None) / margin, np.inf)
 
 
-def _velocity_scale(qdot: FloatArray, vmax: FloatArray) -> float:
-    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it)."""
-    peak = max(map(operator.truediv, map(abs, qdot.tolist()), vmax.tolist()))
+def _velocity_scale(qdot: FloatArray | list[float], vmax: FloatArray | Sequence[float]) -> float:
+    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it); arrays or floats."""
+    rates = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
+    peak = max(map(operator.truediv, map(abs, rates), vmax.tolist() if isinstance(vmax, np.ndarray) else vmax))
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
@@ -529,9 +642,9 @@ def joint_limit_penalty(
     penalty = np.zeros(N_JOINTS)
     active = np.ones(N_JOINTS, dtype=bool)
     diag = dls.inverse_diagonal()
-    Aw = dls.Aw
+    Aw = dls.WJ_1  # the problem in link frame 1: the same solutions (the rotation is orthogonal)
     mu = dls.mu
-    b = np.asarray(b, dtype=np.float64)
+    b = np.array(dls.rotate(b))
     for _ in range(4 * N_JOINTS):
         toward = np.where(qdot > 0, lim[:, 1] - q, q - lim[:, 0])  # distance to the limit ahead
         moving = active & (qdot != 0.0)
@@ -580,38 +693,46 @@ def _condition_number(s0: float, s_min: float) -> float:
     return s0 / s_min if s_min > 1e-12 * max(1.0, s0) else math.inf
 
 
-def _checked_extremes(s: list[float], J: FloatArray) -> tuple[float, float]:
-    """``(s_max, s_min)`` of singular values in descending order, or a :class:`ControlError` when they are not
-    (a NaN, a negative value or a wrong order: the SVD failed)."""
-    s0, s_min = s[0], s[-1]
-    if not (s0 >= s_min >= 0.0 and all(map(operator.ge, s, s[1:])) and math.isfinite(s0)):
+def _checked_extremes(planar: list[float], sp: float, sr: float, arm: kinematics.ArmValues) -> tuple[float, float]:
+    """``(s_max, s_min)`` of the singular values of the two blocks (the planar ones descending), or a
+    :class:`ControlError` when they are not finite, non-negative and ordered (the SVD failed)."""
+    s0, s_min = max(planar[0], sp, sr), min(planar[-1], sp, sr)
+    if not (s_min >= 0.0 and math.isfinite(s0) and planar[0] >= planar[1] >= planar[2]):
         raise ControlError(
-            f"SVD of W J: expected finite singular values in descending order, got {s} at J = {J.tolist()}"
+            f"SVD of W J: expected finite singular values, the planar ones in descending order, got {planar} and "
+            f"{[sp, sr]} for the arm values {list(arm)}"
         )
     return s0, s_min
 
 
-def _weighted_condition(J: FloatArray, w: FloatArray) -> float:
-    """The condition number of ``W J`` from its singular values alone (no estimate, the hold, the look-ahead)."""
-    sv = cv2.SVDecomp(w[:, None] * J, flags=cv2.SVD_NO_UV)[0]
-    return _condition_number(*_checked_extremes(sv[:, 0].tolist(), J))
+def _weighted_condition(q: list[float], rotation_weight: float) -> float:
+    """The condition number of ``W J(q)`` from its singular values alone (no estimate, the hold, the look-ahead)."""
+    arm = kinematics.arm_values(q)
+    sv = cv2.SVDecomp(_planar_block(arm, rotation_weight), flags=cv2.SVD_NO_UV)[0]
+    roll = _waist_roll_block(arm[6], arm[4], arm[5], rotation_weight)
+    return _condition_number(*_checked_extremes([v for (v,) in sv.tolist()], roll[4], roll[5], arm))
 
 
-def singularity_stage(q: FloatArray, qdot: FloatArray, condition_number: float, w: FloatArray,
-                      cfg: ControllerConfig) -> float:
+def singularity_stage(
+    q: FloatArray | list[float], qdot: FloatArray | list[float], condition_number: float, cfg: ControllerConfig
+) -> float:
     """Stage 5: the factor in [0, 1] of the singularity deceleration on the condition number of ``W J``.
 
     1 up to ``singularity_decelerate``, falling linearly to 0 at ``singularity_halt``; both thresholds times
     ``singularity_leaving_factor`` when a small step along ``qdot`` lowers the condition number (leaving).
+    ``q`` and ``qdot`` (5,) as arrays or floats.
     """
     cond = condition_number
     if cond <= cfg.singularity_decelerate:
         return 1.0  # below both thresholds whatever the direction (the leaving factor is >= 1)
     approaching = True
-    norm = float(np.linalg.norm(qdot))
+    qs = q.tolist() if isinstance(q, np.ndarray) else q
+    rates = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
+    norm = math.sqrt(sum(v * v for v in rates))
     if cond < math.inf and norm > 0:
-        ahead = q + (1e-4 / norm) * qdot
-        approaching = _weighted_condition(kinematics.jacobian(ahead), w) > cond
+        h = 1e-4 / norm
+        ahead = [a + h * v for a, v in zip(qs, rates, strict=True)]
+        approaching = _weighted_condition(ahead, cfg.rotation_weight) > cond
     factor = 1.0 if approaching else cfg.singularity_leaving_factor
     lo, hi = factor * cfg.singularity_decelerate, factor * cfg.singularity_halt
     if cond >= hi:
@@ -630,12 +751,22 @@ def _joint_angles(q: ArrayLike) -> FloatArray:
     return as_float_array(q, (N_JOINTS,), "q (joint angles, rad)", ControlError)
 
 
-def _check_error(error: ArrayLike, name: str = "error") -> FloatArray:
-    e = as_float_array(error, (6,), f"{name} [t (m); theta*u (rad)]", ControlError)
-    theta = float(np.linalg.norm(e[3:]))
+def _check_error(error: ArrayLike, name: str = "error") -> tuple[FloatArray, list[float]]:
+    """``(e, its 6 values as floats)`` for a finite (6,) error whose rotation vector has theta <= pi; a float64 (6,)
+    array with a finite sum is finite (the hot path, as :func:`_joint_angles`), anything else is converted and
+    checked by ``as_float_array``."""
+    if type(error) is np.ndarray and error.shape == (6,) and error.dtype is FLOAT64:
+        e, values = error, error.tolist()
+        if not math.isfinite(sum(values)):
+            as_float_array(error, (6,), f"{name} [t (m); theta*u (rad)]", ControlError)  # raises, naming the entries
+    else:
+        e = as_float_array(error, (6,), f"{name} [t (m); theta*u (rad)]", ControlError)
+        values = e.tolist()
+    _, _, _, a, b, c = values
+    theta = math.sqrt(a * a + b * b + c * c)
     if theta > math.pi * (1 + 1e-9):
         raise ControlError(f"{name}: expected a rotation vector with theta <= pi rad, got theta = {theta:.6f} rad")
-    return e
+    return e, values
 
 
 def compute_command(
@@ -655,12 +786,11 @@ def compute_command(
     """
     cfg = DEFAULT_CONFIG if config is None else config
     qv = _joint_angles(q)
-    e = _check_error(error)
+    e, values = _check_error(error)
     e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
     lam = cfg.gain_for(e) if gain is None else float(gain)
     _positive("gain", lam, "1/s")
-    R_Ed_E = rotation_from_thetau_values(*e[3:].tolist())
-    return _command(qv, e, R_Ed_E, e_task, lam, cfg)
+    return _command(qv, e, rotation_from_thetau_values(*values[3:]), e_task, lam, cfg)
 
 
 _ALL_FALSE = (False,) * N_JOINTS
@@ -679,28 +809,35 @@ def _command(
     ``cfg.is_converged(e)`` when the caller knows it already).
 
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
-    speed scaling, inside the stage functions themselves: there is one implementation of the law.
+    speed scaling (what the stage functions do when ``clear``), here on floats; the test suite checks that the
+    result is the stages' composition exactly.
     """
     q_values = qv.tolist()  # checked by the callers (_joint_angles)
-    T_B_E, J = kinematics.forward_kinematics_and_jacobian_values(q_values)  # floats: T is read, J goes to the SVD
-    R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # = (R_B_E R_Ed_E^T)^T
-    w = cfg.weights
-    lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
-    dls = damped_weighted_least_squares(J, R_Ed_B, w, cfg.damping, cfg.damping_threshold)
-    clear = clearance(q_values, cfg.joint_limits) >= margin > 0  # the limits as floats: no conversion
-    b = [v * -lam for v in e_task.tolist()] if w is _UNIT_WEIGHTS else -lam * w * e_task  # same floats at W = I
-    limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, clear)
-    qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, clear)
-    singularity_scale = singularity_stage(qv, qdot, dls.condition_number, w, cfg)
-    if singularity_scale != 1.0:
-        qdot = qdot * singularity_scale
-    if (limits.penalty is _NO_PENALTY and over is _NONE_OVER) or (  # identity: the stages' results when clear
-        limits.active.all() and not over.any() and not limits.penalty.any()
-    ):
+    dls = damped_weighted_least_squares(
+        kinematics.arm_values(q_values), R_Ed_E, cfg.rotation_weight, cfg.damping, cfg.damping_threshold
+    )
+    margin = cfg.joint_limit_margin
+    k = -lam
+    t0, t1, t2, r0, r1, r2 = e_task.tolist()
+    kw = k * cfg.rotation_weight  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
+    b = [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
+    if clearance(q_values, cfg.joint_limits) >= margin > 0:  # every joint-limit cap is infinite
+        x = dls.solve_values(b)
+        velocity_scale = _velocity_scale(x, cfg.velocity_limits)
+        if velocity_scale != 1.0:
+            x = [v * velocity_scale for v in x]
         limited_joints = blocked_joints = _ALL_FALSE
     else:
+        lim, vmax = cfg.limits, cfg.vmax
+        limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, False)
+        qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, False)
+        x = qdot.tolist()
         limited = (limits.penalty > 0) | ~limits.active | over
         limited_joints, blocked_joints = tuple(limited.tolist()), tuple((~limits.active).tolist())
+    cond = dls.condition_number
+    singularity_scale = 1.0 if cond <= cfg.singularity_decelerate else singularity_stage(q_values, x, cond, cfg)
+    if singularity_scale != 1.0:
+        x = [v * singularity_scale for v in x]
     if converged is None:
         converged = cfg.is_converged(e)
     if converged:
@@ -714,17 +851,17 @@ def _command(
     else:
         status = ControlStatus.SERVOING
     return ControlOutput(
-        joint_velocities=qdot + 0.0,  # no negative zeros
-        status=status,
-        error=e,
-        condition_number=dls.condition_number,
-        gain=lam,
-        converged=converged,
-        velocity_scale=velocity_scale,
-        singularity_scale=singularity_scale,
-        damping=dls.mu,
-        limited_joints=limited_joints,
-        blocked_joints=blocked_joints,
+        np.array([v + 0.0 for v in x]),  # no negative zeros
+        status,
+        e,
+        cond,
+        lam,
+        converged,
+        velocity_scale,
+        singularity_scale,
+        dls.mu,
+        limited_joints,
+        blocked_joints,
     )
 
 
@@ -904,12 +1041,11 @@ class PBVSController:
             self.start_time = float(t)
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
-            J = kinematics.jacobian(qv)
             return ControlOutput(
                 joint_velocities=np.zeros(N_JOINTS),
                 status=ControlStatus.NO_ESTIMATE,
                 error=np.full(6, np.nan),
-                condition_number=_weighted_condition(J, cfg.weights),
+                condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
                 gain=0.0,
                 converged=False,
             )
@@ -981,7 +1117,7 @@ class PBVSController:
                     joint_velocities=np.zeros(N_JOINTS),
                     status=ControlStatus.CONVERGED,
                     error=e,
-                    condition_number=_weighted_condition(kinematics.jacobian(qv), cfg.weights),
+                    condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
                     gain=lam,
                     converged=True,
                 )

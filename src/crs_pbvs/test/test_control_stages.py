@@ -17,7 +17,6 @@ from crs_pbvs.control import (
     ControllerConfig,
     PBVSController,
     damped_weighted_least_squares,
-    desired_base_rotation,
     joint_limit_penalty,
     pbvs_error,
     scale_to_limits,
@@ -43,26 +42,37 @@ def interior(n):
 
 
 def stage_inputs(q, q_desired=Q_DESIRED):
+    """``(e, R_Ed_E, R_Ed_B, J)`` at q toward q_desired (the textbook forms, with numpy)."""
     e = pbvs_error(camera_object(q), camera_object(q_desired), np.eye(4))
     R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
     T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
-    return e, R_Ed_E @ T_B_E[:3, :3].T, J
+    return e, R_Ed_E, R_Ed_E @ T_B_E[:3, :3].T, J
 
 
-def test_desired_base_rotation_is_the_matrix_product():
-    for _ in range(500):
-        R_Ed_E = rotation_from_thetau_values(*RNG.normal(0, 1, 3))
-        T_B_E = euler_to_T(RNG.normal(0, 1, 6))
-        R = desired_base_rotation(R_Ed_E, T_B_E)
-        np.testing.assert_allclose(np.array(R), np.array(R_Ed_E) @ T_B_E[:3, :3].T, atol=1e-15)
-        assert R == desired_base_rotation(np.array(R_Ed_E), T_B_E.tolist())  # arrays or rows: the same floats
+def stage2(q, R_Ed_E, rotation_weight=1.0):
+    return damped_weighted_least_squares(kinematics.arm_values(list(q)), R_Ed_E, rotation_weight, 0.03, 0.03)
+
+
+def test_the_arm_values_give_the_frame1_blocks_and_the_tool_rotation():
+    """The structure stage 2 relies on: J = blockdiag(R_B_1) J_1 with exact zeros off the two blocks, and
+    R_1_tool0 as documented, against the textbook DH product."""
+    for q in [*interior(200), *RNG.uniform(-2 * np.pi, 2 * np.pi, (200, 5)), np.zeros(5)]:
+        R_B_1, J_1 = kinematics.frame1_jacobian(q)
+        G = np.kron(np.eye(2), R_B_1)
+        np.testing.assert_allclose(G @ J_1, kinematics.jacobian_from_frames(q), atol=1e-14)
+        frames = kinematics.link_frames(q)
+        np.testing.assert_allclose(R_B_1, frames[1, :3, :3], atol=1e-15)
+        assert not J_1[np.ix_([0, 1, 5], [0, 4])].any() and not J_1[np.ix_([2, 3, 4], [1, 2, 3])].any()
+        _, _, c4, s4, c123, s123 = kinematics.arm_values(q.tolist())[:6]
+        R_1_E = np.array([[c4 * c123, -s4 * c123, -s123], [c4 * s123, -s4 * s123, c123], [-s4, -c4, 0.0]])
+        np.testing.assert_allclose(R_1_E, R_B_1.T @ frames[-1, :3, :3], atol=1e-14)
 
 
 def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
     h = 1e-7
     for q in interior(20):
         q_desired = q + RNG.normal(0, 0.02, 5)  # near the goal, where L_w ~ I
-        _, R_Ed_B, J = stage_inputs(q, q_desired)
+        _, _, R_Ed_B, J = stage_inputs(q, q_desired)
         A = task_jacobian(R_Ed_B, J)
         for i in range(5):
             dq = np.zeros(5)
@@ -76,13 +86,18 @@ def test_task_jacobian_is_the_derivative_of_the_error_in_joint_space():
 
 @pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
 def test_the_svd_of_the_weighted_jacobian_is_lapacks(rotation_weight):
-    """OpenCV's Jacobi SVD (the hot path's) against numpy's LAPACK one over random, near-singular and singular q."""
+    """The SVD by blocks (OpenCV's Jacobi SVD of the planar block, one Jacobi rotation of the waist/roll one)
+    against numpy's LAPACK SVD of the whole W J over random, near-singular and singular q."""
     w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
     near = [np.array([a, b, c, d, 0.0]) for a, b, c, d in RNG.normal(0, 1e-3, (40, 4))]  # elbow straight, wrist over
     wide = RNG.uniform(-2 * np.pi, 2 * np.pi, (200, 5))
-    for q in [*interior(300), *wide, *near, np.zeros(5)]:
+    # near and at the waist/roll block's singularity (X = 0 with sin(q1 + q2 + q3) = 0: the flange on the base axis
+    # and the tool vertical; with a1 = a2, q2 = pi - 2 q1 and q3 = -(q1 + q2))
+    over_base = [np.array([a, 0.3, np.pi - 0.6, 0.3 - np.pi + d, b]) for a, b, d in RNG.normal(0, 1e-3, (20, 3))]
+    over_base.append(np.array([0.1, 0.3, np.pi - 0.6, 0.3 - np.pi, 0.2]))
+    for q in [*interior(300), *wide, *near, *over_base, np.zeros(5)]:
         J = kinematics.jacobian(q)
-        dls = damped_weighted_least_squares(J, np.eye(3), w, 0.03, 0.03)
+        dls = stage2(q, np.eye(3), rotation_weight)
         WJ = w[:, None] * J
         s_ref = np.linalg.svd(WJ, compute_uv=False)
         np.testing.assert_allclose(dls.s, s_ref, rtol=0, atol=1e-13 * s_ref[0])
@@ -97,8 +112,8 @@ def test_the_svd_of_the_weighted_jacobian_is_lapacks(rotation_weight):
 def test_damped_least_squares_solves_the_normal_equations(rotation_weight):
     w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
     for q in [*interior(30), np.array([0.0, 0.3, 1e-4, 0.2, 0.0]), np.zeros(5)]:
-        e, R_Ed_B, J = stage_inputs(q)
-        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        e, R_Ed_E, R_Ed_B, J = stage_inputs(q)
+        dls = stage2(q, R_Ed_E, rotation_weight)
         A = task_jacobian(R_Ed_B, J)
         b = -0.5 * w * e
         x, diag = dls.solve(b), dls.inverse_diagonal()
@@ -119,16 +134,39 @@ def test_damped_least_squares_solves_the_normal_equations(rotation_weight):
             assert s_ref[-1] >= 0.03
 
 
+@pytest.mark.parametrize("rotation_weight", [1.0, 0.3])
+def test_the_undamped_solution_is_the_pseudo_inverse_over_many_configurations(rotation_weight):
+    """Without damping, x = pinv(W A) b (numpy's LAPACK) for random rotations R_Ed_E and right-hand sides, over
+    random, wide and near-singular q (elbow straight; flange on the base axis with the tool vertical). Both are
+    backward stable, so they agree to a few eps times the condition number, relative to |x|."""
+    w = np.array([1.0, 1.0, 1.0, *3 * [rotation_weight]])
+    near_elbow = [np.array([a, 0.3, 1e-3 * b, 0.2, c]) for a, b, c in RNG.normal(0, 1, (30, 3))]
+    over_base = [np.array([a, 0.3, np.pi - 0.6, 0.3 - np.pi + 1e-3 * d, b]) for a, b, d in RNG.normal(0, 1, (30, 3))]
+    wide = RNG.uniform(-2 * np.pi, 2 * np.pi, (100, 5))
+    for q in [*interior(200), *wide, *near_elbow, *over_base]:
+        R_Ed_E = np.array(rotation_from_thetau_values(*RNG.normal(0, 1, 3)))
+        T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
+        Aw = w[:, None] * task_jacobian(R_Ed_E @ T_B_E[:3, :3].T, J)
+        b = RNG.normal(0, 1, 6)
+        dls = damped_weighted_least_squares(kinematics.arm_values(q.tolist()), R_Ed_E, rotation_weight, 0.0, 0.0)
+        assert dls.mu == 0.0
+        s_ref = np.linalg.svd(Aw, compute_uv=False)
+        cond = s_ref[0] / s_ref[-1]
+        x_ref = np.linalg.pinv(Aw) @ b
+        tol = 20 * np.finfo(float).eps * cond * np.linalg.norm(x_ref)
+        np.testing.assert_allclose(dls.solve(b), x_ref, rtol=0, atol=tol)
+        np.testing.assert_allclose(dls.inverse_diagonal(), np.diag(np.linalg.inv(Aw.T @ Aw)), rtol=1e-12 * cond**2)
+
+
 def test_joint_limit_penalty_meets_every_cap_and_blocks_joints_at_their_limit():
-    w = np.ones(6)
     margin = 0.05
     seen_penalty = seen_block = False
     for q in interior(200):
         k = RNG.integers(5)
         q[k] = LIM[k, RNG.integers(2)] + RNG.choice([0.0, 0.01, -0.01, 0.03]) * np.sign(np.mean(LIM[k]) - q[k])
         q = np.clip(q, LIM[:, 0], LIM[:, 1])
-        e, R_Ed_B, J = stage_inputs(q)
-        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        e, R_Ed_E, _, _ = stage_inputs(q)
+        dls = stage2(q, R_Ed_E)
         out = joint_limit_penalty(dls, -0.5 * e, q, LIM, VMAX, margin)
         assert np.all(out.penalty >= 0)
         assert np.all(out.qdot[~out.active] == 0.0)
@@ -142,10 +180,9 @@ def test_joint_limit_penalty_meets_every_cap_and_blocks_joints_at_their_limit():
 
 
 def test_joint_limit_penalty_is_the_plain_solution_away_from_the_limits():
-    w = np.ones(6)
     for q in interior(20):
-        e, R_Ed_B, J = stage_inputs(q)
-        dls = damped_weighted_least_squares(J, R_Ed_B, w, 0.03, 0.03)
+        e, R_Ed_E, _, _ = stage_inputs(q)
+        dls = stage2(q, R_Ed_E)
         out = joint_limit_penalty(dls, -0.5 * e, q, LIM, VMAX, 0.05)
         np.testing.assert_array_equal(out.qdot, dls.solve(-0.5 * e))
         assert not out.penalty.any() and out.active.all()
@@ -166,7 +203,7 @@ def test_scaling_keeps_the_direction_and_the_speed_limits():
 def test_singularity_stage_follows_its_piecewise_linear_definition():
     cfg = ControllerConfig()
     w = cfg.weights
-    lo, hi = cfg.singularity_decelerate, cfg.singularity_halt
+    lo, hi = cfg.singularity_decelerate, cfg.singularity_halt  # the condition number below from LAPACK
     seen = set()
     for elbow in (0.5, 0.2, 0.15, 0.12, 0.1, 0.08, 0.06, 0.04, 0.0):
         q = np.array([0.0, 0.3, elbow, 0.2, 0.0])
@@ -174,7 +211,7 @@ def test_singularity_stage_follows_its_piecewise_linear_definition():
         cond = s[0] / s[-1] if s[-1] > 1e-12 else math.inf
         for direction, factor in ((-1.0, 1.0), (1.0, cfg.singularity_leaving_factor)):  # closing / opening
             qdot = np.array([0.0, 0.0, direction * 0.1, 0.0, 0.0])
-            scale = singularity_stage(q, qdot, cond, w, cfg)
+            scale = singularity_stage(q, qdot, cond, cfg)
             if cond <= lo:
                 expected = 1.0
             elif cond == math.inf:
@@ -258,14 +295,13 @@ def test_bad_band_settings_are_rejected(kwargs, match):
 def _staged_command(q, e, cfg):
     """The reference: the five public stages composed by hand (the form of the module docstring)."""
     R_Ed_E = np.array(rotation_from_thetau_values(*e[3:]))
-    T_B_E, J = kinematics.forward_kinematics_and_jacobian(q)
-    R_Ed_B = desired_base_rotation(R_Ed_E, T_B_E)  # R_Ed_E R_B_E^T on floats (tested below against numpy)
     lam = cfg.gain_for(e)
-    dls = damped_weighted_least_squares(J, R_Ed_B, cfg.weights, cfg.damping, cfg.damping_threshold)
+    arm = kinematics.arm_values(q.tolist())
+    dls = damped_weighted_least_squares(arm, R_Ed_E, cfg.rotation_weight, cfg.damping, cfg.damping_threshold)
     lim, vmax, margin = cfg.limits, cfg.vmax, cfg.joint_limit_margin
     limits = joint_limit_penalty(dls, -lam * cfg.weights * e, q, lim, vmax, margin)
     qdot, velocity_scale, over = scale_to_limits(limits.qdot, q, lim, vmax, margin)
-    sing = singularity_stage(q, qdot, dls.condition_number, cfg.weights, cfg)
+    sing = singularity_stage(q, qdot, dls.condition_number, cfg)
     return qdot * sing + 0.0, velocity_scale, sing, dls, over, limits
 
 

@@ -109,20 +109,35 @@ if _ALPHAS != [90.0, 0.0, 0.0, -90.0, 0.0] or DH_TABLE[[0, 3, 4], 1].any() or DH
     raise ImportError("kinematics: the closed forms are derived for the structure of Table 1; DH_TABLE differs")
 
 
-def _fk_jacobian_values(q: list[float], with_jacobian: bool) -> tuple[list[list[float]], list[list[float]]]:
-    """Closed-form ``T_base_tool0`` rows (4 x 4) and, if asked, the Jacobian rows (6 x 5; else []) as floats."""
+#: The arm's state as the control law reads it (:func:`arm_values`): ``(c0, s0, c4, s4, c123, s123, X, Y, dx2, dy2,
+#: dx3, dy3)``, the cosines and sines of q0, q4 and q1 + q2 + q3, the flange origin (X, Y) in link frame 1 and
+#: ``(dx_i, dy_i) = o_5 - o_i`` for joints 2 and 3 (o_1 is frame 1's origin, so ``(dx_1, dy_1) = (X, Y)``).
+ArmValues = tuple[float, float, float, float, float, float, float, float, float, float, float, float]
+
+
+def arm_values(q: list[float]) -> ArmValues:
+    """The closed form of Table 1 on five trusted joint angles (Python floats, finite, rad), as :data:`ArmValues`.
+
+    In link frame 1 (``R_base_1 = [[c0, 0, s0], [s0, 0, -c0], [0, 1, 0]]``, rows ``[v; w]`` rotated by it) the
+    Jacobian splits into two blocks with exact zeros elsewhere (:func:`frame1_jacobian`): the planar joints
+    1-3 move ``(v_x, v_y, w_z)`` with columns ``(-dy_i, dx_i, 1)``, and the waist and the roll move
+    ``(v_z, w_x, w_y)`` with columns ``(-X, 0, 1)`` and ``(0, -s123, c123)``. The tool's rotation in frame 1
+    is ``R_1_tool0 = [[c4 c123, -s4 c123, -s123], [c4 s123, -s4 s123, c123], [-s4, -c4, 0]]``.
+    """
     q0, q1, q2, q3, q4 = q
     cos, sin = math.cos, math.sin
-    c0, s0 = cos(q0), sin(q0)
     q12 = q1 + q2
     q123 = q12 + q3
-    c1, s1 = cos(q1), sin(q1)
-    c12, s12 = cos(q12), sin(q12)
     c123, s123 = cos(q123), sin(q123)
-    c4, s4 = cos(q4), sin(q4)
-    u1, v1 = _A1 * c1, _A1 * s1  # o_2 in frame 1
-    u2, v2 = u1 + _A2 * c12, v1 + _A2 * s12  # o_3 = o_4 in frame 1
+    u1, v1 = _A1 * cos(q1), _A1 * sin(q1)  # o_2 in frame 1
+    u2, v2 = u1 + _A2 * cos(q12), v1 + _A2 * sin(q12)  # o_3 = o_4 in frame 1
     X, Y = u2 - _D4 * s123, v2 + _D4 * c123  # o_5 in frame 1
+    return cos(q0), sin(q0), cos(q4), sin(q4), c123, s123, X, Y, X - u1, Y - v1, X - u2, Y - v2
+
+
+def _fk_jacobian_values(q: list[float], with_jacobian: bool) -> tuple[list[list[float]], list[list[float]]]:
+    """Closed-form ``T_base_tool0`` rows (4 x 4) and, if asked, the Jacobian rows (6 x 5; else []) as floats."""
+    c0, s0, c4, s4, c123, s123, X, Y, dx2, dy2, dx3, dy3 = arm_values(q)
     c4c, c4s, s4c, s4s = c4 * c123, c4 * s123, s4 * c123, s4 * s123
     T = [
         [c0 * c4c - s0 * s4, -c0 * s4c - s0 * c4, -c0 * s123, c0 * X],
@@ -133,8 +148,6 @@ def _fk_jacobian_values(q: list[float], with_jacobian: bool) -> tuple[list[list[
     if not with_jacobian:
         return T, []
     # columns 1-3: z_1 x (o_5 - o_i) = R_base_1 (-dy, dx, 0) with (dx, dy) = o_5 - o_i in frame 1
-    dy2, dx2 = Y - v1, X - u1
-    dy3, dx3 = Y - v2, X - u2
     J = [
         [-s0 * X, -c0 * Y, -c0 * dy2, -c0 * dy3, 0.0],
         [c0 * X, -s0 * Y, -s0 * dy2, -s0 * dy3, 0.0],
@@ -144,6 +157,24 @@ def _fk_jacobian_values(q: list[float], with_jacobian: bool) -> tuple[list[list[
         [1.0, 0.0, 0.0, 0.0, c123],
     ]
     return T, J
+
+
+def frame1_jacobian(q: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``(R_base_1, J_1)``: the Jacobian expressed in link frame 1, ``J = blockdiag(R_base_1, R_base_1) J_1``
+    (6x5, rows ``[v; w]``), with the block structure of :func:`arm_values` (the form the control law's SVD uses)."""
+    c0, s0, _, _, c123, s123, X, Y, dx2, dy2, dx3, dy3 = arm_values(joint_values(q))
+    R_base_1 = np.array([[c0, 0.0, s0], [s0, 0.0, -c0], [0.0, 1.0, 0.0]])
+    J_1 = np.array(
+        [
+            [0.0, -Y, -dy2, -dy3, 0.0],
+            [0.0, X, dx2, dx3, 0.0],
+            [-X, 0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, -s123],
+            [1.0, 0.0, 0.0, 0.0, c123],
+            [0.0, 1.0, 1.0, 1.0, 0.0],
+        ]
+    )
+    return R_base_1, J_1
 
 
 def forward_kinematics(q: ArrayLike) -> FloatArray:
