@@ -1060,7 +1060,9 @@ class PBVSController:
             and T_camera_object.tobytes() == cached[0]
         ):
             T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]
+            new_estimate = False  # seen by _update_noise when it was new (the cache is set there)
         else:
+            new_estimate = True
             try:
                 T_C_O = check_transform(T_camera_object, "T_camera_object")
             except TransformError as exc:
@@ -1081,7 +1083,8 @@ class PBVSController:
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
-        self._update_noise(T_C_O, e)
+        if new_estimate:
+            self._update_noise(T_C_O, e)
         task = None
         if cfg.smooth_start_time > 0:
             if self._e0 is None:

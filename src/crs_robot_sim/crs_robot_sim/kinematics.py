@@ -215,6 +215,11 @@ def forward_kinematics_and_jacobian_values(q: list[float]) -> tuple[list[list[fl
     return _fk_jacobian_values(q, True)
 
 
+def forward_kinematics_values(q: list[float]) -> list[list[float]]:
+    """:func:`forward_kinematics_rows` on five trusted joint angles (Python floats, finite, rad): no checks."""
+    return _fk_jacobian_values(q, False)[0]
+
+
 def forward_kinematics_rows(q: ArrayLike) -> list[list[float]]:
     """``T_base_tool0`` as rows (4 x 4) of Python floats: :func:`forward_kinematics` without the array."""
     return _fk_jacobian_values(joint_values(q), False)[0]

@@ -159,8 +159,7 @@ def run_closed_loop(
     latency = scenario.faults.latency
     in_flight: DelayLine[tuple[FloatArray, float, FloatArray | None]] = DelayLine()
 
-    def true_pose(q: FloatArray) -> FloatArray:
-        return inverse(kinematics.forward_kinematics(q) @ T_E_C, check=False) @ T_B_O
+    true_pose = _TruePose(T_E_C, T_B_O)
 
     est: Any = None
     failure: type[Exception] = CrsValueError
@@ -238,8 +237,7 @@ def run_closed_loop(
         while k_cam * dt_cam < t + dt - 1e-12:
             t_img = k_cam * dt_cam
             since = t_img - t  # s into the period: q + since * qdot on floats
-            q_img = np.array([qi + since * vi for qi, vi in zip(q_values, qdot, strict=True)])
-            T_true = true_pose(q_img)
+            T_true = true_pose([qi + since * vi for qi, vi in zip(q_values, qdot, strict=True)])
             uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
             dropped = False
             if image_faults:
@@ -294,6 +292,36 @@ def run_closed_loop(
         outlier_points=injector.outliers,
     )
     return ClosedLoopRun(traj, result, scenario, T_Cd_O)
+
+
+class _TruePose:
+    """``T_camera_object = (T_B_E(q) T_E_C)^-1 T_B_O`` for trusted joint angles (floats), as a (4, 4) array: the
+    camera's true view of the object, on Python floats (``R_E_O = R_B_E^T R_B_O``, ``t_E_O = R_B_E^T (t_B_O -
+    t_B_E)``, then ``T_C_E T_E_O``), the rigid transforms ``T_E_C`` (tool0 -> camera) and ``T_B_O`` fixed per run."""
+
+    def __init__(self, T_E_C: FloatArray, T_B_O: FloatArray) -> None:
+        self._T_C_E = inverse(T_E_C, check=False)[:3].tolist()
+        self._T_B_O = T_B_O[:3].tolist()
+
+    def __call__(self, q: list[float]) -> FloatArray:
+        (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az), _ = kinematics.forward_kinematics_values(q)
+        (o00, o01, o02, ox), (o10, o11, o12, oy), (o20, o21, o22, oz) = self._T_B_O
+        dx, dy, dz = ox - ax, oy - ay, oz - az
+        # rows of R_E_O = R_B_E^T R_B_O (column i of R_B_E dotted with the columns of R_B_O) and t_E_O
+        e = [
+            (b0 * o00 + b1 * o10 + b2 * o20, b0 * o01 + b1 * o11 + b2 * o21, b0 * o02 + b1 * o12 + b2 * o22,
+             b0 * dx + b1 * dy + b2 * dz)
+            for b0, b1, b2 in ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))
+        ]  # fmt: skip
+        (e00, e01, e02, ex), (e10, e11, e12, ey), (e20, e21, e22, ez) = e
+        return np.array(
+            [
+                [c0 * e00 + c1 * e10 + c2 * e20, c0 * e01 + c1 * e11 + c2 * e21, c0 * e02 + c1 * e12 + c2 * e22,
+                 c0 * ex + c1 * ey + c2 * ez + ct]
+                for c0, c1, c2, ct in self._T_C_E
+            ]
+            + [[0.0, 0.0, 0.0, 1.0]]
+        )  # fmt: skip
 
 
 def true_errors(q: FloatArray, T_Ed_B: FloatArray) -> FloatArray:
