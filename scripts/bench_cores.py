@@ -166,10 +166,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="2 rounds of 40 calls, for a smoke run")
     ap.add_argument("--check", action="store_true", help="exit 1 when a case is over its target")
     ap.add_argument("--out", type=Path, default=Path("out/cores_benchmark.md"))
+    ap.add_argument("--only", action="append", default=[], metavar="TEXT",
+                    help="run only the cases whose name contains TEXT (repeatable; the EPnP unit always runs)")
     args = ap.parse_args(argv)
     if args.quick:
         args.rounds, args.calls = 2, 40
     table, targets = cases(args.calls, args.seed)
+    if args.only:
+        table = {k: v for k, v in table.items() if k == EPNP or any(t in k for t in args.only)}
     best = measure(table, args.rounds)
     unit = best[EPNP]
     lines = [
