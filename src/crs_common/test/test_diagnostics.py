@@ -23,3 +23,18 @@ def test_a_shorter_period_takes_effect_on_the_next_call():
     assert schedule.due(0, "a", 10.0)
     assert not schedule.due(S, "a", 10.0)
     assert schedule.due(S, "a", 0.5)
+
+
+def test_an_urgent_status_goes_out_at_once_and_restarts_the_period():
+    schedule = DiagnosticsSchedule[str]()
+    assert schedule.due(0, "ok", 1.0)
+    assert [schedule.due(t, "ok", 1.0, urgent=u) for t, u in ((1, False), (2, True), (3, True), (S, False))] == [
+        False, True, True, False]  # fmt: skip
+    assert schedule.last_stamp_ns == 3 and schedule.due(S + 3, "ok", 1.0)
+
+
+def test_a_stamp_before_the_last_one_is_due_time_went_back():
+    schedule = DiagnosticsSchedule[str]()
+    assert schedule.due(5 * S, "a", 1.0) and not schedule.due(5 * S + 1, "a", 1.0)
+    assert schedule.due(S, "a", 1.0)  # the clock was reset: publish at once, not after 4 s more
+    assert not schedule.due(S + 1, "a", 1.0) and schedule.last_stamp_ns == S

@@ -9,14 +9,17 @@ made by :func:`crs_pose_estimation.make_estimator`) and publishes, with the imag
 - ``/object_pose_with_covariance`` (PoseWithCovarianceStamped) where the estimator has a covariance (EKF),
   rotations about the fixed camera axes (the estimate's ``covariance_fixed_axes``, equal to
   ``covariance_euler_zyx_to_fixed_axes`` of its ZYX covariance, and defined also at gimbal lock);
-- ``/diagnostics``: estimator, points used, iterations, reprojection RMS (px), NIS, latency (s),
+- ``/diagnostics``, as ``diagnostic_updater`` does: every ``diagnostics_period`` s (default 1 s) and at once when
+  the status (level, message) changes, and on every frame that is flagged (WARN) or fails (ERROR); estimator,
+  points used, iterations, reprojection RMS (px), NIS, latency (s),
   ``inliers`` (the number of points the estimate trusts: posit_ransac's consensus, the points the EKF's
   per-point gate let through; all usable points for the others) and ``inlier_mask`` (one character per
   object point: ``1`` used, ``0`` left out as an outlier, ``-`` not visible), and
   ``reinitialisations``: how often the EKF re-initialised itself after a gate lock-out (the estimate's
-  message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made); a frame
-  that cannot be solved (too few points, degenerate, no convergence, no intrinsics yet) publishes no
-  pose and an ERROR status with the reason.
+  message says so on that frame; 0 for the single-frame estimators, counted since the estimator was made),
+  ``frames`` and ``failures`` (counted over every frame, published or not); a frame that cannot be solved (too
+  few points, degenerate, no convergence, no intrinsics yet) publishes no pose and, at once, an ERROR status
+  with the reason.
 
 ``estimator`` can be changed at any time; an unknown name is rejected with the list of valid names, and
 the change takes effect on the next frame. Switching to the EKF resets it from the last single-frame
@@ -35,6 +38,7 @@ from sensor_msgs.msg import CameraInfo
 import crs_common.ros.conversions as rc
 from crs_common.ros import interfaces as itf
 from crs_common.ros.cdr_peek import CdrPeekError, serialized_without_stamp
+from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
 from crs_common.validation import FloatArray
 from crs_vision_sim.camera import CameraError, PinholeCamera
@@ -44,22 +48,33 @@ from . import ESTIMATOR_NAMES, make_estimator
 from .errors import EstimationError, UnknownEstimatorError
 
 
+class PoseEstimatorConfigError(EstimationError):
+    """An invalid pose_estimator parameter value."""
+
+
 @dataclass(frozen=True)
 class PoseEstimatorConfig:
     """The pose_estimator parameters, validated."""
 
     estimator: str
+    diagnostics_period: float = 1.0  # s
 
     @classmethod
     def from_parameters(cls, p: dict[str, Any]) -> PoseEstimatorConfig:
         name = p["estimator"]
         if name not in ESTIMATOR_NAMES:
             raise UnknownEstimatorError(f"estimator: expected one of {', '.join(ESTIMATOR_NAMES)}, got {name!r}")
-        return cls(estimator=str(name))
+        period = float(p["diagnostics_period"])
+        if not period > 0:
+            raise PoseEstimatorConfigError(f"diagnostics_period: expected a value > 0 s, got {p['diagnostics_period']}")
+        return cls(estimator=str(name), diagnostics_period=period)
 
 
 PARAMETERS = (
     ParamSpec("estimator", "posit", f"pose estimator, one of {', '.join(ESTIMATOR_NAMES)} (takes effect next frame)"),
+    ParamSpec("diagnostics_period", 1.0,
+              "period of the /diagnostics status while it is unchanged (a change or a failure goes out at once), s",
+              1e-3, 3600.0),
 )
 
 
@@ -83,6 +98,7 @@ class PoseEstimatorNode(GraphNode):
         self.frames = 0
         self.failures = 0
         self.switches: list[tuple[int, str, str]] = []  # (image stamp ns, from, to)
+        self._schedule = DiagnosticsSchedule[tuple[bytes, str]]()  # key: (level, message)
         self._pub_pose = self.topic_publisher(itf.OBJECT_POSE)
         self._pub_cov = self.topic_publisher(itf.OBJECT_POSE_COVARIANCE)
         self._pub_diag = self.topic_publisher(itf.DIAGNOSTICS)
@@ -160,6 +176,10 @@ class PoseEstimatorNode(GraphNode):
                 covariance = rc.covariance_euler_zyx_to_fixed_axes(est.covariance, T_camera_object)
             frame = itf.OBJECT_POSE_COVARIANCE.frame_id
             self._pub_cov.publish(rc.T_to_pose_with_covariance(T_camera_object, covariance, stamp, frame))
+        level = rc.WARN if est.flagged else rc.OK
+        message = est.message or f"{est.estimator}: pose from {est.n_points} points"
+        if not self._schedule.due(stamp, (level, message), self.config.diagnostics_period, urgent=level != rc.OK):
+            return
         values = {
             "estimator": est.estimator,
             "n_points": est.n_points,
@@ -174,15 +194,15 @@ class PoseEstimatorNode(GraphNode):
             "failures": self.failures,
             "reinitialisations": getattr(self.estimator, "reinitialisations", 0),
         }
-        level = rc.WARN if est.flagged else rc.OK
-        message = est.message or f"{est.estimator}: pose from {est.n_points} points"
         self._diagnostics(stamp, level, message, values)
 
     def _fail(self, stamp: int, estimator: str, reason: str) -> None:
         self.failures += 1
         self.get_logger().warn(f"no pose for the frame of {stamp * 1e-9:.3f} s: {reason}", throttle_duration_sec=1.0)
         values = {"estimator": estimator, "frames": self.frames, "failures": self.failures}
-        self._diagnostics(stamp, rc.ERROR, f"no pose for this frame: {reason}", values)
+        message = f"no pose for this frame: {reason}"
+        self._schedule.due(stamp, (rc.ERROR, message), self.config.diagnostics_period, urgent=True)  # always due
+        self._diagnostics(stamp, rc.ERROR, message, values)
 
     def _diagnostics(self, stamp: int, level: bytes, message: str, values: dict[str, object]) -> None:
         self._pub_diag.publish(

@@ -23,7 +23,8 @@ CAMERA = PinholeCamera()
 
 
 def test_reinitialisations_are_counted_in_diagnostics() -> None:
-    harness = NodeHarness(lambda context: PoseEstimatorNode(context=context))
+    every_frame = [Parameter("diagnostics_period", value=1e-3)]  # the status of each frame is read
+    harness = NodeHarness(lambda context: PoseEstimatorNode(context=context, parameter_overrides=every_frame))
     node, probe, spin_until = harness.node, harness.probe, harness.spin_until
     diagnostics: list[DiagnosticArray] = []
     probe.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)

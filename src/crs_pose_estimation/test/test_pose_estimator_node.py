@@ -1,6 +1,6 @@
-"""pose_estimator node in an isolated Context: poses from features, failures said in /diagnostics, the
-estimator parameter (unknown names rejected with the valid ones, switch on the next frame, EKF started
-from the last single-frame solution)."""
+"""pose_estimator node in an isolated Context: poses from features, failures said in /diagnostics (at once;
+an unchanged status about once per ``diagnostics_period``), the estimator parameter (unknown names rejected
+with the valid ones, switch on the next frame, EKF started from the last single-frame solution)."""
 
 from __future__ import annotations
 
@@ -27,9 +27,14 @@ LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CAMERA = PinholeCamera()
 
 
+#: The tests read the status of each frame: /diagnostics on every frame (frames are >= 1 ms apart).
+EVERY_FRAME = [Parameter("diagnostics_period", value=1e-3)]
+
+
 class Harness(NodeHarness[PoseEstimatorNode]):
-    def __init__(self) -> None:
-        super().__init__(lambda context: PoseEstimatorNode(context=context))
+    def __init__(self, overrides: list[Parameter] | None = None) -> None:
+        params = EVERY_FRAME if overrides is None else overrides
+        super().__init__(lambda context: PoseEstimatorNode(context=context, parameter_overrides=params))
         self.poses: list[PoseStamped] = []
         self.covariances: list[PoseWithCovarianceStamped] = []
         self.diagnostics: list[DiagnosticArray] = []
@@ -51,6 +56,16 @@ class Harness(NodeHarness[PoseEstimatorNode]):
         self.features.publish(rc.features_to_polygon(uv, stamp_ns, "camera_optical_frame"))
         assert self.spin_until(lambda: len(self.diagnostics) > n)
         return self.diagnostics[-1]
+
+    def frame_handled(self, uv: np.ndarray, stamp_ns: int) -> None:
+        """Send one frame, wait until the node has handled it and whatever it published for it has arrived."""
+        frames, sent = self.node.frames, self.node.published
+        before = {"/object_pose": sent["/object_pose"] - len(self.poses), "/diagnostics": sent["/diagnostics"] -
+                  len(self.diagnostics)}  # fmt: skip
+        self.features.publish(rc.features_to_polygon(uv, stamp_ns, "camera_optical_frame"))
+        assert self.spin_until(lambda: self.node.frames == frames + 1)
+        assert self.spin_until(lambda: sent["/object_pose"] - len(self.poses) == before["/object_pose"]
+                               and sent["/diagnostics"] - len(self.diagnostics) == before["/diagnostics"])
 
 
 @pytest.fixture
@@ -146,3 +161,37 @@ def test_switch_takes_effect_next_frame_and_the_ekf_starts_from_the_last_solutio
     cov = np.asarray(harness.covariances[-1].pose.covariance).reshape(6, 6)
     np.testing.assert_allclose(cov, cov.T, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(cov) > 0)
+
+
+def test_an_unchanged_status_is_published_once_per_period_a_change_or_failure_at_once() -> None:
+    h = Harness(overrides=[])  # the default diagnostics_period
+    try:
+        assert h.node.get_parameter("diagnostics_period").value == 1.0
+        descriptor = h.node.describe_parameter("diagnostics_period")
+        assert descriptor.description.endswith(", s") and descriptor.floating_point_range[0].from_value > 0
+        h.send_info()
+        ms = 1_000_000
+        for k in range(10):  # 100 Hz for 0.1 s: one status (the first), a pose for each frame
+            h.frame_handled(_view(0.01 * k)[1], 1000 * ms + 10 * ms * k)
+        assert len(h.poses) == 10 and [rc.stamp_to_ns(d.header.stamp) for d in h.diagnostics] == [1000 * ms]
+        uv = _view(0.2)[1]
+        uv[3:] = np.nan  # 3 points left: a failure, at once and on every frame it happens
+        for k in range(2):
+            h.frame_handled(uv, 1100 * ms + 10 * ms * k)
+        assert [d.status[0].level for d in h.diagnostics[1:]] == [rc.ERROR, rc.ERROR]
+        assert "got 3" in h.diagnostics[-1].status[0].message
+        assert rc.diagnostic_values(h.diagnostics[-1].status[0])["failures"] == "2"
+        h.frame_handled(_view(0.3)[1], 1120 * ms)  # back to OK: a change, at once
+        h.frame_handled(_view(0.3)[1], 1130 * ms)  # unchanged: not before 1 s after the last status
+        uv = _view(0.3)[1]
+        uv[7] = np.nan  # 7 points: the message changes ("pose from 7 points"), at once
+        h.frame_handled(uv, 1140 * ms)
+        h.frame_handled(uv, 2140 * ms)  # unchanged, but the period has passed
+        stamps = [rc.stamp_to_ns(d.header.stamp) // ms for d in h.diagnostics]
+        assert stamps == [1000, 1100, 1110, 1120, 1140, 2140]
+        last = h.diagnostics[-1].status[0]
+        assert last.level == rc.OK and "7 points" in last.message
+        assert rc.diagnostic_values(last)["frames"] == "16"  # frames counted whether published or not
+        assert len(h.poses) == 14
+    finally:
+        h.close()

@@ -216,7 +216,7 @@ class VisionSimNode(GraphNode):
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
         cfg = self.config
-        T_camera_object = inverse(T_base_camera) @ cfg.T_base_object
+        T_camera_object = inverse(T_base_camera, check=False) @ cfg.T_base_object  # a unit quaternion's: proper
         uv = image_features(
             cfg.camera, T_camera_object, CUBE_POINTS, cfg.projection_model,  # type: ignore[arg-type]
             cfg.pixel_noise, self._rng,

@@ -53,6 +53,7 @@ from typing import Any, ClassVar, Generic, Self, TypeVar
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -242,7 +243,13 @@ class GraphNode(Node):
     # -- counted communication --------------------------------------------------------------------
 
     def counted_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | int = 10) -> CountedPublisher[Any]:
-        return CountedPublisher(self, self.create_publisher(msg_type, topic, qos))
+        """A :class:`CountedPublisher` without rclpy's two default QoS event handlers (incompatible QoS, incompatible
+        type): each is a waitable that a SingleThreadedExecutor adds to, and checks in, its wait set in Python on
+        every wake of the node, for every publisher (``bench_latency.py``: 0.3 ms of the pose estimator's CPU per
+        frame). A subscription that cannot match one of these publishers still says so: the warning is the
+        subscriber's (rclpy's and rclcpp's default handlers, ``ros2 topic echo``), and this node's own
+        subscriptions keep theirs."""
+        return CountedPublisher(self, self.create_publisher(msg_type, topic, qos, event_callbacks=_NO_EVENT_HANDLERS))
 
     def counted_subscription(
         self,
@@ -305,6 +312,10 @@ def clock_ns(clock: Clock) -> int:
     handle = clock.handle
     with handle:
         return int(handle.get_now().nanoseconds)
+
+
+#: rclpy's publisher event callbacks with neither a callback nor the defaults: no event handler is made
+_NO_EVENT_HANDLERS = PublisherEventCallbacks(use_default_callbacks=False)
 
 
 class DeliveryLedger:
