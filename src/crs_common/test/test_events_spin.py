@@ -1,7 +1,8 @@
-"""``run_node``'s spin with ``CRS_EXECUTOR=events`` (``spin_events_until_shutdown``): an EventsExecutor that
-dispatches the node's subscriptions and timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it
-(the request starts its wake-up timer; the wait's own bound is set to 60 s here), exit 0, no traceback; the
-wake-up timer is gone after the spin.
+"""``run_node``'s spins with ``CRS_EXECUTOR=events`` (``spin_events_until_shutdown``: an EventsExecutor) and
+``CRS_EXECUTOR=lean`` (``spin_lean_until_shutdown``: a LeanExecutor): each dispatches the node's subscriptions and
+timers, and stops at once on SIGINT/SIGTERM while nothing else wakes it (the request starts the events spin's
+wake-up timer, its wait's own bound set to 60 s here; it triggers the lean spin's guard condition, whose wait has
+no bound), exit 0, no traceback; the wake-up entity is gone after the spin.
 
 Signal handlers are per process: each case runs ``run_node`` in a child Python process that reports on stdout.
 The choice by name (``default_spin``) and the refusal of an unknown one are tested here too.
@@ -27,9 +28,10 @@ CHILD = textwrap.dedent(
     import rclpy
     from std_msgs.msg import String
     import crs_common.ros.node as crs_node
-    from crs_common.ros.node import GraphNode, run_node, spin_events_until_shutdown
+    from crs_common.ros.node import GraphNode, run_node, spin_events_until_shutdown, spin_lean_until_shutdown
 
     crs_node._EVENTS_POLL_S = 60.0  # only the wake-up timer can end a wait in time
+    SPIN = {"events": spin_events_until_shutdown, "lean": spin_lean_until_shutdown}[sys.argv[1]]
 
     class Echo(GraphNode):
         def __init__(self):
@@ -49,9 +51,9 @@ CHILD = textwrap.dedent(
                 print("spinning", flush=True)  # a timer fired and its message came back: both dispatched
 
     def run(node, request):
-        timers = len(list(node.timers))
-        spin_events_until_shutdown(node, request)
-        print("stopped", timers, len(list(node.timers)), flush=True)
+        timers, guards = len(list(node.timers)), len(list(node.guards))
+        SPIN(node, request)
+        print("stopped", timers, len(list(node.timers)), guards, len(list(node.guards)), flush=True)
 
     sys.exit(run_node(Echo, ["events_spin"], run=run))
     """
@@ -68,9 +70,10 @@ def _readline(proc: subprocess.Popen[str], deadline: float) -> str:
     raise AssertionError("no line from the child before the deadline")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_the_events_spin_dispatches_and_stops_at_once_on_a_signal(sig: signal.Signals) -> None:
-    proc = subprocess.Popen([sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+@pytest.mark.parametrize(("spin", "sig"), [("events", signal.SIGINT), ("events", signal.SIGTERM),
+                                           ("lean", signal.SIGINT), ("lean", signal.SIGTERM)])  # fmt: skip
+def test_the_events_and_lean_spins_dispatch_and_stop_at_once_on_a_signal(spin: str, sig: signal.Signals) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, spin], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=dict(os.environ))  # fmt: skip
     try:
         assert _readline(proc, time.monotonic() + 120) == "spinning"
@@ -85,7 +88,9 @@ def test_the_events_spin_dispatches_and_stops_at_once_on_a_signal(sig: signal.Si
             proc.wait()
     # the spin returned on the wake-up timer, not on its 60 s bound (a loaded machine may add some delay)
     assert stopped_after < 20.0, f"the spin took {stopped_after:.2f} s to stop after {sig.name}"
-    assert words == ["stopped", "1", "1"], words  # the wake-up timer is destroyed with the spin: the node's only
+    # the node's own timer before and after; the events spin's wake-up timer and the lean spin's wake-up guard
+    # condition are made by the spin and destroyed with it
+    assert words == ["stopped", "1", "1", "0", "0"], words
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
 
@@ -99,7 +104,7 @@ def test_the_executor_is_chosen_by_name_and_an_unknown_name_is_refused(monkeypat
     monkeypatch.setenv(crs_node.EXECUTOR_ENV, "events")
     assert crs_node.default_spin() is crs_node.spin_events_until_shutdown
     monkeypatch.setenv(crs_node.EXECUTOR_ENV, "multi")
-    with pytest.raises(CrsValueError, match="CRS_EXECUTOR: expected one of single, events, got 'multi'"):
+    with pytest.raises(CrsValueError, match="CRS_EXECUTOR: expected one of single, events, lean, got 'multi'"):
         crs_node.default_spin()
 
 
@@ -109,5 +114,5 @@ def test_an_unknown_executor_stops_the_node_before_it_starts() -> None:
     proc = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "CRS_EXECUTOR": "multi"})  # fmt: skip
     assert proc.returncode == 2, proc.stderr
-    assert "cannot start: CRS_EXECUTOR: expected one of single, events, got 'multi'" in proc.stderr + proc.stdout
+    assert "cannot start: CRS_EXECUTOR: expected one of single, events, lean, got 'multi'" in proc.stderr + proc.stdout
     assert "Traceback" not in proc.stderr

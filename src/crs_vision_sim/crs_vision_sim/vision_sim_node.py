@@ -185,19 +185,31 @@ class VisionSimNode(GraphNode):
     def _camera_info(self, stamp: int) -> bytes:
         """The serialised camera_info of the told camera, stamped ``stamp``: written once per camera (it changes
         only with the calibration-error parameters), then restamped."""
+        return self._camera_info_changed(stamp)[0]
+
+    def _camera_info_changed(self, stamp: int) -> tuple[bytes, bool]:
+        """``_camera_info(stamp)`` and whether the told camera changed since the last call."""
         camera = self._told_camera()
-        if self._info is None or self._info[0] != camera:
+        changed = self._info is None or self._info[0] != camera
+        if changed:
             self._info = (camera, rc.camera_info_cdr(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
-        return with_stamp(self._info[1], stamp)
+        assert self._info is not None
+        return with_stamp(self._info[1], stamp), changed
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
         return estimator_camera(self.config.camera, self.config.faults)
 
     def _deliver(self, stamp: int, uv: FloatArray) -> None:
-        """Publish one frame's camera_info and features, stamped with the image time."""
-        self._pub_info.publish(self._camera_info(stamp))
+        """Publish one frame's camera_info and features, stamped with the image time: a changed camera_info before
+        the features (so that the estimator has the new intrinsics for them), an unchanged one after them (the
+        estimator skips it; it is then not in the way of the features)."""
+        info, changed = self._camera_info_changed(stamp)
+        if changed:
+            self._pub_info.publish(info)
         self._pub_features.publish(rc.features_to_polygon_cdr(uv, stamp, itf.FEATURES.frame_id))
+        if not changed:
+            self._pub_info.publish(info)
 
     def _on_camera_pose(self, data: bytes) -> None:
         try:

@@ -550,6 +550,15 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
         node.destroy_timer(wake)
 
 
+def spin_lean_until_shutdown(node: Node, request: ShutdownRequest) -> None:
+    """:func:`spin_until_shutdown` on a :class:`~crs_common.ros.lean_executor.LeanExecutor` (its wait set planned
+    once, plain callbacks called directly), which also stops between two callbacks of one wait once ``request`` is
+    set: ``run_node``'s spin with ``CRS_EXECUTOR=lean``."""
+    from crs_common.ros.lean_executor import LeanExecutor
+
+    spin_until_shutdown(node, request, LeanExecutor(context=node.context, stop=lambda: request.requested))
+
+
 #: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
 #: (default ``single``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
 #: nodes: on a quiet machine the EventsExecutor spin took half the CPU per frame (4.3-5.1 ms against 8.9-10.5)
@@ -558,6 +567,7 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
+    "lean": spin_lean_until_shutdown,
 }
 #: Environment variable naming the spin of :data:`SPINS` for ``run_node`` (``CRS_EXECUTOR=events``).
 EXECUTOR_ENV = "CRS_EXECUTOR"
