@@ -92,3 +92,62 @@ def test_callbacks_run_once_and_a_removed_one_never() -> None:
     assert calls == ["a"] and request.requested and request.signum == signal.SIGTERM
     request.on_request(lambda: calls.append("late"))  # registered after the request: called at once
     assert calls == ["a", "late"]
+
+
+CHILD_HANG = textwrap.dedent(
+    """
+    import os, sys, threading
+    from crs_common.ros.node import GraphNode, run_node
+
+    class Stuck(GraphNode):
+        def __init__(self):
+            super().__init__("shutdown_deadline_stuck", [])
+
+        def destroy_node(self):
+            threading.Event().wait()  # a wait without a deadline in the teardown: never returns
+
+    def run(node, request):
+        print("up", flush=True)
+        request.wait()
+
+    sys.exit(run_node(Stuck, ["stuck"], run=run))
+    """
+)
+
+
+def test_a_teardown_that_never_returns_ends_at_the_deadline_with_the_stacks_and_exit_1() -> None:
+    import os
+    import time
+
+    env = {**os.environ, "CRS_SHUTDOWN_DEADLINE_S": "2"}
+    proc = subprocess.Popen([sys.executable, "-c", CHILD_HANG], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, (proc.returncode, err)
+    assert took >= 2.0, took  # not before the deadline
+    assert "Timeout (0:00:02)!" in err and "in destroy_node" in err, err  # the call it hung in, named
+
+
+def test_the_deadline_is_read_from_the_environment_and_a_bad_value_refused(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import pytest
+
+    from crs_common.ros import node as crs_node
+    from crs_common.validation import CrsValueError
+
+    monkeypatch.delenv(crs_node.SHUTDOWN_DEADLINE_ENV, raising=False)
+    assert crs_node.shutdown_deadline_s() == 60.0
+    monkeypatch.setenv(crs_node.SHUTDOWN_DEADLINE_ENV, "2.5")
+    assert crs_node.shutdown_deadline_s() == 2.5
+    for bad in ("0", "-1", "inf", "nan", "soon"):
+        monkeypatch.setenv(crs_node.SHUTDOWN_DEADLINE_ENV, bad)
+        with pytest.raises(CrsValueError, match=f"expected a number of seconds > 0, got '{bad}'"):
+            crs_node.shutdown_deadline_s()

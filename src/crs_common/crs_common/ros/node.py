@@ -39,6 +39,8 @@ signal during its imports is clean too (see there).
 
 from __future__ import annotations
 
+import faulthandler
+import math
 import os
 import signal
 import socket
@@ -581,6 +583,39 @@ def default_spin() -> Callable[[Node, ShutdownRequest], None]:
     return SPINS[name]
 
 
+#: Environment variable: the shutdown deadline of :func:`arm_shutdown_deadline`, s (default 60).
+SHUTDOWN_DEADLINE_ENV = "CRS_SHUTDOWN_DEADLINE_S"
+_SHUTDOWN_DEADLINE_S = 60.0
+
+
+def shutdown_deadline_s() -> float:
+    """The shutdown deadline, s: :data:`SHUTDOWN_DEADLINE_ENV` if set (a number > 0), else 60."""
+    text = os.environ.get(SHUTDOWN_DEADLINE_ENV) or str(_SHUTDOWN_DEADLINE_S)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or math.isinf(value):
+        raise CrsValueError(f"{SHUTDOWN_DEADLINE_ENV}: expected a number of seconds > 0, got {text!r}")
+    return value
+
+
+def arm_shutdown_deadline() -> None:
+    """Bound the shutdown: if the process still runs :func:`shutdown_deadline_s` s after the request (a call that
+    never returns: a wait without a deadline, a publish or a DDS teardown that blocks), the stacks of all its
+    Python threads are written to stderr (``faulthandler``: "Timeout (0:01:00)!" and one traceback per thread) and
+    it exits with code 1; 10 s later SIGALRM (its default action) ends it even if it hung where faulthandler no
+    longer runs (after the interpreter's finalisation). A request of :func:`run_node` (the watcher thread) arms it.
+    An unbounded hang becomes a failed exit that names the call it hung in."""
+    try:
+        deadline = shutdown_deadline_s()
+    except CrsValueError as exc:
+        os.write(2, f"[crs] {exc}; using {_SHUTDOWN_DEADLINE_S:g} s\n".encode())
+        deadline = _SHUTDOWN_DEADLINE_S
+    faulthandler.dump_traceback_later(deadline, exit=True)
+    signal.alarm(math.ceil(deadline) + 10)
+
+
 def run_node(
     node_factory: Callable[[], NodeT],
     args: list[str] | None = None,
@@ -595,6 +630,7 @@ def run_node(
     return soon after ``request`` is set. See the module docstring for the order and the exit codes.
     """
     request = install_shutdown_handlers()
+    request.on_request(arm_shutdown_deadline)
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger(logger_name)
     node: NodeT | None = None
