@@ -472,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--block", type=int, default=200, help="frames per interleaved block")
     parser.add_argument("--limit", type=float, default=1.5, help="target: graph p99 <= limit x relay p99")
     parser.add_argument("--estimator", default="posit", help="pose_estimator's estimator")
-    parser.add_argument("--executor", choices=("single", "events", "lean"), default="single",
+    parser.add_argument("--executor", choices=("single", "events", "lean"), default="lean",
                         help="the executor of run_node in every process (CRS_EXECUTOR)")
     parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")

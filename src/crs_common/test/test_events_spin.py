@@ -100,6 +100,8 @@ def test_the_executor_is_chosen_by_name_and_an_unknown_name_is_refused(monkeypat
     from crs_common.validation import CrsValueError
 
     monkeypatch.delenv(crs_node.EXECUTOR_ENV, raising=False)
+    assert crs_node.default_spin() is crs_node.spin_lean_until_shutdown
+    monkeypatch.setenv(crs_node.EXECUTOR_ENV, "single")
     assert crs_node.default_spin() is crs_node.spin_until_shutdown
     monkeypatch.setenv(crs_node.EXECUTOR_ENV, "events")
     assert crs_node.default_spin() is crs_node.spin_events_until_shutdown

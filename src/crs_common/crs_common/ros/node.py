@@ -17,8 +17,11 @@ the recorder maps a write failure to exit 1). ``run_node``:
    under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
    wait set``);
 3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
-   ``run(node, request)``, by default :func:`spin_until_shutdown`: a SingleThreadedExecutor spun until the
-   request, woken by a guard condition. With ``CRS_EXECUTOR=events`` (:data:`SPINS`) it is
+   ``run(node, request)``, by default :func:`spin_lean_until_shutdown`: :func:`spin_until_shutdown`, an
+   executor spun until the request, woken by a guard condition, here a
+   :class:`~crs_common.ros.lean_executor.LeanExecutor` (rclpy's single-threaded dispatch with its wait set
+   planned once: 40-60 % less CPU per message); ``CRS_EXECUTOR=single`` gives rclpy's SingleThreadedExecutor
+   itself. With ``CRS_EXECUTOR=events`` (:data:`SPINS`) it is
    :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor``, woken by a zero-period timer of the node
    that the request starts (the executor has no guard conditions, and its ``spin()`` holds the GIL, so the
    loop is ``spin_once``, which releases it); half the CPU per message, but see :data:`SPINS` for why it is
@@ -562,10 +565,12 @@ def spin_lean_until_shutdown(node: Node, request: ShutdownRequest) -> None:
 
 
 #: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
-#: (default ``single``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
+#: (default ``lean``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
 #: nodes: on a quiet machine the EventsExecutor spin took half the CPU per frame (4.3-5.1 ms against 8.9-10.5)
 #: with p99 from 5.8 ms, but two of its five runs had stalls of 3 s and ~190 commands on a stale estimate, and
 #: it has not yet been through a passing shutdown stress run as every node's spin, so it is not the default.
+#: The lean spin (session 5): graph 4.3-5.5 ms, relay 1.7-2.3 ms of CPU per frame against 8.1-8.5 and 4.5-4.9 on
+#: ``single`` in the same runs, no 3-s stall, and a passing shutdown stress run as every node's spin.
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
@@ -576,8 +581,8 @@ EXECUTOR_ENV = "CRS_EXECUTOR"
 
 
 def default_spin() -> Callable[[Node, ShutdownRequest], None]:
-    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``single``)."""
-    name = os.environ.get(EXECUTOR_ENV) or "single"
+    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``lean``)."""
+    name = os.environ.get(EXECUTOR_ENV) or "lean"
     if name not in SPINS:
         raise CrsValueError(f"{EXECUTOR_ENV}: expected one of {', '.join(SPINS)}, got {name!r}")
     return SPINS[name]
