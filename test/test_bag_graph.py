@@ -84,6 +84,9 @@ def test_reestimating_with_the_recorded_estimator_reproduces_it(ekf_bag, tmp_pat
             assert len(a) == len(b) == summary.frames and a == b  # exactly, every float
         posit = [m.message for m in out.read_messages(["/reestimate/posit/object_pose"])]
         assert len(posit) == summary.frames
+        # one status per frame (the re-run's nodes publish /diagnostics on every frame, a live node once a second)
+        assert len(list(out.read_messages(["/reestimate/ekf/diagnostics"]))) == summary.frames
+        assert len(list(out.read_messages(["/diagnostics"]))) < summary.frames
     md = load_metadata(tmp_path / "re")  # the new bag, read by both independent readers
     with AnyReader([tmp_path / "re"]) as ar:
         assert {c.topic: c.msgcount for c in ar.connections} == {t.name: t.message_count for t in md.topics}

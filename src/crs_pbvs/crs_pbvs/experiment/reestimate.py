@@ -7,8 +7,9 @@ reach it. The bag's ``/camera/camera_info`` and ``/camera/features`` messages ar
 one by one in log-time order, each node's clock set to the message's log time (as the in-process graph
 sets it); after each message the run waits until every node has handled it and every message the nodes
 published has been captured (the nodes count both: ``GraphNode``). So a re-run with the estimator of the
-recording reproduces the recorded ``/object_pose``, ``/object_pose_with_covariance`` and the estimator's
-``/diagnostics`` exactly.
+recording reproduces the recorded ``/object_pose`` and ``/object_pose_with_covariance`` exactly. The nodes
+publish ``/diagnostics`` on every frame (``diagnostics_period`` 1 ms, shorter than any frame interval; a live
+node publishes an unchanged status once a second), so the summary's mean reprojection error is over every frame.
 
 The output bag holds the input's messages (``copy_input``) and, per estimator ``name``, the node's output
 topics as ``<namespace>/<name>/object_pose``, ``.../object_pose_with_covariance`` and ``.../diagnostics``,
@@ -50,6 +51,10 @@ OUTPUTS = {
 #: Default namespace of the estimates (``/reestimate/<estimator>/...``).
 DEFAULT_NAMESPACE = "/reestimate"
 _RUNS = itertools.count()
+
+
+#: s: the estimator nodes' diagnostics period here, below any frame interval: a status per frame
+PER_FRAME_DIAGNOSTICS_S = 1e-3
 
 
 class ReestimateError(BagError):
@@ -191,7 +196,11 @@ class _EstimatorRig:
                 self.nodes[name] = PoseEstimatorNode(
                     context=self.context,
                     cli_args=args,
-                    parameter_overrides=[Parameter("estimator", value=name), Parameter("use_sim_time", value=True)],
+                    parameter_overrides=[
+                        Parameter("estimator", value=name),
+                        Parameter("use_sim_time", value=True),
+                        Parameter("diagnostics_period", value=PER_FRAME_DIAGNOSTICS_S),
+                    ],
                 )
             self.feeder = Node("reestimate_feeder", context=self.context)
             self.publishers = {
