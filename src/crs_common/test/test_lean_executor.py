@@ -204,3 +204,14 @@ def test_one_wait_per_message(context: rclpy.Context) -> None:
         executor.shutdown()
         node.destroy_node()
         peer.destroy_node()
+
+
+def test_an_rclpy_without_the_internals_it_uses_is_refused_by_name(
+    context: rclpy.Context, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import crs_common.ros.lean_executor as lean
+
+    assert LeanExecutor(context=context) is not None  # the pinned rclpy has every one of them
+    monkeypatch.setattr(lean, "_EXECUTOR_INTERNALS", (*lean._EXECUTOR_INTERNALS, "_no_such_internal"))
+    with pytest.raises(RuntimeError, match=r"_no_such_internal.*CRS_EXECUTOR=single"):
+        LeanExecutor(context=context)

@@ -105,6 +105,27 @@ def _plain(callback: Any) -> bool:
     return not inspect.iscoroutinefunction(callback)
 
 
+#: The private parts of rclpy's ``Executor`` (7.1.x, the pinned Jazzy wheel) this executor uses, checked when one
+#: is made, so that another rclpy fails at once with a clear error instead of in the middle of a spin.
+_EXECUTOR_INTERNALS = (
+    "_context",
+    "_guard",
+    "_sigint_gc",
+    "_is_shutdown",
+    "_work_tracker",
+    "_tasks",
+    "_tasks_lock",
+    "_make_handler",
+    "_take_timer",
+    "_take_subscription",
+    "_take_guard_condition",
+    "_take_client",
+    "_take_service",
+    "_take_waitable",
+)
+_MODULE_INTERNALS = ("WaitSet",)
+
+
 class LeanExecutor(SingleThreadedExecutor):
     """A single-threaded executor with a wait set planned once; see the module docstring.
 
@@ -114,6 +135,13 @@ class LeanExecutor(SingleThreadedExecutor):
 
     def __init__(self, *, context: Context | None = None, stop: Callable[[], bool] | None = None) -> None:
         super().__init__(context=context)
+        missing = [name for name in _EXECUTOR_INTERNALS if not hasattr(self, name)]
+        missing += [name for name in _MODULE_INTERNALS if not hasattr(_rclpy, name)]
+        if missing:
+            raise RuntimeError(
+                f"LeanExecutor: expected rclpy 7.1 (Jazzy) internals {', '.join(missing)}, not found in this rclpy; "
+                f"set CRS_EXECUTOR=single for rclpy's own SingleThreadedExecutor"
+            )
         self._plan: _Plan | None = None
         self._stop = stop or (lambda: False)
         #: waits done and callbacks run (for tests and benchmarks)
