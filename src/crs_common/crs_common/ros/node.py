@@ -17,8 +17,11 @@ the recorder maps a write failure to exit 1). ``run_node``:
    under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
    wait set``);
 3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
-   ``run(node, request)``, by default :func:`spin_until_shutdown`: a SingleThreadedExecutor spun until the
-   request, woken by a guard condition. With ``CRS_EXECUTOR=events`` (:data:`SPINS`) it is
+   ``run(node, request)``, by default :func:`spin_lean_until_shutdown`: :func:`spin_until_shutdown`, an
+   executor spun until the request, woken by a guard condition, here a
+   :class:`~crs_common.ros.lean_executor.LeanExecutor` (rclpy's single-threaded dispatch with its wait set
+   planned once: 40-60 % less CPU per message); ``CRS_EXECUTOR=single`` gives rclpy's SingleThreadedExecutor
+   itself. With ``CRS_EXECUTOR=events`` (:data:`SPINS`) it is
    :func:`spin_events_until_shutdown`: rclpy's ``EventsExecutor``, woken by a zero-period timer of the node
    that the request starts (the executor has no guard conditions, and its ``spin()`` holds the GIL, so the
    loop is ``spin_once``, which releases it); half the CPU per message, but see :data:`SPINS` for why it is
@@ -39,6 +42,8 @@ signal during its imports is clean too (see there).
 
 from __future__ import annotations
 
+import faulthandler
+import math
 import os
 import signal
 import socket
@@ -53,6 +58,7 @@ from typing import Any, ClassVar, Generic, Self, TypeVar
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
@@ -242,7 +248,13 @@ class GraphNode(Node):
     # -- counted communication --------------------------------------------------------------------
 
     def counted_publisher(self, msg_type: Any, topic: str, qos: QoSProfile | int = 10) -> CountedPublisher[Any]:
-        return CountedPublisher(self, self.create_publisher(msg_type, topic, qos))
+        """A :class:`CountedPublisher` without rclpy's two default QoS event handlers (incompatible QoS, incompatible
+        type): each is a waitable that a SingleThreadedExecutor adds to, and checks in, its wait set in Python on
+        every wake of the node, for every publisher (``bench_latency.py``: 0.3 ms of the pose estimator's CPU per
+        frame). A subscription that cannot match one of these publishers still says so: the warning is the
+        subscriber's (rclpy's and rclcpp's default handlers, ``ros2 topic echo``), and this node's own
+        subscriptions keep theirs."""
+        return CountedPublisher(self, self.create_publisher(msg_type, topic, qos, event_callbacks=_NO_EVENT_HANDLERS))
 
     def counted_subscription(
         self,
@@ -305,6 +317,10 @@ def clock_ns(clock: Clock) -> int:
     handle = clock.handle
     with handle:
         return int(handle.get_now().nanoseconds)
+
+
+#: rclpy's publisher event callbacks with neither a callback nor the defaults: no event handler is made
+_NO_EVENT_HANDLERS = PublisherEventCallbacks(use_default_callbacks=False)
 
 
 class DeliveryLedger:
@@ -539,25 +555,70 @@ def spin_events_until_shutdown(node: Node, request: ShutdownRequest) -> None:
         node.destroy_timer(wake)
 
 
+def spin_lean_until_shutdown(node: Node, request: ShutdownRequest) -> None:
+    """:func:`spin_until_shutdown` on a :class:`~crs_common.ros.lean_executor.LeanExecutor` (its wait set planned
+    once, plain callbacks called directly), which also stops between two callbacks of one wait once ``request`` is
+    set: ``run_node``'s spin with ``CRS_EXECUTOR=lean``."""
+    from crs_common.ros.lean_executor import LeanExecutor
+
+    spin_until_shutdown(node, request, LeanExecutor(context=node.context, stop=lambda: request.requested))
+
+
 #: The spins :func:`run_node` can use when its caller names none, by the value of :data:`EXECUTOR_ENV`
-#: (default ``single``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
+#: (default ``lean``). ``make bench-latency ARGS="--executor events"`` compares them on the three chain
 #: nodes: on a quiet machine the EventsExecutor spin took half the CPU per frame (4.3-5.1 ms against 8.9-10.5)
 #: with p99 from 5.8 ms, but two of its five runs had stalls of 3 s and ~190 commands on a stale estimate, and
 #: it has not yet been through a passing shutdown stress run as every node's spin, so it is not the default.
+#: The lean spin (session 5): graph 4.3-5.5 ms, relay 1.7-2.3 ms of CPU per frame against 8.1-8.5 and 4.5-4.9 on
+#: ``single`` in the same runs, no 3-s stall, and a passing shutdown stress run as every node's spin.
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
+    "lean": spin_lean_until_shutdown,
 }
 #: Environment variable naming the spin of :data:`SPINS` for ``run_node`` (``CRS_EXECUTOR=events``).
 EXECUTOR_ENV = "CRS_EXECUTOR"
 
 
 def default_spin() -> Callable[[Node, ShutdownRequest], None]:
-    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``single``)."""
-    name = os.environ.get(EXECUTOR_ENV) or "single"
+    """The spin of :data:`SPINS` that :data:`EXECUTOR_ENV` names (unset or empty: ``lean``)."""
+    name = os.environ.get(EXECUTOR_ENV) or "lean"
     if name not in SPINS:
         raise CrsValueError(f"{EXECUTOR_ENV}: expected one of {', '.join(SPINS)}, got {name!r}")
     return SPINS[name]
+
+
+#: Environment variable: the shutdown deadline of :func:`arm_shutdown_deadline`, s (default 60).
+SHUTDOWN_DEADLINE_ENV = "CRS_SHUTDOWN_DEADLINE_S"
+_SHUTDOWN_DEADLINE_S = 60.0
+
+
+def shutdown_deadline_s() -> float:
+    """The shutdown deadline, s: :data:`SHUTDOWN_DEADLINE_ENV` if set (a number > 0), else 60."""
+    text = os.environ.get(SHUTDOWN_DEADLINE_ENV) or str(_SHUTDOWN_DEADLINE_S)
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or math.isinf(value):
+        raise CrsValueError(f"{SHUTDOWN_DEADLINE_ENV}: expected a number of seconds > 0, got {text!r}")
+    return value
+
+
+def arm_shutdown_deadline() -> None:
+    """Bound the shutdown: if the process still runs :func:`shutdown_deadline_s` s after the request (a call that
+    never returns: a wait without a deadline, a publish or a DDS teardown that blocks), the stacks of all its
+    Python threads are written to stderr (``faulthandler``: "Timeout (0:01:00)!" and one traceback per thread) and
+    it exits with code 1; 10 s later SIGALRM (its default action) ends it even if it hung where faulthandler no
+    longer runs (after the interpreter's finalisation). A request of :func:`run_node` (the watcher thread) arms it.
+    An unbounded hang becomes a failed exit that names the call it hung in."""
+    try:
+        deadline = shutdown_deadline_s()
+    except CrsValueError as exc:
+        os.write(2, f"[crs] {exc}; using {_SHUTDOWN_DEADLINE_S:g} s\n".encode())
+        deadline = _SHUTDOWN_DEADLINE_S
+    faulthandler.dump_traceback_later(deadline, exit=True)
+    signal.alarm(math.ceil(deadline) + 10)
 
 
 def run_node(
@@ -574,6 +635,7 @@ def run_node(
     return soon after ``request`` is set. See the module docstring for the order and the exit codes.
     """
     request = install_shutdown_handlers()
+    request.on_request(arm_shutdown_deadline)
     rclpy.init(args=sys.argv if args is None else args, signal_handler_options=SignalHandlerOptions.NO)
     logger = rclpy.logging.get_logger(logger_name)
     node: NodeT | None = None
