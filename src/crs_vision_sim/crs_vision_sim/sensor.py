@@ -3,9 +3,9 @@
 This is the vision_sim node's core and what the ROS-free closed-loop check uses, so both see the same images.
 :func:`image_features` checks its inputs on every call; :class:`FeatureProjector` checks the camera, object
 points and model once and then projects trusted poses (the closed loop's, computed from the kinematics) with
-no per-call re-validation. Both take one vectorised projection when every point is in front of the camera
-and inside the image (the common case) and fall back to the masked :meth:`PinholeCamera.features` otherwise;
-the two paths give bit-identical pixels (the same floating-point operations in the same order).
+no per-call re-validation. Both take a lean projection (on Python floats) when every point is in front of the
+camera and inside the image (the common case) and fall back to the masked :meth:`PinholeCamera.features`
+otherwise; the two paths give bit-identical pixels (the same floating-point operations in the same order).
 """
 
 from __future__ import annotations
@@ -57,15 +57,14 @@ class FeatureProjector:
         return _features(self.camera, self._intrinsics, P_c, self.model, float(T[2, 3]), self.pixel_noise, self.rng)
 
 
-#: (u0, v0, fx, fy, width, height, min_depth, [fx, fy], [u0, v0]): the camera's numbers, the last two as arrays
-_Intrinsics = tuple[float, float, float, float, int, int, float, FloatArray, FloatArray]
+#: (u0, v0, fx, fy, width, height, min_depth): the camera's numbers as Python floats and ints
+_Intrinsics = tuple[float, float, float, float, int, int, float]
 
 
 def _intrinsics(camera: PinholeCamera) -> _Intrinsics:
     u0, v0 = camera.principal_point
     fx, fy = camera.fx, camera.fy
-    return (float(u0), float(v0), fx, fy, camera.width, camera.height, camera.min_depth, np.array([fx, fy]),
-            np.array([float(u0), float(v0)]))  # fmt: skip
+    return float(u0), float(v0), float(fx), float(fy), int(camera.width), int(camera.height), float(camera.min_depth)
 
 
 def _features(
@@ -93,26 +92,25 @@ def _lean_features(
     """The common case of :meth:`PinholeCamera.features`: every point in front of the camera and in the image.
 
     Returns None when some point is not (the caller then takes the masked general path). The pixels are
-    computed with the operations of :meth:`PinholeCamera._pixels` (``u0 + fx * (X / Z)``, on both columns at
-    once; IEEE products and sums commute), so they are bit-identical to the general path's.
+    computed with the operations of :meth:`PinholeCamera._pixels` (``u0 + fx * (X / Z)``), on Python floats
+    (a handful of points: cheaper than a dozen ufunc calls; IEEE quotients, products and sums, so they are
+    bit-identical to the general path's).
     """
-    _, _, _, _, width, height, min_depth, focal, centre = intrinsics
-    if not np.minimum.reduce(P_c[:, 2]) >= min_depth:  # also False for a NaN depth (NaN propagates)
-        return None
-    uv = P_c[:, :2] / P_c[:, 2:]
-    uv *= focal
-    uv += centre
-    (u_min, v_min), (u_max, v_max) = np.minimum.reduce(uv).tolist(), np.maximum.reduce(uv).tolist()
-    if not (u_min >= 0 and u_max < width and v_min >= 0 and v_max < height):  # NaN: False
-        return None
+    u0, v0, fx, fy, width, height, min_depth = intrinsics
+    rows = P_c.tolist()
+    uv: list[tuple[float, float]] = []
+    for x, y, z in rows:
+        if not z >= min_depth or z == 0.0:  # also for a NaN depth; z = 0 (a min_depth <= 0): the general path
+            return None
+        u, v = u0 + fx * (x / z), v0 + fy * (y / z)
+        if not (0 <= u < width and 0 <= v < height):  # NaN: False
+            return None
+        uv.append((u, v))
     if perspective:
-        return uv
+        return np.array(uv)
     if not reference_depth >= min_depth:
         return None
-    uv = P_c[:, :2] / reference_depth
-    uv *= focal
-    uv += centre
-    return uv
+    return np.array([(u0 + fx * (x / reference_depth), v0 + fy * (y / reference_depth)) for x, y, _ in rows])
 
 
 def image_features(

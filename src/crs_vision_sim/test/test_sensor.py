@@ -119,3 +119,16 @@ def test_projector_checks_its_inputs_once():
         FeatureProjector("camera")  # type: ignore[arg-type]
     with pytest.raises(CameraError, match="projection model"):
         image_features(cam, T_camera_object, model="fisheye")  # type: ignore[arg-type]
+
+
+def test_lean_path_leaves_a_point_at_zero_depth_to_the_general_path():
+    # with min_depth 0 a point at z = 0 is "in front": the float path must not divide by it (ZeroDivisionError)
+    # but hand the frame to the masked general path, which gives that point a NaN row as before
+    cam = PinholeCamera(min_depth=0.0)
+    T = np.eye(4)
+    points = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.5], [0.0, 0.01, 0.6]])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = _general_path(cam, T, points, "perspective")
+        got = FeatureProjector(cam, points).project(T)
+    assert np.isnan(got[0]).all()
+    np.testing.assert_array_equal(got, expected)
