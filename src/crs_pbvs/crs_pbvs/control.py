@@ -248,6 +248,26 @@ class ControlOutput:
         return float(np.linalg.norm(self.error[3:]))
 
 
+_new_output = object.__new__
+
+
+def _output(
+    joint_velocities: FloatArray, status: ControlStatus, error: FloatArray, condition_number: float, gain: float,
+    converged: bool, velocity_scale: float = 1.0, singularity_scale: float = 1.0, damping: float = 0.0,
+    limited_joints: tuple[bool, ...] = (False,) * N_JOINTS, blocked_joints: tuple[bool, ...] = (False,) * N_JOINTS,
+) -> ControlOutput:  # fmt: skip
+    """``ControlOutput(...)`` for the step's hot path: the instance's dict filled in one update instead of the
+    frozen dataclass's eleven ``object.__setattr__`` calls (it has no ``__post_init__``); the same fields in the
+    same order, equality, repr and immutability (tested against the constructor)."""
+    out: ControlOutput = _new_output(ControlOutput)
+    out.__dict__.update(
+        joint_velocities=joint_velocities, status=status, error=error, condition_number=condition_number, gain=gain,
+        converged=converged, velocity_scale=velocity_scale, singularity_scale=singularity_scale, damping=damping,
+        limited_joints=limited_joints, blocked_joints=blocked_joints,
+    )  # fmt: skip
+    return out
+
+
 # -- the error, eqs. (24)-(26) ----------------------------------------------------------------------
 
 
@@ -850,7 +870,7 @@ def _command(
         status = ControlStatus.DECELERATING_SINGULARITY
     else:
         status = ControlStatus.SERVOING
-    return ControlOutput(
+    return _output(
         np.array([v + 0.0 for v in x]),  # no negative zeros
         status,
         e,
@@ -1041,7 +1061,7 @@ class PBVSController:
             self.start_time = float(t)
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
-            return ControlOutput(
+            return _output(
                 joint_velocities=np.zeros(N_JOINTS),
                 status=ControlStatus.NO_ESTIMATE,
                 error=np.full(6, np.nan),
@@ -1116,7 +1136,7 @@ class PBVSController:
             if self._holding:  # the command is zero: the law is not evaluated, only the condition number
                 if self.converged_at is None:
                     self.converged_at = float(t)
-                return ControlOutput(
+                return _output(
                     joint_velocities=np.zeros(N_JOINTS),
                     status=ControlStatus.CONVERGED,
                     error=e,

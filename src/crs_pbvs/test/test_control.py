@@ -391,3 +391,31 @@ def test_controller_rejects_bad_construction():
         PBVSController(ControllerConfig(), np.zeros((4, 4)), np.eye(4))
     with pytest.raises(ControlError, match="config"):
         PBVSController({"gain": 1.0}, np.eye(4), np.eye(4))  # type: ignore[arg-type]
+
+
+def test_output_fast_constructor_matches_the_dataclass():
+    # control._output fills the frozen dataclass's dict at once: the same fields (names, order, values), the
+    # same repr, and the instance stays frozen
+    import dataclasses
+
+    from crs_pbvs.control import ControlOutput, ControlStatus, _output
+
+    rng = np.random.default_rng(41)
+    statuses = list(ControlStatus)
+    for _ in range(300):
+        values = (
+            rng.normal(size=5), statuses[int(rng.integers(len(statuses)))], rng.normal(size=6),
+            float(rng.uniform(1, 9)), float(rng.uniform(0, 2)), bool(rng.integers(2)), float(rng.uniform()),
+            float(rng.uniform()), float(rng.uniform()), tuple(bool(b) for b in rng.integers(2, size=5)),
+            tuple(bool(b) for b in rng.integers(2, size=5)),
+        )  # fmt: skip
+        fast, ref = _output(*values), ControlOutput(*values)
+        assert type(fast) is ControlOutput
+        assert list(vars(fast)) == list(vars(ref)) == [f.name for f in dataclasses.fields(ControlOutput)]
+        for name in vars(ref):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name))
+        assert repr(fast) == repr(ref)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            fast.gain = 0.0  # type: ignore[misc]
+    defaults = _output(np.zeros(5), ControlStatus.SERVOING, np.zeros(6), 1.0, 1.0, False)
+    assert repr(defaults) == repr(ControlOutput(np.zeros(5), ControlStatus.SERVOING, np.zeros(6), 1.0, 1.0, False))
