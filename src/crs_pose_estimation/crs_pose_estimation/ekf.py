@@ -75,7 +75,7 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.linalg.lapack import dposv
+from scipy.linalg.lapack import dgesv
 from scipy.special import gammaincinv  # chi2.ppf without importing scipy.stats (~1.5 CPU-s per process)
 
 from crs_common.se3 import (
@@ -237,8 +237,10 @@ class PoseEKF:
         self._P_h_chart = self._P_h.copy()  # [R_ref P_o 1]: the model points seen in the chart
         self._R_ref = np.eye(3)
         self._R_ref_rows = self._R_ref.tolist()
-        self._pixel_var_eye: dict[int, FloatArray] = {}
         self._pixel_var = self.pixel_sigma**2
+        self._pixel_var_eye6 = self._pixel_var * np.eye(6)
+        self._rhs_t = np.zeros((13, 7))  # right-hand sides of _correction, transposed: [:12, 1:] written per call
+        self._rhs_t[12, 0] = 1.0
         self._all_points = np.ones(n_obj, dtype=bool)  # point_mask of a frame with every point used (read-only)
         self._all_points.setflags(write=False)
         self._all_points_shape = (n_obj, 2) if self.min_points <= n_obj else ()  # () : no fast path
@@ -511,10 +513,11 @@ class PoseEKF:
             self._transition = (dt, A, At, Q)
         return A @ self._x, A @ self._P @ At + Q
 
-    def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20).
+    def _project(self, pose: FloatArray, P_h: FloatArray) -> FloatArray:
+        """The pixels ``(u, v)`` and their derivatives over ``Z``, ``D`` (m, 3, 7), of the points ``P_h = [P_o 1]``.
 
-        One product ``P_h W`` gives, per point, ``p = K (R P_o + t)`` (K the camera matrix) and its
+        ``G(w)`` (eq. (17)) is ``D[:, :2, 0]``; ``dG/dpose`` (eq. (20)) is ``D[:, :2, 1:] - D[:, :2, :1] D[:, 2:,
+        1:]`` (:meth:`_measure`). One product ``P_h W`` gives, per point, ``p = K (R P_o + t)`` (K the camera matrix) and its
         derivatives: ``dP_c/dt = I`` and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi) P_o`` of
         the closed-form ``R`` of eq. (1), times K. Then ``(u, v) = (p_0, p_1) / Z`` and ``d(u, v) = (dp_01 -
         (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0, 1)).
@@ -546,15 +549,32 @@ class PoseEKF:
         )
         D = (P_h @ self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
         Z = D[:, 2, 0]
-        if np.minimum.reduce(Z) <= self.camera.min_depth:  # Z.min() without its Python wrapper
+        if min(Z.tolist()) <= self.camera.min_depth:
             raise BehindCameraError(
                 f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
                 f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
             )
-        D *= (1.0 / Z)[:, None, None]  # now D[j, :2, 0] = (u, v), D[j, 2, 0] = 1 and the derivatives over Z
+        D *= (1.0 / Z)[:, None, None]  # now D[j, :2, 0] = (u, v), D[j, 2, 0] ~ 1 and the derivatives over Z
+        return D
+
+    def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20)."""
+        D = self._project(pose, P_h)
         g = D[:, :2, :1]
         H = D[:, :2, 1:] - g * D[:, 2:, 1:]
         return g.reshape(-1), H.reshape(-1, 6)
+
+    def _innovation_and_jacobian(self, pose: FloatArray, P_h: FloatArray, uv: FloatArray) -> FloatArray:
+        """``[nu | C]`` (2m, 7): the innovation ``z - G(w)`` (px) and ``C = dG/dpose`` of :meth:`_measure`.
+
+        ``C`` is :meth:`_measure`'s (the same operations, bit for bit); both in one buffer so that one product
+        ``[nu | C]^T [nu | C]`` gives ``nu.nu``, ``C^T nu`` and ``C^T C`` (:meth:`_correction`).
+        """
+        D = self._project(pose, P_h)
+        g = D[:, :2, :1]
+        out = D[:, :2, :] - g * D[:, 2:, :]  # column 0 (~0) is overwritten by nu below
+        np.subtract(uv.reshape(-1, 2, 1), g, out=out[:, :, :1])
+        return out.reshape(-1, 7)
 
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``C = dG/dpose`` (2m,6) over ``[x, y, z, phi, alpha, psi]`` (eqs. (17), (20)).
@@ -610,28 +630,22 @@ class PoseEKF:
                 raise NotEnoughPointsError(self.min_points, m, "ekf")
             full = m == len(mask)
         x, P = self._predict(dt)
-        z = (uv if full else uv[mask]).reshape(-1)
-        g, Hp = self._measure(x[:6], self._P_h_chart if full else self._P_h_chart[mask])
-        # B = [P H^T | nu]^T (13, 2m), written in place: the right-hand sides of one Cholesky solve
-        B = np.empty((13, 2 * m))
-        PHt = np.matmul(P[:, :6], Hp.T, out=B[:12])  # (12, 2m)
-        nu = np.subtract(z, g, out=B[12])
-        S = Hp @ PHt[:6]
-        S += self._pixel_variance_eye(2 * m)  # + R = pixel_sigma^2 I
-        # [K^T | S^-1 nu] from one LAPACK posv (Cholesky of the SPD S; no explicit inverse)
-        _, X, info = dposv(S, B.T)
-        if info != 0:
-            raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
-        nis = float(nu @ X[:, 12])
+        P_h = self._P_h_chart
+        Cn = self._innovation_and_jacobian(x[:6], P_h if full else P_h[mask], uv if full else uv[mask])
+        KK, nis = self._correction(Cn, P)
         used = mask
         gated = 0
         # Per-point gate. A point's d_j = nu_j^T S_jj^-1 nu_j never exceeds the frame's NIS (a marginal
         # Mahalanobis distance is at most the joint one), so only a frame with NIS above the point gate can
         # hold an outlier: the usual frame pays one comparison.
         if nis > self._point_gate:
-            diag = np.diagonal(S)  # the (2,2) blocks [[a, b], [b, c]] from S's two diagonals
-            a, c, b = diag[0::2], diag[1::2], np.diagonal(S, 1)[0::2]
-            nu_u, nu_v = nu[0::2], nu[1::2]
+            C = Cn[:, 1:]
+            CP = C @ P[:6, :6]  # the (2,2) blocks [[a, b], [b, c]] of S = C P C^T + R, row by row
+            var = self._pixel_var
+            a = np.einsum("ij,ij->i", CP[0::2], C[0::2]) + var
+            c = np.einsum("ij,ij->i", CP[1::2], C[1::2]) + var
+            b = np.einsum("ij,ij->i", CP[0::2], C[1::2])
+            nu_u, nu_v = Cn[0::2, 0], Cn[1::2, 0]
             keep = (c * nu_u * nu_u - 2.0 * b * nu_u * nu_v + a * nu_v * nu_v) <= self._point_gate * (a * c - b * b)
             if not keep.all():
                 gated = m - int(np.count_nonzero(keep))
@@ -641,24 +655,19 @@ class PoseEKF:
                 self._stamp = stamp
                 self.point_mask, self.gated_points = used, gated
                 if m < self.min_points:  # too few points agree with the prediction: reject the frame
-                    self.innovation, self.nis, self.n_points = nu.copy(), math.inf, m
+                    self.innovation, self.nis, self.n_points = Cn[:, 0].copy(), math.inf, m
                     return self._reject(x, P)
-                rows = np.repeat(keep, 2)
-                nu, Hp, PHt = nu[rows], Hp[rows], PHt[:, rows]
-                _, X, info = dposv(S[np.ix_(rows, rows)], np.concatenate((PHt, nu[None, :])).T)
-                if info != 0:
-                    raise EstimationError("PoseEKF.update: innovation covariance not positive definite")
-                nis = float(nu @ X[:, 12])
-        self.innovation, self.nis, self.n_points = nu, nis, m
+                Cn = Cn[np.repeat(keep, 2)]
+                KK, nis = self._correction(Cn, P)
+        self.innovation, self.nis, self.n_points = Cn[:, 0], nis, m
         self.point_mask, self.gated_points = used, gated
         self._stamp = stamp
         if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
             return self._reject(x, P)
-        # K = P H^T S^-1 = X[:, :12]^T (12, 2m), eq. (21); eq. (22): x += K nu (x is the prediction's own array)
-        x += PHt @ X[:, 12]
-        # eq. (23) as P - K (P H^T)^T = P - (P H^T) K^T: equal to the Joseph form (I - KH) P (I - KH)^T + K R K^T
-        # for this (optimal) gain, since K S K^T = K (P H^T)^T; symmetrised (Pn + Pn^T) / 2
-        Pn = P - PHt @ X[:, :12]
+        # eq. (22): x += K nu (x is the prediction's own array); eq. (23) as P - K C P, which for this (optimal)
+        # gain equals the Joseph form (I - KC) P (I - KC)^T + K R K^T (K S K^T = K C P); symmetrised (Pn + Pn^T)/2
+        x += KK[:, 12]
+        Pn = P - KK[:, :12]
         Pn += Pn.T
         Pn *= 0.5
         self._x, self._P = x, Pn
@@ -666,6 +675,33 @@ class PoseEKF:
         self.consecutive_rejections = 0
         self.n_updates += 1
         return self._finish()
+
+    def _correction(self, Cn: FloatArray, P: FloatArray) -> tuple[FloatArray, float]:
+        """``[K C P | K nu]`` (12, 13) and the NIS ``nu^T S^-1 nu`` from ``Cn = [nu | C]`` (2m, 7), eqs. (21)-(23).
+
+        The measurement sees only the 6 pose states (``H = [C 0]``) and ``R = s^2 I`` (s = pixel_sigma), so the
+        (2m, 2m) ``S = C P_pp C^T + s^2 I`` need not be formed: by the push-through identity ``C^T (C P_pp C^T +
+        s^2 I)^-1 = (C^T C P_pp + s^2 I)^-1 C^T``, the gain is ``K = P[:, :6] A^-1 C^T`` with the (6, 6) ``A =
+        C^T C P_pp + s^2 I`` (eigenvalues those of the SPD ``P_pp^1/2 C^T C P_pp^1/2 + s^2 I``, all >= s^2), and
+        ``[K C P | K nu] = P[:, :6] A^-1 [C^T C P[:6, :] | C^T nu]``: one (7, 7) product ``Cn^T Cn``, one LU solve
+        (LAPACK ``gesv``) with 13 right-hand sides, one (12, 6) product. With ``I - C K = s^2 S^-1`` (from ``S -
+        C P_pp C^T = s^2 I``), ``nu^T S^-1 nu = nu^T (nu - C (K nu)_pose) / s^2 = (nu.nu - (C^T nu).(K nu)_pose) /
+        s^2``. Tested against the textbook filter (explicit S^-1 and the Joseph form) in ``test_fast_paths.py``.
+        """
+        G = Cn.T @ Cn  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
+        # The system in Fortran order (what LAPACK takes without a copy): the C-ordered transposes A^T, R^T
+        rhs_t = self._rhs_t  # [[0, P[:6, :]^T], [1, 0]] (13, 7): the constant entries set in __init__
+        rhs_t[:12, 1:] = P[:6].T
+        R_t = rhs_t @ G[1:].T  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
+        A_t = R_t[:6] + self._pixel_var_eye6
+        _, _, Y, info = dgesv(A_t.T, R_t.T, 1, 1)  # overwrite_a, overwrite_b (positional: f2py's keywords cost)
+        if info != 0:
+            raise EstimationError("PoseEKF.update: singular (C^T C P_pp + R) in the gain (covariance not PSD)")
+        KK = P[:, :6] @ Y
+        g0, g1, g2, g3, g4, g5 = G[1:, 0].tolist()
+        d0, d1, d2, d3, d4, d5 = KK[:6, 12].tolist()
+        nis = (float(G[0, 0]) - (g0 * d0 + g1 * d1 + g2 * d2 + g3 * d3 + g4 * d4 + g5 * d5)) / self._pixel_var
+        return KK, nis
 
     def _reject(self, x: FloatArray, P: FloatArray) -> FloatArray:
         """Keep the prediction (``x``, ``P``) as the state: the frame was rejected."""
@@ -677,7 +713,7 @@ class PoseEKF:
     def _finish(self) -> FloatArray:
         """Wrap the angles into [-pi, pi), re-centre the chart if needed, and return ``T_camera_object``."""
         x = self._x
-        a, b, c = x[3:6].tolist()
+        tx, ty, tz, a, b, c = x[:6].tolist()
         if not (-math.pi <= a < math.pi and -math.pi <= b < math.pi and -math.pi <= c < math.pi):
             x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi  # only when outside (rounding otherwise)
             a, b, c = x[3:6].tolist()
@@ -686,23 +722,10 @@ class PoseEKF:
             a = b = c = 0.0
         # R(theta_c) R_ref on floats: the rows of R(theta_c) (eq. (1)) times the columns of R_ref
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._R_ref_rows
-        tx, ty, tz = x[:3].tolist()
-        rows = []
-        for q0, q1, q2 in rotation_zyx_rows(a, b, c):
-            rows.append(
-                [q0 * p00 + q1 * p10 + q2 * p20, q0 * p01 + q1 * p11 + q2 * p21, q0 * p02 + q1 * p12 + q2 * p22]
-            )
-        rows[0].append(tx)
-        rows[1].append(ty)
-        rows[2].append(tz)
-        rows.append([0.0, 0.0, 0.0, 1.0])
-        return np.array(rows)
-
-    def _pixel_variance_eye(self, dim: int) -> FloatArray:
-        """``pixel_sigma^2 I`` (dim, dim), the measurement covariance R, built once per dimension (read-only)."""
-        R = self._pixel_var_eye.get(dim)
-        if R is None:
-            R = (self.pixel_sigma**2) * np.eye(dim)
-            R.setflags(write=False)
-            self._pixel_var_eye[dim] = R
-        return R
+        (q00, q01, q02), (q10, q11, q12), (q20, q21, q22) = rotation_zyx_rows(a, b, c)
+        return np.array((
+            q00 * p00 + q01 * p10 + q02 * p20, q00 * p01 + q01 * p11 + q02 * p21, q00 * p02 + q01 * p12 + q02 * p22, tx,
+            q10 * p00 + q11 * p10 + q12 * p20, q10 * p01 + q11 * p11 + q12 * p21, q10 * p02 + q11 * p12 + q12 * p22, ty,
+            q20 * p00 + q21 * p10 + q22 * p20, q20 * p01 + q21 * p11 + q22 * p21, q20 * p02 + q21 * p12 + q22 * p22, tz,
+            0.0, 0.0, 0.0, 1.0,
+        )).reshape(4, 4)  # fmt: skip
