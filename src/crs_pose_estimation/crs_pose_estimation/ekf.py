@@ -514,14 +514,14 @@ class PoseEKF:
         return A @ self._x, A @ self._P @ At + Q
 
     def _project(self, pose: FloatArray, P_h: FloatArray) -> FloatArray:
-        """The pixels ``(u, v)`` and their derivatives over ``Z``, ``D`` (m, 3, 7), of the points ``P_h = [P_o 1]``.
+        """``D`` (m, 3, 7): the pixels ``(u, v)`` of the points ``P_h = [P_o 1]`` (m,4) and their derivatives, over Z.
 
-        ``G(w)`` (eq. (17)) is ``D[:, :2, 0]``; ``dG/dpose`` (eq. (20)) is ``D[:, :2, 1:] - D[:, :2, :1] D[:, 2:,
-        1:]`` (:meth:`_measure`). One product ``P_h W`` gives, per point, ``p = K (R P_o + t)`` (K the camera matrix) and its
-        derivatives: ``dP_c/dt = I`` and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi) P_o`` of
-        the closed-form ``R`` of eq. (1), times K. Then ``(u, v) = (p_0, p_1) / Z`` and ``d(u, v) = (dp_01 -
-        (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0, 1)).
-        ``W`` is a buffer of the filter: only its 39 pose-dependent entries are written per call.
+        ``G(w)`` (eq. (17)) is ``D[:, :2, 0]`` and ``dG/dpose`` (eq. (20)) is ``D[:, :2, 1:] - D[:, :2, :1] D[:, 2:,
+        1:]`` (:meth:`_measure`). One product ``P_h W`` gives, per point, ``p = K (R P_o + t)`` (K the camera
+        matrix) and its derivatives: ``dP_c/dt = I`` and ``dP_c/d(phi, alpha, psi) = (dR/dphi, dR/dalpha, dR/dpsi)
+        P_o`` of the closed-form ``R`` of eq. (1), times K. Then ``(u, v) = (p_0, p_1) / Z`` and ``d(u, v) = (dp_01
+        - (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0,
+        1)). ``W`` is a buffer of the filter: only its 33 pose-dependent entries are written per call.
         """
         tx, ty, tz, phi, alpha, psi = pose.tolist()
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_zyx_rows(phi, alpha, psi)  # R of eq. (1)
