@@ -511,7 +511,8 @@ class PoseEKF:
             else:
                 Q = self._q_discrete
             self._transition = (dt, A, At, Q)
-        return A @ self._x, A @ self._P @ At + Q
+        # np.dot: for these small operands BLAS through np.dot costs less per call than the matmul ufunc
+        return np.dot(A, self._x), np.dot(np.dot(A, self._P), At) + Q
 
     def _project(self, pose: FloatArray, P_h: FloatArray) -> FloatArray:
         """``D`` (m, 3, 7): the pixels ``(u, v)`` of the points ``P_h = [P_o 1]`` (m,4) and their derivatives, over Z.
@@ -547,7 +548,7 @@ class PoseEKF:
             r22, a22, -r21,
             fx * tx + cx * tz, fy * ty + cy * tz, tz,  # b = 1
         )
-        D = (P_h @ self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
+        D = np.dot(P_h, self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
         Z = D[:, 2, 0]
         if min(Z.tolist()) <= self.camera.min_depth:
             raise BehindCameraError(
@@ -632,7 +633,7 @@ class PoseEKF:
         x, P = self._predict(dt)
         P_h = self._P_h_chart
         Cn = self._innovation_and_jacobian(x[:6], P_h if full else P_h[mask], uv if full else uv[mask])
-        KK, nis = self._correction(Cn, P)
+        KK_t, nis = self._correction(Cn, P)
         used = mask
         gated = 0
         # Per-point gate. A point's d_j = nu_j^T S_jj^-1 nu_j never exceeds the frame's NIS (a marginal
@@ -658,7 +659,7 @@ class PoseEKF:
                     self.innovation, self.nis, self.n_points = Cn[:, 0].copy(), math.inf, m
                     return self._reject(x, P)
                 Cn = Cn[np.repeat(keep, 2)]
-                KK, nis = self._correction(Cn, P)
+                KK_t, nis = self._correction(Cn, P)
         self.innovation, self.nis, self.n_points = Cn[:, 0], nis, m
         self.point_mask, self.gated_points = used, gated
         self._stamp = stamp
@@ -666,8 +667,8 @@ class PoseEKF:
             return self._reject(x, P)
         # eq. (22): x += K nu (x is the prediction's own array); eq. (23) as P - K C P, which for this (optimal)
         # gain equals the Joseph form (I - KC) P (I - KC)^T + K R K^T (K S K^T = K C P); symmetrised (Pn + Pn^T)/2
-        x += KK[:, 12]
-        Pn = P - KK[:, :12]
+        x += KK_t[12]
+        Pn = P - KK_t[:12]  # (K C P)^T: the same after the symmetrisation
         Pn += Pn.T
         Pn *= 0.5
         self._x, self._P = x, Pn
@@ -677,7 +678,7 @@ class PoseEKF:
         return self._finish()
 
     def _correction(self, Cn: FloatArray, P: FloatArray) -> tuple[FloatArray, float]:
-        """``[K C P | K nu]`` (12, 13) and the NIS ``nu^T S^-1 nu`` from ``Cn = [nu | C]`` (2m, 7), eqs. (21)-(23).
+        """``[K C P | K nu]^T`` (13, 12) and the NIS ``nu^T S^-1 nu`` from ``Cn = [nu | C]`` (2m, 7), eqs. (21)-(23).
 
         The measurement sees only the 6 pose states (``H = [C 0]``) and ``R = s^2 I`` (s = pixel_sigma), so the
         (2m, 2m) ``S = C P_pp C^T + s^2 I`` need not be formed: by the push-through identity ``C^T (C P_pp C^T +
@@ -688,20 +689,21 @@ class PoseEKF:
         C P_pp C^T = s^2 I``), ``nu^T S^-1 nu = nu^T (nu - C (K nu)_pose) / s^2 = (nu.nu - (C^T nu).(K nu)_pose) /
         s^2``. Tested against the textbook filter (explicit S^-1 and the Joseph form) in ``test_fast_paths.py``.
         """
-        G = Cn.T @ Cn  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
+        G = np.dot(Cn.T, Cn)  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
         # The system in Fortran order (what LAPACK takes without a copy): the C-ordered transposes A^T, R^T
         rhs_t = self._rhs_t  # [[0, P[:6, :]^T], [1, 0]] (13, 7): the constant entries set in __init__
         rhs_t[:12, 1:] = P[:6].T
-        R_t = rhs_t @ G[1:].T  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
+        R_t = np.dot(rhs_t, G[1:].T)  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
         A_t = R_t[:6] + self._pixel_var_eye6
         _, _, Y, info = dgesv(A_t.T, R_t.T, 1, 1)  # overwrite_a, overwrite_b (positional: f2py's keywords cost)
         if info != 0:
             raise EstimationError("PoseEKF.update: singular (C^T C P_pp + R) in the gain (covariance not PSD)")
-        KK = P[:, :6] @ Y
+        # [K C P | K nu]^T = Y^T P[:6, :] with the rows of P (P[:, :6] = P[:6, :]^T to rounding: P is symmetric)
+        KK_t = np.dot(Y.T, P[:6])
         g0, g1, g2, g3, g4, g5 = G[1:, 0].tolist()
-        d0, d1, d2, d3, d4, d5 = KK[:6, 12].tolist()
+        d0, d1, d2, d3, d4, d5 = KK_t[12, :6].tolist()
         nis = (float(G[0, 0]) - (g0 * d0 + g1 * d1 + g2 * d2 + g3 * d3 + g4 * d4 + g5 * d5)) / self._pixel_var
-        return KK, nis
+        return KK_t, nis
 
     def _reject(self, x: FloatArray, P: FloatArray) -> FloatArray:
         """Keep the prediction (``x``, ``P``) as the state: the frame was rejected."""
