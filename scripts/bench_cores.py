@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cost of the hot-path cores in EPnP units (issue 12): best of several interleaved rounds, same run.
 
-    .venv/bin/python scripts/bench_cores.py [--rounds 7] [--calls 300] [--quick] [--out out/cores_benchmark.md]
+    .venv/bin/python scripts/bench_cores.py [--rounds 7] [--calls 300] [--quick] [--only TEXT] [--out ...]
 
 The unit is one ``cv2.solvePnP(..., SOLVEPNP_EPNP)`` on the cube's 8 points (DESIGN.md section 7), timed in
 the same rounds as every call below, so the ratios hold on any machine. Each case runs ``--calls`` calls on
@@ -166,10 +166,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="2 rounds of 40 calls, for a smoke run")
     ap.add_argument("--check", action="store_true", help="exit 1 when a case is over its target")
     ap.add_argument("--out", type=Path, default=Path("out/cores_benchmark.md"))
+    ap.add_argument(
+        "--only", metavar="TEXT", action="append", help="run only the cases whose name contains TEXT (repeatable; "
+        "the EPnP unit always runs)",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     if args.quick:
         args.rounds, args.calls = 2, 40
     table, targets = cases(args.calls, args.seed)
+    if args.only:
+        chosen = {name: case for name, case in table.items() if name == EPNP or any(t in name for t in args.only)}
+        if len(chosen) == 1:
+            valid = ", ".join(n for n in table if n != EPNP)
+            ap.error(f"--only {args.only}: expected part of a case name, valid: {valid}")
+        table = chosen
     best = measure(table, args.rounds)
     unit = best[EPNP]
     lines = [

@@ -238,7 +238,7 @@ def _posit(
         i0, j0, i1, j1, i2, j2, i3, j3,
         a00, b00, a01, b01, a02, b02, a10, b10, a11, b11, a12, b12,
         a20, b20, a21, b21, a22, b22, a30, b30, a31, b31, a32, b32,
-    ) = (Gc @ uv.reshape(-1) + offset).tolist()  # fmt: skip
+    ) = (np.dot(Gc, uv.reshape(-1)) + offset).tolist()  # fmt: skip  (np.dot: less per-call cost than matmul here)
     # Stop test max_j |P_j . g| < tolerance: certainly met when upper |g| < tolerance, certainly not when
     # lower |g| >= tolerance; only in between is the per-point maximum needed (compared on |g|^2).
     surely_met = (tolerance / model.upper) ** 2
@@ -326,8 +326,10 @@ def _posit(
     # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
     min_depth = camera.min_depth
     if not diagnostics:
-        if min([r20 * px + r21 * py + r22 * pz for px, py, pz in rows]) + z0 <= min_depth:
-            _behind_camera(model, r20, r21, r22, z0)
+        # depth r_2 . P_j + z0 >= z0 - |P_j| (r_2 a unit row): the per-point check only when that bound is not met
+        if z0 - model.upper <= min_depth:
+            if min([r20 * px + r21 * py + r22 * pz for px, py, pz in rows]) + z0 <= min_depth:
+                _behind_camera(model, r20, r21, r22, z0)
         return T_camera_object, iterations, change, math.nan, n, converged
     sq = 0.0
     for (px, py, pz), (u, v) in zip(rows, uv.reshape(n, 2).tolist(), strict=True):
