@@ -27,7 +27,8 @@ answered). ``without_estimate`` counts the dropped frames whose estimate never r
 the controller), ``stale`` the graph's commands computed from an older estimate (the joint state overtook the
 estimate). ``CPU per frame`` is each process's user + system time over the measured blocks divided by the
 frames of its chain (the work each chain costs the machine). The script exits 1 if the graph dropped a frame,
-2 if the p99 ratio misses ``--limit``.
+2 if the p99 ratio misses ``--limit``, 3 if the relay chain dropped a frame (its p99 is then no floor: the ratio is
+reported as not a measure).
 ``--profile N`` instead calls each node's callback N times in this process and prints the median cost against
 the relay's and a cProfile of each.
 """
@@ -531,7 +532,9 @@ def main(argv: list[str] | None = None) -> int:
         relay_cpu = sum(v for k, v in cpu_ms.items() if k.startswith("relay"))
         print(f"  CPU per frame: graph {graph_cpu:.2f} ms, relay {relay_cpu:.2f} ms ("
               + ", ".join(f"{k} {v:.2f}" for k, v in cpu_ms.items()) + ")")
-    print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})")
+    floor_ok = not r["dropped"]
+    print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})"
+          + ("" if floor_ok else f"  NOT A MEASURE: the relay (the floor) dropped {r['dropped']} frames"))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
@@ -544,6 +547,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bench_latency: FAIL: the graph dropped {g['dropped']} of {g['frames']} frames at {args.rate:g} Hz",
               file=sys.stderr)
         return 1
+    if not floor_ok:
+        print(f"bench_latency: INVALID: the relay chain dropped {r['dropped']} of {r['frames']} frames, so its p99 "
+              f"is no floor; run again", file=sys.stderr)
+        return 3
     if not ratio <= args.limit:
         print(f"bench_latency: FAIL: graph p99 is {ratio:.2f} x the relay's, target <= {args.limit}", file=sys.stderr)
         return 2

@@ -78,6 +78,9 @@ def test_latency_benchmark_reports_both_chains_from_one_run(tmp_path):
     if g["dropped"]:
         assert done.returncode == 1, done.stdout + done.stderr
         assert f"FAIL: the graph dropped {g['dropped']} of 100 frames at 50 Hz" in done.stderr
+    elif report["relay"]["dropped"]:  # the floor itself lost frames: the ratio is no measure
+        assert done.returncode == 3, done.stdout + done.stderr
+        assert "INVALID: the relay chain dropped" in done.stderr and "NOT A MEASURE" in done.stdout
     else:
         assert done.returncode == 0, done.stdout + done.stderr
     for chain in ("graph", "relay"):
