@@ -149,7 +149,8 @@ def _spin_until(graph: InProcessGraph, clients: list[Client], condition: Any, wh
     deadline = time.monotonic() + DEADLINE_S
     while not condition():
         if time.monotonic() > deadline:
-            raise AssertionError(f"not within {DEADLINE_S} s: {what}")
+            received = {topic: len(data) for client in clients for topic, data in client.received.items()}
+            raise AssertionError(f"not within {DEADLINE_S} s: {what} (messages received per topic: {received})")
         graph.step()
         for client in clients:
             client.poll()
