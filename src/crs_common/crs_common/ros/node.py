@@ -570,7 +570,8 @@ def spin_lean_until_shutdown(node: Node, request: ShutdownRequest) -> None:
 #: with p99 from 5.8 ms, but two of its five runs had stalls of 3 s and ~190 commands on a stale estimate, and
 #: it has not yet been through a passing shutdown stress run as every node's spin, so it is not the default.
 #: The lean spin (session 5): graph 4.3-5.5 ms, relay 1.7-2.3 ms of CPU per frame against 8.1-8.5 and 4.5-4.9 on
-#: ``single`` in the same runs, no 3-s stall, and a passing shutdown stress run as every node's spin.
+#: ``single`` in the same runs, and a passing shutdown stress run as every node's spin (the 3-s stalls seen on
+#: every executor, the relay's too, were Fast DDS's 3 s heartbeat: :mod:`crs_common.ros.fastdds`).
 SPINS: dict[str, Callable[[Node, ShutdownRequest], None]] = {
     "single": spin_until_shutdown,
     "events": spin_events_until_shutdown,
