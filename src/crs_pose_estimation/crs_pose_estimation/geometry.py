@@ -178,18 +178,19 @@ def orthonormal_rows(i: tuple[float, float, float], j: tuple[float, float, float
     ``d = (i - j)/|i - j|``, ``i' = (m + d)/sqrt 2``, ``j' = (m - d)/sqrt 2``, ``k' = i' x j'``; it equals the
     SVD projection of :func:`crs_common.se3.project_to_so3` (the third row is already orthogonal to the first two).
     """
-    return np.array(orthonormal_rows_flat(i, j)).reshape(3, 3)
+    return np.array(orthonormal_rows_flat(*i, *j)).reshape(3, 3)
 
 
 def orthonormal_rows_flat(
-    i: tuple[float, float, float], j: tuple[float, float, float]
+    ix: float, iy: float, iz: float, jx: float, jy: float, jz: float
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """:func:`orthonormal_rows` as nine floats, row by row (for callers that go on in plain floats)."""
-    mx, my, mz = i[0] + j[0], i[1] + j[1], i[2] + j[2]
-    dx, dy, dz = i[0] - j[0], i[1] - j[1], i[2] - j[2]
-    nm = math.sqrt(mx * mx + my * my + mz * mz) * math.sqrt(2.0)
-    nd = math.sqrt(dx * dx + dy * dy + dz * dz) * math.sqrt(2.0)
-    mx, my, mz, dx, dy, dz = mx / nm, my / nm, mz / nm, dx / nd, dy / nd, dz / nd
+    """:func:`orthonormal_rows` of the rows ``i = (ix, iy, iz)``, ``j = (jx, jy, jz)`` as nine floats, row by row
+    (for callers that go on in plain floats)."""
+    mx, my, mz = ix + jx, iy + jy, iz + jz
+    dx, dy, dz = ix - jx, iy - jy, iz - jz
+    cm = 1.0 / math.sqrt(2.0 * (mx * mx + my * my + mz * mz))  # (m / |m|) / sqrt 2
+    cd = 1.0 / math.sqrt(2.0 * (dx * dx + dy * dy + dz * dz))
+    mx, my, mz, dx, dy, dz = mx * cm, my * cm, mz * cm, dx * cd, dy * cd, dz * cd
     ax, ay, az = mx + dx, my + dy, mz + dz
     bx, by, bz = mx - dx, my - dy, mz - dz
     return ax, ay, az, bx, by, bz, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx

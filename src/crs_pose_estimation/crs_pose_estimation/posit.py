@@ -37,7 +37,10 @@ with the pixels gives c and M; the loop then runs on plain floats. The stop test
 change ``g`` of w against two per-model bounds of ``max_j |P_j . g|`` and evaluates that maximum only when
 ``|g|`` is between them (about once per solve) and for the reported ``eps_change``. Float64 arrays of a model
 already cached with every point visible skip the input checks (they were made when the model was cached; the
-image's finiteness is one reduction); anything else goes through :func:`.geometry.prepare`.
+image's finiteness is read off the product, whose last row sums the pixels), and the constants of the last call
+are reused for the same points and camera; anything else goes through :func:`.geometry.prepare`. The
+acceleration's least squares runs without square roots (``b = g.d / d.d``, ``h = e - (d.e / d.d) d``, the
+depth-2 test on ``|h|^2 > 1e-20 |e|^2``), the same Gram-Schmidt solve as the QR above.
 """
 
 from __future__ import annotations
@@ -72,6 +75,18 @@ class PositResult:
     converged: bool
 
 
+class _CameraConstants(NamedTuple):
+    """What :func:`posit_solve` needs of one camera for one object model (see :meth:`_ObjectModel.for_camera`)."""
+
+    Gc: FloatArray  # (33, 2n): rows 0-31 give (G xy).ravel() but for the 8 offsets below, row 32 sums the pixels
+    ou: float  # u0 / fx
+    ov: float  # v0 / fy
+    fx: float
+    fy: float
+    u0: float
+    v0: float
+
+
 class _ObjectModel(NamedTuple):
     """What POSIT precomputes once per object model and set of visible points (DeMenthon's "object matrix")."""
 
@@ -80,24 +95,27 @@ class _ObjectModel(NamedTuple):
     rows: tuple[tuple[float, float, float], ...]  # the visible points as Python floats, for the exact stop test
     upper: float  # max_j |P_j . g| <= upper |g| for every g (max_j |P_j|, rounded up)
     lower: float  # max_j |P_j . g| >= lower |g| for every g (sqrt(lambda_min(P^T P) / n), rounded down; may be 0)
-    cameras: dict[tuple[float, float, float, float], tuple[FloatArray, FloatArray]]  # see for_camera
+    cameras: dict[tuple[float, float, float, float], _CameraConstants]  # see for_camera
 
-    def for_camera(self, fx: float, fy: float, u0: float, v0: float) -> tuple[FloatArray, FloatArray]:
-        """``(Gc (32, 2n), offset (32,))`` with ``Gc uv.ravel() + offset = (G xy).ravel()``, ``xy`` the normalised
-        coordinates ``((u - u0)/fx, (v - v0)/fy)``: the normalisation folded into G, once per camera."""
+    def for_camera(self, fx: float, fy: float, u0: float, v0: float) -> _CameraConstants:
+        """The normalisation ``x = (u - u0)/fx``, ``y = (v - v0)/fy`` folded into G, once per camera.
+
+        ``(Gc uv.ravel())[:32]`` is ``(G xy).ravel()`` (the 32 numbers of posit_solve, I and J interleaved) up to
+        its offsets ``-(u0/fx) G 1`` (and v0/fy), which are exactly ``-u0/fx`` on the entries of ``B 1 = e_3``
+        and ``B P = [I_3; 0]`` (``B [P 1] = I``): 8 subtractions on floats. Row 32 is the sum of the pixels,
+        finite exactly when every pixel is (an overflowing sum just takes the checked path)."""
         key = (fx, fy, u0, v0)
         cached = self.cameras.get(key)
         if cached is None:
             G = self.G
             n = G.shape[1]
-            blocks = np.zeros((16, 2, n, 2))
-            blocks[:, 0, :, 0] = G / fx
-            blocks[:, 1, :, 1] = G / fy
-            offset = np.stack([-(u0 / fx) * G.sum(axis=1), -(v0 / fy) * G.sum(axis=1)], axis=1).reshape(32)
-            Gc = blocks.reshape(32, 2 * n)
+            blocks = np.zeros((33, 2, n, 2))
+            blocks[:16, 0, :, 0] = G / fx
+            blocks[:16, 1, :, 1] = G / fy
+            blocks[16] = 1.0
+            Gc = blocks.reshape(66, 2 * n)[:33].copy()
             Gc.setflags(write=False)
-            offset.setflags(write=False)
-            cached = self.cameras[key] = (Gc, offset)
+            cached = self.cameras[key] = _CameraConstants(Gc, u0 / fx, v0 / fy, fx, fy, u0, v0)
         return cached
 
 
@@ -141,33 +159,68 @@ def _object_model(P: FloatArray, mask: NDArray[np.bool_]) -> _ObjectModel:
     return model
 
 
-def _checked_model(object_points: ArrayLike, image_points: ArrayLike) -> _ObjectModel | None:
-    """The cached model when both inputs are the hot path's, else None (then :func:`prepare` checks them).
+class _Hot(NamedTuple):
+    """The constants of the last hot-path call: reused while the object points (by value) and the camera (by
+    identity, and by the identity of the fields its constants come from) are the same."""
+
+    P_bytes: bytes  # object_points.tobytes() of a float64 (n, 3) array
+    P_shape: tuple[int, int]
+    uv_shape: tuple[int, int]
+    camera: PinholeCamera
+    camera_fields: tuple[object, object, object]  # (focal_length, pixel_size, principal_point), held: ids not reused
+    model: _ObjectModel
+    constants: _CameraConstants
+
+
+_HOT: list[_Hot | None] = [None]
+
+
+def _camera_fields(camera: PinholeCamera) -> tuple[object, object, object]:
+    return camera.focal_length, camera.pixel_size, camera.principal_point
+
+
+def _hot_constants(
+    object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera
+) -> tuple[_ObjectModel, _CameraConstants] | None:
+    """The cached model and camera constants when both inputs are the hot path's, else None (then :func:`prepare`
+    checks them).
 
     The hot path: float64 arrays, the object points (n, 3) a model already checked and cached with every point
-    visible, the image points (n, 2) with a finite sum (so all finite: one NaN or infinity makes the sum
-    non-finite, and an overflowing sum just takes the checked path).
+    visible, the image points (n, 2) (their finiteness is checked on the product's row 32 by the caller). The
+    last call's constants are reused when the points have the same bytes and the camera is the same object with
+    the same field objects (a frozen dataclass; a camera made by ``dataclasses.replace`` or a changed field
+    looks its constants up again, by value).
     """
     if not (
         type(object_points) is np.ndarray
         and type(image_points) is np.ndarray
         and object_points.dtype is FLOAT64
         and image_points.dtype is FLOAT64
-        and object_points.ndim == 2
-        and object_points.shape[1] == 3
-        and image_points.shape == (object_points.shape[0], 2)
-        and math.isfinite(np.add.reduce(image_points, axis=None))
     ):
         return None
-    n = object_points.shape[0]
-    mask = _ALL_VISIBLE.get(n)
-    if mask is None:
-        mask = _ALL_VISIBLE[n] = b"\x01" * n
-    return _OBJECT_MODELS.get(object_points.tobytes() + mask)
-
-
-#: ``mask.tobytes()`` of an all-visible mask of n points, by n
-_ALL_VISIBLE: dict[int, bytes] = {}
+    hot = _HOT[0]
+    P_bytes = object_points.tobytes()
+    if (
+        hot is not None
+        and camera is hot.camera
+        and P_bytes == hot.P_bytes
+        and object_points.shape == hot.P_shape
+        and image_points.shape == hot.uv_shape
+    ):
+        fl, ps, pp = hot.camera_fields
+        if camera.focal_length is fl and camera.pixel_size is ps and camera.principal_point is pp:
+            return hot.model, hot.constants
+    shape = object_points.shape
+    if not (len(shape) == 2 and shape[1] == 3 and image_points.shape == (shape[0], 2)):
+        return None
+    n = shape[0]
+    model = _OBJECT_MODELS.get(P_bytes + b"\x01" * n)  # the key of _object_model with every point visible
+    if model is None:
+        return None
+    u0, v0 = camera.principal_point
+    constants = model.for_camera(camera.fx, camera.fy, u0, v0)
+    _HOT[0] = _Hot(P_bytes, (n, 3), (n, 2), camera, _camera_fields(camera), model, constants)
+    return model, constants
 
 
 def _eps_change(rows: tuple[tuple[float, float, float], ...], g0: float, g1: float, g2: float) -> float:
@@ -221,24 +274,40 @@ def _posit(
         raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
     if int(max_iterations) < 1:
         raise EstimationError(f"posit max_iterations: expected >= 1, got {max_iterations}")
-    model = _checked_model(object_points, image_points)
-    if model is None:  # not the hot path: the full checks (and their messages), then the model of the visible set
+    hot = _hot_constants(object_points, image_points, camera)
+    uv: FloatArray
+    vals: list[float] | None = None
+    if hot is not None:
+        model, constants = hot
+        uv = image_points  # type: ignore[assignment]  # a float64 ndarray (n, 2): checked by _hot_constants
+        vals = np.dot(constants.Gc, uv.reshape(-1)).tolist()
+        if not math.isfinite(vals[32]):  # a NaN row (a hidden point) or a bad pixel: the checked path decides
+            vals = None
+    if vals is None:  # not the hot path: the full checks (and their messages), then the model of the visible set
         P, uv, mask = prepare(object_points, image_points, 4, "posit")
         model = _object_model(P, mask)
-    else:
-        uv = image_points  # type: ignore[assignment]  # a float64 ndarray: checked by _checked_model
-    u0, v0 = camera.principal_point
-    fx, fy = camera.fx, camera.fy
+        u0, v0 = camera.principal_point
+        constants = model.for_camera(camera.fx, camera.fy, u0, v0)
+        vals = np.dot(constants.Gc, uv.reshape(-1)).tolist()
     n = len(model.rows)
     # [I; x0] = c_I + M_I w and [J; y0] = c_J + M_J w with c = B x (the SOP solve, eps = 0) and
     # M_I = B diag(x) P (M_J likewise with y), x, y the normalised image coordinates: all 32 numbers in one
-    # product with the pixels (the normalisation folded into the cached matrix), then plain floats.
-    Gc, offset = model.for_camera(fx, fy, u0, v0)
+    # product with the pixels (the normalisation folded into the cached matrix; its offsets, the 8 entries of
+    # -(u0/fx, v0/fy) (B 1, B P), subtracted here), then plain floats.
     (
         i0, j0, i1, j1, i2, j2, i3, j3,
         a00, b00, a01, b01, a02, b02, a10, b10, a11, b11, a12, b12,
-        a20, b20, a21, b21, a22, b22, a30, b30, a31, b31, a32, b32,
-    ) = (np.dot(Gc, uv.reshape(-1)) + offset).tolist()  # fmt: skip  (np.dot: less per-call cost than matmul here)
+        a20, b20, a21, b21, a22, b22, a30, b30, a31, b31, a32, b32, _,
+    ) = vals  # fmt: skip
+    ou, ov = constants.ou, constants.ov
+    i3 -= ou
+    j3 -= ov
+    a00 -= ou
+    a11 -= ou
+    a22 -= ou
+    b00 -= ov
+    b11 -= ov
+    b22 -= ov
     # Stop test max_j |P_j . g| < tolerance: certainly met when upper |g| < tolerance, certainly not when
     # lower |g| >= tolerance; only in between is the per-point maximum needed (compared on |g|^2).
     surely_met = (tolerance / model.upper) ** 2
@@ -277,33 +346,61 @@ def _posit(
             change = _eps_change(rows, g0, g1, g2)
             break
         if n_prev:
-            # Anderson mixing (type II, depth 2): gamma = argmin |g - [d, c] gamma| by Gram-Schmidt QR of the
-            # columns d = g - g_(n-1), c = g - g_(n-2); then w = F - [F - F_(n-1), F - F_(n-2)] gamma
-            d0, d1, d2 = g0 - pg0, g1 - pg1, g2 - pg2
-            r11 = sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            if r11 > 0:
-                d0, d1, d2 = d0 / r11, d1 / r11, d2 / r11  # q1
-                b1 = (g0 * d0 + g1 * d1 + g2 * d2) / r11  # gamma_1 of depth 1
-                b2 = 0.0
+            # Anderson mixing (type II, depth 2): gamma = argmin |g - [d, e] gamma| over the columns d = g - g_(n-1),
+            # e = g - g_(n-2), by Gram-Schmidt without square roots; then w = F - [F - F_(n-1), F - F_(n-2)] gamma
+            d0 = g0 - pg0
+            d1 = g1 - pg1
+            d2 = g2 - pg2
+            dd = d0 * d0 + d1 * d1 + d2 * d2
+            if dd > 0:
                 if n_prev == 2:
-                    e0, e1, e2 = g0 - qg0, g1 - qg1, g2 - qg2
-                    r12 = d0 * e0 + d1 * e1 + d2 * e2
-                    h0, h1, h2 = e0 - r12 * d0, e1 - r12 * d1, e2 - r12 * d2
-                    r22 = sqrt(h0 * h0 + h1 * h1 + h2 * h2)
-                    if r22 > 1e-10 * sqrt(e0 * e0 + e1 * e1 + e2 * e2):
-                        b2 = (g0 * h0 + g1 * h1 + g2 * h2) / (r22 * r22)  # (q2 . g) / r22
-                        b1 -= r12 * b2 / r11
-                w0 = f0 - b1 * (f0 - pf0) - b2 * (f0 - qf0)
-                w1 = f1 - b1 * (f1 - pf1) - b2 * (f1 - qf1)
-                w2 = f2 - b1 * (f2 - pf2) - b2 * (f2 - qf2)
+                    e0 = g0 - qg0
+                    e1 = g1 - qg1
+                    e2 = g2 - qg2
+                    de = d0 * e0 + d1 * e1 + d2 * e2
+                    r = de / dd
+                    h0 = e0 - r * d0
+                    h1 = e1 - r * d1
+                    h2 = e2 - r * d2
+                    hh = h0 * h0 + h1 * h1 + h2 * h2
+                    if hh > 1e-20 * (e0 * e0 + e1 * e1 + e2 * e2):
+                        b2 = (g0 * h0 + g1 * h1 + g2 * h2) / hh
+                        b1 = (g0 * d0 + g1 * d1 + g2 * d2 - de * b2) / dd
+                        w0 = f0 - b1 * (f0 - pf0) - b2 * (f0 - qf0)
+                        w1 = f1 - b1 * (f1 - pf1) - b2 * (f1 - qf1)
+                        w2 = f2 - b1 * (f2 - pf2) - b2 * (f2 - qf2)
+                    else:
+                        b1 = (g0 * d0 + g1 * d1 + g2 * d2) / dd
+                        w0 = f0 - b1 * (f0 - pf0)
+                        w1 = f1 - b1 * (f1 - pf1)
+                        w2 = f2 - b1 * (f2 - pf2)
+                else:
+                    b1 = (g0 * d0 + g1 * d1 + g2 * d2) / dd
+                    w0 = f0 - b1 * (f0 - pf0)
+                    w1 = f1 - b1 * (f1 - pf1)
+                    w2 = f2 - b1 * (f2 - pf2)
             else:
-                w0, w1, w2 = f0, f1, f2
+                w0 = f0
+                w1 = f1
+                w2 = f2
             n_prev = 2
         else:
-            w0, w1, w2 = f0, f1, f2
+            w0 = f0
+            w1 = f1
+            w2 = f2
             n_prev = int(accelerate)
-        qf0, qf1, qf2, qg0, qg1, qg2 = pf0, pf1, pf2, pg0, pg1, pg2
-        pf0, pf1, pf2, pg0, pg1, pg2 = f0, f1, f2, g0, g1, g2
+        qf0 = pf0
+        qf1 = pf1
+        qf2 = pf2
+        qg0 = pg0
+        qg1 = pg1
+        qg2 = pg2
+        pf0 = f0
+        pf1 = f1
+        pf2 = f2
+        pg0 = g0
+        pg1 = g1
+        pg2 = g2
         Ix = i0 + a00 * w0 + a01 * w1 + a02 * w2
         Iy = i1 + a10 * w0 + a11 * w1 + a12 * w2
         Iz = i2 + a20 * w0 + a21 * w1 + a22 * w2
@@ -319,10 +416,13 @@ def _posit(
     z0 = 2.0 / (s1 + s2)
     x0 = (i3 + a30 * w0 + a31 * w1 + a32 * w2) * z0
     y0 = (j3 + b30 * w0 + b31 * w1 + b32 * w2) * z0
+    c1, c2 = 1.0 / s1, 1.0 / s2
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = orthonormal_rows_flat(
-        (Ix / s1, Iy / s1, Iz / s1), (Jx / s2, Jy / s2, Jz / s2)
+        Ix * c1, Iy * c1, Iz * c1, Jx * c2, Jy * c2, Jz * c2
     )
-    T_camera_object = np.array([[r00, r01, r02, x0], [r10, r11, r12, y0], [r20, r21, r22, z0], [0.0, 0.0, 0.0, 1.0]])
+    T_camera_object = np.array((r00, r01, r02, x0, r10, r11, r12, y0, r20, r21, r22, z0, 0.0, 0.0, 0.0, 1.0)).reshape(
+        4, 4
+    )
     # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
     min_depth = camera.min_depth
     if not diagnostics:
@@ -331,6 +431,7 @@ def _posit(
             if min([r20 * px + r21 * py + r22 * pz for px, py, pz in rows]) + z0 <= min_depth:
                 _behind_camera(model, r20, r21, r22, z0)
         return T_camera_object, iterations, change, math.nan, n, converged
+    fx, fy, u0, v0 = constants.fx, constants.fy, constants.u0, constants.v0
     sq = 0.0
     for (px, py, pz), (u, v) in zip(rows, uv.reshape(n, 2).tolist(), strict=True):
         zc = r20 * px + r21 * py + r22 * pz + z0

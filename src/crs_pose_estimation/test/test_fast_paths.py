@@ -8,6 +8,7 @@ iterations and the same poses (to rounding), the same filter states, covariances
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -153,6 +154,27 @@ def test_posit_hot_path_equals_the_validated_path() -> None:
     bad[1, 1] = math.inf
     with pytest.raises(ValueError, match="infinity"):
         posit_solve(P_O, bad, CAM)
+
+
+def test_posit_camera_constants_follow_the_camera() -> None:
+    """The hot path reuses the last call's camera constants only for the same camera object with the same field
+    objects: another camera (``dataclasses.replace``), or a field replaced in place, gives a fresh solve's pose."""
+    uv = noisy_images(1, 9, 0.5)[0]
+    other = dataclasses.replace(CAM, principal_point=(650.0, 500.0))
+    poses = {}
+    for cam in (CAM, other, CAM, other, other):
+        checked = posit_solve(P_O.tolist(), uv.tolist(), cam).T_camera_object  # the checked path, by value
+        hot = posit(P_O, uv, cam)
+        assert np.array_equal(hot, checked)
+        poses[id(cam)] = hot
+    assert np.abs(poses[id(CAM)] - poses[id(other)]).max() > 1e-3  # the principal point matters
+    mutable = PinholeCamera()
+    assert np.array_equal(posit(P_O, uv, mutable), poses[id(CAM)])
+    object.__setattr__(mutable, "principal_point", (650.0, 500.0))  # a frozen dataclass changed behind its back
+    assert np.array_equal(posit(P_O, uv, mutable), poses[id(other)])
+    object.__setattr__(mutable, "focal_length", 0.0066)
+    assert np.array_equal(posit(P_O, uv, mutable), posit_solve(P_O.tolist(), uv, mutable).T_camera_object)
+    assert not np.array_equal(posit(P_O, uv, mutable), poses[id(other)])
 
 
 def test_posit_without_diagnostics_is_the_same_solve_with_every_check() -> None:
