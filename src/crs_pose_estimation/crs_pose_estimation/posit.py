@@ -280,7 +280,7 @@ def _posit(
     if hot is not None:
         model, constants = hot
         uv = image_points  # type: ignore[assignment]  # a float64 ndarray (n, 2): checked by _hot_constants
-        vals = np.dot(constants.Gc, uv.reshape(-1)).tolist()
+        vals = constants.Gc.dot(uv.reshape(-1)).tolist()
         if not math.isfinite(vals[32]):  # a NaN row (a hidden point) or a bad pixel: the checked path decides
             vals = None
     if vals is None:  # not the hot path: the full checks (and their messages), then the model of the visible set
@@ -288,7 +288,7 @@ def _posit(
         model = _object_model(P, mask)
         u0, v0 = camera.principal_point
         constants = model.for_camera(camera.fx, camera.fy, u0, v0)
-        vals = np.dot(constants.Gc, uv.reshape(-1)).tolist()
+        vals = constants.Gc.dot(uv.reshape(-1)).tolist()
     n = len(model.rows)
     # [I; x0] = c_I + M_I w and [J; y0] = c_J + M_J w with c = B x (the SOP solve, eps = 0) and
     # M_I = B diag(x) P (M_J likewise with y), x, y the normalised image coordinates: all 32 numbers in one
@@ -310,8 +310,10 @@ def _posit(
     b22 -= ov
     # Stop test max_j |P_j . g| < tolerance: certainly met when upper |g| < tolerance, certainly not when
     # lower |g| >= tolerance; only in between is the per-point maximum needed (compared on |g|^2).
-    surely_met = (tolerance / model.upper) ** 2
-    surely_not = (tolerance / model.lower) ** 2 if model.lower > 0 else math.inf
+    q = tolerance / model.upper
+    surely_met = q * q
+    q = tolerance / model.lower if model.lower > 0 else math.inf
+    surely_not = q * q
     rows = model.rows
     sqrt = math.sqrt
     Ix, Iy, Iz, Jx, Jy, Jz = i0, i1, i2, j0, j1, j2  # the SOP solve: eps(0) = 0
@@ -338,7 +340,7 @@ def _posit(
         f0, f1, f2 = kx * h, ky * h, kz * h  # F(w): the w of the new eps
         g0, g1, g2 = f0 - w0, f1 - w1, f2 - w2
         gg = g0 * g0 + g1 * g1 + g2 * g2
-        if gg < surely_met or (gg < surely_not and _eps_change(rows, g0, g1, g2) < tolerance):
+        if gg < surely_not and (gg < surely_met or _eps_change(rows, g0, g1, g2) < tolerance):
             change = _eps_change(rows, g0, g1, g2) if diagnostics else math.nan  # max_j |eps_j(n) - eps_j(n-1)|
             converged = True
             break
@@ -363,7 +365,7 @@ def _posit(
                     h1 = e1 - r * d1
                     h2 = e2 - r * d2
                     hh = h0 * h0 + h1 * h1 + h2 * h2
-                    if hh > 1e-20 * (e0 * e0 + e1 * e1 + e2 * e2):
+                    if hh > 1e-20 * (hh + r * de):  # |h|^2 > 1e-20 |e|^2, as |e|^2 = |h|^2 + (d.e)^2 / d.d
                         b2 = (g0 * h0 + g1 * h1 + g2 * h2) / hh
                         b1 = (g0 * d0 + g1 * d1 + g2 * d2 - de * b2) / dd
                         w0 = f0 - b1 * (f0 - pf0) - b2 * (f0 - qf0)
@@ -420,9 +422,9 @@ def _posit(
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = orthonormal_rows_flat(
         Ix * c1, Iy * c1, Iz * c1, Jx * c2, Jy * c2, Jz * c2
     )
-    T_camera_object = np.array((r00, r01, r02, x0, r10, r11, r12, y0, r20, r21, r22, z0, 0.0, 0.0, 0.0, 1.0)).reshape(
-        4, 4
-    )
+    T_camera_object = np.fromiter(
+        (r00, r01, r02, x0, r10, r11, r12, y0, r20, r21, r22, z0, 0.0, 0.0, 0.0, 1.0), FLOAT64, 16
+    ).reshape(4, 4)
     # the depth check and the reprojection RMS (eq. (2) of the returned pose) per point, on floats
     min_depth = camera.min_depth
     if not diagnostics:
