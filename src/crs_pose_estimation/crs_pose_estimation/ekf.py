@@ -72,6 +72,7 @@ frame from a lost filter (gate lock-out) and re-initialise it (:class:`.estimato
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -148,6 +149,39 @@ def _chart_jacobian(D: FloatArray, L: FloatArray, n: int = 12) -> FloatArray:
         J[9:12, 9:12] = D
         J[9:12, 3:6] = L
     return J
+
+
+class _FullFrame(NamedTuple):
+    """Buffers of :meth:`PoseEKF._innovation_and_jacobian` for a frame with every point, and their views."""
+
+    D2: FloatArray  # (n, 21) P_h W
+    D3: FloatArray  # (n, 3, 7) the same, D of _project
+    Z: FloatArray  # (n,) D[:, 2, 0]
+    Zb: FloatArray  # (n, 1, 1) the same, to broadcast
+    g: FloatArray  # (n, 2, 1) D[:, :2, :1]
+    Dz: FloatArray  # (n, 1, 7) D[:, 2:, :]
+    Dxy: FloatArray  # (n, 2, 7) D[:, :2, :]
+    Cn3: FloatArray  # (n, 2, 7) [nu | C] by point
+    nu3: FloatArray  # (n, 2, 1) its column 0
+    Cn: FloatArray  # (2n, 7) [nu | C]
+    Cn_T: FloatArray  # (7, 2n)
+    nu: FloatArray  # (2n,) Cn[:, 0]
+
+
+class _CorrectionBuffers(NamedTuple):
+    """Buffers of :meth:`PoseEKF._correction` and their views."""
+
+    G: FloatArray  # (7, 7) Cn^T Cn
+    G0: FloatArray  # G[0]: [nu.nu, nu^T C]
+    G1_T: FloatArray  # G[1:].T
+    R_t: FloatArray  # (13, 6)
+    R_t6: FloatArray  # R_t[:6]
+    R_t_T: FloatArray  # R_t.T (Fortran order for LAPACK)
+    A_t: FloatArray  # (6, 6)
+    A_t_T: FloatArray  # A_t.T
+    KK_t: FloatArray  # (13, 12) [K C P | K nu]^T
+    KCP_t: FloatArray  # KK_t[:12]
+    K_nu: FloatArray  # KK_t[12]
 
 
 class PoseEKF:
@@ -260,6 +294,18 @@ class PoseEKF:
         self._W = W.reshape(4, 21)
         self._W_flat = self._W.reshape(-1)  # a view: writes go to _W
         self._W_index = np.ravel_multi_index(np.array(index).T, (4, 3, 7))
+        # Buffers of the usual frame (every point): the products write into them, so their views are made once here
+        D2 = np.zeros((n_obj, 21))  # P_h W of a full frame
+        D3 = D2.reshape(n_obj, 3, 7)
+        Cn3 = np.zeros((n_obj, 2, 7))  # [nu | C] of a full frame, by point and pixel coordinate
+        Cn = Cn3.reshape(2 * n_obj, 7)
+        self._full = _FullFrame(D2, D3, D3[:, 2, 0], D3[:, 2:, :1], D3[:, :2, :1], D3[:, 2:, :], D3[:, :2, :], Cn3,
+                                Cn3[:, :, :1], Cn, Cn.T, Cn[:, 0])  # fmt: skip
+        G = np.zeros((7, 7))  # Cn^T Cn of _correction
+        R_t = np.zeros((13, 6))
+        A_t = np.zeros((6, 6))
+        KK_t = np.zeros((13, 12))
+        self._corr = _CorrectionBuffers(G, G[0], G[1:].T, R_t, R_t[:6], R_t.T, A_t, A_t.T, KK_t, KK_t[:12], KK_t[12])
         self._gates: dict[int, float] = {}
         self._transition: tuple[float, FloatArray, FloatArray, FloatArray] | None = None  # (dt, A, A^T, Q)
         self._x = np.zeros(12)
@@ -524,7 +570,23 @@ class PoseEKF:
         - (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0,
         1)). ``W`` is a buffer of the filter: only its 33 pose-dependent entries are written per call.
         """
-        tx, ty, tz, phi, alpha, psi = pose.tolist()
+        self._fill_W(pose)
+        D = np.dot(P_h, self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
+        Z = D[:, 2, 0]
+        self._check_depths(Z)
+        D /= Z[:, None, None]  # now D[j, :2, 0] = (u, v), D[j, 2, 0] = 1 and the derivatives over Z
+        return D
+
+    def _check_depths(self, Z: FloatArray) -> None:
+        if min(Z.tolist()) <= self.camera.min_depth:
+            raise BehindCameraError(
+                f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
+                f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
+            )
+
+    def _fill_W(self, pose: FloatArray) -> None:
+        """Write the 33 pose-dependent entries of the buffer ``W`` of :meth:`_project` (pose: (6,) or the state)."""
+        tx, ty, tz, phi, alpha, psi = pose.tolist()[:6]
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_zyx_rows(phi, alpha, psi)  # R of eq. (1)
         cf, sf = math.cos(phi), math.sin(phi)
         ca, sa = math.cos(alpha), math.sin(alpha)
@@ -548,15 +610,6 @@ class PoseEKF:
             r22, a22, -r21,
             fx * tx + cx * tz, fy * ty + cy * tz, tz,  # b = 1
         )
-        D = np.dot(P_h, self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
-        Z = D[:, 2, 0]
-        if min(Z.tolist()) <= self.camera.min_depth:
-            raise BehindCameraError(
-                f"PoseEKF: expected the predicted pose to put every measured point in front of the camera, got depths "
-                f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
-            )
-        D *= (1.0 / Z)[:, None, None]  # now D[j, :2, 0] = (u, v), D[j, 2, 0] ~ 1 and the derivatives over Z
-        return D
 
     def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``dG/dpose`` (2m,6) for the points ``P_h = [P_o 1]`` (m,4): eqs. (17), (20)."""
@@ -571,11 +624,21 @@ class PoseEKF:
         ``C`` is :meth:`_measure`'s (the same operations, bit for bit); both in one buffer so that one product
         ``[nu | C]^T [nu | C]`` gives ``nu.nu``, ``C^T nu`` and ``C^T C`` (:meth:`_correction`).
         """
-        D = self._project(pose, P_h)
-        g = D[:, :2, :1]
-        out = D[:, :2, :] - g * D[:, 2:, :]  # column 0 (~0) is overwritten by nu below
-        np.subtract(uv.reshape(-1, 2, 1), g, out=out[:, :, :1])
-        return out.reshape(-1, 7)
+        if P_h is not self._P_h_chart:  # a subset of the points: new arrays
+            D = self._project(pose, P_h)
+            g = D[:, :2, :1]
+            out = D[:, :2, :] - g * D[:, 2:, :]  # column 0 (~0) is overwritten by nu below
+            np.subtract(uv.reshape(-1, 2, 1), g, out=out[:, :, :1])
+            return out.reshape(-1, 7)
+        b = self._full  # every point: the same operations into the buffers (views made once)
+        self._fill_W(pose)
+        np.dot(P_h, self._W, out=b.D2)
+        self._check_depths(b.Z)
+        np.divide(b.D3, b.Zb, out=b.D3)
+        np.multiply(b.g, b.Dz, out=b.Cn3)
+        np.subtract(b.Dxy, b.Cn3, out=b.Cn3)
+        np.subtract(uv.reshape(-1, 2, 1), b.g, out=b.nu3)
+        return b.Cn
 
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
         """``G(w)`` (2m,) px and ``C = dG/dpose`` (2m,6) over ``[x, y, z, phi, alpha, psi]`` (eqs. (17), (20)).
@@ -617,23 +680,32 @@ class PoseEKF:
                 f"PoseEKF.update: expected a stamp after the last one ({self._stamp:.9f} s), "
                 f"got {stamp:.9f} s (dt = {dt:.3g} s)"
             )
-        if (  # every point seen (the usual frame): one reduction tells, the mask is the constant all-true one
-            type(image_points) is np.ndarray
-            and image_points.shape == self._all_points_shape
+        x, P = self._predict(dt)
+        P_h = self._P_h_chart
+        Cn: FloatArray | None = None
+        if (  # a float64 (N, 2) frame: tried as the usual frame, every point seen (the mask the constant all-true one)
+            type(image_points) is np.ndarray and image_points.shape == self._all_points_shape
             and image_points.dtype is FLOAT64
-            and math.isfinite(np.add.reduce(image_points, axis=None))
-        ):
-            uv, mask, m, full = image_points, self._all_points, len(self._all_points), True
-        else:
+        ):  # fmt: skip
+            try:
+                Cn = self._innovation_and_jacobian(x, P_h, image_points)
+                nis = self._correction(Cn, P)
+            except BehindCameraError:  # the checked path below raises, in its order (points first)
+                Cn = None
+            # a NaN or infinite pixel makes nu.nu, and so the NIS, non-finite (an overflow too): the checked path
+            # below then tells hidden points (NaN rows) from malformed input
+            if Cn is not None and math.isfinite(nis):
+                uv, mask, m, full = image_points, self._all_points, len(self._all_points), True
+            else:
+                Cn = None
+        if Cn is None:
             uv, mask = usable_mask(image_points, len(self.object_points))
             m = int(np.count_nonzero(mask))
             if m < self.min_points:
                 raise NotEnoughPointsError(self.min_points, m, "ekf")
             full = m == len(mask)
-        x, P = self._predict(dt)
-        P_h = self._P_h_chart
-        Cn = self._innovation_and_jacobian(x[:6], P_h if full else P_h[mask], uv if full else uv[mask])
-        KK_t, nis = self._correction(Cn, P)
+            Cn = self._innovation_and_jacobian(x, P_h if full else P_h[mask], uv if full else uv[mask])
+            nis = self._correction(Cn, P)
         used = mask
         gated = 0
         # Per-point gate. A point's d_j = nu_j^T S_jj^-1 nu_j never exceeds the frame's NIS (a marginal
@@ -659,16 +731,16 @@ class PoseEKF:
                     self.innovation, self.nis, self.n_points = Cn[:, 0].copy(), math.inf, m
                     return self._reject(x, P)
                 Cn = Cn[np.repeat(keep, 2)]
-                KK_t, nis = self._correction(Cn, P)
-        self.innovation, self.nis, self.n_points = Cn[:, 0], nis, m
+                nis = self._correction(Cn, P)
+        self.innovation, self.nis, self.n_points = Cn[:, 0].copy(), nis, m
         self.point_mask, self.gated_points = used, gated
         self._stamp = stamp
         if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
             return self._reject(x, P)
         # eq. (22): x += K nu (x is the prediction's own array); eq. (23) as P - K C P, which for this (optimal)
         # gain equals the Joseph form (I - KC) P (I - KC)^T + K R K^T (K S K^T = K C P); symmetrised (Pn + Pn^T)/2
-        x += KK_t[12]
-        Pn = P - KK_t[:12]  # (K C P)^T: the same after the symmetrisation
+        x += self._corr.K_nu
+        Pn = P - self._corr.KCP_t  # (K C P)^T: the same after the symmetrisation
         Pn += Pn.T
         Pn *= 0.5
         self._x, self._P = x, Pn
@@ -677,8 +749,9 @@ class PoseEKF:
         self.n_updates += 1
         return self._finish()
 
-    def _correction(self, Cn: FloatArray, P: FloatArray) -> tuple[FloatArray, float]:
-        """``[K C P | K nu]^T`` (13, 12) and the NIS ``nu^T S^-1 nu`` from ``Cn = [nu | C]`` (2m, 7), eqs. (21)-(23).
+    def _correction(self, Cn: FloatArray, P: FloatArray) -> float:
+        """The NIS ``nu^T S^-1 nu`` from ``Cn = [nu | C]`` (2m, 7), and ``[K C P | K nu]^T`` (13, 12) in the buffer
+        ``self._corr.KK_t`` (views ``KCP_t``, ``K_nu``): eqs. (21)-(23).
 
         The measurement sees only the 6 pose states (``H = [C 0]``) and ``R = s^2 I`` (s = pixel_sigma), so the
         (2m, 2m) ``S = C P_pp C^T + s^2 I`` need not be formed: by the push-through identity ``C^T (C P_pp C^T +
@@ -689,21 +762,23 @@ class PoseEKF:
         C P_pp C^T = s^2 I``), ``nu^T S^-1 nu = nu^T (nu - C (K nu)_pose) / s^2 = (nu.nu - (C^T nu).(K nu)_pose) /
         s^2``. Tested against the textbook filter (explicit S^-1 and the Joseph form) in ``test_fast_paths.py``.
         """
-        G = np.dot(Cn.T, Cn)  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
+        c = self._corr  # buffers: the products write into them (their views made once)
+        np.dot(self._full.Cn_T if Cn is self._full.Cn else Cn.T, Cn, out=c.G)  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
         # The system in Fortran order (what LAPACK takes without a copy): the C-ordered transposes A^T, R^T
         rhs_t = self._rhs_t  # [[0, P[:6, :]^T], [1, 0]] (13, 7): the constant entries set in __init__
-        rhs_t[:12, 1:] = P[:6].T
-        R_t = np.dot(rhs_t, G[1:].T)  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
-        A_t = R_t[:6] + self._pixel_var_eye6
-        _, _, Y, info = dgesv(A_t.T, R_t.T, 1, 1)  # overwrite_a, overwrite_b (positional: f2py's keywords cost)
+        P6 = P[:6]
+        rhs_t[:12, 1:] = P6.T
+        np.dot(rhs_t, c.G1_T, out=c.R_t)  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
+        np.add(c.R_t6, self._pixel_var_eye6, out=c.A_t)
+        _, _, Y, info = dgesv(c.A_t_T, c.R_t_T, 1, 1)  # overwrite_a, overwrite_b (positional: f2py's keywords cost)
         if info != 0:
             raise EstimationError("PoseEKF.update: singular (C^T C P_pp + R) in the gain (covariance not PSD)")
         # [K C P | K nu]^T = Y^T P[:6, :] with the rows of P (P[:, :6] = P[:6, :]^T to rounding: P is symmetric)
-        KK_t = np.dot(Y.T, P[:6])
-        g0, g1, g2, g3, g4, g5 = G[1:, 0].tolist()
-        d0, d1, d2, d3, d4, d5 = KK_t[12, :6].tolist()
-        nis = (float(G[0, 0]) - (g0 * d0 + g1 * d1 + g2 * d2 + g3 * d3 + g4 * d4 + g5 * d5)) / self._pixel_var
-        return KK_t, nis
+        np.dot(Y.T, P6, out=c.KK_t)
+        nn, g0, g1, g2, g3, g4, g5 = c.G0.tolist()  # nu.nu and nu^T C (G is symmetric: Cn^T Cn by syrk)
+        d0, d1, d2, d3, d4, d5 = c.K_nu.tolist()[:6]
+        nis = (nn - (g0 * d0 + g1 * d1 + g2 * d2 + g3 * d3 + g4 * d4 + g5 * d5)) / self._pixel_var
+        return nis
 
     def _reject(self, x: FloatArray, P: FloatArray) -> FloatArray:
         """Keep the prediction (``x``, ``P``) as the state: the frame was rejected."""
@@ -715,7 +790,7 @@ class PoseEKF:
     def _finish(self) -> FloatArray:
         """Wrap the angles into [-pi, pi), re-centre the chart if needed, and return ``T_camera_object``."""
         x = self._x
-        tx, ty, tz, a, b, c = x[:6].tolist()
+        tx, ty, tz, a, b, c = x.tolist()[:6]
         if not (-math.pi <= a < math.pi and -math.pi <= b < math.pi and -math.pi <= c < math.pi):
             x[3:6] = (x[3:6] + math.pi) % (2.0 * math.pi) - math.pi  # only when outside (rounding otherwise)
             a, b, c = x[3:6].tolist()
@@ -725,9 +800,9 @@ class PoseEKF:
         # R(theta_c) R_ref on floats: the rows of R(theta_c) (eq. (1)) times the columns of R_ref
         (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = self._R_ref_rows
         (q00, q01, q02), (q10, q11, q12), (q20, q21, q22) = rotation_zyx_rows(a, b, c)
-        return np.array((
+        return np.fromiter((
             q00 * p00 + q01 * p10 + q02 * p20, q00 * p01 + q01 * p11 + q02 * p21, q00 * p02 + q01 * p12 + q02 * p22, tx,
             q10 * p00 + q11 * p10 + q12 * p20, q10 * p01 + q11 * p11 + q12 * p21, q10 * p02 + q11 * p12 + q12 * p22, ty,
             q20 * p00 + q21 * p10 + q22 * p20, q20 * p01 + q21 * p11 + q22 * p21, q20 * p02 + q21 * p12 + q22 * p22, tz,
             0.0, 0.0, 0.0, 1.0,
-        )).reshape(4, 4)  # fmt: skip
+        ), FLOAT64, 16).reshape(4, 4)  # fmt: skip
