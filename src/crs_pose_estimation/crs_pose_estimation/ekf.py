@@ -154,15 +154,16 @@ def _chart_jacobian(D: FloatArray, L: FloatArray, n: int = 12) -> FloatArray:
 class _FullFrame(NamedTuple):
     """Buffers of :meth:`PoseEKF._innovation_and_jacobian` for a frame with every point, and their views."""
 
-    D2: FloatArray  # (n, 21) P_h W
+    D_flat: FloatArray  # (21 n,) P_h W
     D3: FloatArray  # (n, 3, 7) the same, D of _project
     Z: FloatArray  # (n,) D[:, 2, 0]
     Zb: FloatArray  # (n, 1, 1) the same, to broadcast
     g: FloatArray  # (n, 2, 1) D[:, :2, :1]
+    g2: FloatArray  # (n, 2) D[:, :2, 0]
     Dz: FloatArray  # (n, 1, 7) D[:, 2:, :]
     Dxy: FloatArray  # (n, 2, 7) D[:, :2, :]
     Cn3: FloatArray  # (n, 2, 7) [nu | C] by point
-    nu3: FloatArray  # (n, 2, 1) its column 0
+    nu2: FloatArray  # (n, 2) its column 0
     Cn: FloatArray  # (2n, 7) [nu | C]
     Cn_T: FloatArray  # (7, 2n)
     nu: FloatArray  # (2n,) Cn[:, 0]
@@ -294,13 +295,20 @@ class PoseEKF:
         self._W = W.reshape(4, 21)
         self._W_flat = self._W.reshape(-1)  # a view: writes go to _W
         self._W_index = np.ravel_multi_index(np.array(index).T, (4, 3, 7))
+        # D = P_h W is linear in the 33 written entries v: (P_h W).ravel() = M [v; 1], M's column i = (P_h E_i).ravel()
+        # (E_i the unit W of entry i; the last column the constant entries). M follows P_h (see _set_reference).
+        E = np.zeros((34, 84))
+        E[np.arange(33), self._W_index] = 1.0
+        E[33] = self._W_flat
+        self._W_basis = E.reshape(34, 4, 21)
+        self._M = np.einsum("jb,ibk->jki", self._P_h_chart, self._W_basis).reshape(-1, 34)
         # Buffers of the usual frame (every point): the products write into them, so their views are made once here
         D2 = np.zeros((n_obj, 21))  # P_h W of a full frame
         D3 = D2.reshape(n_obj, 3, 7)
         Cn3 = np.zeros((n_obj, 2, 7))  # [nu | C] of a full frame, by point and pixel coordinate
         Cn = Cn3.reshape(2 * n_obj, 7)
-        self._full = _FullFrame(D2, D3, D3[:, 2, 0], D3[:, 2:, :1], D3[:, :2, :1], D3[:, 2:, :], D3[:, :2, :], Cn3,
-                                Cn3[:, :, :1], Cn, Cn.T, Cn[:, 0])  # fmt: skip
+        self._full = _FullFrame(D2.reshape(-1), D3, D3[:, 2, 0], D3[:, 2:, :1], D3[:, :2, :1], D3[:, :2, 0],
+                                D3[:, 2:, :], D3[:, :2, :], Cn3, Cn3[:, :, 0], Cn, Cn.T, Cn[:, 0])  # fmt: skip
         G = np.zeros((7, 7))  # Cn^T Cn of _correction
         R_t = np.zeros((13, 6))
         A_t = np.zeros((6, 6))
@@ -447,6 +455,7 @@ class PoseEKF:
         self._R_ref = R_ref
         self._R_ref_rows = R_ref.tolist()
         self._P_h_chart[:, :3] = self.object_points @ R_ref.T
+        self._M[...] = np.einsum("jb,ibk->jki", self._P_h_chart, self._W_basis).reshape(-1, 34)
 
     def _recentre(self) -> None:
         """Move the chart onto the estimate: ``R_ref <- R(theta_c) R_ref``, ``theta_c <- 0``, rates and P mapped."""
@@ -570,7 +579,7 @@ class PoseEKF:
         - (u, v) dZ) / Z`` (``= fx/Z (dX - (X/Z) dZ), fy/Z (dY - (Y/Z) dZ)``; Z = p_2 as K's last row is (0, 0,
         1)). ``W`` is a buffer of the filter: only its 33 pose-dependent entries are written per call.
         """
-        self._fill_W(pose)
+        self._W_flat[self._W_index] = self._W_values(pose)[:33]
         D = np.dot(P_h, self._W).reshape(-1, 3, 7)  # D[j, c, 0] = (K P_c)[j, c]; D[j, c, 1:] = its derivatives
         Z = D[:, 2, 0]
         self._check_depths(Z)
@@ -584,8 +593,9 @@ class PoseEKF:
                 f"{np.round(Z, 4).tolist()} m (filter lost; reset it)"
             )
 
-    def _fill_W(self, pose: FloatArray) -> None:
-        """Write the 33 pose-dependent entries of the buffer ``W`` of :meth:`_project` (pose: (6,) or the state)."""
+    def _W_values(self, pose: FloatArray) -> tuple[float, ...]:
+        """The 33 pose-dependent entries of the buffer ``W`` of :meth:`_project`, in ``_W_index`` order, and 1.0 (the
+        coefficient of the constant entries in ``M``); pose: (6,) or the whole state."""
         tx, ty, tz, phi, alpha, psi = pose.tolist()[:6]
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_zyx_rows(phi, alpha, psi)  # R of eq. (1)
         cf, sf = math.cos(phi), math.sin(phi)
@@ -598,7 +608,7 @@ class PoseEKF:
         a20, a21, a22 = -ca, -sa * sp, -sa * cp
         # W[b, c, k] (b: the point's coordinate x, y, z, 1; c: the row of K [R t]; k = 0 the point, 1..3 d/dt,
         # 4..6 d/d(phi, alpha, psi)); rows c = 0, 1 of K are (fx, 0, cx), (0, fy, cy)
-        self._W_flat[self._W_index] = (
+        return (
             fx * r00 + cx * r20, fx * -r10, fx * a00 + cx * a20,  # b = x
             fy * r10 + cy * r20, fy * r00, fy * a10 + cy * a20,
             r20, a20,
@@ -609,6 +619,7 @@ class PoseEKF:
             fy * r12 + cy * r22, fy * r02, fy * a12 + cy * a22, fy * -r11 - cy * r21,
             r22, a22, -r21,
             fx * tx + cx * tz, fy * ty + cy * tz, tz,  # b = 1
+            1.0,
         )
 
     def _measure(self, pose: FloatArray, P_h: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -631,13 +642,12 @@ class PoseEKF:
             np.subtract(uv.reshape(-1, 2, 1), g, out=out[:, :, :1])
             return out.reshape(-1, 7)
         b = self._full  # every point: the same operations into the buffers (views made once)
-        self._fill_W(pose)
-        np.dot(P_h, self._W, out=b.D2)
+        np.dot(self._M, np.fromiter(self._W_values(pose), FLOAT64, 34), out=b.D_flat)  # = (P_h W).ravel()
         self._check_depths(b.Z)
         np.divide(b.D3, b.Zb, out=b.D3)
         np.multiply(b.g, b.Dz, out=b.Cn3)
         np.subtract(b.Dxy, b.Cn3, out=b.Cn3)
-        np.subtract(uv.reshape(-1, 2, 1), b.g, out=b.nu3)
+        np.subtract(uv, b.g2, out=b.nu2)  # (n, 2) views: the same subtraction
         return b.Cn
 
     def measurement_jacobian(self, pose: ArrayLike, visible: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
