@@ -314,6 +314,11 @@ class PoseEKF:
         A_t = np.zeros((6, 6))
         KK_t = np.zeros((13, 12))
         self._corr = _CorrectionBuffers(G, G[0], G[1:].T, R_t, R_t[:6], R_t.T, A_t, A_t.T, KK_t, KK_t[:12], KK_t[12])
+        self._AP = np.zeros((12, 12))  # buffers of _predict
+        self._P_pred = np.zeros((12, 12))
+        self._P_pred6 = self._P_pred[:6]
+        self._P_pred6_T = self._P_pred6.T
+        self._rhs_P = self._rhs_t[:12, 1:]
         self._gates: dict[int, float] = {}
         self._transition: tuple[float, FloatArray, FloatArray, FloatArray] | None = None  # (dt, A, A^T, Q)
         self._x = np.zeros(12)
@@ -567,7 +572,10 @@ class PoseEKF:
                 Q = self._q_discrete
             self._transition = (dt, A, At, Q)
         # np.dot: for these small operands BLAS through np.dot costs less per call than the matmul ufunc
-        return np.dot(A, self._x), np.dot(np.dot(A, self._P), At) + Q
+        # P_pred in a buffer (read by this update only: every stored covariance is a new array), its views made once
+        P_pred = np.dot(np.dot(A, self._P, out=self._AP), At, out=self._P_pred)
+        P_pred += Q
+        return np.dot(A, self._x), P_pred
 
     def _project(self, pose: FloatArray, P_h: FloatArray) -> FloatArray:
         """``D`` (m, 3, 7): the pixels ``(u, v)`` of the points ``P_h = [P_o 1]`` (m,4) and their derivatives, over Z.
@@ -776,8 +784,12 @@ class PoseEKF:
         np.dot(self._full.Cn_T if Cn is self._full.Cn else Cn.T, Cn, out=c.G)  # [[nu.nu, nu^T C], [C^T nu, C^T C]]
         # The system in Fortran order (what LAPACK takes without a copy): the C-ordered transposes A^T, R^T
         rhs_t = self._rhs_t  # [[0, P[:6, :]^T], [1, 0]] (13, 7): the constant entries set in __init__
-        P6 = P[:6]
-        rhs_t[:12, 1:] = P6.T
+        if P is self._P_pred:
+            P6 = self._P_pred6
+            self._rhs_P[...] = self._P_pred6_T
+        else:
+            P6 = P[:6]
+            rhs_t[:12, 1:] = P6.T
         np.dot(rhs_t, c.G1_T, out=c.R_t)  # [C^T C P[:6, :] | C^T nu]^T (13, 6)
         np.add(c.R_t6, self._pixel_var_eye6, out=c.A_t)
         _, _, Y, info = dgesv(c.A_t_T, c.R_t_T, 1, 1)  # overwrite_a, overwrite_b (positional: f2py's keywords cost)
