@@ -750,7 +750,7 @@ class PoseEKF:
                     return self._reject(x, P)
                 Cn = Cn[np.repeat(keep, 2)]
                 nis = self._correction(Cn, P)
-        self.innovation, self.nis, self.n_points = Cn[:, 0].copy(), nis, m
+        self.innovation, self.nis, self.n_points = (self._full.nu if Cn is self._full.Cn else Cn[:, 0]).copy(), nis, m
         self.point_mask, self.gated_points = used, gated
         self._stamp = stamp
         if nis > (self._gates.get(2 * m) or self._gate(2 * m)):
