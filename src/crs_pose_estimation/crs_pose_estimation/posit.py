@@ -270,10 +270,11 @@ def _posit(
 ) -> _Solved:
     """:func:`posit_solve` with its result as a tuple of :class:`PositResult`'s fields (what :func:`posit` needs
     without the record)."""
-    if not (tolerance > 0 and math.isfinite(tolerance)):
-        raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
-    if int(max_iterations) < 1:
-        raise EstimationError(f"posit max_iterations: expected >= 1, got {max_iterations}")
+    if not (tolerance is POSIT_TOLERANCE and max_iterations is POSIT_MAX_ITERATIONS):  # (the defaults are valid)
+        if not (tolerance > 0 and math.isfinite(tolerance)):
+            raise EstimationError(f"posit tolerance: expected a finite value > 0, got {tolerance}")
+        if int(max_iterations) < 1:
+            raise EstimationError(f"posit max_iterations: expected >= 1, got {max_iterations}")
     hot = _hot_constants(object_points, image_points, camera)
     uv: FloatArray
     vals: list[float] | None = None
