@@ -759,7 +759,7 @@ class PoseEKF:
         # gain equals the Joseph form (I - KC) P (I - KC)^T + K R K^T (K S K^T = K C P); symmetrised (Pn + Pn^T)/2
         x += self._corr.K_nu
         Pn = P - self._corr.KCP_t  # (K C P)^T: the same after the symmetrisation
-        Pn += Pn.T
+        Pn = Pn + Pn.T  # a new array: no overlap of the operands to buffer (Pn += Pn.T would copy Pn.T first)
         Pn *= 0.5
         self._x, self._P = x, Pn
         self.rejected = False
