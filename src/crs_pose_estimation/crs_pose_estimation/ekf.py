@@ -183,6 +183,7 @@ class _CorrectionBuffers(NamedTuple):
     KK_t: FloatArray  # (13, 12) [K C P | K nu]^T
     KCP_t: FloatArray  # KK_t[:12]
     K_nu: FloatArray  # KK_t[12]
+    K_nu_G0: FloatArray  # (19,) KK_t[12] and G[0], adjacent in one buffer
 
 
 class PoseEKF:
@@ -309,11 +310,13 @@ class PoseEKF:
         Cn = Cn3.reshape(2 * n_obj, 7)
         self._full = _FullFrame(D2.reshape(-1), D3, D3[:, 2, 0], D3[:, 2:, :1], D3[:, :2, :1], D3[:, :2, 0],
                                 D3[:, 2:, :], D3[:, :2, :], Cn3, Cn3[:, :, 0], Cn, Cn.T, Cn[:, 0])  # fmt: skip
-        G = np.zeros((7, 7))  # Cn^T Cn of _correction
+        flat = np.zeros(13 * 12 + 49)  # KK_t (13, 12) then G (7, 7): K nu (KK_t's last row) and G[0] adjacent
+        KK_t = flat[:156].reshape(13, 12)
+        G = flat[156:].reshape(7, 7)  # Cn^T Cn of _correction
         R_t = np.zeros((13, 6))
         A_t = np.zeros((6, 6))
-        KK_t = np.zeros((13, 12))
-        self._corr = _CorrectionBuffers(G, G[0], G[1:].T, R_t, R_t[:6], R_t.T, A_t, A_t.T, KK_t, KK_t[:12], KK_t[12])
+        self._corr = _CorrectionBuffers(G, G[0], G[1:].T, R_t, R_t[:6], R_t.T, A_t, A_t.T, KK_t, KK_t[:12], KK_t[12],
+                                        flat[144:163])  # fmt: skip
         self._AP = np.zeros((12, 12))  # buffers of _predict
         self._P_pred = np.zeros((12, 12))
         self._P_pred6 = self._P_pred[:6]
@@ -797,8 +800,8 @@ class PoseEKF:
             raise EstimationError("PoseEKF.update: singular (C^T C P_pp + R) in the gain (covariance not PSD)")
         # [K C P | K nu]^T = Y^T P[:6, :] with the rows of P (P[:, :6] = P[:6, :]^T to rounding: P is symmetric)
         np.dot(Y.T, P6, out=c.KK_t)
-        nn, g0, g1, g2, g3, g4, g5 = c.G0.tolist()  # nu.nu and nu^T C (G is symmetric: Cn^T Cn by syrk)
-        d0, d1, d2, d3, d4, d5 = c.K_nu.tolist()[:6]
+        # K nu, then nu.nu and nu^T C (G's first row; G is symmetric: Cn^T Cn by syrk), in one read
+        d0, d1, d2, d3, d4, d5, _, _, _, _, _, _, nn, g0, g1, g2, g3, g4, g5 = c.K_nu_G0.tolist()
         nis = (nn - (g0 * d0 + g1 * d1 + g2 * d2 + g3 * d3 + g4 * d4 + g5 * d5)) / self._pixel_var
         return nis
 
