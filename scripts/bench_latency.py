@@ -291,12 +291,21 @@ def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess
     procs: dict[str, subprocess.Popen[bytes]] = {}
     env = child_environment()
     env["CRS_EXECUTOR"] = args.executor  # both chains spin on the same executor (run_node's choice)
+
+    def traced(name: str) -> list[str]:  # with --cprofile: the child runs under cProfile (its main thread's CPU)
+        if args.cprofile is None:
+            return []
+        return [sys.executable, __file__, "--traced-child", str(args.cprofile / f"{name}.prof"), "--"]
+
     for name in ("vision_sim", "pose_estimator", "pbvs_controller"):
-        cmd = [executable(EXECUTABLES[name]), "--ros-args", "--params-file", str(params)]
+        target = [f"entry:{EXECUTABLES[name]}"] if args.cprofile is not None else [executable(EXECUTABLES[name])]
+        cmd = [*traced(name), *target, "--ros-args", "--params-file", str(params)]
         procs[name] = subprocess.Popen(cmd, stdout=open(tmp / f"{name}.log", "wb"), stderr=subprocess.STDOUT,
                                        env=env, process_group=0)  # fmt: skip
     for stage in (1, 2, 3):
-        cmd = [sys.executable, __file__, "--relay-stage", str(stage)]
+        cmd = [*traced(f"relay_{stage}"), sys.executable, __file__, "--relay-stage", str(stage)]
+        if args.cprofile is not None:
+            cmd = [*traced(f"relay_{stage}"), f"relay:{stage}"]
         procs[f"relay_{stage}"] = subprocess.Popen(cmd, stdout=open(tmp / f"relay_{stage}.log", "wb"),
                                                    stderr=subprocess.STDOUT, env=env, process_group=0)  # fmt: skip
     return procs
@@ -313,6 +322,94 @@ def cpu_seconds(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, float]:
             continue
         out[name] = (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14 and 15 of stat)
     return out
+
+
+def thread_cpu_seconds(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, tuple[float, float]]:
+    """Per child: (CPU s of its main thread, the Python one that runs the callbacks; CPU s of all its other threads:
+    the DDS layer's, the signal watcher), from ``/proc/PID/task`` (Linux; empty elsewhere)."""
+    ticks = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    out: dict[str, tuple[float, float]] = {}
+    for name, p in procs.items():
+        main = other = 0
+        try:
+            tasks = list(Path(f"/proc/{p.pid}/task").iterdir())
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue  # a thread that ended meanwhile
+            used = int(fields[11]) + int(fields[12])
+            if int(task.name) == p.pid:
+                main += used
+            else:
+                other += used
+        out[name] = (main / ticks, other / ticks)
+    return out
+
+
+def traced_child(out: Path, target: list[str]) -> int:
+    """Run one chain process under cProfile timed by its main thread's CPU (``--cprofile``): ``entry:NAME ARGS``
+    (an executable of ``crs_common.ros.entry_points``) or ``relay:STAGE``; the statistics go to ``out`` when it
+    stops (SIGINT: ``run_node`` returns)."""
+    import cProfile
+
+    kind, _, what = target[0].partition(":")
+    if kind == "entry":
+        from crs_common.ros.entry_points import launch
+
+        sys.argv = [what, *target[1:]]
+
+        def run() -> int:
+            return launch(what)
+    elif kind == "relay":
+
+        def run() -> int:
+            return relay_stage(int(what))
+    else:
+        raise SystemExit(f"bench_latency: --traced-child: expected entry:NAME or relay:STAGE, got {target[0]!r}")
+    from crs_common.ros.lean_executor import LeanExecutor
+
+    prof = cProfile.Profile(time.thread_time)
+    start, stop = out.with_name("measure.start"), out.with_name("measure.stop")  # written by the probe
+    on = [False]
+    spin_once = LeanExecutor.spin_once
+
+    def measured_spin_once(self: LeanExecutor, timeout_sec: float | None = None) -> None:
+        """Profile the spins (wait, dispatch, callbacks) between the probe's two marks: the measured blocks."""
+        want = start.exists() and not stop.exists()
+        if want != on[0]:
+            (prof.enable if want else prof.disable)()
+            on[0] = want
+        spin_once(self, timeout_sec)
+
+    LeanExecutor.spin_once = measured_spin_once  # type: ignore[method-assign]
+    try:
+        code = run()
+    finally:
+        prof.disable()
+        prof.dump_stats(str(out))
+    return code
+
+
+def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> None:
+    """The functions that take each traced process's main-thread CPU, per frame of its chain (tottime)."""
+    import pstats
+
+    for name in names:
+        path = directory / f"{name}.prof"
+        if not path.exists():
+            print(f"--- {name}: no profile written", file=sys.stderr)
+            continue
+        stats = pstats.Stats(str(path))
+        rows = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)  # type: ignore[attr-defined]
+        total = sum(v[2] for _, v in rows)
+        print(f"--- {name}: main thread {total * 1e3 / frames:.3f} ms per frame under cProfile (the measured blocks, "
+              f"{frames} frames); top {top} by own time, us per frame (calls per frame):")
+        for (file, line, func), (_, ncalls, tottime, cumtime, _) in rows[:top]:
+            print(f"  {tottime * 1e6 / frames:8.1f} us  cum {cumtime * 1e6 / frames:8.1f}  ({ncalls / frames:5.2f})  "
+                  f"{Path(file).name}:{line}({func})")
 
 
 def stop_processes(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int | None]:
@@ -478,8 +575,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")
     parser.add_argument("--profile", type=int, metavar="CALLS", help="instead: profile the callbacks in-process")
+    parser.add_argument("--cprofile", type=Path, metavar="DIR",
+                        help="also run every chain process under cProfile timed by its main thread's CPU, write "
+                             "DIR/<process>.prof and print where each one's main-thread CPU goes per frame")
+    parser.add_argument("--cprofile-top", type=int, default=25, help="functions listed per process with --cprofile")
     parser.add_argument("--relay-stage", type=int, choices=(1, 2, 3), help=argparse.SUPPRESS)
+    parser.add_argument("--traced-child", type=Path, help=argparse.SUPPRESS)
+    if argv is None:
+        argv = sys.argv[1:]
+    if argv[:1] == ["--traced-child"]:  # ``--traced-child OUT -- TARGET ARGS...`` (the target's own arguments)
+        return traced_child(Path(argv[1]), argv[3:])
     args = parser.parse_args(argv)
+    if args.cprofile is not None:
+        args.cprofile.mkdir(parents=True, exist_ok=True)
+        for mark in ("measure.start", "measure.stop"):
+            (args.cprofile / mark).unlink(missing_ok=True)
     if args.relay_stage:
         return relay_stage(args.relay_stage)
     if args.profile:
@@ -494,19 +604,26 @@ def main(argv: list[str] | None = None) -> int:
         procs = start_processes(tmp, args)
         probe = None
         cpu_ms: dict[str, float] = {}
+        thread_ms: dict[str, list[float]] = {}
         try:
             probe = Probe(args.rate)
             probe.wait_ready(args.ready_timeout)
-            cpu_before = cpu_seconds(procs)
+            if args.cprofile is not None:
+                (args.cprofile / "measure.start").touch()
+            cpu_before, threads_before = cpu_seconds(procs), thread_cpu_seconds(procs)
             done = 0
             while done < args.frames:
                 n = min(args.block, args.frames - done)
                 for name in ("graph", "relay"):
                     probe.run_block(probe.chains[name], n, measure=True)
                 done += n
-            cpu_after = cpu_seconds(procs)
+            cpu_after, threads_after = cpu_seconds(procs), thread_cpu_seconds(procs)
+            if args.cprofile is not None:
+                (args.cprofile / "measure.stop").touch()
             cpu_ms = {name: (cpu_after[name] - cpu_before[name]) * 1e3 / args.frames
                       for name in cpu_after if name in cpu_before}  # fmt: skip
+            thread_ms = {name: [(threads_after[name][i] - threads_before[name][i]) * 1e3 / args.frames for i in (0, 1)]
+                         for name in threads_after if name in threads_before}  # fmt: skip
         finally:
             if probe is not None:
                 probe.close()
@@ -515,8 +632,8 @@ def main(argv: list[str] | None = None) -> int:
     report: dict[str, Any] = {name: summary(chain) for name, chain in probe.chains.items()}
     g, r = report["graph"], report["relay"]
     ratio = g["p99_ms"] / r["p99_ms"] if "p99_ms" in g and "p99_ms" in r else float("nan")
-    report.update(cpu_ms_per_frame=cpu_ms, p99_ratio=ratio, limit=args.limit, load_average=list(load), exit_codes=codes,
-                  estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
+    report.update(cpu_ms_per_frame=cpu_ms, thread_cpu_ms_per_frame=thread_ms, p99_ratio=ratio, limit=args.limit,
+                  load_average=list(load), exit_codes=codes, estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
     print(f"multi-process latency at {args.rate:g} Hz, {args.frames} frames per chain, interleaved blocks "
           f"of {args.block} (load average at start {load[0]:.1f} {load[1]:.1f} {load[2]:.1f})")
     for name in ("graph", "relay"):
@@ -532,12 +649,18 @@ def main(argv: list[str] | None = None) -> int:
         relay_cpu = sum(v for k, v in cpu_ms.items() if k.startswith("relay"))
         print(f"  CPU per frame: graph {graph_cpu:.2f} ms, relay {relay_cpu:.2f} ms ("
               + ", ".join(f"{k} {v:.2f}" for k, v in cpu_ms.items()) + ")")
+    if thread_ms:
+        print("  of which main thread (Python, callbacks + executor) / other threads (DDS): "
+              + ", ".join(f"{k} {v[0]:.2f} / {v[1]:.2f}" for k, v in thread_ms.items()))
     floor_ok = not r["dropped"]
     print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})"
           + ("" if floor_ok else f"  NOT A MEASURE: the relay (the floor) dropped {r['dropped']} frames"))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
+    if args.cprofile is not None:
+        names = ["vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"]
+        print_cprofile(args.cprofile, names, args.frames, top=args.cprofile_top)
     bad = {name: code for name, code in codes.items() if code != 0}
     if bad:
         print(f"bench_latency: processes exited uncleanly: {bad}", file=sys.stderr)

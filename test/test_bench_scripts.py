@@ -97,3 +97,31 @@ def test_latency_benchmark_reports_both_chains_from_one_run(tmp_path):
         assert set(cpu) == {"vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"}
         assert all(v > 0 for v in cpu.values()) and "CPU per frame: graph" in done.stdout
     assert "p99 ratio graph / relay" in done.stdout and len(report["load_average"]) == 3
+
+
+def test_latency_benchmark_profiles_each_process_over_the_measured_blocks_only(tmp_path):
+    # --cprofile: every chain process under cProfile (its main thread's CPU), switched on and off by the probe's
+    # marks around the measured blocks, so each node callback is counted once per measured frame at most (the
+    # warm-up blocks, 20+ frames per chain, are not in it); plus each process's CPU split by thread from /proc
+    import pstats
+
+    out, prof = tmp_path / "latency.json", tmp_path / "prof"
+    done = run("bench_latency.py", "--frames", "100", "--block", "50", "--rate", "50", "--limit", "1000",
+               "--out", str(out), "--cprofile", str(prof), "--cprofile-top", "5")  # fmt: skip
+    report = json.loads(out.read_text())
+    assert set(report["exit_codes"].values()) == {0}, done.stdout + done.stderr
+    callbacks = {"vision_sim": "_on_camera_pose", "pose_estimator": "_on_features",
+                 "pbvs_controller": "_on_joint_state", "relay_1": "on_message", "relay_2": "on_message",
+                 "relay_3": "on_joint_state"}  # fmt: skip
+    for name, callback in callbacks.items():
+        stats = pstats.Stats(str(prof / f"{name}.prof")).stats  # type: ignore[attr-defined]
+        calls = sum(v[1] for (_, _, func), v in stats.items() if func == callback)
+        answered = report["graph" if name[0] != "r" else "relay"]["answered"]
+        assert answered - 5 <= calls <= 100, (name, calls, answered)  # dropped frames never reach the later stages
+        assert f"--- {name}: main thread" in done.stdout
+    if sys.platform.startswith("linux"):
+        cpu, threads = report["cpu_ms_per_frame"], report["thread_cpu_ms_per_frame"]
+        assert set(threads) == set(cpu) == set(callbacks)
+        for name, (main, other) in threads.items():  # the live threads' ticks: about the process's (tick rounding)
+            assert main > 0 and other >= 0 and main + other <= 1.1 * cpu[name] + 0.5, (name, main, other, cpu[name])
+        assert "of which main thread" in done.stdout
