@@ -215,3 +215,42 @@ def test_an_rclpy_without_the_internals_it_uses_is_refused_by_name(
     monkeypatch.setattr(lean, "_EXECUTOR_INTERNALS", (*lean._EXECUTOR_INTERNALS, "_no_such_internal"))
     with pytest.raises(RuntimeError, match=r"_no_such_internal.*CRS_EXECUTOR=single"):
         LeanExecutor(context=context)
+
+
+def test_a_message_that_arrives_during_the_callbacks_is_taken_before_the_next_wait(context: rclpy.Context) -> None:
+    # a frame's second topic (camera_info after features) comes while the first one's callback runs: it is taken
+    # after that wait's callbacks, in the same spin_once, with no wait of its own
+    node = Node("lean_test_arrived", context=context)
+    peer = Node("lean_test_arrived_peer", context=context)
+    first = peer.create_publisher(String, "/lean_test_arrived/first", 10)
+    second = peer.create_publisher(String, "/lean_test_arrived/second", 10)
+    got: list[str] = []
+
+    def on_first(msg: String) -> None:
+        got.append("first " + msg.data)
+        second.publish(String(data=msg.data))
+        assert second.wait_for_all_acked(rclpy.duration.Duration(seconds=10.0))  # it is in node's queue now
+
+    node.create_subscription(String, "/lean_test_arrived/second", lambda m: got.append("second " + m.data), 10)
+    node.create_subscription(String, "/lean_test_arrived/first", on_first, 10)
+    executor = LeanExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 20.0
+        while first.get_subscription_count() != 1 or second.get_subscription_count() != 1:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)  # discovery runs in DDS's threads; nothing to spin for it
+        executor.spin_once(timeout_sec=0.0)  # the plan
+        waits, retaken = executor.waits, executor.retaken
+        for k in range(5):
+            first.publish(String(data=str(k)))
+            assert first.wait_for_all_acked(rclpy.duration.Duration(seconds=10.0))
+            executor.spin_once(timeout_sec=10.0)
+            assert got[-2:] == [f"first {k}", f"second {k}"]  # both in this one spin
+        assert executor.waits - waits == 5 and executor.retaken - retaken == 5
+        executor.spin_once(timeout_sec=0.0)
+        assert len(got) == 10  # nothing taken twice
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
