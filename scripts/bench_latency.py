@@ -218,6 +218,8 @@ def profile_callbacks(calls: int, top: int) -> int:
         prof.disable()
         print(f"\n--- {name}: top {top} by cumulative time ---")
         pstats.Stats(prof).sort_stats("cumulative").print_stats(top)
+        print(f"\n--- {name}: top {top} by own time ---")
+        pstats.Stats(prof).sort_stats("tottime").print_stats(top)
     for node in (vision, estimator, controller, relay):
         node.destroy_node()
     context.try_shutdown()

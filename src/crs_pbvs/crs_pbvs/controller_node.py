@@ -162,7 +162,8 @@ class PBVSControllerNode(GraphNode):
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
-        self._estimates.append((stamp, self.now_ns(), T_camera_object))
+        # the arrival time is read only under simulated time (see _estimate_before): a clock read less per estimate
+        self._estimates.append((stamp, self.now_ns() if self._sim_time else 0, T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
         """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,

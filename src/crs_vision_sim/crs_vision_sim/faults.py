@@ -173,6 +173,13 @@ class FaultInjector:
         uv = np.array(image_points, dtype=np.float64)
         n = len(uv)
         f = self.faults
+        if f.drop_probability == 0.0 and f.occlusion_probability == 0.0 and f.outlier_probability == 0.0:
+            # no per-frame fault can happen (a draw in [0, 1) is never below 0): the generator skips the frame's
+            # 1 + 3N doubles (one 64-bit step each), so the stream goes on as if they had been drawn
+            self.rng.bit_generator.advance(1 + 3 * n)
+            self.frames += 1
+            none = np.zeros(n, dtype=bool)
+            return FaultedFrame(uv, False, none, none.copy())
         draws = self.rng.random(1 + 3 * n)  # the same draws whatever the probabilities (nested fault sets)
         dropped = bool(draws[0] < f.drop_probability)
         visible = ~np.isnan(uv[:, 0])

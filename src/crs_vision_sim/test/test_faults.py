@@ -150,3 +150,23 @@ def test_delay_line_releases_in_order_after_the_latency() -> None:
     line.push(500, 7)
     line.push(400, 8)
     assert line.pop_due(450) == [] and line.pop_due(500) == [7, 8]
+
+
+def test_a_frame_without_faults_leaves_the_generator_where_drawing_it_would():
+    # the no-fault fast path skips the frame's draws: the frames after a switch to faults are those of an injector
+    # that drew every frame (a generator subclass without advance() would fail here, not silently differ)
+    uv = np.array([[100.0 + j, 200.0 + j] for j in range(8)])
+    uv[3] = np.nan
+    fast, drawn = FaultInjector(Faults(), seed=7), FaultInjector(Faults(outlier_px=0.0, outlier_probability=1.0), 7)
+    for _ in range(5):
+        a, b = fast.apply(uv), drawn.apply(uv)  # outlier_px 0: every draw made, no point moved
+        np.testing.assert_array_equal(a.image_points, b.image_points)
+        assert a.dropped is b.dropped is False and not a.occluded.any() and not a.outliers.any()
+    faulty = Faults(drop_probability=0.3, occlusion_probability=0.3, outlier_probability=0.3)
+    fast.faults = drawn.faults = faulty
+    for _ in range(20):
+        a, b = fast.apply(uv), drawn.apply(uv)
+        np.testing.assert_array_equal(a.image_points, b.image_points)
+        assert (a.dropped, a.occluded.tolist(), a.outliers.tolist()) == (b.dropped, b.occluded.tolist(),
+                                                                          b.outliers.tolist())  # fmt: skip
+    assert fast.frames == drawn.frames == 25 and (fast.dropped, fast.outliers) == (drawn.dropped, drawn.outliers)

@@ -156,13 +156,12 @@ def pose_stamped_cdr_to_T(data: bytes) -> tuple[int, FloatArray]:
 
 
 def _pose_fields(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
-    """(position, quaternion x y z w) of a rigid ``T_a_b`` (checked)."""
+    """(position, quaternion x y z w) of a rigid ``T_a_b`` (checked once, by :func:`quaternion_xyzw`)."""
     try:
-        T = check_transform(T_a_b, "T_a_b")
-        quaternion = quaternion_xyzw(T).tolist()
+        quaternion = quaternion_xyzw(T_a_b).tolist()
     except TransformError as exc:
         raise ConversionError(str(exc)) from exc
-    return T[:3, 3].tolist(), quaternion
+    return np.asarray(T_a_b, dtype=np.float64)[:3, 3].tolist(), quaternion
 
 
 def T_to_pose_stamped_cdr(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
