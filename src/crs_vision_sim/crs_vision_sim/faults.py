@@ -175,8 +175,12 @@ class FaultInjector:
         f = self.faults
         if f.drop_probability == 0.0 and f.occlusion_probability == 0.0 and f.outlier_probability == 0.0:
             # no per-frame fault can happen (a draw in [0, 1) is never below 0): the generator skips the frame's
-            # 1 + 3N doubles (one 64-bit step each), so the stream goes on as if they had been drawn
-            self.rng.bit_generator.advance(1 + 3 * n)
+            # 1 + 3N doubles (one 64-bit step of PCG64 each), so the stream goes on as if they had been drawn
+            bits = self.rng.bit_generator
+            if isinstance(bits, np.random.PCG64):
+                bits.advance(1 + 3 * n)
+            else:  # a generator given from outside: draw them
+                self.rng.random(1 + 3 * n)
             self.frames += 1
             none = np.zeros(n, dtype=bool)
             return FaultedFrame(uv, False, none, none.copy())

@@ -154,7 +154,7 @@ def test_delay_line_releases_in_order_after_the_latency() -> None:
 
 def test_a_frame_without_faults_leaves_the_generator_where_drawing_it_would():
     # the no-fault fast path skips the frame's draws: the frames after a switch to faults are those of an injector
-    # that drew every frame (a generator subclass without advance() would fail here, not silently differ)
+    # that drew every frame
     uv = np.array([[100.0 + j, 200.0 + j] for j in range(8)])
     uv[3] = np.nan
     fast, drawn = FaultInjector(Faults(), seed=7), FaultInjector(Faults(outlier_px=0.0, outlier_probability=1.0), 7)
