@@ -21,9 +21,7 @@ and does the bookkeeping once:
 What it does not do: callback groups are not consulted (one thread runs every callback to completion, in order,
 so a mutually exclusive group is never entered twice; with coroutine callbacks suspended across spins, use rclpy's
 executors), and one ``spin_once`` handles every entity that the wait found ready (rclpy: one callback per call),
-unless ``stop()`` (checked between two callbacks) says to stop. After a wait's callbacks, each plain subscription is
-taken from once more (``_take_arrived``), so that the messages that came in while they ran (the second topic of a
-frame: camera_info after features, a joint state after an estimate) need no wait of their own.
+unless ``stop()`` (checked between two callbacks) says to stop.
 """
 
 from __future__ import annotations
@@ -146,11 +144,9 @@ class LeanExecutor(SingleThreadedExecutor):
             )
         self._plan: _Plan | None = None
         self._stop = stop or (lambda: False)
-        #: waits done, callbacks run, and of those the messages taken after a wait's callbacks (for tests and
-        #: benchmarks)
+        #: waits done and callbacks run (for tests and benchmarks)
         self.waits = 0
         self.callbacks = 0
-        self.retaken = 0
 
     # -- the plan follows the node set and the nodes' entities ------------------------------------------------
 
@@ -242,7 +238,17 @@ class LeanExecutor(SingleThreadedExecutor):
         for sub, handle, node, direct in plan.subscriptions:
             if handle.pointer in subs_ready and not self._stop():
                 if direct:
-                    self._take_and_call(sub, handle)
+                    try:
+                        msg_info = handle.take_message(sub.msg_type, sub.raw)
+                    except InvalidHandle:  # destroyed by an earlier callback of this wait
+                        continue
+                    if msg_info is None:
+                        continue
+                    self.callbacks += 1
+                    if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                        sub.callback(msg_info[0])
+                    else:
+                        sub.callback(*msg_info)
                 else:
                     self._run_handler(sub, node, self._take_subscription)
         for gc, handle, node in plan.guards:
@@ -258,32 +264,6 @@ class LeanExecutor(SingleThreadedExecutor):
             for srv, handle, node in plan.services:
                 if handle.pointer in services_ready and not self._stop():
                     self._run_handler(srv, node, self._take_service)
-        self._take_arrived(plan)
-
-    def _take_arrived(self, plan: _Plan) -> None:
-        """One more take on each plain subscription before the next wait: a message that arrived while this wait's
-        callbacks ran (a second topic of the same frame) is handled now, without a wait of its own (a failed take
-        costs about 1 us in C; a wait and its dispatch some 100 us in Python). One pass, so a busy topic cannot keep
-        the executor from its timers, guard conditions and services."""
-        for sub, handle, _, direct in plan.subscriptions:
-            if direct and not self._stop() and self._take_and_call(sub, handle):
-                self.retaken += 1
-
-    def _take_and_call(self, sub: Subscription, handle: Any) -> bool:
-        """Take one message of a plain subscription and call its callback; False if there was none (or the
-        subscription was destroyed by an earlier callback)."""
-        try:
-            msg_info = handle.take_message(sub.msg_type, sub.raw)
-        except InvalidHandle:
-            return False
-        if msg_info is None:
-            return False
-        self.callbacks += 1
-        if sub._callback_type is Subscription.CallbackType.MessageOnly:
-            sub.callback(msg_info[0])
-        else:
-            sub.callback(*msg_info)
-        return True
 
     def _run_handler(self, entity: Any, node: Node, take: Callable[[Any], Any]) -> None:
         """rclpy's own path for one entity: its handler ``Task`` made and run (resumed later if it awaits)."""
