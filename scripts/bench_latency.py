@@ -558,7 +558,8 @@ def summary(chain: Chain) -> dict[str, Any]:
     out: dict[str, Any] = {"frames": len(chain.measure), "answered": int(lat.size), "dropped": dropped, "stale": stale,
                            "without_estimate": no_estimate}  # fmt: skip
     if est.size:
-        out.update(estimate_p50_ms=float(np.percentile(est, 50)), estimate_p99_ms=float(np.percentile(est, 99)))
+        out.update(estimate_p50_ms=float(np.percentile(est, 50)), estimate_p99_ms=float(np.percentile(est, 99)),
+                   estimate_max_ms=float(est.max()))  # fmt: skip
     if lat.size:
         out.update(p50_ms=float(np.percentile(lat, 50)), p99_ms=float(np.percentile(lat, 99)),
                    max_ms=float(lat.max()), mean_ms=float(lat.mean()))  # fmt: skip
@@ -645,7 +646,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:5s}: {figures}  frames {s['frames']}  dropped {s['dropped']}  stale {s['stale']}")
         if "estimate_p99_ms" in s:
             print(f"         image -> estimate hop: p50 {s['estimate_p50_ms']:.2f} ms  "
-                  f"p99 {s['estimate_p99_ms']:.2f} ms  frames without an estimate {s['without_estimate']}")
+                  f"p99 {s['estimate_p99_ms']:.2f} ms  max {s['estimate_max_ms']:.2f} ms  "
+                  f"frames without an estimate {s['without_estimate']}")
     if cpu_ms:
         graph_cpu = sum(v for k, v in cpu_ms.items() if not k.startswith("relay"))
         relay_cpu = sum(v for k, v in cpu_ms.items() if k.startswith("relay"))

@@ -86,7 +86,8 @@ def test_latency_benchmark_reports_both_chains_from_one_run(tmp_path):
     for chain in ("graph", "relay"):
         s = report[chain]
         assert s["frames"] == 100 and s["answered"] + s["dropped"] == 100
-        assert 0 < s["estimate_p50_ms"] and 0 < s["p50_ms"] <= s["p99_ms"] <= s["max_ms"]
+        assert 0 < s["estimate_p50_ms"] <= s["estimate_p99_ms"] <= s["estimate_max_ms"]
+        assert 0 < s["p50_ms"] <= s["p99_ms"] <= s["max_ms"]
         assert f"{chain}: p50 {s['p50_ms']:.2f} ms  p99 {s['p99_ms']:.2f} ms" in done.stdout
     assert report["p99_ratio"] == g["p99_ms"] / report["relay"]["p99_ms"] and report["rate_hz"] == 50
     # stale: a joint state that overtook its estimate (a race under load); the relay has no /pbvs/error to check
