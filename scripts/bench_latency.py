@@ -431,7 +431,7 @@ def stop_processes(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int |
 class Probe:
     """Source and sink of both chains (one node, its executor on a thread of its own)."""
 
-    def __init__(self, rate: float) -> None:
+    def __init__(self, rate: float, executor: str = "events") -> None:
         import rclpy
         from rclpy.experimental import EventsExecutor
         from std_msgs.msg import Float64MultiArray
@@ -467,8 +467,14 @@ class Probe:
                                           self._on_command(chain), qos_profile(itf.JOINT_COMMANDS))
         self.node.create_subscription(itf.PBVS_ERROR.msg_type(), itf.PBVS_ERROR.name, self._on_error,
                                       qos_profile(itf.PBVS_ERROR))
-        # the probe is common to both chains; the cheapest rclpy executor keeps its own share of the latency small
-        self.executor = EventsExecutor(context=self.context)
+        # the probe is common to both chains; the cheapest rclpy executor keeps its own share of the latency small.
+        # --probe-executor lean: the nodes' LeanExecutor instead (is a 3-s stall of one chain the probe's?)
+        if executor == "events":
+            self.executor: Any = EventsExecutor(context=self.context)
+        else:
+            from crs_common.ros.lean_executor import LeanExecutor
+
+            self.executor = LeanExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._spinning = True
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -575,6 +581,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--estimator", default="posit", help="pose_estimator's estimator")
     parser.add_argument("--executor", choices=("single", "events", "lean"), default="lean",
                         help="the executor of run_node in every process (CRS_EXECUTOR)")
+    parser.add_argument("--probe-executor", choices=("events", "lean"), default="events",
+                        help="the executor of this process's probe (source and sink of both chains)")
     parser.add_argument("--out", type=Path, help="also write the report (JSON) here")
     parser.add_argument("--ready-timeout", type=float, default=120.0, help="start-up deadline, s")
     parser.add_argument("--profile", type=int, metavar="CALLS", help="instead: profile the callbacks in-process")
@@ -609,7 +617,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu_ms: dict[str, float] = {}
         thread_ms: dict[str, list[float]] = {}
         try:
-            probe = Probe(args.rate)
+            probe = Probe(args.rate, args.probe_executor)
             probe.wait_ready(args.ready_timeout)
             if args.cprofile is not None:
                 (args.cprofile / "measure.start").touch()
@@ -636,7 +644,8 @@ def main(argv: list[str] | None = None) -> int:
     g, r = report["graph"], report["relay"]
     ratio = g["p99_ms"] / r["p99_ms"] if "p99_ms" in g and "p99_ms" in r else float("nan")
     report.update(cpu_ms_per_frame=cpu_ms, thread_cpu_ms_per_frame=thread_ms, p99_ratio=ratio, limit=args.limit,
-                  load_average=list(load), exit_codes=codes, estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
+                  probe_executor=args.probe_executor, load_average=list(load), exit_codes=codes,
+                  estimator=args.estimator, rate_hz=args.rate)  # fmt: skip
     print(f"multi-process latency at {args.rate:g} Hz, {args.frames} frames per chain, interleaved blocks "
           f"of {args.block} (load average at start {load[0]:.1f} {load[1]:.1f} {load[2]:.1f})")
     for name in ("graph", "relay"):

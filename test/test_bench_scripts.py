@@ -108,9 +108,11 @@ def test_latency_benchmark_profiles_each_process_over_the_measured_blocks_only(t
 
     out, prof = tmp_path / "latency.json", tmp_path / "prof"
     done = run("bench_latency.py", "--frames", "100", "--block", "50", "--rate", "50", "--limit", "1000",
-               "--out", str(out), "--cprofile", str(prof), "--cprofile-top", "5")  # fmt: skip
+               "--out", str(out), "--cprofile", str(prof), "--cprofile-top", "5",
+               "--probe-executor", "lean")  # fmt: skip
     report = json.loads(out.read_text())
     assert set(report["exit_codes"].values()) == {0}, done.stdout + done.stderr
+    assert report["probe_executor"] == "lean" and report["graph"]["answered"] > 0 and report["relay"]["answered"] > 0
     callbacks = {"vision_sim": "_on_camera_pose", "pose_estimator": "_on_features",
                  "pbvs_controller": "_on_joint_state", "relay_1": "on_message", "relay_2": "on_message",
                  "relay_3": "on_joint_state"}  # fmt: skip
