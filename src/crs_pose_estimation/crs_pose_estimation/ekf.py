@@ -564,7 +564,7 @@ class PoseEKF:
         cached = self._transition
         # the usual case: frames at a fixed rate, whose stamps k / rate give the same dt to within a few ulp
         if cached is not None and abs(cached[0] - dt) <= 1e-12 * dt:
-            _, A, At, Q = cached
+            dt, A, At, Q = cached
         else:
             A = self._eye12.copy()
             A.reshape(-1)[6:72:13] = dt  # the (pose, rate) diagonal of the upper-right block
@@ -578,7 +578,14 @@ class PoseEKF:
         # P_pred in a buffer (read by this update only: every stored covariance is a new array), its views made once
         P_pred = np.dot(np.dot(A, self._P, out=self._AP), At, out=self._P_pred)
         P_pred += Q
-        return np.dot(A, self._x), P_pred
+        # A x on floats: the pose plus dt times its rate, the rates unchanged
+        x0, x1, x2, x3, x4, x5, v0, v1, v2, v3, v4, v5 = self._x.tolist()
+        x_pred = np.fromiter(
+            (x0 + dt * v0, x1 + dt * v1, x2 + dt * v2, x3 + dt * v3, x4 + dt * v4, x5 + dt * v5,
+             v0, v1, v2, v3, v4, v5),
+            FLOAT64, 12,
+        )  # fmt: skip
+        return x_pred, P_pred
 
     def _project(self, pose: FloatArray, P_h: FloatArray) -> FloatArray:
         """``D`` (m, 3, 7): the pixels ``(u, v)`` of the points ``P_h = [P_o 1]`` (m,4) and their derivatives, over Z.
