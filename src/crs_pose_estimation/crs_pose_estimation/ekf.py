@@ -650,8 +650,10 @@ class PoseEKF:
     def _innovation_and_jacobian(self, pose: FloatArray, P_h: FloatArray, uv: FloatArray) -> FloatArray:
         """``[nu | C]`` (2m, 7): the innovation ``z - G(w)`` (px) and ``C = dG/dpose`` of :meth:`_measure`.
 
-        ``C`` is :meth:`_measure`'s (the same operations, bit for bit); both in one buffer so that one product
-        ``[nu | C]^T [nu | C]`` gives ``nu.nu``, ``C^T nu`` and ``C^T C`` (:meth:`_correction`).
+        ``C`` is :meth:`_measure`'s (the same operations, bit for bit, for a subset of the points; for every point
+        the same after ``D = P_h W``, computed as the product ``M [v; 1]`` of the same linear map, equal to rounding,
+        into buffers); both in one array so that one product ``[nu | C]^T [nu | C]`` gives ``nu.nu``, ``C^T nu`` and
+        ``C^T C`` (:meth:`_correction`).
         """
         if P_h is not self._P_h_chart:  # a subset of the points: new arrays
             D = self._project(pose, P_h)
