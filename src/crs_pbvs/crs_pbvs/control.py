@@ -47,7 +47,6 @@ straight, rank 4) the damping bounds the rates and the deceleration stops them.
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -435,12 +434,15 @@ class DampedLeastSquares:
         b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
         (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = self.R_Ed_E
         _, _, c4, s4, c123, s123 = self.arm[:6]
-        out: list[float] = []
-        for x, y, z in ((b0, b1, b2), (b3, b4, b5)):
-            u, v, t = x * e00 + y * e10 + z * e20, x * e01 + y * e11 + z * e21, x * e02 + y * e12 + z * e22
-            cu = c4 * u - s4 * v  # R_1_E (u, v, t), R_1_E of kinematics.arm_values
-            out += [c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v]
-        return out
+        # R_Ed_E^T (x, y, z) = (u, v, t), then R_1_E (u, v, t) (R_1_E of kinematics.arm_values), for v and for w
+        u, v, t = b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22
+        cu = c4 * u - s4 * v
+        U, V, W = b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22
+        cU = c4 * U - s4 * V
+        return [
+            c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v,
+            c123 * cU - s123 * W, s123 * cU + c123 * W, -s4 * U - c4 * V,
+        ]  # fmt: skip
 
     def solve_values(self, b: FloatArray | list[float]) -> list[float]:
         """x (5 floats) of the problem without joint-limit penalty (all joints active) for ``b`` (desired frame)."""
@@ -608,19 +610,20 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
 
 
 def _velocity_scale(qdot: FloatArray | list[float], vmax: FloatArray | Sequence[float]) -> float:
-    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it); arrays or floats."""
-    rates = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
-    peak = max(map(operator.truediv, map(abs, rates), vmax.tolist() if isinstance(vmax, np.ndarray) else vmax))
+    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it); arrays or floats
+    (five joints: ``max(|qdot_i| / vmax_i)`` written out)."""
+    a, b, c, d, f = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
+    va, vb, vc, vd, vf = vmax.tolist() if isinstance(vmax, np.ndarray) else vmax
+    peak = max(abs(a) / va, abs(b) / vb, abs(c) / vc, abs(d) / vd, abs(f) / vf)
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
 def clearance(q: FloatArray | list[float], lim: FloatArray | tuple[tuple[float, float], ...]) -> float:
     """The smallest distance (rad) of any joint (q as an array or floats) to either of its limits (5, 2)
-    (negative outside)."""
-    lo_hi = lim.tolist() if type(lim) is np.ndarray else lim
-    qs = q.tolist() if type(q) is np.ndarray else q
-    lows, highs = zip(*lo_hi, strict=True)
-    return min(min(map(operator.sub, qs, lows)), min(map(operator.sub, highs, qs)))
+    (negative outside); the ten differences written out (five joints)."""
+    (l0, h0), (l1, h1), (l2, h2), (l3, h3), (l4, h4) = lim.tolist() if type(lim) is np.ndarray else lim
+    q0, q1, q2, q3, q4 = q.tolist() if type(q) is np.ndarray else q
+    return min(q0 - l0, q1 - l1, q2 - l2, q3 - l3, q4 - l4, h0 - q0, h1 - q1, h2 - q2, h3 - q3, h4 - q4)
 
 
 _NONE_OVER = np.zeros(N_JOINTS, dtype=bool)
@@ -804,41 +807,58 @@ def compute_command(
     (default ``error``) is what the proportional term acts on; the smooth start passes
     ``e(t) - e(t0) exp(-(t - t0)/tau)``. ``gain`` overrides the configured lambda (1/s).
     """
+    return _output_of(_checked_command(q, error, config, gain, task_error))
+
+
+def _checked_command(
+    q: ArrayLike, error: ArrayLike, config: ControllerConfig | None, gain: float | None, task_error: ArrayLike | None
+) -> StepValues:
+    """The inputs of :func:`compute_command` checked at the boundary, then :func:`_command`."""
     cfg = DEFAULT_CONFIG if config is None else config
     qv = _joint_angles(q)
     e, values = _check_error(error)
-    e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
+    task = values if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError).tolist()
     lam = cfg.gain_for(e) if gain is None else float(gain)
     _positive("gain", lam, "1/s")
-    return _command(qv, e, rotation_from_thetau_values(*values[3:]), e_task, lam, cfg)
+    return _command(qv.tolist(), e, rotation_from_thetau_values(*values[3:]), task, lam, cfg)
 
 
 _ALL_FALSE = (False,) * N_JOINTS
 
+#: What one step computes, in the order of :class:`ControlOutput`'s fields, with the joint rates as 5 floats
+#: (the form the ROS-free loop uses; :func:`_output_of` makes the ControlOutput of it).
+StepValues = tuple[
+    list[float], ControlStatus, FloatArray, float, float, bool, float, float, float, tuple[bool, ...], tuple[bool, ...]
+]
+
+
+def _output_of(values: StepValues) -> ControlOutput:
+    """The :class:`ControlOutput` of a step's values (the joint rates as a new array)."""
+    return _output(np.array(values[0]), *values[1:])
+
 
 def _command(
-    qv: FloatArray,
+    q_values: list[float],
     e: FloatArray,
     R_Ed_E: Rows,
-    e_task: FloatArray,
+    task: list[float],
     lam: float,
     cfg: ControllerConfig,
     converged: bool | None = None,
-) -> ControlOutput:
-    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda; and
-    ``cfg.is_converged(e)`` when the caller knows it already).
+) -> StepValues:
+    """The five stages on trusted inputs (q as 5 floats, e (6,), its rotation R_Ed_E, the task error as 6 floats,
+    lambda; and ``cfg.is_converged(e)`` when the caller knows it already).
 
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling (what the stage functions do when ``clear``), here on floats; the test suite checks that the
     result is the stages' composition exactly.
     """
-    q_values = qv.tolist()  # checked by the callers (_joint_angles)
     dls = damped_weighted_least_squares(
         kinematics.arm_values(q_values), R_Ed_E, cfg.rotation_weight, cfg.damping, cfg.damping_threshold
     )
     margin = cfg.joint_limit_margin
     k = -lam
-    t0, t1, t2, r0, r1, r2 = e_task.tolist()
+    t0, t1, t2, r0, r1, r2 = task
     kw = k * cfg.rotation_weight  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
     b = [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
     if clearance(q_values, cfg.joint_limits) >= margin > 0:  # every joint-limit cap is infinite
@@ -848,7 +868,7 @@ def _command(
             x = [v * velocity_scale for v in x]
         limited_joints = blocked_joints = _ALL_FALSE
     else:
-        lim, vmax = cfg.limits, cfg.vmax
+        lim, vmax, qv = cfg.limits, cfg.vmax, np.array(q_values)
         limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, False)
         qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, False)
         x = qdot.tolist()
@@ -870,19 +890,11 @@ def _command(
         status = ControlStatus.DECELERATING_SINGULARITY
     else:
         status = ControlStatus.SERVOING
-    return _output(
-        np.array([v + 0.0 for v in x]),  # no negative zeros
-        status,
-        e,
-        cond,
-        lam,
-        converged,
-        velocity_scale,
-        singularity_scale,
-        dls.mu,
-        limited_joints,
-        blocked_joints,
-    )
+    v0, v1, v2, v3, v4 = x
+    return (
+        [v0 + 0.0, v1 + 0.0, v2 + 0.0, v3 + 0.0, v4 + 0.0],  # no negative zeros
+        status, e, cond, lam, converged, velocity_scale, singularity_scale, dls.mu, limited_joints, blocked_joints,
+    )  # fmt: skip
 
 
 def joint_velocities(
@@ -892,9 +904,10 @@ def joint_velocities(
 
     ``qdot = -lambda M A^T W^2 e`` by damped least squares through the robot Jacobian, then the
     joint-limit margins, the per-joint velocity limits (whole-vector scaling) and the singularity
-    deceleration of :class:`ControllerConfig`; zero for a zero error. See :func:`compute_command`.
+    deceleration of :class:`ControllerConfig`; zero for a zero error. See :func:`compute_command` (the same
+    checks and law, without building its :class:`ControlOutput`).
     """
-    return compute_command(q, error, config, gain=gain).joint_velocities
+    return np.array(_checked_command(q, error, config, gain, None)[0])
 
 
 # -- the stateful controller the node holds -----------------------------------------------------------
@@ -961,7 +974,9 @@ class PBVSController:
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
-        self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows] | None = None  # (key, T_C_O, e, R_Ed_E)
+        #: (key, T_C_O, e, R_Ed_E, e's values, gain, ||t||, theta, converged) of the last new estimate
+        self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows, list[float], float, float, float, bool] | None
+        self._error_cache = None
         self._goal_rows = None  # T_Ed_O changes with the goal
 
     def reset(self, t: float | None = None) -> None:
@@ -1051,26 +1066,39 @@ class PBVSController:
         ``covariance`` (6x6, optional): the estimate's covariance over ``[x y z w_x w_y w_z]`` (m, rad,
         rotations about the camera axes), which then sizes the dead band instead of the measured noise.
         """
+        self._check_time(t)
+        values = self.step_values(_joint_angles(q).tolist(), T_camera_object, t, covariance)
+        cached = self._error_cache
+        if cached is not None and values[2] is cached[2]:  # the cache's own error array: the caller gets a copy
+            values = (values[0], values[1], values[2].copy(), *values[3:])
+        return _output_of(values)
+
+    def _check_time(self, t: float) -> None:
         if not math.isfinite(t):
             raise ControlError(f"t: expected a finite time in s, got {t!r}")
         if self._last_t is not None and t < self._last_t:
             raise ControlError(f"t: expected a time >= the previous step's {self._last_t} s, got {t} s (call reset)")
-        qv = _joint_angles(q)
+
+    def step_values(
+        self, q_values: list[float], T_camera_object: ArrayLike | None, t: float, covariance: ArrayLike | None = None
+    ) -> StepValues:
+        """:meth:`step` for joint angles already checked (five finite Python floats, rad: STYLE.md item 13, e.g. the
+        ROS-free loop's own integrated state), returning the step's values (:data:`StepValues`: the rates as floats,
+        the error possibly the controller's cached array, not to be changed) instead of a :class:`ControlOutput`.
+        Everything else (time, estimate, covariance) is checked as by :meth:`step`, which is this plus the output."""
+        self._check_time(t)
         self._last_t = float(t)
         if self.start_time is None:
             self.start_time = float(t)
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
-            return _output(
-                joint_velocities=np.zeros(N_JOINTS),
-                status=ControlStatus.NO_ESTIMATE,
-                error=np.full(6, np.nan),
-                condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
-                gain=0.0,
-                converged=False,
-            )
+            return (
+                [0.0] * N_JOINTS, ControlStatus.NO_ESTIMATE, np.full(6, np.nan),
+                _weighted_condition(q_values, cfg.rotation_weight), 0.0, False, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
+            )  # fmt: skip
         # The estimate is reused over several control ticks: the same bytes as the last checked one (for the
-        # same goal) have the same error, so the check and the error are done once per new estimate.
+        # same goal) have the same error, so the check, the error and what depends on it alone (its values, the
+        # gain, the norms, the convergence test) are done once per new estimate.
         cached = self._error_cache
         if (
             cached is not None
@@ -1079,7 +1107,7 @@ class PBVSController:
             and T_camera_object.dtype is FLOAT64
             and T_camera_object.tobytes() == cached[0]
         ):
-            T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]
+            _, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged = cached
             new_estimate = False  # seen by _update_noise when it was new (the cache is set there)
         else:
             new_estimate = True
@@ -1099,22 +1127,23 @@ class PBVSController:
                     )
                 e, R_Ed_E = _error_and_rotation(T_C_O, goal[1], goal[2])
             T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
-            self._error_cache = (T_C_O.tobytes(), T_C_O, e.copy(), R_Ed_E)
+            lam = cfg.gain_for(e)
+            values = e.tolist()
+            x, y, z, a, b, c = values
+            err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
+            converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
+            self._error_cache = (T_C_O.tobytes(), T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
         if new_estimate:
             self._update_noise(T_C_O, e)
-        task = None
+        task = values
         if cfg.smooth_start_time > 0:
             if self._e0 is None:
                 self._e0 = e.copy()
                 self._t0 = float(t)
-            task = e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)
-        lam = cfg.gain_for(e)
-        x, y, z, a, b, c = e.tolist()
-        err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
-        converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
+            task = (e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)).tolist()
         if converged and self.converged_at is None:
             self.converged_at = float(t)
         elif not converged and not self._holding:
@@ -1136,15 +1165,11 @@ class PBVSController:
             if self._holding:  # the command is zero: the law is not evaluated, only the condition number
                 if self.converged_at is None:
                     self.converged_at = float(t)
-                return _output(
-                    joint_velocities=np.zeros(N_JOINTS),
-                    status=ControlStatus.CONVERGED,
-                    error=e,
-                    condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
-                    gain=lam,
-                    converged=True,
-                )
-        return _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg, converged)
+                return (
+                    [0.0] * N_JOINTS, ControlStatus.CONVERGED, e, _weighted_condition(q_values, cfg.rotation_weight),
+                    lam, True, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
+                )  # fmt: skip
+        return _command(q_values, e, R_Ed_E, task, lam, cfg, converged)
 
 
 def _skew(v: FloatArray) -> FloatArray:

@@ -73,21 +73,49 @@ def euler_step_values(
     """:func:`euler_step` on Python floats (q, command, vmax: 5 values; lim: 5 ``[min, max]`` pairs; trusted):
     ``(q_next, qdot applied, at_limit)``, for loops that keep the state as floats (the ROS-free closed loop).
 
-    Five joints: cheaper than a dozen ufunc calls. The operations of the array form
+    Five joints, written out: cheaper than a dozen ufunc calls or a loop over the joints. The operations of the array form
     ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, then ``(q_next - q) / dt``,
     in the same order (IEEE arithmetic: the same floats as numpy's); ``min``/``max`` written as the comparisons
     Python's builtins make (``max(a, b)`` is b only if ``b > a``, ``min(a, b)`` b only if ``b < a``).
     """
-    q_next: list[float] = []
-    qdot: list[float] = []
-    at_limit: list[bool] = []
-    for qi, ci, (lo, hi), vi in zip(q, qdot_command, lim, vmax, strict=True):
-        c = -vi if -vi > ci else ci  # max(ci, -vi)
-        target = qi + dt * (vi if vi < c else c)  # min(., vi)
-        qn = lo if lo > target else target  # max(target, lo)
-        if hi < qn:  # min(., hi)
-            qn = hi
-        q_next.append(qn)
-        qdot.append((qn - qi) / dt)
-        at_limit.append(qn != target or (qn <= lo and ci < 0) or (qn >= hi and ci > 0))
-    return q_next, qdot, at_limit
+    q0, q1, q2, q3, q4 = q
+    c0, c1, c2, c3, c4 = qdot_command
+    (lo0, hi0), (lo1, hi1), (lo2, hi2), (lo3, hi3), (lo4, hi4) = lim
+    v0, v1, v2, v3, v4 = vmax
+    # joint by joint, written out (five joints): saturate, step, clamp, then the velocity applied
+    c = -v0 if -v0 > c0 else c0  # max(c0, -v0)
+    t0 = q0 + dt * (v0 if v0 < c else c)  # min(., v0)
+    n0 = lo0 if lo0 > t0 else t0  # max(t0, lo0)
+    if hi0 < n0:  # min(., hi0)
+        n0 = hi0
+    c = -v1 if -v1 > c1 else c1
+    t1 = q1 + dt * (v1 if v1 < c else c)
+    n1 = lo1 if lo1 > t1 else t1
+    if hi1 < n1:
+        n1 = hi1
+    c = -v2 if -v2 > c2 else c2
+    t2 = q2 + dt * (v2 if v2 < c else c)
+    n2 = lo2 if lo2 > t2 else t2
+    if hi2 < n2:
+        n2 = hi2
+    c = -v3 if -v3 > c3 else c3
+    t3 = q3 + dt * (v3 if v3 < c else c)
+    n3 = lo3 if lo3 > t3 else t3
+    if hi3 < n3:
+        n3 = hi3
+    c = -v4 if -v4 > c4 else c4
+    t4 = q4 + dt * (v4 if v4 < c else c)
+    n4 = lo4 if lo4 > t4 else t4
+    if hi4 < n4:
+        n4 = hi4
+    return (
+        [n0, n1, n2, n3, n4],
+        [(n0 - q0) / dt, (n1 - q1) / dt, (n2 - q2) / dt, (n3 - q3) / dt, (n4 - q4) / dt],
+        [
+            n0 != t0 or (n0 <= lo0 and c0 < 0) or (n0 >= hi0 and c0 > 0),
+            n1 != t1 or (n1 <= lo1 and c1 < 0) or (n1 >= hi1 and c1 > 0),
+            n2 != t2 or (n2 <= lo2 and c2 < 0) or (n2 >= hi2 and c2 > 0),
+            n3 != t3 or (n3 <= lo3 and c3 < 0) or (n3 >= hi3 and c3 > 0),
+            n4 != t4 or (n4 <= lo4 and c4 < 0) or (n4 >= hi4 and c4 > 0),
+        ],
+    )

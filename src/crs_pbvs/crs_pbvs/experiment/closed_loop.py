@@ -186,14 +186,14 @@ def run_closed_loop(
     lim = cfg.limits
     lim_rows, vmax_values = lim.tolist(), cfg.vmax.tolist()
 
-    q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
-    q_values: list[float] = q.tolist()
+    # the state as floats from here on: the scenario's start checked once (finite, (5,)), then the integrator's output
+    q_values: list[float] = _initial_joints(scenario.initial_joint_positions)
     n_points = len(points)
     n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
     # the records: control-rate rows appended to lists (stacked once at the end), camera-rate ones preallocated
     # (filled per image, trimmed to what was reached)
     rec_q: list[list[float]] = []
-    rec_cmd: list[FloatArray] = []
+    rec_cmd: list[list[float]] = []
     rec_qdot: list[list[float]] = []
     rec_e: list[FloatArray] = []
     rec_cond: list[float] = []
@@ -205,6 +205,8 @@ def run_closed_loop(
     cam_uv = np.empty((n_frames, n_points, 2))
     project = FeatureProjector(cam, points, model, noise, rng).project  # camera, points, model checked once
     image_faults = scenario.faults.image_faults  # without them the injector would hand every frame on unchanged
+    step = controller.step_values  # PBVSController.step on the trusted floats, without the ControlOutput
+    converged_status = ControlStatus.CONVERGED
     latest: FloatArray | None = None
     latest_cov: FloatArray | None = None  # the estimate's covariance over [x y z w_x w_y w_z], where it has one
     latest_t = -math.inf
@@ -212,30 +214,35 @@ def run_closed_loop(
     k_cam = 0
     ticks = 0
     stopped = False
+    t_next_img = 0.0  # k_cam * dt_cam
 
     for n in range(n_ticks):
         t = n * dt
         if in_flight:
             for T_arrived, t_arrived, cov_arrived in in_flight.pop_due(t - 1e-12, strict=True):
                 latest, latest_t, latest_cov = T_arrived, t_arrived, cov_arrived
-        usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
-        out = controller.step(q, usable, t, latest_cov if usable is not None else None)
+        if latest is not None and t - latest_t <= estimate_timeout:
+            x, status, e, cond = step(q_values, latest, t, latest_cov)[:4]
+        else:
+            x, status, e, cond = step(q_values, None, t, None)[:4]
         # the Euler step on floats (limits checked by the config); the true error is evaluated after the run
-        q_next, qdot, at_limit = euler_step_values(q_values, out.joint_velocities.tolist(), dt, lim_rows, vmax_values)
+        q_next, qdot, at_limit = euler_step_values(q_values, x, dt, lim_rows, vmax_values)
+        if not math.isfinite(sum(q_next)):  # the check of q that PBVSController.step makes (one NaN: a NaN sum)
+            raise ControlError(f"q: expected finite joint angles (rad) after the step at t = {t} s, got {q_next}")
         rec_q.append(q_values)
-        rec_cmd.append(out.joint_velocities)
+        rec_cmd.append(x)
         rec_qdot.append(qdot)
-        rec_e.append(out.error)
-        rec_status.append(out.status)
-        rec_cond.append(out.condition_number)
+        rec_e.append(e)
+        rec_status.append(status)
+        rec_cond.append(cond)
         rec_lim.append(at_limit)
         ticks = n + 1
-        if stop_when_converged and out.status is ControlStatus.CONVERGED:
+        if stop_when_converged and status is converged_status:
             stopped = True
             break
         # images taken during [t, t + dt), estimated at once
-        while k_cam * dt_cam < t + dt - 1e-12:
-            t_img = k_cam * dt_cam
+        while t_next_img < t + dt - 1e-12:
+            t_img = t_next_img
             since = t_img - t  # s into the period: q + since * qdot on floats
             T_true = true_pose([qi + since * vi for qi, vi in zip(q_values, qdot, strict=True)])
             uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
@@ -263,7 +270,9 @@ def run_closed_loop(
             cam_est[k_cam] = T_est
             cam_uv[k_cam] = uv
             k_cam += 1
-        q, q_values = np.array(q_next), q_next
+            t_next_img = k_cam * dt_cam
+        q_values = q_next
+    q = np.array(q_values)
 
     # the largest excursion beyond the limits over the configurations after each completed step: the next
     # ticks' and, when the run was not stopped at convergence, the last one
@@ -292,6 +301,14 @@ def run_closed_loop(
         outlier_points=injector.outliers,
     )
     return ClosedLoopRun(traj, result, scenario, T_Cd_O)
+
+
+def _initial_joints(q: Any) -> list[float]:
+    """The scenario's start (5,) rad as floats, checked once (finite; the scenario checked its limits)."""
+    try:
+        return kinematics.joint_values(q)
+    except kinematics.KinematicsError as exc:
+        raise ControlError(str(exc)) from exc
 
 
 class _TruePose:
