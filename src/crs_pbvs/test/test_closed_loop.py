@@ -363,3 +363,41 @@ def test_the_vectorised_true_error_is_pbvs_error_over_random_configurations(scen
         if abs(np.linalg.norm(ref[3:]) - np.pi) < 1e-6:  # theta = pi: u and -u are the same rotation
             continue
         np.testing.assert_allclose(e, ref, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "initial", [None, (0.978, 0.119, 0.44, 0.754, -0.803)], ids=["default", "into_the_shoulder_limit"]
+)
+def test_the_loop_is_the_public_step_and_integrator_tick_by_tick(scenario, initial):
+    # run_closed_loop runs PBVSController.step_values on its own float state and euler_step_values; replaying
+    # its recorded estimates through the public PBVSController.step and integrate_joints (arrays, checked every
+    # tick) gives the same run bit for bit: commands, applied rates, states, errors, statuses, condition numbers
+    from crs_pbvs.control import PBVSController
+    from crs_robot_sim.integrator import JointLimits, integrate_joints
+
+    s = scenario.replace(duration=3.0, pixel_noise=0.5)
+    if initial is not None:
+        s = s.replace(initial_joint_positions=initial, gain=3.0)
+    cfg = ControllerConfig(gain=s.gain, joint_limit_margin=0.05)
+    run = run_closed_loop(s, cfg, estimator="posit")  # POSIT: no covariance, so the recorded poses are all it saw
+    tr = run.trajectory
+    ctl = PBVSController(cfg, run.T_cameradesired_object, s.T_tool0_camera_configured)
+    ctl.reset(0.0)
+    limits = JointLimits.checked(cfg.limits, cfg.vmax)
+    q = np.asarray(s.initial_joint_positions, dtype=np.float64)
+    latest = None
+    for n, t in enumerate(tr.t):
+        arrived = np.flatnonzero(tr.t_camera < t - 1e-12)  # latency 0: an image's estimate from the next tick on
+        if arrived.size:
+            latest = tr.T_camera_object_estimated[arrived[-1]]
+        out = ctl.step(q, latest, t)
+        np.testing.assert_array_equal(tr.q[n], q)
+        np.testing.assert_array_equal(tr.qdot_command[n], out.joint_velocities)
+        np.testing.assert_array_equal(tr.error[n], out.error)
+        assert tr.status[n] is out.status and tr.condition_number[n] == out.condition_number
+        moved = integrate_joints(q, out.joint_velocities, 1.0 / s.control_rate, limits)
+        np.testing.assert_array_equal(tr.qdot[n], moved.qdot)
+        np.testing.assert_array_equal(tr.at_limit[n], moved.at_limit)
+        q = moved.q
+    if initial is not None:
+        assert "at_joint_limit" in run.result.status_counts  # the joint-limit stage was exercised
