@@ -51,7 +51,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
-from typing import cast
 
 import cv2
 import numpy as np
@@ -562,7 +561,8 @@ def damped_weighted_least_squares(
     R_rows: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
     w = rotation_weight
     # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
-    sv, U, Vt = cast("tuple[FloatArray, FloatArray, FloatArray]", cv2.SVDecomp(_planar_block(arm, w)))
+    svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))
+    sv, U, Vt = svd
     (a,), (b,), (c,) = sv.tolist()
     roll = _waist_roll_block(arm[6], arm[4], arm[5], w)
     sp, sr = roll[4], roll[5]
@@ -825,6 +825,12 @@ def _checked_command(
 
 _ALL_FALSE = (False,) * N_JOINTS
 
+#: the statuses as module constants for the hot path (an Enum class attribute is a metaclass lookup, ~0.3 us)
+_NO_ESTIMATE, _CONVERGED, _HALTED_SINGULARITY, _AT_JOINT_LIMIT, _DECELERATING_SINGULARITY, _SERVOING = (
+    ControlStatus.NO_ESTIMATE, ControlStatus.CONVERGED, ControlStatus.HALTED_SINGULARITY,
+    ControlStatus.AT_JOINT_LIMIT, ControlStatus.DECELERATING_SINGULARITY, ControlStatus.SERVOING,
+)  # fmt: skip
+
 #: What one step computes, in the order of :class:`ControlOutput`'s fields, with the joint rates as 5 floats
 #: (the form the ROS-free loop uses; :func:`_output_of` makes the ControlOutput of it).
 StepValues = tuple[
@@ -881,15 +887,15 @@ def _command(
     if converged is None:
         converged = cfg.is_converged(e)
     if converged:
-        status = ControlStatus.CONVERGED
+        status = _CONVERGED
     elif singularity_scale == 0.0:
-        status = ControlStatus.HALTED_SINGULARITY
+        status = _HALTED_SINGULARITY
     elif limited_joints is not _ALL_FALSE and any(limited_joints):
-        status = ControlStatus.AT_JOINT_LIMIT
+        status = _AT_JOINT_LIMIT
     elif singularity_scale < 1.0:
-        status = ControlStatus.DECELERATING_SINGULARITY
+        status = _DECELERATING_SINGULARITY
     else:
-        status = ControlStatus.SERVOING
+        status = _SERVOING
     v0, v1, v2, v3, v4 = x
     return (
         [v0 + 0.0, v1 + 0.0, v2 + 0.0, v3 + 0.0, v4 + 0.0],  # no negative zeros
@@ -1093,7 +1099,7 @@ class PBVSController:
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
             return (
-                [0.0] * N_JOINTS, ControlStatus.NO_ESTIMATE, np.full(6, np.nan),
+                [0.0] * N_JOINTS, _NO_ESTIMATE, np.full(6, np.nan),
                 _weighted_condition(q_values, cfg.rotation_weight), 0.0, False, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
             )  # fmt: skip
         # The estimate is reused over several control ticks: the same bytes as the last checked one (for the
@@ -1166,7 +1172,7 @@ class PBVSController:
                 if self.converged_at is None:
                     self.converged_at = float(t)
                 return (
-                    [0.0] * N_JOINTS, ControlStatus.CONVERGED, e, _weighted_condition(q_values, cfg.rotation_weight),
+                    [0.0] * N_JOINTS, _CONVERGED, e, _weighted_condition(q_values, cfg.rotation_weight),
                     lam, True, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
                 )  # fmt: skip
         return _command(q_values, e, R_Ed_E, task, lam, cfg, converged)
