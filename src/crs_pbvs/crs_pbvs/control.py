@@ -47,6 +47,7 @@ straight, rank 4) the damping bounds the rates and the deceleration stops them.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -393,10 +394,15 @@ def _waist_roll_block(X: float, c123: float, s123: float, w: float) -> RollBlock
     return c, s, [p0, p1, p2], [r0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
 
 
+_pack_3x3 = struct.Struct("=9d").pack
+
+
 def _planar_block(arm: kinematics.ArmValues, w: float) -> FloatArray:
-    """The planar block of ``W J_1`` (rows ``(v_x, v_y, w_z)``, columns ``(q1, q2, q3)``), 3x3."""
+    """The planar block of ``W J_1`` (rows ``(v_x, v_y, w_z)``, columns ``(q1, q2, q3)``), 3x3, read-only (the SVD's
+    input: the nine floats packed and viewed as a C-ordered float64 array, a third of ``np.array`` of nested lists;
+    the same values and layout, so the SVD is the same)."""
     X, Y, dx2, dy2, dx3, dy3 = arm[6:]
-    return np.array([[-Y, -dy2, -dy3], [X, dx2, dx3], [w, w, w]])
+    return np.frombuffer(_pack_3x3(-Y, -dy2, -dy3, X, dx2, dx3, w, w, w)).reshape(3, 3)
 
 
 @dataclass(eq=False)

@@ -10,6 +10,8 @@ otherwise; the two paths give bit-identical pixels (the same floating-point oper
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -98,19 +100,22 @@ def _lean_features(
     """
     u0, v0, fx, fy, width, height, min_depth = intrinsics
     rows = P_c.tolist()
-    uv: list[tuple[float, float]] = []
+    uv: list[float] = []  # u, v of each point in turn
     for x, y, z in rows:
         if not z >= min_depth or z == 0.0:  # also for a NaN depth; z = 0 (a min_depth <= 0): the general path
             return None
         u, v = u0 + fx * (x / z), v0 + fy * (y / z)
         if not (0 <= u < width and 0 <= v < height):  # NaN: False
             return None
-        uv.append((u, v))
-    if perspective:
-        return np.array(uv)
-    if not reference_depth >= min_depth:
-        return None
-    return np.array([(u0 + fx * (x / reference_depth), v0 + fy * (y / reference_depth)) for x, y, _ in rows])
+        uv += (u, v)
+    if not perspective:
+        if not reference_depth >= min_depth:
+            return None
+        uv = []
+        for x, y, _ in rows:
+            uv += (u0 + fx * (x / reference_depth), v0 + fy * (y / reference_depth))
+    # (N, 2) float64 over a flat buffer of the values (writable; far cheaper than np.array of N pairs)
+    return np.frombuffer(array("d", uv)).reshape(len(rows), 2)
 
 
 def image_features(

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -331,14 +332,22 @@ class _TruePose:
             for b0, b1, b2 in ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))
         ]  # fmt: skip
         (e00, e01, e02, ex), (e10, e11, e12, ey), (e20, e21, e22, ez) = e
-        return np.array(
-            [
-                [c0 * e00 + c1 * e10 + c2 * e20, c0 * e01 + c1 * e11 + c2 * e21, c0 * e02 + c1 * e12 + c2 * e22,
-                 c0 * ex + c1 * ey + c2 * ez + ct]
-                for c0, c1, c2, ct in self._T_C_E
-            ]
-            + [[0.0, 0.0, 0.0, 1.0]]
-        )  # fmt: skip
+        (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz) = self._T_C_E
+        # T_C_E T_E_O, row by row, packed into a read-only (4, 4) float64 array (a third of np.array of nested lists)
+        return np.frombuffer(
+            _pack_4x4(
+                c00 * e00 + c01 * e10 + c02 * e20, c00 * e01 + c01 * e11 + c02 * e21, c00 * e02 + c01 * e12 + c02 * e22,
+                c00 * ex + c01 * ey + c02 * ez + cx,
+                c10 * e00 + c11 * e10 + c12 * e20, c10 * e01 + c11 * e11 + c12 * e21, c10 * e02 + c11 * e12 + c12 * e22,
+                c10 * ex + c11 * ey + c12 * ez + cy,
+                c20 * e00 + c21 * e10 + c22 * e20, c20 * e01 + c21 * e11 + c22 * e21, c20 * e02 + c21 * e12 + c22 * e22,
+                c20 * ex + c21 * ey + c22 * ez + cz,
+                0.0, 0.0, 0.0, 1.0,
+            )
+        ).reshape(4, 4)  # fmt: skip
+
+
+_pack_4x4 = struct.Struct("=16d").pack
 
 
 def true_errors(q: FloatArray, T_Ed_B: FloatArray) -> FloatArray:
