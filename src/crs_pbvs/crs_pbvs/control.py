@@ -567,7 +567,7 @@ def damped_weighted_least_squares(
     R_rows: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
     w = rotation_weight
     # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
-    svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))
+    svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))  # type: ignore[assignment]
     sv, U, Vt = svd
     (a,), (b,), (c,) = sv.tolist()
     roll = _waist_roll_block(arm[6], arm[4], arm[5], w)

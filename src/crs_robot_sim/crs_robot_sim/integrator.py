@@ -73,8 +73,8 @@ def euler_step_values(
     """:func:`euler_step` on Python floats (q, command, vmax: 5 values; lim: 5 ``[min, max]`` pairs; trusted):
     ``(q_next, qdot applied, at_limit)``, for loops that keep the state as floats (the ROS-free closed loop).
 
-    Five joints, written out: cheaper than a dozen ufunc calls or a loop over the joints. The operations of the array form
-    ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, then ``(q_next - q) / dt``,
+    Five joints, written out: cheaper than a dozen ufunc calls or a loop over the joints. The operations of the array
+    form ``q + dt * min(max(qdot, -vmax), vmax)`` clamped by ``min(max(., lo), hi)``, then ``(q_next - q) / dt``,
     in the same order (IEEE arithmetic: the same floats as numpy's); ``min``/``max`` written as the comparisons
     Python's builtins make (``max(a, b)`` is b only if ``b > a``, ``min(a, b)`` b only if ``b < a``).
     """
