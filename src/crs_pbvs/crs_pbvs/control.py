@@ -405,6 +405,53 @@ def _planar_block(arm: kinematics.ArmValues, w: float) -> FloatArray:
     return np.frombuffer(_pack_3x3(-Y, -dy2, -dy3, X, dx2, dx3, w, w, w)).reshape(3, 3)
 
 
+#: Stage 2's factors (:func:`_dls_factors`), the fields of :class:`DampedLeastSquares` after ``rotation_weight``:
+#: ``(s_planar, U_planar, Vt_planar, roll, mu, condition_number, inv_planar, inv_roll)``
+DlsFactors = tuple[list[float], Rows, Rows, RollBlock, float, float, tuple[float, float, float], tuple[float, float]]
+
+
+def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
+    """:meth:`DampedLeastSquares.rotate`: ``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats), ``R_1_Ed = R_1_E
+    R_Ed_E^T``."""
+    b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
+    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = R_Ed_E
+    _, _, c4, s4, c123, s123 = arm[:6]
+    # R_Ed_E^T (x, y, z) = (u, v, t), then R_1_E (u, v, t) (R_1_E of kinematics.arm_values), for v and for w
+    u, v, t = b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22
+    cu = c4 * u - s4 * v
+    U, V, W = b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22
+    cU = c4 * U - s4 * V
+    return [
+        c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v,
+        c123 * cU - s123 * W, s123 * cU + c123 * W, -s4 * U - c4 * V,
+    ]  # fmt: skip
+
+
+def _solve_values(
+    arm: kinematics.ArmValues, R_Ed_E: Rows, factors: DlsFactors, b: FloatArray | list[float]
+) -> list[float]:
+    """:meth:`DampedLeastSquares.solve_values` from the factors: x (5 floats) with every joint active, ``b`` in the
+    desired frame (the control step's clear case calls it without building the dataclass)."""
+    vx, vy, vz, wx, wy, wz = _rotate_values(arm, R_Ed_E, b)
+    (s0, s1, s2), ((u00, u01, u02), (u10, u11, u12), (u20, u21, u22)), Vt, roll, _, _, inv_planar, inv_roll = factors
+    i0, i1, i2 = inv_planar
+    y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
+    y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
+    y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
+    (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = Vt
+    c, s, (p0, p1, p2), (r0, r1, r2), _, _ = roll
+    ip, ir = inv_roll
+    yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
+    yr = ir * (r0 * vz + r1 * wx + r2 * wy)
+    return [
+        c * yp + s * yr,
+        a0 * y0 + b0 * y1 + d0 * y2,
+        a1 * y0 + b1 * y1 + d1 * y2,
+        a2 * y0 + b2 * y1 + d2 * y2,
+        c * yr - s * yp,
+    ]
+
+
 @dataclass(eq=False)
 class DampedLeastSquares:
     """Stage 2: the weighted, damped least-squares problem ``min ||W A x - b||^2 + mu^2 ||x||^2`` by the SVD of
@@ -436,40 +483,19 @@ class DampedLeastSquares:
 
     def rotate(self, b: FloatArray | list[float]) -> list[float]:
         """``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats, rows ``[v; w]`` of frame 1), ``b`` in the desired frame."""
-        b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
-        (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = self.R_Ed_E
-        _, _, c4, s4, c123, s123 = self.arm[:6]
-        # R_Ed_E^T (x, y, z) = (u, v, t), then R_1_E (u, v, t) (R_1_E of kinematics.arm_values), for v and for w
-        u, v, t = b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22
-        cu = c4 * u - s4 * v
-        U, V, W = b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22
-        cU = c4 * U - s4 * V
-        return [
-            c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v,
-            c123 * cU - s123 * W, s123 * cU + c123 * W, -s4 * U - c4 * V,
-        ]  # fmt: skip
+        return _rotate_values(self.arm, self.R_Ed_E, b)
+
+    @property
+    def factors(self) -> DlsFactors:
+        """The SVD factors and the damping as :func:`_dls_factors` returns them."""
+        return (
+            self.s_planar, self.U_planar, self.Vt_planar, self.roll, self.mu, self.condition_number, self.inv_planar,
+            self.inv_roll,
+        )  # fmt: skip
 
     def solve_values(self, b: FloatArray | list[float]) -> list[float]:
         """x (5 floats) of the problem without joint-limit penalty (all joints active) for ``b`` (desired frame)."""
-        vx, vy, vz, wx, wy, wz = self.rotate(b)
-        (u00, u01, u02), (u10, u11, u12), (u20, u21, u22) = self.U_planar
-        i0, i1, i2 = self.inv_planar
-        s0, s1, s2 = self.s_planar
-        y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
-        y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
-        y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
-        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.Vt_planar
-        c, s, (p0, p1, p2), (r0, r1, r2), _, _ = self.roll
-        ip, ir = self.inv_roll
-        yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
-        yr = ir * (r0 * vz + r1 * wx + r2 * wy)
-        return [
-            c * yp + s * yr,
-            a0 * y0 + b0 * y1 + d0 * y2,
-            a1 * y0 + b1 * y1 + d1 * y2,
-            a2 * y0 + b2 * y1 + d2 * y2,
-            c * yr - s * yp,
-        ]
+        return _solve_values(self.arm, self.R_Ed_E, self.factors, b)
 
     def solve(self, b: FloatArray | list[float]) -> FloatArray:
         """:meth:`solve_values` as an array (5,)."""
@@ -565,7 +591,12 @@ def damped_weighted_least_squares(
     the error.
     """
     R_rows: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
-    w = rotation_weight
+    factors = _dls_factors(arm, rotation_weight, damping, damping_threshold)
+    return DampedLeastSquares(arm, R_rows, rotation_weight, *factors)
+
+
+def _dls_factors(arm: kinematics.ArmValues, w: float, damping: float, damping_threshold: float) -> DlsFactors:
+    """The factors of :func:`damped_weighted_least_squares` (:data:`DlsFactors`), without the dataclass."""
     # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
     svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))  # type: ignore[assignment]
     sv, U, Vt = svd
@@ -580,8 +611,8 @@ def damped_weighted_least_squares(
     m2 = mu * mu
     floor = 1e-15 * (s0 * s0 + m2)
     da, db, dc, dp, dr = a * a + m2, b * b + m2, c * c + m2, sp * sp + m2, sr * sr + m2
-    return DampedLeastSquares(
-        arm, R_rows, w, [a, b, c], U.tolist(), Vt.tolist(), roll, mu, cond,
+    return (
+        [a, b, c], U.tolist(), Vt.tolist(), roll, mu, cond,
         (1.0 / da if da > floor else 0.0, 1.0 / db if db > floor else 0.0, 1.0 / dc if dc > floor else 0.0),
         (1.0 / dp if dp > floor else 0.0, 1.0 / dr if dr > floor else 0.0),
     )  # fmt: skip
@@ -865,28 +896,29 @@ def _command(
     speed scaling (what the stage functions do when ``clear``), here on floats; the test suite checks that the
     result is the stages' composition exactly.
     """
-    dls = damped_weighted_least_squares(
-        kinematics.arm_values(q_values), R_Ed_E, cfg.rotation_weight, cfg.damping, cfg.damping_threshold
-    )
+    arm = kinematics.arm_values(q_values)
+    w = cfg.rotation_weight
+    factors = _dls_factors(arm, w, cfg.damping, cfg.damping_threshold)  # stage 2 (a dataclass off the clear case)
     margin = cfg.joint_limit_margin
     k = -lam
     t0, t1, t2, r0, r1, r2 = task
-    kw = k * cfg.rotation_weight  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
+    kw = k * w  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
     b = [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
     if clearance(q_values, cfg.joint_limits) >= margin > 0:  # every joint-limit cap is infinite
-        x = dls.solve_values(b)
+        x = _solve_values(arm, R_Ed_E, factors, b)  # DampedLeastSquares.solve_values
         velocity_scale = _velocity_scale(x, cfg.velocity_limits)
         if velocity_scale != 1.0:
             x = [v * velocity_scale for v in x]
         limited_joints = blocked_joints = _ALL_FALSE
     else:
         lim, vmax, qv = cfg.limits, cfg.vmax, np.array(q_values)
+        dls = DampedLeastSquares(arm, R_Ed_E, w, *factors)
         limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, False)
         qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, False)
         x = qdot.tolist()
         limited = (limits.penalty > 0) | ~limits.active | over
         limited_joints, blocked_joints = tuple(limited.tolist()), tuple((~limits.active).tolist())
-    cond = dls.condition_number
+    mu, cond = factors[4], factors[5]
     singularity_scale = 1.0 if cond <= cfg.singularity_decelerate else singularity_stage(q_values, x, cond, cfg)
     if singularity_scale != 1.0:
         x = [v * singularity_scale for v in x]
@@ -905,7 +937,7 @@ def _command(
     v0, v1, v2, v3, v4 = x
     return (
         [v0 + 0.0, v1 + 0.0, v2 + 0.0, v3 + 0.0, v4 + 0.0],  # no negative zeros
-        status, e, cond, lam, converged, velocity_scale, singularity_scale, dls.mu, limited_joints, blocked_joints,
+        status, e, cond, lam, converged, velocity_scale, singularity_scale, mu, limited_joints, blocked_joints,
     )  # fmt: skip
 
 
