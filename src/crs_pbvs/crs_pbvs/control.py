@@ -1035,7 +1035,7 @@ class PBVSController:
         self.converged_at = None
         self._last_T_C_O: FloatArray | None = None
         self._last_key = b""
-        self._last_e: FloatArray | None = None
+        self._last_values: list[float] | None = None  # the error of the last new estimate
         self._error_cache = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
         self._noise_band: tuple[float, float] | None = None  # hold_band(None) of _noise_var, until it changes
@@ -1078,13 +1078,17 @@ class PBVSController:
         S = G @ covariance @ G.T
         return math.sqrt(max(float(np.trace(S[:3, :3])), 0.0)), math.sqrt(max(float(np.trace(S[3:, 3:])), 0.0))
 
-    def _update_noise(self, T_C_O: FloatArray, e: FloatArray) -> None:
-        """Running variance of the error between successive *new* estimates (an estimate reused is skipped)."""
-        key = T_C_O.tobytes()
+    def _update_noise(self, T_C_O: FloatArray, values: list[float], key: bytes | None = None) -> None:
+        """Running variance of the error (its 6 values) between successive *new* estimates (an estimate reused is
+        skipped; ``key``: ``T_C_O.tobytes()`` when the caller has it)."""
+        if key is None:
+            key = T_C_O.tobytes()
         if key == self._last_key:
             return
-        if self._last_e is not None:
-            dx, dy, dz, da, db, dc = (e - self._last_e).tolist()
+        if self._last_values is not None:
+            x0, x1, x2, x3, x4, x5 = values
+            y0, y1, y2, y3, y4, y5 = self._last_values
+            dx, dy, dz, da, db, dc = x0 - y0, x1 - y1, x2 - y2, x3 - y3, x4 - y4, x5 - y5  # (e - e_last) as floats
             samples = (0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc))
             k = self.config.noise_smoothing
             self._noise_var = [
@@ -1093,7 +1097,7 @@ class PBVSController:
             self._noise_band = None
         self._last_T_C_O = T_C_O
         self._last_key = key
-        self._last_e = e
+        self._last_values = values
 
     @property
     def time_to_converge(self) -> float | None:
@@ -1130,7 +1134,9 @@ class PBVSController:
         ROS-free loop's own integrated state), returning the step's values (:data:`StepValues`: the rates as floats,
         the error possibly the controller's cached array, not to be changed) instead of a :class:`ControlOutput`.
         Everything else (time, estimate, covariance) is checked as by :meth:`step`, which is this plus the output."""
-        self._check_time(t)
+        last = self._last_t
+        if not (last is not None and last <= t < math.inf):  # (a finite time, not before the last: no NaN passes)
+            self._check_time(t)  # raises unless this is the first step
         self._last_t = float(t)
         if self.start_time is None:
             self.start_time = float(t)
@@ -1176,12 +1182,13 @@ class PBVSController:
             x, y, z, a, b, c = values
             err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
             converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
-            self._error_cache = (T_C_O.tobytes(), T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged)
+            key = T_C_O.tobytes()
+            self._error_cache = (key, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
         if new_estimate:
-            self._update_noise(T_C_O, e)
+            self._update_noise(T_C_O, values, key)
         task = values
         if cfg.smooth_start_time > 0:
             if self._e0 is None:
