@@ -3,7 +3,8 @@
 A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step_values``, the
 Euler step of ``integrate_joints`` on trusted floats, ``crs_vision_sim.sensor.image_features`` as its
 checked-once ``FeatureProjector``, the estimators of ``crs_pose_estimation`` and
-:class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
+:class:`crs_pbvs.control.PBVSController`, stepped by ``step_values``: its ``step`` on the loop's own joint angles
+as floats, checked once at the start), so that the law is tested in seconds without DDS.
 
 Timing. Control ticks are ``t_n = n / control_rate``. At each tick the controller sees the latest pose
 estimate, its command is integrated over one control period (saturation and joint-limit clamping in the
