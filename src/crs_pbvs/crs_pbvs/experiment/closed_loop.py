@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import struct
+from array import array
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -192,14 +193,14 @@ def run_closed_loop(
     q_values: list[float] = _initial_joints(scenario.initial_joint_positions)
     n_points = len(points)
     n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
-    # the records: control-rate rows appended to lists (stacked once at the end), camera-rate ones preallocated
-    # (filled per image, trimmed to what was reached)
-    rec_q: list[list[float]] = []
-    rec_cmd: list[list[float]] = []
-    rec_qdot: list[list[float]] = []
+    # the records: control-rate rows appended to flat float buffers (viewed as arrays once at the end), camera-rate
+    # ones preallocated (filled per image, trimmed to what was reached)
+    rec_q = array("d")  # flat: 5 floats per tick (viewed as (K, 5) at the end)
+    rec_cmd = array("d")
+    rec_qdot = array("d")
     rec_e: list[FloatArray] = []
     rec_cond: list[float] = []
-    rec_lim: list[list[bool]] = []
+    rec_lim = array("d")  # the at-limit flags as 0.0 / 1.0
     rec_status: list[ControlStatus] = []
     cam_t = np.empty(n_frames)
     cam_true = np.empty((n_frames, 4, 4))
@@ -231,13 +232,13 @@ def run_closed_loop(
         q_next, qdot, at_limit = euler_step_values(q_values, x, dt, lim_rows, vmax_values)
         if not math.isfinite(sum(q_next)):  # the check of q that PBVSController.step makes (one NaN: a NaN sum)
             raise ControlError(f"q: expected finite joint angles (rad) after the step at t = {t} s, got {q_next}")
-        rec_q.append(q_values)
-        rec_cmd.append(x)
-        rec_qdot.append(qdot)
+        rec_q.extend(q_values)
+        rec_cmd.extend(x)
+        rec_qdot.extend(qdot)
         rec_e.append(e)
         rec_status.append(status)
         rec_cond.append(cond)
-        rec_lim.append(at_limit)
+        rec_lim.extend(at_limit)
         ticks = n + 1
         if stop_when_converged and status is converged_status:
             stopped = True
@@ -279,19 +280,19 @@ def run_closed_loop(
     # the largest excursion beyond the limits over the configurations after each completed step: the next
     # ticks' and, when the run was not stopped at convergence, the last one
     n_joints = kinematics.N_JOINTS
-    q_rows = np.array(rec_q, dtype=np.float64).reshape(ticks, n_joints)
+    q_rows = np.frombuffer(rec_q).reshape(ticks, n_joints)
     after = q_rows[1:ticks] if stopped else np.vstack([q_rows[1:ticks], q[None, :]])
     max_violation = max(0.0, float(np.max(np.maximum(lim[:, 0] - after, after - lim[:, 1])))) if len(after) else 0.0
     traj = Trajectory(
         t=np.arange(ticks, dtype=np.float64) * dt,
         q=q_rows,
-        qdot_command=np.array(rec_cmd, dtype=np.float64).reshape(ticks, n_joints),
-        qdot=np.array(rec_qdot, dtype=np.float64).reshape(ticks, n_joints),
+        qdot_command=np.frombuffer(rec_cmd).reshape(ticks, n_joints),
+        qdot=np.frombuffer(rec_qdot).reshape(ticks, n_joints),
         error=np.array(rec_e, dtype=np.float64).reshape(ticks, 6),
         true_error=true_errors(q_rows, T_Ed_B),
         status=tuple(rec_status),
         condition_number=np.array(rec_cond, dtype=np.float64),
-        at_limit=np.array(rec_lim, dtype=np.float64).reshape(ticks, n_joints),
+        at_limit=np.frombuffer(rec_lim).reshape(ticks, n_joints),
         t_camera=cam_t[:k_cam],
         T_camera_object_true=cam_true[:k_cam],
         T_camera_object_estimated=cam_est[:k_cam],
