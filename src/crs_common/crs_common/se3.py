@@ -308,16 +308,35 @@ def check_transform(T_a_b: ArrayLike, name: str = "transform") -> FloatArray:
     Last row ``[0, 0, 0, 1]`` (to ``np.allclose``'s default tolerances), ``|R^T R - I| <= ORTHONORMAL_TOL``
     and ``det R > 0``; evaluated on Python floats (a few microseconds: it runs on every estimate).
     """
+    if type(T_a_b) is np.ndarray and T_a_b.shape == (4, 4) and T_a_b.dtype is FLOAT64 and _rigid_rows(T_a_b.tolist()):
+        return T_a_b  # the hot path; any failure re-runs the full checks below for the message
+    return _checked_transform(T_a_b, name)
+
+
+def check_transform_rows(T_a_b: ArrayLike, name: str = "transform") -> tuple[FloatArray, list[list[float]]]:
+    """:func:`check_transform` and the transform's four rows as Python floats (for callers that go on with them)."""
     if type(T_a_b) is np.ndarray and T_a_b.shape == (4, 4) and T_a_b.dtype is FLOAT64:
-        # the hot path: every test below on the 16 floats; any failure re-runs the full checks for the message
-        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), (a, b, c, d) = T_a_b.tolist()
-        if (
-            a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0
-            and math.isfinite(x + y + z)
-            and _rows_orthonormality_error(r00, r10, r20, r01, r11, r21, r02, r12, r22) <= ORTHONORMAL_TOL
-            and r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20) >= 0
-        ):
-            return T_a_b
+        rows: list[list[float]] = T_a_b.tolist()
+        if _rigid_rows(rows):
+            return T_a_b, rows
+    T = _checked_transform(T_a_b, name)
+    return T, T.tolist()
+
+
+def _rigid_rows(rows: list[list[float]]) -> bool:
+    """The hot path of :func:`check_transform`: every test on the 16 floats of a float64 (4, 4) array's rows (the
+    last row exactly ``[0, 0, 0, 1]``; False sends the caller to the full checks and their message)."""
+    (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z), (a, b, c, d) = rows
+    return (
+        a == 0.0 and b == 0.0 and c == 0.0 and d == 1.0
+        and math.isfinite(x + y + z)
+        and _rows_orthonormality_error(r00, r10, r20, r01, r11, r21, r02, r12, r22) <= ORTHONORMAL_TOL
+        and r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20) >= 0
+    )  # fmt: skip
+
+
+def _checked_transform(T_a_b: ArrayLike, name: str) -> FloatArray:
+    """The full checks of :func:`check_transform`, with the message of the first that fails."""
     T = as_float_array(T_a_b, (4, 4), name, TransformError)
     (r00, r01, r02, _), (r10, r11, r12, _), (r20, r21, r22, _), last = T.tolist()
     if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(last, (0.0, 0.0, 0.0, 1.0), strict=True)):

@@ -187,3 +187,37 @@ def test_check_transform_fast_path_decides_as_the_full_checks():
             assert str(info.value) == str(exc)
         else:
             np.testing.assert_array_equal(check_transform(T), expected)
+
+
+def test_check_transform_rows_is_check_transform_with_the_rows():
+    # the control step's form: the same verdicts and messages (arrays on the fast path, lists on the full checks)
+    # and, when accepted, the transform with its rows as floats
+    from crs_common.se3 import check_transform_rows
+
+    cases = []
+    for R in random_rotations(50):
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = RNG.normal(size=3)
+        bad = T.copy()
+        bad[:3, :3] += 1e-5 * RNG.normal(size=(3, 3))
+        nan = T.copy()
+        nan.flat[RNG.integers(16)] = math.nan
+        last = T.copy()
+        last[3, 3] = 1.0 + 1e-9
+        cases += [T, bad, nan, last]
+    accepted = 0
+    for T in cases:
+        for given in (T, T.tolist()):
+            try:
+                expected = check_transform(given, "T")
+            except TransformError as exc:
+                with pytest.raises(TransformError) as info:
+                    check_transform_rows(given, "T")
+                assert str(info.value) == str(exc)
+            else:
+                got, rows = check_transform_rows(given, "T")
+                np.testing.assert_array_equal(got, expected)
+                assert rows == expected.tolist()
+                accepted += 1
+    assert 0 < accepted < 2 * len(cases)

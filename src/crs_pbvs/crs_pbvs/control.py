@@ -58,7 +58,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import crs_robot_sim.kinematics as kinematics
-from crs_common.se3 import TransformError, check_transform, rotation_from_thetau_values, thetau_values
+from crs_common.se3 import (
+    TransformError,
+    check_transform,
+    check_transform_rows,
+    rotation_from_thetau_values,
+    thetau_values,
+)
 from crs_common.validation import FLOAT64, CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = kinematics.N_JOINTS
@@ -292,10 +298,10 @@ Rows = list[list[float]]
 
 
 def _error_and_rotation(
-    T_C_O: FloatArray, T_Ed_O: FloatArray | Rows, T_E_C: FloatArray | Rows
+    T_C_O: FloatArray | Rows, T_Ed_O: FloatArray | Rows, T_E_C: FloatArray | Rows
 ) -> tuple[FloatArray, Rows]:
-    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal; it and
-    ``T_E_C`` as arrays or rows).
+    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal; the three
+    as arrays or rows).
 
     ``T_E_O = T_E_C T_C_O`` and ``T_Ed_E = T_Ed_O T_O_E``: ``R_Ed_E = R_Ed_O R_E_O^T``, ``t_Ed_E = t_Ed_O -
     R_Ed_E t_E_O``, on Python floats (the products of 3x3 blocks cost less than numpy's call overhead).
@@ -303,7 +309,9 @@ def _error_and_rotation(
     (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az) = (
         T_E_C.tolist() if isinstance(T_E_C, np.ndarray) else T_E_C
     )[:3]
-    (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = T_C_O.tolist()
+    (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = (
+        T_C_O.tolist() if isinstance(T_C_O, np.ndarray) else T_C_O
+    )
     (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz) = (
         T_Ed_O.tolist() if isinstance(T_Ed_O, np.ndarray) else T_Ed_O
     )[:3]
@@ -994,6 +1002,7 @@ class PBVSController:
         if not isinstance(self.config, ControllerConfig):
             raise ControlError(f"config: expected a ControllerConfig, got {type(self.config).__name__}")
         self._T_Cd_O: FloatArray | None = None
+        self._T_Cd_O_rows: Rows | None = None  # its rows as floats (the exact-goal test)
         self._goal_rows: tuple[FloatArray, Rows, Rows] | None = None  # (T_E_C, T_Ed_O rows, T_E_C rows)
         if T_cameradesired_object is not None:
             self.set_desired(T_cameradesired_object)
@@ -1013,6 +1022,7 @@ class PBVSController:
         """Change the goal; the convergence state and the smooth start begin again at the next step."""
         try:
             self._T_Cd_O = check_transform(T_cameradesired_object, "T_cameradesired_object").copy()
+            self._T_Cd_O_rows = self._T_Cd_O.tolist()
         except TransformError as exc:
             raise ControlError(str(exc)) from exc
         self._e0: FloatArray | None = None
@@ -1162,10 +1172,10 @@ class PBVSController:
         else:
             new_estimate = True
             try:
-                T_C_O = check_transform(T_camera_object, "T_camera_object")
+                T_C_O, rows = check_transform_rows(T_camera_object, "T_camera_object")
             except TransformError as exc:
                 raise ControlError(str(exc)) from exc
-            if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
+            if rows == self._T_Cd_O_rows:  # np.array_equal on the two (4, 4) arrays: float == entry by entry
                 e, R_Ed_E = np.zeros(6), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # exactly zero
             else:
                 goal = self._goal_rows
@@ -1175,7 +1185,7 @@ class PBVSController:
                         (self.T_tool0_camera @ self._T_Cd_O).tolist(),
                         self.T_tool0_camera.tolist(),
                     )
-                e, R_Ed_E = _error_and_rotation(T_C_O, goal[1], goal[2])
+                e, R_Ed_E = _error_and_rotation(rows, goal[1], goal[2])
             T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
             lam = cfg.gain_for(e)
             values = e.tolist()
