@@ -198,7 +198,7 @@ def run_closed_loop(
     rec_q = array("d")  # flat: 5 floats per tick (viewed as (K, 5) at the end)
     rec_cmd = array("d")
     rec_qdot = array("d")
-    rec_e: list[FloatArray] = []
+    rec_e = array("d")  # the errors' float64 bytes, 6 per tick
     rec_cond: list[float] = []
     rec_lim = array("d")  # the at-limit flags as 0.0 / 1.0
     rec_status: list[ControlStatus] = []
@@ -235,7 +235,7 @@ def run_closed_loop(
         rec_q.extend(q_values)
         rec_cmd.extend(x)
         rec_qdot.extend(qdot)
-        rec_e.append(e)
+        rec_e.frombytes(e.tobytes())  # (a C-contiguous float64 (6,) array: its 6 values)
         rec_status.append(status)
         rec_cond.append(cond)
         rec_lim.extend(at_limit)
@@ -288,7 +288,7 @@ def run_closed_loop(
         q=q_rows,
         qdot_command=np.frombuffer(rec_cmd).reshape(ticks, n_joints),
         qdot=np.frombuffer(rec_qdot).reshape(ticks, n_joints),
-        error=np.array(rec_e, dtype=np.float64).reshape(ticks, 6),
+        error=np.frombuffer(rec_e).reshape(ticks, 6),
         true_error=true_errors(q_rows, T_Ed_B),
         status=tuple(rec_status),
         condition_number=np.array(rec_cond, dtype=np.float64),
@@ -392,7 +392,7 @@ def _summarise(
         hit_joint_limit=bool(traj.at_limit.any()),
         max_limit_violation=max(0.0, max_violation),
         estimation_failures=failures,
-        status_counts=dict(Counter(s.value for s in traj.status)),
+        status_counts={s.value: n for s, n in Counter(traj.status).items()},  # (first-seen order, as before)
         command_rms_after_convergence=rms,
         settled_from=float(settled_from),
         lyapunov_increases=int(np.sum(np.diff(V) > 1e-12)),
