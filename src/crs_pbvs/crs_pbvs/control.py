@@ -413,9 +413,21 @@ def _planar_block(arm: kinematics.ArmValues, w: float) -> FloatArray:
     return np.frombuffer(_pack_3x3(-Y, -dy2, -dy3, X, dx2, dx3, w, w, w)).reshape(3, 3)
 
 
+#: 3 floats; a 3x3 matrix's 9 floats in row-major order
+Flat3 = tuple[float, float, float]
+Flat9 = tuple[float, float, float, float, float, float, float, float, float]
+_unpack_3 = struct.Struct("=3d").unpack
+_unpack_9 = struct.Struct("=9d").unpack
+
+
+def _rows3(m: Flat9) -> Rows:
+    """A row-major 3x3 (9 floats) as rows."""
+    return [list(m[0:3]), list(m[3:6]), list(m[6:9])]
+
+
 #: Stage 2's factors (:func:`_dls_factors`), the fields of :class:`DampedLeastSquares` after ``rotation_weight``:
 #: ``(s_planar, U_planar, Vt_planar, roll, mu, condition_number, inv_planar, inv_roll)``
-DlsFactors = tuple[list[float], Rows, Rows, RollBlock, float, float, tuple[float, float, float], tuple[float, float]]
+DlsFactors = tuple[Flat3, Flat9, Flat9, RollBlock, float, float, Flat3, tuple[float, float]]
 
 
 def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
@@ -441,12 +453,12 @@ def _solve_values(
     """:meth:`DampedLeastSquares.solve_values` from the factors: x (5 floats) with every joint active, ``b`` in the
     desired frame (the control step's clear case calls it without building the dataclass)."""
     vx, vy, vz, wx, wy, wz = _rotate_values(arm, R_Ed_E, b)
-    (s0, s1, s2), ((u00, u01, u02), (u10, u11, u12), (u20, u21, u22)), Vt, roll, _, _, inv_planar, inv_roll = factors
+    (s0, s1, s2), (u00, u01, u02, u10, u11, u12, u20, u21, u22), Vt, roll, _, _, inv_planar, inv_roll = factors
     i0, i1, i2 = inv_planar
     y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
     y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
     y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
-    (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = Vt
+    a0, a1, a2, b0, b1, b2, d0, d1, d2 = Vt
     c, s, (p0, p1, p2), (r0, r1, r2), _, _ = roll
     ip, ir = inv_roll
     yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
@@ -480,9 +492,9 @@ class DampedLeastSquares:
     arm: kinematics.ArmValues
     R_Ed_E: Rows
     rotation_weight: float
-    s_planar: list[float]  # (3,) descending
-    U_planar: Rows  # 3x3, rows (v_x, v_y, w_z)
-    Vt_planar: Rows  # 3x3, columns (q1, q2, q3)
+    s_planar: Flat3  # descending
+    U_planar: Flat9  # 3x3 row-major, rows (v_x, v_y, w_z)
+    Vt_planar: Flat9  # 3x3 row-major, columns (q1, q2, q3)
     roll: RollBlock  # (c, s, p, r, |p|, |r|) of _waist_roll_block
     mu: float
     condition_number: float
@@ -514,7 +526,8 @@ class DampedLeastSquares:
         c, s = self.roll[0], self.roll[1]
         ip, ir = self.inv_roll
         planar = [
-            sum(row[j] ** 2 * inv for row, inv in zip(self.Vt_planar, self.inv_planar, strict=True)) for j in range(3)
+            sum(row[j] ** 2 * inv for row, inv in zip(_rows3(self.Vt_planar), self.inv_planar, strict=True))
+            for j in range(3)
         ]
         return np.array([c * c * ip + s * s * ir, *planar, s * s * ip + c * c * ir])
 
@@ -550,14 +563,14 @@ class DampedLeastSquares:
     def Vt(self) -> FloatArray:
         """(5,5) right singular vectors (rows), in the order of :attr:`s`."""
         c, s = self.roll[0], self.roll[1]
-        rows = [[0.0, *r, 0.0] for r in self.Vt_planar] + [[c, 0.0, 0.0, 0.0, -s], [s, 0.0, 0.0, 0.0, c]]
+        rows = [[0.0, *r, 0.0] for r in _rows3(self.Vt_planar)] + [[c, 0.0, 0.0, 0.0, -s], [s, 0.0, 0.0, 0.0, c]]
         return np.array([rows[k] for _, k in self._order])
 
     @cached_property
     def U_1(self) -> FloatArray:
         """(6,5) left singular vectors of ``W J_1`` (frame 1), orthonormal columns, in the order of :attr:`s`."""
         U = np.zeros((6, 5))
-        U[[0, 1, 5], :3] = np.array(self.U_planar)
+        U[[0, 1, 5], :3] = np.array(_rows3(self.U_planar))
         p, r = np.array(self.roll[2]), np.array(self.roll[3])
         sp, sr = self.roll[4], self.roll[5]
         if sp > 0 and sr > 0:
@@ -608,7 +621,8 @@ def _dls_factors(arm: kinematics.ArmValues, w: float, damping: float, damping_th
     # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
     svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))  # type: ignore[assignment]
     sv, U, Vt = svd
-    (a,), (b,), (c,) = sv.tolist()
+    # the values straight from the (new, C-ordered) arrays' buffers, cheaper than tolist (numpy's stubs lack Buffer)
+    a, b, c = _unpack_3(sv)  # type: ignore[arg-type]
     roll = _waist_roll_block(arm[6], arm[4], arm[5], w)
     sp, sr = roll[4], roll[5]
     s0, s_min = _checked_extremes([a, b, c], sp, sr, arm)
@@ -620,7 +634,7 @@ def _dls_factors(arm: kinematics.ArmValues, w: float, damping: float, damping_th
     floor = 1e-15 * (s0 * s0 + m2)
     da, db, dc, dp, dr = a * a + m2, b * b + m2, c * c + m2, sp * sp + m2, sr * sr + m2
     return (
-        [a, b, c], U.tolist(), Vt.tolist(), roll, mu, cond,
+        (a, b, c), _unpack_9(U), _unpack_9(Vt), roll, mu, cond,  # type: ignore[arg-type]
         (1.0 / da if da > floor else 0.0, 1.0 / db if db > floor else 0.0, 1.0 / dc if dc > floor else 0.0),
         (1.0 / dp if dp > floor else 0.0, 1.0 / dr if dr > floor else 0.0),
     )  # fmt: skip
