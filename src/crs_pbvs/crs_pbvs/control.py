@@ -430,16 +430,31 @@ def _rows3(m: Flat9) -> Rows:
 DlsFactors = tuple[Flat3, Flat9, Flat9, RollBlock, float, float, Flat3, tuple[float, float]]
 
 
-def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
-    """:meth:`DampedLeastSquares.rotate`: ``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats), ``R_1_Ed = R_1_E
-    R_Ed_E^T``."""
+def _task_rhs(task: list[float], lam: float, w: float) -> list[float]:
+    """``b = -lambda W e_task`` (6 floats): the right-hand side of stage 2 in the desired frame."""
+    k = -lam
+    t0, t1, t2, r0, r1, r2 = task
+    kw = k * w  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
+    return [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
+
+
+def _tool_rhs(R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
+    """``blockdiag(R_Ed_E^T, R_Ed_E^T) b`` (6 floats): the first half of :func:`_rotate_values`, which depends on
+    the estimate only (the control step keeps it while an estimate is reused)."""
     b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
     (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = R_Ed_E
+    return [
+        b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22,
+        b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22,
+    ]  # fmt: skip
+
+
+def _frame1_rhs(arm: kinematics.ArmValues, b_tool: list[float]) -> list[float]:
+    """``blockdiag(R_1_E, R_1_E) b_tool`` (6 floats, ``R_1_E`` of :func:`crs_robot_sim.kinematics.arm_values`): the
+    second half of :func:`_rotate_values`."""
+    u, v, t, U, V, W = b_tool
     _, _, c4, s4, c123, s123 = arm[:6]
-    # R_Ed_E^T (x, y, z) = (u, v, t), then R_1_E (u, v, t) (R_1_E of kinematics.arm_values), for v and for w
-    u, v, t = b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22
     cu = c4 * u - s4 * v
-    U, V, W = b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22
     cU = c4 * U - s4 * V
     return [
         c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v,
@@ -447,12 +462,17 @@ def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list
     ]  # fmt: skip
 
 
-def _solve_values(
-    arm: kinematics.ArmValues, R_Ed_E: Rows, factors: DlsFactors, b: FloatArray | list[float]
-) -> list[float]:
-    """:meth:`DampedLeastSquares.solve_values` from the factors: x (5 floats) with every joint active, ``b`` in the
-    desired frame (the control step's clear case calls it without building the dataclass)."""
-    vx, vy, vz, wx, wy, wz = _rotate_values(arm, R_Ed_E, b)
+def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
+    """:meth:`DampedLeastSquares.rotate`: ``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats), ``R_1_Ed = R_1_E
+    R_Ed_E^T``: :func:`_tool_rhs`, then :func:`_frame1_rhs`."""
+    return _frame1_rhs(arm, _tool_rhs(R_Ed_E, b))
+
+
+def _solve_values(arm: kinematics.ArmValues, factors: DlsFactors, b_tool: list[float]) -> list[float]:
+    """:meth:`DampedLeastSquares.solve_values` from the factors: x (5 floats) with every joint active, for the
+    right-hand side in the tool frame (:func:`_tool_rhs`; the control step's clear case calls it without building
+    the dataclass)."""
+    vx, vy, vz, wx, wy, wz = _frame1_rhs(arm, b_tool)
     (s0, s1, s2), (u00, u01, u02, u10, u11, u12, u20, u21, u22), Vt, roll, _, _, inv_planar, inv_roll = factors
     i0, i1, i2 = inv_planar
     y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
@@ -515,7 +535,7 @@ class DampedLeastSquares:
 
     def solve_values(self, b: FloatArray | list[float]) -> list[float]:
         """x (5 floats) of the problem without joint-limit penalty (all joints active) for ``b`` (desired frame)."""
-        return _solve_values(self.arm, self.R_Ed_E, self.factors, b)
+        return _solve_values(self.arm, self.factors, _tool_rhs(self.R_Ed_E, b))
 
     def solve(self, b: FloatArray | list[float]) -> FloatArray:
         """:meth:`solve_values` as an array (5,)."""
@@ -910,9 +930,11 @@ def _command(
     lam: float,
     cfg: ControllerConfig,
     converged: bool | None = None,
+    rhs: tuple[list[float], list[float]] | None = None,
 ) -> StepValues:
     """The five stages on trusted inputs (q as 5 floats, e (6,), its rotation R_Ed_E, the task error as 6 floats,
-    lambda; and ``cfg.is_converged(e)`` when the caller knows it already).
+    lambda; and ``cfg.is_converged(e)`` when the caller knows it already, ``rhs = (b, b_tool)`` of
+    :func:`_task_rhs` and :func:`_tool_rhs` for this task error, lambda and R_Ed_E when it has them).
 
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling (what the stage functions do when ``clear``), here on floats; the test suite checks that the
@@ -922,12 +944,13 @@ def _command(
     w = cfg.rotation_weight
     factors = _dls_factors(arm, w, cfg.damping, cfg.damping_threshold)  # stage 2 (a dataclass off the clear case)
     margin = cfg.joint_limit_margin
-    k = -lam
-    t0, t1, t2, r0, r1, r2 = task
-    kw = k * w  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
-    b = [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
+    if rhs is None:
+        b = _task_rhs(task, lam, w)
+        b_tool = _tool_rhs(R_Ed_E, b)
+    else:
+        b, b_tool = rhs
     if clearance(q_values, cfg.joint_limits) >= margin > 0:  # every joint-limit cap is infinite
-        x = _solve_values(arm, R_Ed_E, factors, b)  # DampedLeastSquares.solve_values
+        x = _solve_values(arm, factors, b_tool)  # DampedLeastSquares.solve_values
         velocity_scale = _velocity_scale(x, cfg.velocity_limits)
         if velocity_scale != 1.0:
             x = [v * velocity_scale for v in x]
@@ -974,6 +997,12 @@ def joint_velocities(
     checks and law, without building its :class:`ControlOutput`).
     """
     return np.array(_checked_command(q, error, config, gain, None)[0])
+
+
+#: PBVSController's cache of the last new estimate (see ``PBVSController.__init__``)
+_ErrorCache = tuple[
+    bytes, FloatArray, FloatArray, Rows, list[float], float, float, float, bool, tuple[list[float], list[float]] | None
+]
 
 
 # -- the stateful controller the node holds -----------------------------------------------------------
@@ -1042,8 +1071,9 @@ class PBVSController:
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
-        #: (key, T_C_O, e, R_Ed_E, e's values, gain, ||t||, theta, converged) of the last new estimate
-        self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows, list[float], float, float, float, bool] | None
+        #: (key, T_C_O, e, R_Ed_E, e's values, gain, ||t||, theta, converged, (b, b_tool) of the law without smooth
+        #: start) of the last new estimate
+        self._error_cache: _ErrorCache | None
         self._error_cache = None
         self._goal_rows = None  # T_Ed_O changes with the goal
 
@@ -1181,7 +1211,7 @@ class PBVSController:
             and T_camera_object.dtype is FLOAT64
             and T_camera_object.tobytes() == cached[0]
         ):
-            _, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged = cached
+            _, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged, rhs = cached
             new_estimate = False  # seen by _update_noise when it was new (the cache is set there)
         else:
             new_estimate = True
@@ -1207,7 +1237,9 @@ class PBVSController:
             err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
             converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
             key = T_C_O.tobytes()
-            self._error_cache = (key, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged)
+            b = _task_rhs(values, lam, cfg.rotation_weight)  # the law's right-hand side while this estimate lasts
+            rhs = (b, _tool_rhs(R_Ed_E, b))
+            self._error_cache = (key, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged, rhs)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
@@ -1215,6 +1247,7 @@ class PBVSController:
             self._update_noise(T_C_O, values, key)
         task = values
         if cfg.smooth_start_time > 0:
+            rhs = None  # the task error changes every step
             if self._e0 is None:
                 self._e0 = e.copy()
                 self._t0 = float(t)
@@ -1244,7 +1277,7 @@ class PBVSController:
                     [0.0] * N_JOINTS, _CONVERGED, e, _weighted_condition(q_values, cfg.rotation_weight),
                     lam, True, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
                 )  # fmt: skip
-        return _command(q_values, e, R_Ed_E, task, lam, cfg, converged)
+        return _command(q_values, e, R_Ed_E, task, lam, cfg, converged, rhs)
 
 
 def _skew(v: FloatArray) -> FloatArray:
