@@ -379,17 +379,33 @@ def _waist_roll_block(X: float, c123: float, s123: float, w: float) -> RollBlock
     rounding (``|a.b| <= eps |a| |b|``; one rotation, and a second one for an ill-conditioned block).
 
     Returns ``(c, s, p, r, |p|, |r|)``: ``V = [[c, s], [-s, c]]``, the rotated columns ``p`` and ``r`` (3 floats
-    each, ``U = [p / |p|, r / |r|]``) and their norms, the block's singular values."""
-    p0, p1, p2 = -X, 0.0, w  # column q0
-    r0, r1, r2 = 0.0, -w * s123, w * c123  # column q4
-    c, s = 1.0, 0.0
-    for _ in range(4):
+    each, ``U = [p / |p|, r / |r|]``) and their norms, the block's singular values.
+
+    The first sweep is written out on the columns' two zeros: the operations of the general sweep below that are
+    left once the terms with a zero factor are dropped, where dropping them gives the same float (``x + 0.0`` and
+    ``x - s * 0.0`` are x unless x is a zero, ``0.0 * y`` and ``1.0 * y`` keep their sign), so the results are those
+    of four general sweeps bit for bit (tested against that form)."""
+    p0, p2 = -X, w  # column q0: (p0, 0, p2)
+    r1, r2 = -w * s123, w * c123  # column q4: (0, r1, r2)
+    alpha, beta = p0 * p0 + p2 * p2, r1 * r1 + r2 * r2
+    gamma = p2 * r2  # (p0 * 0 + 0 * r1 are zeros: the same float, or a zero either way, which ends the sweeps)
+    if abs(gamma) <= _EPS * math.sqrt(alpha * beta):  # also a zero column
+        return 1.0, 0.0, [p0, 0.0, p2], [0.0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
+    zeta = (beta - alpha) / (2.0 * gamma)
+    t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)  # the smaller root of t^2 + 2 zeta t = 1
+    c = 1.0 / math.sqrt(1.0 + t * t)
+    s = c * t
+    p0, p1, p2, r0, r1, r2 = (
+        c * p0 - s * 0.0, 0.0 - s * r1, c * p2 - s * r2, s * p0 + 0.0, s * 0.0 + c * r1, s * p2 + c * r2
+    )  # fmt: skip  (all from the columns before the rotation)
+    s = 0.0 + s  # (c, s) = (1 c - 0 s, 0 c + 1 s) after the first rotation
+    for _ in range(3):
         alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
         gamma = p0 * r0 + p1 * r1 + p2 * r2
         if abs(gamma) <= _EPS * math.sqrt(alpha * beta):  # also a zero column
             break
         zeta = (beta - alpha) / (2.0 * gamma)
-        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)  # the smaller root of t^2 + 2 zeta t = 1
+        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)
         cs = 1.0 / math.sqrt(1.0 + t * t)
         sn = cs * t
         p0, p1, p2, r0, r1, r2 = (
@@ -1143,11 +1159,12 @@ class PBVSController:
             x0, x1, x2, x3, x4, x5 = values
             y0, y1, y2, y3, y4, y5 = self._last_values
             dx, dy, dz, da, db, dc = x0 - y0, x1 - y1, x2 - y2, x3 - y3, x4 - y4, x5 - y5  # (e - e_last) as floats
-            samples = (0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc))
+            v_t, v_r = 0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc)  # the samples
             k = self.config.noise_smoothing
+            o_t, o_r = self._noise_var
             self._noise_var = [
-                v if math.isnan(old) else old + k * (v - old) for old, v in zip(self._noise_var, samples, strict=True)
-            ]
+                v_t if math.isnan(o_t) else o_t + k * (v_t - o_t), v_r if math.isnan(o_r) else o_r + k * (v_r - o_r)
+            ]  # fmt: skip
             self._noise_band = None
         self._last_T_C_O = T_C_O
         self._last_key = key

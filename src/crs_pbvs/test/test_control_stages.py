@@ -351,3 +351,53 @@ def test_a_reused_estimate_gives_the_same_step_as_a_fresh_check():
     T_ok = camera_object(qs[1])
     out = cached.step(qs[1], T_ok, 1.0)
     np.testing.assert_allclose(out.error, pbvs_error(T_ok, camera_object(qs[0]), np.eye(4)), atol=1e-15)
+
+
+def _roll_block_general(X, c123, s123, w):
+    """The reference for control._waist_roll_block: four general one-sided Jacobi sweeps of the two columns (the
+    form it had before its first sweep was written out on the columns' zeros)."""
+    p0, p1, p2 = -X, 0.0, w
+    r0, r1, r2 = 0.0, -w * s123, w * c123
+    c, s = 1.0, 0.0
+    eps = float(np.finfo(np.float64).eps)
+    for _ in range(4):
+        alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
+        gamma = p0 * r0 + p1 * r1 + p2 * r2
+        if abs(gamma) <= eps * math.sqrt(alpha * beta):
+            break
+        zeta = (beta - alpha) / (2.0 * gamma)
+        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)
+        cs = 1.0 / math.sqrt(1.0 + t * t)
+        sn = cs * t
+        p0, p1, p2, r0, r1, r2 = (
+            cs * p0 - sn * r0, cs * p1 - sn * r1, cs * p2 - sn * r2,
+            sn * p0 + cs * r0, sn * p1 + cs * r1, sn * p2 + cs * r2,
+        )  # fmt: skip
+        c, s = c * cs - s * sn, s * cs + c * sn
+    else:
+        alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
+    return c, s, [p0, p1, p2], [r0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
+
+
+def test_the_waist_roll_block_is_the_general_jacobi_sweeps_bit_for_bit():
+    # the written-out first sweep must give the very floats of the general one (signs of zeros included) on the
+    # arm's configurations, on special angles and on the degenerate blocks (zero columns, X = +-0)
+    from crs_pbvs.control import _waist_roll_block
+
+    def bits(values):
+        flat = [values[0], values[1], *values[2], *values[3], values[4], values[5]]
+        return np.array(flat).tobytes()
+
+    cases = []
+    for q in np.concatenate([interior(500), 0.02 * RNG.standard_normal((50, 5))]):
+        _, _, _, _, c123, s123, X, *_ = kinematics.arm_values(q.tolist())
+        cases += [(X, c123, s123, w) for w in (1.0, 0.3, 2.5)]
+    angles = [0.0, -0.0, math.pi / 2, -math.pi / 2, math.pi, 1e-9, 0.7]
+    for X in (0.0, -0.0, 1e-300, -1e-12, 0.3, -0.45, 5.0):
+        for a in angles:
+            for w in (1.0, 1e-8, 0.0):
+                cases.append((X, math.cos(a), math.sin(a), w))
+    for X, c123, s123, w in cases:
+        case = (X, c123, s123, w)
+        assert bits(_waist_roll_block(*case)) == bits(_roll_block_general(*case)), case
+    assert len(cases) > 1500
