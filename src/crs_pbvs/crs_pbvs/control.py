@@ -315,18 +315,30 @@ def _error_and_rotation(
     (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz) = (
         T_Ed_O.tolist() if isinstance(T_Ed_O, np.ndarray) else T_Ed_O
     )[:3]
-    # R_E_O = R_E_C R_C_O (rows e0, e1, e2), t_E_O = R_E_C t_C_O + t_E_C
-    e0 = (a00 * c00 + a01 * c10 + a02 * c20, a00 * c01 + a01 * c11 + a02 * c21, a00 * c02 + a01 * c12 + a02 * c22)
-    e1 = (a10 * c00 + a11 * c10 + a12 * c20, a10 * c01 + a11 * c11 + a12 * c21, a10 * c02 + a11 * c12 + a12 * c22)
-    e2 = (a20 * c00 + a21 * c10 + a22 * c20, a20 * c01 + a21 * c11 + a22 * c21, a20 * c02 + a21 * c12 + a22 * c22)
+    # R_E_O = R_E_C R_C_O (entries f_ij), t_E_O = R_E_C t_C_O + t_E_C
+    f00 = a00 * c00 + a01 * c10 + a02 * c20
+    f01 = a00 * c01 + a01 * c11 + a02 * c21
+    f02 = a00 * c02 + a01 * c12 + a02 * c22
+    f10 = a10 * c00 + a11 * c10 + a12 * c20
+    f11 = a10 * c01 + a11 * c11 + a12 * c21
+    f12 = a10 * c02 + a11 * c12 + a12 * c22
+    f20 = a20 * c00 + a21 * c10 + a22 * c20
+    f21 = a20 * c01 + a21 * c11 + a22 * c21
+    f22 = a20 * c02 + a21 * c12 + a22 * c22
     tx = a00 * cx + a01 * cy + a02 * cz + ax
     ty = a10 * cx + a11 * cy + a12 * cz + ay
     tz = a20 * cx + a21 * cy + a22 * cz + az
-    R = [
-        [d0 * f0 + d1 * f1 + d2 * f2 for f0, f1, f2 in (e0, e1, e2)]  # row i of R_Ed_O dotted with row j of R_E_O
-        for d0, d1, d2 in ((d00, d01, d02), (d10, d11, d12), (d20, d21, d22))
-    ]
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    # R_Ed_E = R_Ed_O R_E_O^T: entry (i, j) is row i of R_Ed_O dotted with row j of R_E_O
+    r00 = d00 * f00 + d01 * f01 + d02 * f02
+    r01 = d00 * f10 + d01 * f11 + d02 * f12
+    r02 = d00 * f20 + d01 * f21 + d02 * f22
+    r10 = d10 * f00 + d11 * f01 + d12 * f02
+    r11 = d10 * f10 + d11 * f11 + d12 * f12
+    r12 = d10 * f20 + d11 * f21 + d12 * f22
+    r20 = d20 * f00 + d21 * f01 + d22 * f02
+    r21 = d20 * f10 + d21 * f11 + d22 * f12
+    r22 = d20 * f20 + d21 * f21 + d22 * f22
+    R = [[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]]
     x, y, z = thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
     e = np.array(
         [
