@@ -47,19 +47,24 @@ straight, rank 4) the damping bounds the rates and the deceleration stops them.
 from __future__ import annotations
 
 import math
-import operator
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
-from typing import cast
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 import crs_robot_sim.kinematics as kinematics
-from crs_common.se3 import TransformError, check_transform, rotation_from_thetau_values, thetau_values
+from crs_common.se3 import (
+    TransformError,
+    check_transform,
+    check_transform_rows,
+    rotation_from_thetau_values,
+    thetau_values,
+)
 from crs_common.validation import FLOAT64, CrsValueError, FloatArray, as_float_array
 
 N_JOINTS = kinematics.N_JOINTS
@@ -293,10 +298,10 @@ Rows = list[list[float]]
 
 
 def _error_and_rotation(
-    T_C_O: FloatArray, T_Ed_O: FloatArray | Rows, T_E_C: FloatArray | Rows
+    T_C_O: FloatArray | Rows, T_Ed_O: FloatArray | Rows, T_E_C: FloatArray | Rows
 ) -> tuple[FloatArray, Rows]:
-    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal; it and
-    ``T_E_C`` as arrays or rows).
+    """``(e, R_Ed_E as rows)`` from checked transforms, with ``T_Ed_O = T_E_C T_Cd_O`` (fixed per goal; the three
+    as arrays or rows).
 
     ``T_E_O = T_E_C T_C_O`` and ``T_Ed_E = T_Ed_O T_O_E``: ``R_Ed_E = R_Ed_O R_E_O^T``, ``t_Ed_E = t_Ed_O -
     R_Ed_E t_E_O``, on Python floats (the products of 3x3 blocks cost less than numpy's call overhead).
@@ -304,22 +309,36 @@ def _error_and_rotation(
     (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az) = (
         T_E_C.tolist() if isinstance(T_E_C, np.ndarray) else T_E_C
     )[:3]
-    (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = T_C_O.tolist()
+    (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz), _ = (
+        T_C_O.tolist() if isinstance(T_C_O, np.ndarray) else T_C_O
+    )
     (d00, d01, d02, dx), (d10, d11, d12, dy), (d20, d21, d22, dz) = (
         T_Ed_O.tolist() if isinstance(T_Ed_O, np.ndarray) else T_Ed_O
     )[:3]
-    # R_E_O = R_E_C R_C_O (rows e0, e1, e2), t_E_O = R_E_C t_C_O + t_E_C
-    e0 = (a00 * c00 + a01 * c10 + a02 * c20, a00 * c01 + a01 * c11 + a02 * c21, a00 * c02 + a01 * c12 + a02 * c22)
-    e1 = (a10 * c00 + a11 * c10 + a12 * c20, a10 * c01 + a11 * c11 + a12 * c21, a10 * c02 + a11 * c12 + a12 * c22)
-    e2 = (a20 * c00 + a21 * c10 + a22 * c20, a20 * c01 + a21 * c11 + a22 * c21, a20 * c02 + a21 * c12 + a22 * c22)
+    # R_E_O = R_E_C R_C_O (entries f_ij), t_E_O = R_E_C t_C_O + t_E_C
+    f00 = a00 * c00 + a01 * c10 + a02 * c20
+    f01 = a00 * c01 + a01 * c11 + a02 * c21
+    f02 = a00 * c02 + a01 * c12 + a02 * c22
+    f10 = a10 * c00 + a11 * c10 + a12 * c20
+    f11 = a10 * c01 + a11 * c11 + a12 * c21
+    f12 = a10 * c02 + a11 * c12 + a12 * c22
+    f20 = a20 * c00 + a21 * c10 + a22 * c20
+    f21 = a20 * c01 + a21 * c11 + a22 * c21
+    f22 = a20 * c02 + a21 * c12 + a22 * c22
     tx = a00 * cx + a01 * cy + a02 * cz + ax
     ty = a10 * cx + a11 * cy + a12 * cz + ay
     tz = a20 * cx + a21 * cy + a22 * cz + az
-    R = [
-        [d0 * f0 + d1 * f1 + d2 * f2 for f0, f1, f2 in (e0, e1, e2)]  # row i of R_Ed_O dotted with row j of R_E_O
-        for d0, d1, d2 in ((d00, d01, d02), (d10, d11, d12), (d20, d21, d22))
-    ]
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    # R_Ed_E = R_Ed_O R_E_O^T: entry (i, j) is row i of R_Ed_O dotted with row j of R_E_O
+    r00 = d00 * f00 + d01 * f01 + d02 * f02
+    r01 = d00 * f10 + d01 * f11 + d02 * f12
+    r02 = d00 * f20 + d01 * f21 + d02 * f22
+    r10 = d10 * f00 + d11 * f01 + d12 * f02
+    r11 = d10 * f10 + d11 * f11 + d12 * f12
+    r12 = d10 * f20 + d11 * f21 + d12 * f22
+    r20 = d20 * f00 + d21 * f01 + d22 * f02
+    r21 = d20 * f10 + d21 * f11 + d22 * f12
+    r22 = d20 * f20 + d21 * f21 + d22 * f22
+    R = [[r00, r01, r02], [r10, r11, r12], [r20, r21, r22]]
     x, y, z = thetau_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
     e = np.array(
         [
@@ -372,17 +391,33 @@ def _waist_roll_block(X: float, c123: float, s123: float, w: float) -> RollBlock
     rounding (``|a.b| <= eps |a| |b|``; one rotation, and a second one for an ill-conditioned block).
 
     Returns ``(c, s, p, r, |p|, |r|)``: ``V = [[c, s], [-s, c]]``, the rotated columns ``p`` and ``r`` (3 floats
-    each, ``U = [p / |p|, r / |r|]``) and their norms, the block's singular values."""
-    p0, p1, p2 = -X, 0.0, w  # column q0
-    r0, r1, r2 = 0.0, -w * s123, w * c123  # column q4
-    c, s = 1.0, 0.0
-    for _ in range(4):
+    each, ``U = [p / |p|, r / |r|]``) and their norms, the block's singular values.
+
+    The first sweep is written out on the columns' two zeros: the operations of the general sweep below that are
+    left once the terms with a zero factor are dropped, where dropping them gives the same float (``x + 0.0`` and
+    ``x - s * 0.0`` are x unless x is a zero, ``0.0 * y`` and ``1.0 * y`` keep their sign), so the results are those
+    of four general sweeps bit for bit (tested against that form)."""
+    p0, p2 = -X, w  # column q0: (p0, 0, p2)
+    r1, r2 = -w * s123, w * c123  # column q4: (0, r1, r2)
+    alpha, beta = p0 * p0 + p2 * p2, r1 * r1 + r2 * r2
+    gamma = p2 * r2  # (p0 * 0 + 0 * r1 are zeros: the same float, or a zero either way, which ends the sweeps)
+    if abs(gamma) <= _EPS * math.sqrt(alpha * beta):  # also a zero column
+        return 1.0, 0.0, [p0, 0.0, p2], [0.0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
+    zeta = (beta - alpha) / (2.0 * gamma)
+    t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)  # the smaller root of t^2 + 2 zeta t = 1
+    c = 1.0 / math.sqrt(1.0 + t * t)
+    s = c * t
+    p0, p1, p2, r0, r1, r2 = (
+        c * p0 - s * 0.0, 0.0 - s * r1, c * p2 - s * r2, s * p0 + 0.0, s * 0.0 + c * r1, s * p2 + c * r2
+    )  # fmt: skip  (all from the columns before the rotation)
+    s = 0.0 + s  # (c, s) = (1 c - 0 s, 0 c + 1 s) after the first rotation
+    for _ in range(3):
         alpha, beta = p0 * p0 + p1 * p1 + p2 * p2, r0 * r0 + r1 * r1 + r2 * r2
         gamma = p0 * r0 + p1 * r1 + p2 * r2
         if abs(gamma) <= _EPS * math.sqrt(alpha * beta):  # also a zero column
             break
         zeta = (beta - alpha) / (2.0 * gamma)
-        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)  # the smaller root of t^2 + 2 zeta t = 1
+        t = math.copysign(1.0 / (abs(zeta) + math.hypot(1.0, zeta)), zeta)
         cs = 1.0 / math.sqrt(1.0 + t * t)
         sn = cs * t
         p0, p1, p2, r0, r1, r2 = (
@@ -395,10 +430,94 @@ def _waist_roll_block(X: float, c123: float, s123: float, w: float) -> RollBlock
     return c, s, [p0, p1, p2], [r0, r1, r2], math.sqrt(alpha), math.sqrt(beta)
 
 
+_pack_3x3 = struct.Struct("=9d").pack
+
+
 def _planar_block(arm: kinematics.ArmValues, w: float) -> FloatArray:
-    """The planar block of ``W J_1`` (rows ``(v_x, v_y, w_z)``, columns ``(q1, q2, q3)``), 3x3."""
+    """The planar block of ``W J_1`` (rows ``(v_x, v_y, w_z)``, columns ``(q1, q2, q3)``), 3x3, read-only (the SVD's
+    input: the nine floats packed and viewed as a C-ordered float64 array, a third of ``np.array`` of nested lists;
+    the same values and layout, so the SVD is the same)."""
     X, Y, dx2, dy2, dx3, dy3 = arm[6:]
-    return np.array([[-Y, -dy2, -dy3], [X, dx2, dx3], [w, w, w]])
+    return np.frombuffer(_pack_3x3(-Y, -dy2, -dy3, X, dx2, dx3, w, w, w)).reshape(3, 3)
+
+
+#: 3 floats; a 3x3 matrix's 9 floats in row-major order
+Flat3 = tuple[float, float, float]
+Flat9 = tuple[float, float, float, float, float, float, float, float, float]
+_unpack_3 = struct.Struct("=3d").unpack
+_unpack_9 = struct.Struct("=9d").unpack
+
+
+def _rows3(m: Flat9) -> Rows:
+    """A row-major 3x3 (9 floats) as rows."""
+    return [list(m[0:3]), list(m[3:6]), list(m[6:9])]
+
+
+#: Stage 2's factors (:func:`_dls_factors`), the fields of :class:`DampedLeastSquares` after ``rotation_weight``:
+#: ``(s_planar, U_planar, Vt_planar, roll, mu, condition_number, inv_planar, inv_roll)``
+DlsFactors = tuple[Flat3, Flat9, Flat9, RollBlock, float, float, Flat3, tuple[float, float]]
+
+
+def _task_rhs(task: list[float], lam: float, w: float) -> list[float]:
+    """``b = -lambda W e_task`` (6 floats): the right-hand side of stage 2 in the desired frame."""
+    k = -lam
+    t0, t1, t2, r0, r1, r2 = task
+    kw = k * w  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
+    return [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
+
+
+def _tool_rhs(R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
+    """``blockdiag(R_Ed_E^T, R_Ed_E^T) b`` (6 floats): the first half of :func:`_rotate_values`, which depends on
+    the estimate only (the control step keeps it while an estimate is reused)."""
+    b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
+    (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = R_Ed_E
+    return [
+        b0 * e00 + b1 * e10 + b2 * e20, b0 * e01 + b1 * e11 + b2 * e21, b0 * e02 + b1 * e12 + b2 * e22,
+        b3 * e00 + b4 * e10 + b5 * e20, b3 * e01 + b4 * e11 + b5 * e21, b3 * e02 + b4 * e12 + b5 * e22,
+    ]  # fmt: skip
+
+
+def _frame1_rhs(arm: kinematics.ArmValues, b_tool: list[float]) -> list[float]:
+    """``blockdiag(R_1_E, R_1_E) b_tool`` (6 floats, ``R_1_E`` of :func:`crs_robot_sim.kinematics.arm_values`): the
+    second half of :func:`_rotate_values`."""
+    u, v, t, U, V, W = b_tool
+    _, _, c4, s4, c123, s123 = arm[:6]
+    cu = c4 * u - s4 * v
+    cU = c4 * U - s4 * V
+    return [
+        c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v,
+        c123 * cU - s123 * W, s123 * cU + c123 * W, -s4 * U - c4 * V,
+    ]  # fmt: skip
+
+
+def _rotate_values(arm: kinematics.ArmValues, R_Ed_E: Rows, b: FloatArray | list[float]) -> list[float]:
+    """:meth:`DampedLeastSquares.rotate`: ``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats), ``R_1_Ed = R_1_E
+    R_Ed_E^T``: :func:`_tool_rhs`, then :func:`_frame1_rhs`."""
+    return _frame1_rhs(arm, _tool_rhs(R_Ed_E, b))
+
+
+def _solve_values(arm: kinematics.ArmValues, factors: DlsFactors, b_tool: list[float]) -> list[float]:
+    """:meth:`DampedLeastSquares.solve_values` from the factors: x (5 floats) with every joint active, for the
+    right-hand side in the tool frame (:func:`_tool_rhs`; the control step's clear case calls it without building
+    the dataclass)."""
+    vx, vy, vz, wx, wy, wz = _frame1_rhs(arm, b_tool)
+    (s0, s1, s2), (u00, u01, u02, u10, u11, u12, u20, u21, u22), Vt, roll, _, _, inv_planar, inv_roll = factors
+    i0, i1, i2 = inv_planar
+    y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
+    y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
+    y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
+    a0, a1, a2, b0, b1, b2, d0, d1, d2 = Vt
+    c, s, (p0, p1, p2), (r0, r1, r2), _, _ = roll
+    ip, ir = inv_roll
+    yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
+    yr = ir * (r0 * vz + r1 * wx + r2 * wy)
+    return [
+        c * yp + s * yr,
+        a0 * y0 + b0 * y1 + d0 * y2,
+        a1 * y0 + b1 * y1 + d1 * y2,
+        a2 * y0 + b2 * y1 + d2 * y2,
+        c * yr - s * yp,
+    ]
 
 
 @dataclass(eq=False)
@@ -421,9 +540,9 @@ class DampedLeastSquares:
     arm: kinematics.ArmValues
     R_Ed_E: Rows
     rotation_weight: float
-    s_planar: list[float]  # (3,) descending
-    U_planar: Rows  # 3x3, rows (v_x, v_y, w_z)
-    Vt_planar: Rows  # 3x3, columns (q1, q2, q3)
+    s_planar: Flat3  # descending
+    U_planar: Flat9  # 3x3 row-major, rows (v_x, v_y, w_z)
+    Vt_planar: Flat9  # 3x3 row-major, columns (q1, q2, q3)
     roll: RollBlock  # (c, s, p, r, |p|, |r|) of _waist_roll_block
     mu: float
     condition_number: float
@@ -432,37 +551,19 @@ class DampedLeastSquares:
 
     def rotate(self, b: FloatArray | list[float]) -> list[float]:
         """``b_1 = blockdiag(R_1_Ed, R_1_Ed) b`` (6 floats, rows ``[v; w]`` of frame 1), ``b`` in the desired frame."""
-        b0, b1, b2, b3, b4, b5 = b.tolist() if isinstance(b, np.ndarray) else b
-        (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = self.R_Ed_E
-        _, _, c4, s4, c123, s123 = self.arm[:6]
-        out: list[float] = []
-        for x, y, z in ((b0, b1, b2), (b3, b4, b5)):
-            u, v, t = x * e00 + y * e10 + z * e20, x * e01 + y * e11 + z * e21, x * e02 + y * e12 + z * e22
-            cu = c4 * u - s4 * v  # R_1_E (u, v, t), R_1_E of kinematics.arm_values
-            out += [c123 * cu - s123 * t, s123 * cu + c123 * t, -s4 * u - c4 * v]
-        return out
+        return _rotate_values(self.arm, self.R_Ed_E, b)
+
+    @property
+    def factors(self) -> DlsFactors:
+        """The SVD factors and the damping as :func:`_dls_factors` returns them."""
+        return (
+            self.s_planar, self.U_planar, self.Vt_planar, self.roll, self.mu, self.condition_number, self.inv_planar,
+            self.inv_roll,
+        )  # fmt: skip
 
     def solve_values(self, b: FloatArray | list[float]) -> list[float]:
         """x (5 floats) of the problem without joint-limit penalty (all joints active) for ``b`` (desired frame)."""
-        vx, vy, vz, wx, wy, wz = self.rotate(b)
-        (u00, u01, u02), (u10, u11, u12), (u20, u21, u22) = self.U_planar
-        i0, i1, i2 = self.inv_planar
-        s0, s1, s2 = self.s_planar
-        y0 = s0 * i0 * (u00 * vx + u10 * vy + u20 * wz)
-        y1 = s1 * i1 * (u01 * vx + u11 * vy + u21 * wz)
-        y2 = s2 * i2 * (u02 * vx + u12 * vy + u22 * wz)
-        (a0, a1, a2), (b0, b1, b2), (d0, d1, d2) = self.Vt_planar
-        c, s, (p0, p1, p2), (r0, r1, r2), _, _ = self.roll
-        ip, ir = self.inv_roll
-        yp = ip * (p0 * vz + p1 * wx + p2 * wy)  # s / (s^2 + mu^2) u.b with u = p / s
-        yr = ir * (r0 * vz + r1 * wx + r2 * wy)
-        return [
-            c * yp + s * yr,
-            a0 * y0 + b0 * y1 + d0 * y2,
-            a1 * y0 + b1 * y1 + d1 * y2,
-            a2 * y0 + b2 * y1 + d2 * y2,
-            c * yr - s * yp,
-        ]
+        return _solve_values(self.arm, self.factors, _tool_rhs(self.R_Ed_E, b))
 
     def solve(self, b: FloatArray | list[float]) -> FloatArray:
         """:meth:`solve_values` as an array (5,)."""
@@ -473,7 +574,8 @@ class DampedLeastSquares:
         c, s = self.roll[0], self.roll[1]
         ip, ir = self.inv_roll
         planar = [
-            sum(row[j] ** 2 * inv for row, inv in zip(self.Vt_planar, self.inv_planar, strict=True)) for j in range(3)
+            sum(row[j] ** 2 * inv for row, inv in zip(_rows3(self.Vt_planar), self.inv_planar, strict=True))
+            for j in range(3)
         ]
         return np.array([c * c * ip + s * s * ir, *planar, s * s * ip + c * c * ir])
 
@@ -509,14 +611,14 @@ class DampedLeastSquares:
     def Vt(self) -> FloatArray:
         """(5,5) right singular vectors (rows), in the order of :attr:`s`."""
         c, s = self.roll[0], self.roll[1]
-        rows = [[0.0, *r, 0.0] for r in self.Vt_planar] + [[c, 0.0, 0.0, 0.0, -s], [s, 0.0, 0.0, 0.0, c]]
+        rows = [[0.0, *r, 0.0] for r in _rows3(self.Vt_planar)] + [[c, 0.0, 0.0, 0.0, -s], [s, 0.0, 0.0, 0.0, c]]
         return np.array([rows[k] for _, k in self._order])
 
     @cached_property
     def U_1(self) -> FloatArray:
         """(6,5) left singular vectors of ``W J_1`` (frame 1), orthonormal columns, in the order of :attr:`s`."""
         U = np.zeros((6, 5))
-        U[[0, 1, 5], :3] = np.array(self.U_planar)
+        U[[0, 1, 5], :3] = np.array(_rows3(self.U_planar))
         p, r = np.array(self.roll[2]), np.array(self.roll[3])
         sp, sr = self.roll[4], self.roll[5]
         if sp > 0 and sr > 0:
@@ -558,10 +660,17 @@ def damped_weighted_least_squares(
     the error.
     """
     R_rows: Rows = R_Ed_E.tolist() if isinstance(R_Ed_E, np.ndarray) else R_Ed_E
-    w = rotation_weight
+    factors = _dls_factors(arm, rotation_weight, damping, damping_threshold)
+    return DampedLeastSquares(arm, R_rows, rotation_weight, *factors)
+
+
+def _dls_factors(arm: kinematics.ArmValues, w: float, damping: float, damping_threshold: float) -> DlsFactors:
+    """The factors of :func:`damped_weighted_least_squares` (:data:`DlsFactors`), without the dataclass."""
     # OpenCV's one-sided Jacobi SVD of the 3x3 planar block (tested against LAPACK); float64 in, float64 out
-    sv, U, Vt = cast("tuple[FloatArray, FloatArray, FloatArray]", cv2.SVDecomp(_planar_block(arm, w)))
-    (a,), (b,), (c,) = sv.tolist()
+    svd: tuple[FloatArray, FloatArray, FloatArray] = cv2.SVDecomp(_planar_block(arm, w))  # type: ignore[assignment]
+    sv, U, Vt = svd
+    # the values straight from the (new, C-ordered) arrays' buffers, cheaper than tolist (numpy's stubs lack Buffer)
+    a, b, c = _unpack_3(sv)  # type: ignore[arg-type]
     roll = _waist_roll_block(arm[6], arm[4], arm[5], w)
     sp, sr = roll[4], roll[5]
     s0, s_min = _checked_extremes([a, b, c], sp, sr, arm)
@@ -572,8 +681,8 @@ def damped_weighted_least_squares(
     m2 = mu * mu
     floor = 1e-15 * (s0 * s0 + m2)
     da, db, dc, dp, dr = a * a + m2, b * b + m2, c * c + m2, sp * sp + m2, sr * sr + m2
-    return DampedLeastSquares(
-        arm, R_rows, w, [a, b, c], U.tolist(), Vt.tolist(), roll, mu, cond,
+    return (
+        (a, b, c), _unpack_9(U), _unpack_9(Vt), roll, mu, cond,  # type: ignore[arg-type]
         (1.0 / da if da > floor else 0.0, 1.0 / db if db > floor else 0.0, 1.0 / dc if dc > floor else 0.0),
         (1.0 / dp if dp > floor else 0.0, 1.0 / dr if dr > floor else 0.0),
     )  # fmt: skip
@@ -608,19 +717,20 @@ def _approach_caps(distance: FloatArray, vmax: FloatArray, margin: float) -> Flo
 
 
 def _velocity_scale(qdot: FloatArray | list[float], vmax: FloatArray | Sequence[float]) -> float:
-    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it); arrays or floats."""
-    rates = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
-    peak = max(map(operator.truediv, map(abs, rates), vmax.tolist() if isinstance(vmax, np.ndarray) else vmax))
+    """Factor in (0, 1] that brings every joint within its speed limit (1 when none exceeds it); arrays or floats
+    (five joints: ``max(|qdot_i| / vmax_i)`` written out)."""
+    a, b, c, d, f = qdot.tolist() if isinstance(qdot, np.ndarray) else qdot
+    va, vb, vc, vd, vf = vmax.tolist() if isinstance(vmax, np.ndarray) else vmax
+    peak = max(abs(a) / va, abs(b) / vb, abs(c) / vc, abs(d) / vd, abs(f) / vf)
     return 1.0 if peak <= 1.0 else 1.0 / peak
 
 
 def clearance(q: FloatArray | list[float], lim: FloatArray | tuple[tuple[float, float], ...]) -> float:
     """The smallest distance (rad) of any joint (q as an array or floats) to either of its limits (5, 2)
-    (negative outside)."""
-    lo_hi = lim.tolist() if type(lim) is np.ndarray else lim
-    qs = q.tolist() if type(q) is np.ndarray else q
-    lows, highs = zip(*lo_hi, strict=True)
-    return min(min(map(operator.sub, qs, lows)), min(map(operator.sub, highs, qs)))
+    (negative outside); the ten differences written out (five joints)."""
+    (l0, h0), (l1, h1), (l2, h2), (l3, h3), (l4, h4) = lim.tolist() if type(lim) is np.ndarray else lim
+    q0, q1, q2, q3, q4 = q.tolist() if type(q) is np.ndarray else q
+    return min(q0 - l0, q1 - l1, q2 - l2, q3 - l3, q4 - l4, h0 - q0, h1 - q1, h2 - q2, h3 - q3, h4 - q4)
 
 
 _NONE_OVER = np.zeros(N_JOINTS, dtype=bool)
@@ -804,85 +914,104 @@ def compute_command(
     (default ``error``) is what the proportional term acts on; the smooth start passes
     ``e(t) - e(t0) exp(-(t - t0)/tau)``. ``gain`` overrides the configured lambda (1/s).
     """
+    return _output_of(_checked_command(q, error, config, gain, task_error))
+
+
+def _checked_command(
+    q: ArrayLike, error: ArrayLike, config: ControllerConfig | None, gain: float | None, task_error: ArrayLike | None
+) -> StepValues:
+    """The inputs of :func:`compute_command` checked at the boundary, then :func:`_command`."""
     cfg = DEFAULT_CONFIG if config is None else config
     qv = _joint_angles(q)
     e, values = _check_error(error)
-    e_task = e if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError)
+    task = values if task_error is None else as_float_array(task_error, (6,), "task_error", ControlError).tolist()
     lam = cfg.gain_for(e) if gain is None else float(gain)
     _positive("gain", lam, "1/s")
-    return _command(qv, e, rotation_from_thetau_values(*values[3:]), e_task, lam, cfg)
+    return _command(qv.tolist(), e, rotation_from_thetau_values(*values[3:]), task, lam, cfg)
 
 
 _ALL_FALSE = (False,) * N_JOINTS
 
+#: the statuses as module constants for the hot path (an Enum class attribute is a metaclass lookup, ~0.3 us)
+_NO_ESTIMATE, _CONVERGED, _HALTED_SINGULARITY, _AT_JOINT_LIMIT, _DECELERATING_SINGULARITY, _SERVOING = (
+    ControlStatus.NO_ESTIMATE, ControlStatus.CONVERGED, ControlStatus.HALTED_SINGULARITY,
+    ControlStatus.AT_JOINT_LIMIT, ControlStatus.DECELERATING_SINGULARITY, ControlStatus.SERVOING,
+)  # fmt: skip
+
+#: What one step computes, in the order of :class:`ControlOutput`'s fields, with the joint rates as 5 floats
+#: (the form the ROS-free loop uses; :func:`_output_of` makes the ControlOutput of it).
+StepValues = tuple[
+    list[float], ControlStatus, FloatArray, float, float, bool, float, float, float, tuple[bool, ...], tuple[bool, ...]
+]
+
+
+def _output_of(values: StepValues) -> ControlOutput:
+    """The :class:`ControlOutput` of a step's values (the joint rates as a new array)."""
+    return _output(np.array(values[0]), *values[1:])
+
 
 def _command(
-    qv: FloatArray,
+    q_values: list[float],
     e: FloatArray,
     R_Ed_E: Rows,
-    e_task: FloatArray,
+    task: list[float],
     lam: float,
     cfg: ControllerConfig,
     converged: bool | None = None,
-) -> ControlOutput:
-    """The five stages on trusted inputs (q (5,), e (6,), its rotation R_Ed_E, the task error, lambda; and
-    ``cfg.is_converged(e)`` when the caller knows it already).
+    rhs: tuple[list[float], list[float]] | None = None,
+) -> StepValues:
+    """The five stages on trusted inputs (q as 5 floats, e (6,), its rotation R_Ed_E, the task error as 6 floats,
+    lambda; and ``cfg.is_converged(e)`` when the caller knows it already, ``rhs = (b, b_tool)`` of
+    :func:`_task_rhs` and :func:`_tool_rhs` for this task error, lambda and R_Ed_E when it has them).
 
     Away from every joint-limit margin (the common case) stages 3 and 4 reduce to stage 2's solution and the
     speed scaling (what the stage functions do when ``clear``), here on floats; the test suite checks that the
     result is the stages' composition exactly.
     """
-    q_values = qv.tolist()  # checked by the callers (_joint_angles)
-    dls = damped_weighted_least_squares(
-        kinematics.arm_values(q_values), R_Ed_E, cfg.rotation_weight, cfg.damping, cfg.damping_threshold
-    )
+    arm = kinematics.arm_values(q_values)
+    w = cfg.rotation_weight
+    factors = _dls_factors(arm, w, cfg.damping, cfg.damping_threshold)  # stage 2 (a dataclass off the clear case)
     margin = cfg.joint_limit_margin
-    k = -lam
-    t0, t1, t2, r0, r1, r2 = e_task.tolist()
-    kw = k * cfg.rotation_weight  # (-lambda W e: the same floats as the array product, k * 1.0 is k)
-    b = [k * t0, k * t1, k * t2, kw * r0, kw * r1, kw * r2]
+    if rhs is None:
+        b = _task_rhs(task, lam, w)
+        b_tool = _tool_rhs(R_Ed_E, b)
+    else:
+        b, b_tool = rhs
     if clearance(q_values, cfg.joint_limits) >= margin > 0:  # every joint-limit cap is infinite
-        x = dls.solve_values(b)
+        x = _solve_values(arm, factors, b_tool)  # DampedLeastSquares.solve_values
         velocity_scale = _velocity_scale(x, cfg.velocity_limits)
         if velocity_scale != 1.0:
             x = [v * velocity_scale for v in x]
         limited_joints = blocked_joints = _ALL_FALSE
     else:
-        lim, vmax = cfg.limits, cfg.vmax
+        lim, vmax, qv = cfg.limits, cfg.vmax, np.array(q_values)
+        dls = DampedLeastSquares(arm, R_Ed_E, w, *factors)
         limits = joint_limit_penalty(dls, b, qv, lim, vmax, margin, False)
         qdot, velocity_scale, over = scale_to_limits(limits.qdot, qv, lim, vmax, margin, False)
         x = qdot.tolist()
         limited = (limits.penalty > 0) | ~limits.active | over
         limited_joints, blocked_joints = tuple(limited.tolist()), tuple((~limits.active).tolist())
-    cond = dls.condition_number
+    mu, cond = factors[4], factors[5]
     singularity_scale = 1.0 if cond <= cfg.singularity_decelerate else singularity_stage(q_values, x, cond, cfg)
     if singularity_scale != 1.0:
         x = [v * singularity_scale for v in x]
     if converged is None:
         converged = cfg.is_converged(e)
     if converged:
-        status = ControlStatus.CONVERGED
+        status = _CONVERGED
     elif singularity_scale == 0.0:
-        status = ControlStatus.HALTED_SINGULARITY
+        status = _HALTED_SINGULARITY
     elif limited_joints is not _ALL_FALSE and any(limited_joints):
-        status = ControlStatus.AT_JOINT_LIMIT
+        status = _AT_JOINT_LIMIT
     elif singularity_scale < 1.0:
-        status = ControlStatus.DECELERATING_SINGULARITY
+        status = _DECELERATING_SINGULARITY
     else:
-        status = ControlStatus.SERVOING
-    return _output(
-        np.array([v + 0.0 for v in x]),  # no negative zeros
-        status,
-        e,
-        cond,
-        lam,
-        converged,
-        velocity_scale,
-        singularity_scale,
-        dls.mu,
-        limited_joints,
-        blocked_joints,
-    )
+        status = _SERVOING
+    v0, v1, v2, v3, v4 = x
+    return (
+        [v0 + 0.0, v1 + 0.0, v2 + 0.0, v3 + 0.0, v4 + 0.0],  # no negative zeros
+        status, e, cond, lam, converged, velocity_scale, singularity_scale, mu, limited_joints, blocked_joints,
+    )  # fmt: skip
 
 
 def joint_velocities(
@@ -892,9 +1021,16 @@ def joint_velocities(
 
     ``qdot = -lambda M A^T W^2 e`` by damped least squares through the robot Jacobian, then the
     joint-limit margins, the per-joint velocity limits (whole-vector scaling) and the singularity
-    deceleration of :class:`ControllerConfig`; zero for a zero error. See :func:`compute_command`.
+    deceleration of :class:`ControllerConfig`; zero for a zero error. See :func:`compute_command` (the same
+    checks and law, without building its :class:`ControlOutput`).
     """
-    return compute_command(q, error, config, gain=gain).joint_velocities
+    return np.array(_checked_command(q, error, config, gain, None)[0])
+
+
+#: PBVSController's cache of the last new estimate (see ``PBVSController.__init__``)
+_ErrorCache = tuple[
+    bytes, FloatArray, FloatArray, Rows, list[float], float, float, float, bool, tuple[list[float], list[float]] | None
+]
 
 
 # -- the stateful controller the node holds -----------------------------------------------------------
@@ -937,6 +1073,7 @@ class PBVSController:
         if not isinstance(self.config, ControllerConfig):
             raise ControlError(f"config: expected a ControllerConfig, got {type(self.config).__name__}")
         self._T_Cd_O: FloatArray | None = None
+        self._T_Cd_O_rows: Rows | None = None  # its rows as floats (the exact-goal test)
         self._goal_rows: tuple[FloatArray, Rows, Rows] | None = None  # (T_E_C, T_Ed_O rows, T_E_C rows)
         if T_cameradesired_object is not None:
             self.set_desired(T_cameradesired_object)
@@ -956,12 +1093,16 @@ class PBVSController:
         """Change the goal; the convergence state and the smooth start begin again at the next step."""
         try:
             self._T_Cd_O = check_transform(T_cameradesired_object, "T_cameradesired_object").copy()
+            self._T_Cd_O_rows = self._T_Cd_O.tolist()
         except TransformError as exc:
             raise ControlError(str(exc)) from exc
         self._e0: FloatArray | None = None
         self._holding = False
         self.converged_at: float | None = None
-        self._error_cache: tuple[bytes, FloatArray, FloatArray, Rows] | None = None  # (key, T_C_O, e, R_Ed_E)
+        #: (key, T_C_O, e, R_Ed_E, e's values, gain, ||t||, theta, converged, (b, b_tool) of the law without smooth
+        #: start) of the last new estimate
+        self._error_cache: _ErrorCache | None
+        self._error_cache = None
         self._goal_rows = None  # T_Ed_O changes with the goal
 
     def reset(self, t: float | None = None) -> None:
@@ -976,7 +1117,7 @@ class PBVSController:
         self.converged_at = None
         self._last_T_C_O: FloatArray | None = None
         self._last_key = b""
-        self._last_e: FloatArray | None = None
+        self._last_values: list[float] | None = None  # the error of the last new estimate
         self._error_cache = None
         self._noise_var = [math.nan, math.nan]  # running E|de_t|^2 / 2 (m^2), E|de_r|^2 / 2 (rad^2)
         self._noise_band: tuple[float, float] | None = None  # hold_band(None) of _noise_var, until it changes
@@ -1019,22 +1160,27 @@ class PBVSController:
         S = G @ covariance @ G.T
         return math.sqrt(max(float(np.trace(S[:3, :3])), 0.0)), math.sqrt(max(float(np.trace(S[3:, 3:])), 0.0))
 
-    def _update_noise(self, T_C_O: FloatArray, e: FloatArray) -> None:
-        """Running variance of the error between successive *new* estimates (an estimate reused is skipped)."""
-        key = T_C_O.tobytes()
+    def _update_noise(self, T_C_O: FloatArray, values: list[float], key: bytes | None = None) -> None:
+        """Running variance of the error (its 6 values) between successive *new* estimates (an estimate reused is
+        skipped; ``key``: ``T_C_O.tobytes()`` when the caller has it)."""
+        if key is None:
+            key = T_C_O.tobytes()
         if key == self._last_key:
             return
-        if self._last_e is not None:
-            dx, dy, dz, da, db, dc = (e - self._last_e).tolist()
-            samples = (0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc))
+        if self._last_values is not None:
+            x0, x1, x2, x3, x4, x5 = values
+            y0, y1, y2, y3, y4, y5 = self._last_values
+            dx, dy, dz, da, db, dc = x0 - y0, x1 - y1, x2 - y2, x3 - y3, x4 - y4, x5 - y5  # (e - e_last) as floats
+            v_t, v_r = 0.5 * (dx * dx + dy * dy + dz * dz), 0.5 * (da * da + db * db + dc * dc)  # the samples
             k = self.config.noise_smoothing
+            o_t, o_r = self._noise_var
             self._noise_var = [
-                v if math.isnan(old) else old + k * (v - old) for old, v in zip(self._noise_var, samples, strict=True)
-            ]
+                v_t if math.isnan(o_t) else o_t + k * (v_t - o_t), v_r if math.isnan(o_r) else o_r + k * (v_r - o_r)
+            ]  # fmt: skip
             self._noise_band = None
         self._last_T_C_O = T_C_O
         self._last_key = key
-        self._last_e = e
+        self._last_values = values
 
     @property
     def time_to_converge(self) -> float | None:
@@ -1051,26 +1197,41 @@ class PBVSController:
         ``covariance`` (6x6, optional): the estimate's covariance over ``[x y z w_x w_y w_z]`` (m, rad,
         rotations about the camera axes), which then sizes the dead band instead of the measured noise.
         """
+        self._check_time(t)
+        values = self.step_values(_joint_angles(q).tolist(), T_camera_object, t, covariance)
+        cached = self._error_cache
+        if cached is not None and values[2] is cached[2]:  # the cache's own error array: the caller gets a copy
+            values = (values[0], values[1], values[2].copy(), *values[3:])
+        return _output_of(values)
+
+    def _check_time(self, t: float) -> None:
         if not math.isfinite(t):
             raise ControlError(f"t: expected a finite time in s, got {t!r}")
         if self._last_t is not None and t < self._last_t:
             raise ControlError(f"t: expected a time >= the previous step's {self._last_t} s, got {t} s (call reset)")
-        qv = _joint_angles(q)
+
+    def step_values(
+        self, q_values: list[float], T_camera_object: ArrayLike | None, t: float, covariance: ArrayLike | None = None
+    ) -> StepValues:
+        """:meth:`step` for joint angles already checked (five finite Python floats, rad: STYLE.md item 13, e.g. the
+        ROS-free loop's own integrated state), returning the step's values (:data:`StepValues`: the rates as floats,
+        the error possibly the controller's cached array, not to be changed) instead of a :class:`ControlOutput`.
+        Everything else (time, estimate, covariance) is checked as by :meth:`step`, which is this plus the output."""
+        last = self._last_t
+        if not (last is not None and last <= t < math.inf):  # (a finite time, not before the last: no NaN passes)
+            self._check_time(t)  # raises unless this is the first step
         self._last_t = float(t)
         if self.start_time is None:
             self.start_time = float(t)
         cfg = self.config
         if T_camera_object is None or self._T_Cd_O is None:
-            return _output(
-                joint_velocities=np.zeros(N_JOINTS),
-                status=ControlStatus.NO_ESTIMATE,
-                error=np.full(6, np.nan),
-                condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
-                gain=0.0,
-                converged=False,
-            )
+            return (
+                [0.0] * N_JOINTS, _NO_ESTIMATE, np.full(6, np.nan),
+                _weighted_condition(q_values, cfg.rotation_weight), 0.0, False, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
+            )  # fmt: skip
         # The estimate is reused over several control ticks: the same bytes as the last checked one (for the
-        # same goal) have the same error, so the check and the error are done once per new estimate.
+        # same goal) have the same error, so the check, the error and what depends on it alone (its values, the
+        # gain, the norms, the convergence test) are done once per new estimate.
         cached = self._error_cache
         if (
             cached is not None
@@ -1079,15 +1240,15 @@ class PBVSController:
             and T_camera_object.dtype is FLOAT64
             and T_camera_object.tobytes() == cached[0]
         ):
-            T_C_O, e, R_Ed_E = cached[1], cached[2].copy(), cached[3]
+            _, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged, rhs = cached
             new_estimate = False  # seen by _update_noise when it was new (the cache is set there)
         else:
             new_estimate = True
             try:
-                T_C_O = check_transform(T_camera_object, "T_camera_object")
+                T_C_O, rows = check_transform_rows(T_camera_object, "T_camera_object")
             except TransformError as exc:
                 raise ControlError(str(exc)) from exc
-            if (T_C_O == self._T_Cd_O).all():  # np.array_equal on two (4, 4) arrays
+            if rows == self._T_Cd_O_rows:  # np.array_equal on the two (4, 4) arrays: float == entry by entry
                 e, R_Ed_E = np.zeros(6), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]  # exactly zero
             else:
                 goal = self._goal_rows
@@ -1097,24 +1258,29 @@ class PBVSController:
                         (self.T_tool0_camera @ self._T_Cd_O).tolist(),
                         self.T_tool0_camera.tolist(),
                     )
-                e, R_Ed_E = _error_and_rotation(T_C_O, goal[1], goal[2])
+                e, R_Ed_E = _error_and_rotation(rows, goal[1], goal[2])
             T_C_O = T_C_O.copy()  # the cache's own copy: the caller may change its array in place
-            self._error_cache = (T_C_O.tobytes(), T_C_O, e.copy(), R_Ed_E)
+            lam = cfg.gain_for(e)
+            values = e.tolist()
+            x, y, z, a, b, c = values
+            err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
+            converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
+            key = T_C_O.tobytes()
+            b = _task_rhs(values, lam, cfg.rotation_weight)  # the law's right-hand side while this estimate lasts
+            rhs = (b, _tool_rhs(R_Ed_E, b))
+            self._error_cache = (key, T_C_O, e, R_Ed_E, values, lam, err_t, err_r, converged, rhs)
         cov = None
         if covariance is not None:
             cov = as_float_array(covariance, (6, 6), "covariance (m, rad)", ControlError)
         if new_estimate:
-            self._update_noise(T_C_O, e)
-        task = None
+            self._update_noise(T_C_O, values, key)
+        task = values
         if cfg.smooth_start_time > 0:
+            rhs = None  # the task error changes every step
             if self._e0 is None:
                 self._e0 = e.copy()
                 self._t0 = float(t)
-            task = e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)
-        lam = cfg.gain_for(e)
-        x, y, z, a, b, c = e.tolist()
-        err_t, err_r = math.sqrt(x * x + y * y + z * z), math.sqrt(a * a + b * b + c * c)
-        converged = err_t <= cfg.convergence_translation and err_r <= cfg.convergence_rotation  # is_converged(e)
+            task = (e - self._e0 * math.exp(-(t - self._t0) / cfg.smooth_start_time)).tolist()
         if converged and self.converged_at is None:
             self.converged_at = float(t)
         elif not converged and not self._holding:
@@ -1136,15 +1302,11 @@ class PBVSController:
             if self._holding:  # the command is zero: the law is not evaluated, only the condition number
                 if self.converged_at is None:
                     self.converged_at = float(t)
-                return _output(
-                    joint_velocities=np.zeros(N_JOINTS),
-                    status=ControlStatus.CONVERGED,
-                    error=e,
-                    condition_number=_weighted_condition(qv.tolist(), cfg.rotation_weight),
-                    gain=lam,
-                    converged=True,
-                )
-        return _command(qv, e, R_Ed_E, e if task is None else task, lam, cfg, converged)
+                return (
+                    [0.0] * N_JOINTS, _CONVERGED, e, _weighted_condition(q_values, cfg.rotation_weight),
+                    lam, True, 1.0, 1.0, 0.0, _ALL_FALSE, _ALL_FALSE,
+                )  # fmt: skip
+        return _command(q_values, e, R_Ed_E, task, lam, cfg, converged, rhs)
 
 
 def _skew(v: FloatArray) -> FloatArray:

@@ -3,7 +3,8 @@
 A test tool over the same core functions the nodes use (``crs_robot_sim.integrator.euler_step_values``, the
 Euler step of ``integrate_joints`` on trusted floats, ``crs_vision_sim.sensor.image_features`` as its
 checked-once ``FeatureProjector``, the estimators of ``crs_pose_estimation`` and
-:class:`crs_pbvs.control.PBVSController`), so that the law is tested in seconds without DDS.
+:class:`crs_pbvs.control.PBVSController`, stepped by ``step_values``: its ``step`` on the loop's own joint angles
+as floats, checked once at the start), so that the law is tested in seconds without DDS.
 
 Timing. Control ticks are ``t_n = n / control_rate``. At each tick the controller sees the latest pose
 estimate, its command is integrated over one control period (saturation and joint-limit clamping in the
@@ -28,6 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import struct
+from array import array
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -186,18 +189,18 @@ def run_closed_loop(
     lim = cfg.limits
     lim_rows, vmax_values = lim.tolist(), cfg.vmax.tolist()
 
-    q = np.asarray(scenario.initial_joint_positions, dtype=np.float64)
-    q_values: list[float] = q.tolist()
+    # the state as floats from here on: the scenario's start checked once (finite, (5,)), then the integrator's output
+    q_values: list[float] = _initial_joints(scenario.initial_joint_positions)
     n_points = len(points)
     n_frames = math.ceil(n_ticks * dt / dt_cam) + 2  # an upper bound of the images taken (trimmed at the end)
-    # the records: control-rate rows appended to lists (stacked once at the end), camera-rate ones preallocated
-    # (filled per image, trimmed to what was reached)
-    rec_q: list[list[float]] = []
-    rec_cmd: list[FloatArray] = []
-    rec_qdot: list[list[float]] = []
-    rec_e: list[FloatArray] = []
+    # the records: control-rate rows appended to flat float buffers (viewed as arrays once at the end), camera-rate
+    # ones preallocated (filled per image, trimmed to what was reached)
+    rec_q = array("d")  # flat: 5 floats per tick (viewed as (K, 5) at the end)
+    rec_cmd = array("d")
+    rec_qdot = array("d")
+    rec_e = array("d")  # the errors' float64 bytes, 6 per tick
     rec_cond: list[float] = []
-    rec_lim: list[list[bool]] = []
+    rec_lim = array("d")  # the at-limit flags as 0.0 / 1.0
     rec_status: list[ControlStatus] = []
     cam_t = np.empty(n_frames)
     cam_true = np.empty((n_frames, 4, 4))
@@ -205,6 +208,8 @@ def run_closed_loop(
     cam_uv = np.empty((n_frames, n_points, 2))
     project = FeatureProjector(cam, points, model, noise, rng).project  # camera, points, model checked once
     image_faults = scenario.faults.image_faults  # without them the injector would hand every frame on unchanged
+    step = controller.step_values  # PBVSController.step on the trusted floats, without the ControlOutput
+    converged_status = ControlStatus.CONVERGED
     latest: FloatArray | None = None
     latest_cov: FloatArray | None = None  # the estimate's covariance over [x y z w_x w_y w_z], where it has one
     latest_t = -math.inf
@@ -212,30 +217,35 @@ def run_closed_loop(
     k_cam = 0
     ticks = 0
     stopped = False
+    t_next_img = 0.0  # k_cam * dt_cam
 
     for n in range(n_ticks):
         t = n * dt
         if in_flight:
             for T_arrived, t_arrived, cov_arrived in in_flight.pop_due(t - 1e-12, strict=True):
                 latest, latest_t, latest_cov = T_arrived, t_arrived, cov_arrived
-        usable = latest if latest is not None and t - latest_t <= estimate_timeout else None
-        out = controller.step(q, usable, t, latest_cov if usable is not None else None)
+        if latest is not None and t - latest_t <= estimate_timeout:
+            x, status, e, cond = step(q_values, latest, t, latest_cov)[:4]
+        else:
+            x, status, e, cond = step(q_values, None, t, None)[:4]
         # the Euler step on floats (limits checked by the config); the true error is evaluated after the run
-        q_next, qdot, at_limit = euler_step_values(q_values, out.joint_velocities.tolist(), dt, lim_rows, vmax_values)
-        rec_q.append(q_values)
-        rec_cmd.append(out.joint_velocities)
-        rec_qdot.append(qdot)
-        rec_e.append(out.error)
-        rec_status.append(out.status)
-        rec_cond.append(out.condition_number)
-        rec_lim.append(at_limit)
+        q_next, qdot, at_limit = euler_step_values(q_values, x, dt, lim_rows, vmax_values)
+        if not math.isfinite(sum(q_next)):  # the check of q that PBVSController.step makes (one NaN: a NaN sum)
+            raise ControlError(f"q: expected finite joint angles (rad) after the step at t = {t} s, got {q_next}")
+        rec_q.extend(q_values)
+        rec_cmd.extend(x)
+        rec_qdot.extend(qdot)
+        rec_e.frombytes(e.tobytes())  # (a C-contiguous float64 (6,) array: its 6 values)
+        rec_status.append(status)
+        rec_cond.append(cond)
+        rec_lim.extend(at_limit)
         ticks = n + 1
-        if stop_when_converged and out.status is ControlStatus.CONVERGED:
+        if stop_when_converged and status is converged_status:
             stopped = True
             break
         # images taken during [t, t + dt), estimated at once
-        while k_cam * dt_cam < t + dt - 1e-12:
-            t_img = k_cam * dt_cam
+        while t_next_img < t + dt - 1e-12:
+            t_img = t_next_img
             since = t_img - t  # s into the period: q + since * qdot on floats
             T_true = true_pose([qi + since * vi for qi, vi in zip(q_values, qdot, strict=True)])
             uv = project(T_true)  # a rigid transform by construction: no per-frame re-validation
@@ -263,24 +273,26 @@ def run_closed_loop(
             cam_est[k_cam] = T_est
             cam_uv[k_cam] = uv
             k_cam += 1
-        q, q_values = np.array(q_next), q_next
+            t_next_img = k_cam * dt_cam
+        q_values = q_next
+    q = np.array(q_values)
 
     # the largest excursion beyond the limits over the configurations after each completed step: the next
     # ticks' and, when the run was not stopped at convergence, the last one
     n_joints = kinematics.N_JOINTS
-    q_rows = np.array(rec_q, dtype=np.float64).reshape(ticks, n_joints)
+    q_rows = np.frombuffer(rec_q).reshape(ticks, n_joints)
     after = q_rows[1:ticks] if stopped else np.vstack([q_rows[1:ticks], q[None, :]])
     max_violation = max(0.0, float(np.max(np.maximum(lim[:, 0] - after, after - lim[:, 1])))) if len(after) else 0.0
     traj = Trajectory(
         t=np.arange(ticks, dtype=np.float64) * dt,
         q=q_rows,
-        qdot_command=np.array(rec_cmd, dtype=np.float64).reshape(ticks, n_joints),
-        qdot=np.array(rec_qdot, dtype=np.float64).reshape(ticks, n_joints),
-        error=np.array(rec_e, dtype=np.float64).reshape(ticks, 6),
+        qdot_command=np.frombuffer(rec_cmd).reshape(ticks, n_joints),
+        qdot=np.frombuffer(rec_qdot).reshape(ticks, n_joints),
+        error=np.frombuffer(rec_e).reshape(ticks, 6),
         true_error=true_errors(q_rows, T_Ed_B),
         status=tuple(rec_status),
         condition_number=np.array(rec_cond, dtype=np.float64),
-        at_limit=np.array(rec_lim, dtype=np.float64).reshape(ticks, n_joints),
+        at_limit=np.frombuffer(rec_lim).reshape(ticks, n_joints),
         t_camera=cam_t[:k_cam],
         T_camera_object_true=cam_true[:k_cam],
         T_camera_object_estimated=cam_est[:k_cam],
@@ -292,6 +304,14 @@ def run_closed_loop(
         outlier_points=injector.outliers,
     )
     return ClosedLoopRun(traj, result, scenario, T_Cd_O)
+
+
+def _initial_joints(q: Any) -> list[float]:
+    """The scenario's start (5,) rad as floats, checked once (finite; the scenario checked its limits)."""
+    try:
+        return kinematics.joint_values(q)
+    except kinematics.KinematicsError as exc:
+        raise ControlError(str(exc)) from exc
 
 
 class _TruePose:
@@ -314,14 +334,22 @@ class _TruePose:
             for b0, b1, b2 in ((a00, a10, a20), (a01, a11, a21), (a02, a12, a22))
         ]  # fmt: skip
         (e00, e01, e02, ex), (e10, e11, e12, ey), (e20, e21, e22, ez) = e
-        return np.array(
-            [
-                [c0 * e00 + c1 * e10 + c2 * e20, c0 * e01 + c1 * e11 + c2 * e21, c0 * e02 + c1 * e12 + c2 * e22,
-                 c0 * ex + c1 * ey + c2 * ez + ct]
-                for c0, c1, c2, ct in self._T_C_E
-            ]
-            + [[0.0, 0.0, 0.0, 1.0]]
-        )  # fmt: skip
+        (c00, c01, c02, cx), (c10, c11, c12, cy), (c20, c21, c22, cz) = self._T_C_E
+        # T_C_E T_E_O, row by row, packed into a read-only (4, 4) float64 array (a third of np.array of nested lists)
+        return np.frombuffer(
+            _pack_4x4(
+                c00 * e00 + c01 * e10 + c02 * e20, c00 * e01 + c01 * e11 + c02 * e21, c00 * e02 + c01 * e12 + c02 * e22,
+                c00 * ex + c01 * ey + c02 * ez + cx,
+                c10 * e00 + c11 * e10 + c12 * e20, c10 * e01 + c11 * e11 + c12 * e21, c10 * e02 + c11 * e12 + c12 * e22,
+                c10 * ex + c11 * ey + c12 * ez + cy,
+                c20 * e00 + c21 * e10 + c22 * e20, c20 * e01 + c21 * e11 + c22 * e21, c20 * e02 + c21 * e12 + c22 * e22,
+                c20 * ex + c21 * ey + c22 * ez + cz,
+                0.0, 0.0, 0.0, 1.0,
+            )
+        ).reshape(4, 4)  # fmt: skip
+
+
+_pack_4x4 = struct.Struct("=16d").pack
 
 
 def true_errors(q: FloatArray, T_Ed_B: FloatArray) -> FloatArray:
@@ -364,7 +392,7 @@ def _summarise(
         hit_joint_limit=bool(traj.at_limit.any()),
         max_limit_violation=max(0.0, max_violation),
         estimation_failures=failures,
-        status_counts=dict(Counter(s.value for s in traj.status)),
+        status_counts={s.value: n for s, n in Counter(traj.status).items()},  # (first-seen order, as before)
         command_rms_after_convergence=rms,
         settled_from=float(settled_from),
         lyapunov_increases=int(np.sum(np.diff(V) > 1e-12)),
