@@ -51,7 +51,7 @@ from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
 from .faults import FAULT_DESCRIPTIONS, FAULT_RANGES, DelayLine, FaultError, FaultInjector, Faults, estimator_camera
 from .object_model import CUBE_POINTS, DEFAULT_OBJECT_POSE
 from .render import IMAGE_FORMATS, FeatureTraces, encode_image, render_view
-from .sensor import image_features
+from .sensor import FeatureProjector, image_features
 
 
 class VisionSimConfigError(CameraError):
@@ -160,6 +160,7 @@ class VisionSimNode(GraphNode):
         super().__init__("vision_sim", PARAMETERS, **kwargs)
         self.config: VisionSimConfig = self.watch_parameters(VisionSimConfig.from_parameters, self._apply)
         self._rng = np.random.default_rng(self.config.seed)
+        self._projector = self._make_projector(self.config)
         self.injector = FaultInjector(self.config.faults, self.config.seed)
         self._in_flight: DelayLine[tuple[int, FloatArray]] = DelayLine()  # (image stamp ns, image points)
         self._period_ns = max(1, round(1e9 / self.config.camera_rate))
@@ -181,6 +182,15 @@ class VisionSimNode(GraphNode):
     def _apply(self, config: VisionSimConfig) -> None:
         self.config = config
         self.injector.faults = config.faults
+        self._projector = self._make_projector(config)
+
+    def _make_projector(self, config: VisionSimConfig) -> FeatureProjector:
+        """The cube's projector for ``config`` (camera, model and noise checked once), drawing its noise from the
+        node's one generator: the same stream as ``image_features`` with that generator, whatever changes."""
+        return FeatureProjector(
+            config.camera, CUBE_POINTS, config.projection_model,  # type: ignore[arg-type]
+            config.pixel_noise, self._rng,
+        )
 
     def _camera_info(self, stamp: int) -> bytes:
         """The serialised camera_info of the told camera, stamped ``stamp``: written once per camera (it changes
@@ -229,10 +239,7 @@ class VisionSimNode(GraphNode):
             return
         cfg = self.config
         T_camera_object = inverse(T_base_camera, check=False) @ cfg.T_base_object  # a unit quaternion's: proper
-        uv = image_features(
-            cfg.camera, T_camera_object, CUBE_POINTS, cfg.projection_model,  # type: ignore[arg-type]
-            cfg.pixel_noise, self._rng,
-        )
+        uv = self._projector.project(T_camera_object)  # = image_features(...) with the node's generator
         self.frames += 1
         frame = self.injector.apply(uv)
         uv = frame.image_points

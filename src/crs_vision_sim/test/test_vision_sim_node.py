@@ -11,12 +11,14 @@ import pytest
 from geometry_msgs.msg import PolygonStamped, PoseStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo
 
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
 from crs_common.se3 import euler_to_T, inverse, make_T
 from crs_vision_sim.object_model import CUBE_POINTS
+from crs_vision_sim.sensor import image_features
 from crs_vision_sim.vision_sim_node import VisionSimNode
 
 pytestmark = pytest.mark.ros
@@ -108,6 +110,30 @@ def test_noise_is_seeded_and_can_change_at_run_time(harness: Harness) -> None:
     assert not harness.node.set_parameters([Parameter("seed", value=3)])[0].successful  # read-only
     bad = harness.node.set_parameters([Parameter("object_pose", value=[0.0, 0.0])])[0]
     assert not bad.successful and "expected shape (6,)" in bad.reason
+
+
+def test_features_are_image_features_of_one_stream_across_parameter_changes(harness: Harness) -> None:
+    # The node's projector (rebuilt on every parameter change) against the general image_features with a generator
+    # of the same seed: the same pixels to the bit (float32 on the wire) and the same draws, frame after frame.
+    rng = np.random.default_rng(0)
+    settings = {0: ("perspective", 0.0), 1: ("perspective", 1.5), 3: ("scaled_orthographic", 1.5),
+                5: ("perspective", 0.5)}
+    model, noise = settings[0]
+    for k in range(7):
+        if k in settings and settings[k] != (model, noise):
+            model, noise = settings[k]
+            params = [Parameter("projection_model", value=model), Parameter("pixel_noise", value=noise)]
+            assert all(r.successful for r in harness.node.set_parameters(params))
+        T_base_camera = _camera_looking_at_object(0.45 + 0.01 * k) @ make_T(np.eye(3), [0.01 * k, 0.0, 0.0])
+        stamp = 40_000_000 * k
+        cdr = serialize_message(rc.T_to_pose_stamped(T_base_camera, stamp, "base_link"))
+        _, position, quaternion = rc.pose_stamped_cdr_fields(cdr)  # the node's pose, to the bit
+        T_camera_object = inverse(rc.pose_fields_to_T(position, quaternion), check=False) @ euler_to_T(OBJECT_POSE)
+        expected = image_features(harness.node.config.camera, T_camera_object, CUBE_POINTS, model, noise, rng)
+        harness.pose(T_base_camera, stamp)
+        got = np.array([(p.x, p.y) for p in harness.features[-1].polygon.points], dtype=np.float32)
+        np.testing.assert_array_equal(got, expected.astype(np.float32))
+    assert len(harness.features) == 7
 
 
 def test_scaled_orthographic_model_uses_the_object_origin_depth(harness: Harness) -> None:
