@@ -136,6 +136,7 @@ class PBVSControllerNode(GraphNode):
                                          self.config.T_tool0_camera)
         #: (image stamp ns, arrival ns on the node's clock, T_camera_object)
         self._estimates: deque[tuple[int, int, FloatArray]] = deque(maxlen=_ESTIMATE_BUFFER)
+        self._estimates_increasing = True  # image stamps strictly increasing along _estimates (the usual stream)
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.last_output: ControlOutput | None = None
         self._diagnostics = DiagnosticsSchedule[ControlStatus]()
@@ -163,11 +164,21 @@ class PBVSControllerNode(GraphNode):
             self.get_logger().error(f"ignored /object_pose: {exc}", throttle_duration_sec=1.0)
             return
         # the arrival time is read only under simulated time (see _estimate_before): a clock read less per estimate
+        if self._estimates and stamp <= self._estimates[-1][0]:
+            self._estimates_increasing = False  # until the buffer is cleared: the general search
         self._estimates.append((stamp, self.now_ns() if self._sim_time else 0, T_camera_object))
 
     def _estimate_before(self, stamp_ns: int) -> tuple[int, FloatArray] | None:
         """The newest estimate whose image stamp is strictly before ``stamp_ns`` (and, under simulated time,
-        that arrived strictly before it)."""
+        that arrived strictly before it).
+
+        With strictly increasing image stamps (estimates in frame order) the newest one that qualifies is the
+        first one from the end; otherwise (a repeated or older stamp) every estimate is compared."""
+        if self._estimates_increasing:
+            for image_ns, arrival_ns, T in reversed(self._estimates):
+                if image_ns < stamp_ns and not (self._sim_time and arrival_ns >= stamp_ns):
+                    return image_ns, T
+            return None
         best: tuple[int, FloatArray] | None = None
         for image_ns, arrival_ns, T in self._estimates:
             if image_ns < stamp_ns and (best is None or image_ns > best[0]):
@@ -188,6 +199,7 @@ class PBVSControllerNode(GraphNode):
             self.get_logger().warn("joint state stamps went back in time: controller reset")
             self.controller.reset(None)
             self._estimates.clear()
+            self._estimates_increasing = True
         self._last_js_ns = stamp
         estimate = self._estimate_before(stamp)
         age = math.inf if estimate is None else (stamp - estimate[0]) * 1e-9

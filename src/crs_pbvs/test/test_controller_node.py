@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -108,3 +109,33 @@ def test_parameters_are_validated(harness: Harness) -> None:
     assert not node.set_parameters([Parameter("hand_eye", value=[0.0] * 6)])[0].successful  # read-only
     assert node.set_parameters([Parameter("gain", value=1.5)])[0].successful
     assert node.controller.config.gain == 1.5
+
+
+@pytest.mark.parametrize("sim_time", [False, True])
+def test_estimate_rule_is_the_newest_qualifying_estimate_in_any_arrival_order(
+    harness: Harness, sim_time: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The node's pick (a search from the end while the image stamps increase, else a full one) against a brute
+    # force over everything received: in-order streams, then a repeated and an older stamp, under both clocks.
+    node = harness.node
+    node._sim_time = sim_time
+    arrival = iter(range(1_005_000_000, 10**10, 11_000_000))  # lagging more and more behind the image stamps
+    monkeypatch.setattr(node, "now_ns", lambda: next(arrival))
+    rng = np.random.default_rng(4)
+    stamps = [1_000_000_000 + 10_000_000 * k for k in range(12)]
+    stamps += [stamps[-1], stamps[5], *(stamps[-1] + 10_000_000 * k for k in range(1, 8))]  # repeat, older, on
+    received: list[tuple[int, int, float]] = []  # (image stamp, arrival, translation x as the estimate's tag)
+    for i, stamp in enumerate(stamps):
+        x = float(i)
+        node._on_estimate(serialize_message(rc.T_to_pose_stamped(make_T(np.eye(3), [x, 0.0, 0.5]), stamp, "c")))
+        received.append((stamp, node._estimates[-1][1], x))
+        kept = received[-len(node._estimates):]
+        for query in (stamp, stamp + 1, stamp + int(rng.integers(-30_000_000, 30_000_000)), 0, 10**10):
+            best = None
+            for image_ns, arrival_ns, tag in kept:  # the rule, written out
+                if image_ns < query and not (sim_time and arrival_ns >= query):
+                    if best is None or image_ns > best[0]:
+                        best = (image_ns, tag)
+            got = node._estimate_before(query)
+            assert (None if got is None else (got[0], float(got[1][0, 3]))) == best, (i, query)
+    assert not node._estimates_increasing  # the full search was exercised too
