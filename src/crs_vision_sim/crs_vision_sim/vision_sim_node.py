@@ -195,16 +195,17 @@ class VisionSimNode(GraphNode):
     def _camera_info(self, stamp: int) -> bytes:
         """The serialised camera_info of the told camera, stamped ``stamp``: written once per camera (it changes
         only with the calibration-error parameters), then restamped."""
-        return self._camera_info_changed(stamp)[0]
+        return with_stamp(self._camera_info_unstamped()[0], stamp)
 
-    def _camera_info_changed(self, stamp: int) -> tuple[bytes, bool]:
-        """``_camera_info(stamp)`` and whether the told camera changed since the last call."""
+    def _camera_info_unstamped(self) -> tuple[bytes, bool]:
+        """The told camera's serialised camera_info (to restamp) and whether the told camera changed since the last
+        call."""
         camera = self._told_camera()
-        changed = self._info is None or self._info[0] != camera
+        changed = self._info is None or (self._info[0] is not camera and self._info[0] != camera)
         if changed:
-            self._info = (camera, rc.camera_info_cdr(camera.camera_info(), stamp, itf.CAMERA_INFO.frame_id))
+            self._info = (camera, rc.camera_info_cdr(camera.camera_info(), 0, itf.CAMERA_INFO.frame_id))
         assert self._info is not None
-        return with_stamp(self._info[1], stamp), changed
+        return self._info[1], changed
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
@@ -214,12 +215,12 @@ class VisionSimNode(GraphNode):
         """Publish one frame's camera_info and features, stamped with the image time: a changed camera_info before
         the features (so that the estimator has the new intrinsics for them), an unchanged one after them (the
         estimator skips it; it is then not in the way of the features)."""
-        info, changed = self._camera_info_changed(stamp)
+        info, changed = self._camera_info_unstamped()
         if changed:
-            self._pub_info.publish(info)
+            self._pub_info.publish(with_stamp(info, stamp))
         self._pub_features.publish(rc.features_to_polygon_cdr(uv, stamp, itf.FEATURES.frame_id))
-        if not changed:
-            self._pub_info.publish(info)
+        if not changed:  # restamped after the features: off their path
+            self._pub_info.publish(with_stamp(info, stamp))
 
     def _on_camera_pose(self, data: bytes) -> None:
         try:

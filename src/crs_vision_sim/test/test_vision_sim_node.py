@@ -3,7 +3,7 @@ OpenCV's projectPoints, NaN for hidden points, ground truth, seeded noise, valid
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -17,6 +17,7 @@ from sensor_msgs.msg import CameraInfo
 from crs_common.ros import conversions as rc
 from crs_common.ros.testing import NodeHarness
 from crs_common.se3 import euler_to_T, inverse, make_T
+from crs_vision_sim.faults import estimator_camera
 from crs_vision_sim.object_model import CUBE_POINTS
 from crs_vision_sim.sensor import image_features
 from crs_vision_sim.vision_sim_node import VisionSimNode
@@ -159,3 +160,34 @@ def test_each_frames_camera_info_keeps_its_own_stamp(harness: Harness) -> None:
     assert stamps == [rc.stamp_to_ns(f.header.stamp) for f in harness.features] == [40_000_000 * k for k in range(12)]
     assert all(list(i.k) == list(harness.infos[0].k) and i.header.frame_id == "camera_optical_frame"
                for i in harness.infos)
+
+
+def test_publish_order_per_frame_and_camera_info_bytes(harness: Harness, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Per frame: a changed camera_info before the features, an unchanged one after them; then the ground truth. Each
+    # camera_info is the told camera's message written at that frame's stamp (the restamped bytes, to the byte).
+    node = harness.node
+    sent: list[tuple[str, bytes]] = []
+
+    def spy(label: str, publish: Callable[[bytes], None]) -> Callable[[bytes], None]:
+        def recorded(data: bytes) -> None:
+            sent.append((label, data))
+            publish(data)
+
+        return recorded
+
+    for label, pub in (("info", node._pub_info), ("features", node._pub_features), ("truth", node._pub_truth)):
+        monkeypatch.setattr(pub, "publish", spy(label, pub.publish))
+    T_base_camera = _camera_looking_at_object()
+    orders = []
+    for k in range(4):
+        if k == 2:
+            assert node.set_parameters([Parameter("focal_error", value=0.01)])[0].successful
+        sent.clear()
+        stamp = 40_000_000 * k
+        harness.pose(T_base_camera, stamp)
+        orders.append([label for label, _ in sent])
+        told = estimator_camera(node.config.camera, node.config.faults)
+        expected = rc.camera_info_cdr(told.camera_info(), stamp, "camera_optical_frame")
+        assert [data for label, data in sent if label == "info"] == [expected]
+    unchanged, changed = ["features", "info", "truth"], ["info", "features", "truth"]
+    assert orders == [unchanged, unchanged, changed, unchanged]
