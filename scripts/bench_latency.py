@@ -36,6 +36,7 @@ the relay's and a cProfile of each.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import signal
@@ -271,11 +272,16 @@ class Chain:
         lat = np.array([(self.estimates[s] - self.sent[s]) * 1e-6 for s in measured if s in self.estimates])
         return lat, sum(1 for s in measured if s not in self.estimates)
 
-    def latencies_ms(self) -> tuple[np.ndarray, int, int]:
-        """(latency of each measured frame with a command, ms), dropped frames, stale commands."""
+    def command_arrivals(self) -> dict[int, int]:
+        """Image stamp -> arrival wall ns of its command (commands matched to joint states by order)."""
         got: dict[int, int] = {}
         for stamp, arrival in zip(self.js_order, self.commands, strict=False):
             got[stamp] = arrival
+        return got
+
+    def latencies_ms(self) -> tuple[np.ndarray, int, int]:
+        """(latency of each measured frame with a command, ms), dropped frames, stale commands."""
+        got = self.command_arrivals()
         measured = [s for s in sorted(self.measure)]
         lat = np.array([(got[s] - self.sent[s]) * 1e-6 for s in measured if s in got])
         dropped = sum(1 for s in measured if s not in got)
@@ -294,19 +300,23 @@ def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess
     env = child_environment()
     env["CRS_EXECUTOR"] = args.executor  # both chains spin on the same executor (run_node's choice)
 
-    def traced(name: str) -> list[str]:  # with --cprofile: the child runs under cProfile (its main thread's CPU)
-        if args.cprofile is None:
-            return []
-        return [sys.executable, __file__, "--traced-child", str(args.cprofile / f"{name}.prof"), "--"]
+    wrapped = args.cprofile is not None or args.trace is not None
+
+    def traced(name: str) -> list[str]:  # --cprofile: the child runs under cProfile; --trace: with a MessageTrace
+        if args.cprofile is not None:
+            return [sys.executable, __file__, "--traced-child", str(args.cprofile / f"{name}.prof"), "--"]
+        if args.trace is not None:
+            return [sys.executable, __file__, "--trace-child", str(args.trace / f"{name}.json"), "--"]
+        return []
 
     for name in ("vision_sim", "pose_estimator", "pbvs_controller"):
-        target = [f"entry:{EXECUTABLES[name]}"] if args.cprofile is not None else [executable(EXECUTABLES[name])]
+        target = [f"entry:{EXECUTABLES[name]}"] if wrapped else [executable(EXECUTABLES[name])]
         cmd = [*traced(name), *target, "--ros-args", "--params-file", str(params)]
         procs[name] = subprocess.Popen(cmd, stdout=open(tmp / f"{name}.log", "wb"), stderr=subprocess.STDOUT,
                                        env=env, process_group=0)  # fmt: skip
     for stage in (1, 2, 3):
         cmd = [*traced(f"relay_{stage}"), sys.executable, __file__, "--relay-stage", str(stage)]
-        if args.cprofile is not None:
+        if wrapped:
             cmd = [*traced(f"relay_{stage}"), f"relay:{stage}"]
         procs[f"relay_{stage}"] = subprocess.Popen(cmd, stdout=open(tmp / f"relay_{stage}.log", "wb"),
                                                    stderr=subprocess.STDOUT, env=env, process_group=0)  # fmt: skip
@@ -357,20 +367,7 @@ def traced_child(out: Path, target: list[str]) -> int:
     stops (SIGINT: ``run_node`` returns)."""
     import cProfile
 
-    kind, _, what = target[0].partition(":")
-    if kind == "entry":
-        from crs_common.ros.entry_points import launch
-
-        sys.argv = [what, *target[1:]]
-
-        def run() -> int:
-            return launch(what)
-    elif kind == "relay":
-
-        def run() -> int:
-            return relay_stage(int(what))
-    else:
-        raise SystemExit(f"bench_latency: --traced-child: expected entry:NAME or relay:STAGE, got {target[0]!r}")
+    run = child_target(target)
     from crs_common.ros.lean_executor import LeanExecutor
 
     prof = cProfile.Profile(time.thread_time)
@@ -393,6 +390,164 @@ def traced_child(out: Path, target: list[str]) -> int:
         prof.disable()
         prof.dump_stats(str(out))
     return code
+
+
+# -- the stall detector: when each message of a process was published, received by DDS and taken --------------
+
+
+#: the topics whose messages carry a header (their stamp follows the 4-byte CDR encapsulation header)
+_STAMPED_TYPES = ("PoseStamped", "PolygonStamped", "JointState", "TwistStamped", "CameraInfo")
+
+
+def _cdr_stamp(data: Any) -> int:
+    """The header stamp (ns) of a serialised stamped message (-1 when the message has none or is not bytes)."""
+    if not isinstance(data, bytes | bytearray) or len(data) < 12:
+        return -1
+    return int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(data[8:12], "little")
+
+
+def _msg_stamp(msg: Any) -> int:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return _cdr_stamp(msg)
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+class MessageTrace:
+    """Records, in this process, every take (topic, header stamp, the writer's source timestamp, the reader's
+    reception timestamp, the wall time the callback began) and every publish (topic, stamp, wall time before and
+    after the call): installed by wrapping ``Node.create_subscription`` (the callback is given rclpy's message
+    info) and ``Publisher.publish``. ``dump`` writes them as JSON: ``{"takes": [...], "publishes": [...]}``."""
+
+    def __init__(self) -> None:
+        self.takes: list[tuple[str, int, int, int, int]] = []
+        self.publishes: list[tuple[str, int, int, int]] = []
+
+    def install(self) -> None:
+        from rclpy.node import Node
+        from rclpy.publisher import Publisher
+
+        create_subscription, publish = Node.create_subscription, Publisher.publish
+        takes, publishes = self.takes, self.publishes
+
+        def traced_create_subscription(node: Node, msg_type: Any, topic: str, callback: Any, *args: Any,
+                                       **kwargs: Any) -> Any:  # fmt: skip
+            import inspect
+
+            try:
+                inspect.signature(callback).bind(object(), object())
+                with_info = True
+            except TypeError:
+                with_info = False
+
+            def traced(msg: Any, info: Any) -> None:
+                takes.append((topic, _msg_stamp(msg), int(info["source_timestamp"]), int(info["received_timestamp"]),
+                              time.time_ns()))  # fmt: skip
+                if with_info:
+                    callback(msg, info)
+                else:
+                    callback(msg)
+
+            return create_subscription(node, msg_type, topic, traced, *args, **kwargs)  # type: ignore[arg-type]
+
+        def traced_publish(pub: Publisher, msg: Any) -> None:
+            before = time.time_ns()
+            publish(pub, msg)
+            publishes.append((pub.topic_name, _msg_stamp(msg), before, time.time_ns()))
+
+        Node.create_subscription = traced_create_subscription  # type: ignore[method-assign,assignment]
+        Publisher.publish = traced_publish  # type: ignore[method-assign,assignment]
+
+    def dump(self, out: Path) -> None:
+        out.write_text(json.dumps({"takes": self.takes, "publishes": self.publishes}))
+
+
+def child_target(target: list[str]) -> Any:
+    """The function that runs one chain process: ``entry:NAME ARGS`` (an executable of
+    ``crs_common.ros.entry_points``) or ``relay:STAGE``."""
+    kind, _, what = target[0].partition(":")
+    if kind == "entry":
+        from crs_common.ros.entry_points import launch
+
+        sys.argv = [what, *target[1:]]
+        return lambda: launch(what)
+    if kind == "relay":
+        return lambda: relay_stage(int(what))
+    raise SystemExit(f"bench_latency: traced child: expected entry:NAME or relay:STAGE, got {target[0]!r}")
+
+
+def message_traced_child(out: Path, target: list[str]) -> int:
+    """Run one chain process with a :class:`MessageTrace` (``--trace``), written to ``out`` when it stops."""
+    trace = MessageTrace()
+    trace.install()
+    run = child_target(target)
+    try:
+        return int(run())
+    finally:
+        trace.dump(out)
+
+
+#: the hops of a frame's return path, as :func:`print_stalls` splits it (each the time between two records)
+RETURN_HOPS = ("probe publish -> controller DDS reception", "controller reception -> take (executor)",
+               "controller take -> command publish (callback)", "command publish -> probe DDS reception",
+               "probe reception -> take (probe executor)")  # fmt: skip
+
+
+def return_path(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
+    """Per image stamp of ``chain``: the wall times (ns) of its joint state's publish by the probe, its DDS
+    reception and take in the controller (stage 3), the command's publish there and its reception and take in the
+    probe (None: no record), from the ``--trace`` files."""
+    import bisect
+
+    ctl_name = "pbvs_controller" if chain.prefix == "" else "relay_3"
+    probe, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", ctl_name))
+    js_topic, cmd_topic = chain.prefix + "/joint_states", chain.prefix + "/joint_velocity_controller/commands"
+    js_pub = {stamp: before for topic, stamp, before, _ in probe["publishes"] if topic == js_topic}
+    js_take = {stamp: (recv, take) for topic, stamp, _, recv, take in ctl["takes"] if topic == js_topic}
+    cmd_pub = sorted(before for topic, _, before, _ in ctl["publishes"] if topic == cmd_topic)
+    cmd_take = sorted((source, recv, take) for topic, _, source, recv, take in probe["takes"] if topic == cmd_topic)
+    sources = [c[0] for c in cmd_take]
+    out: dict[int, list[int | None]] = {}
+    for stamp in sorted(chain.measure):
+        js = stamp + JOINT_STATE_OFFSET_NS
+        row: list[int | None] = [js_pub.get(js), None, None, None, None, None]
+        if js in js_take:
+            row[1], row[2] = js_take[js]
+            i = bisect.bisect_left(cmd_pub, row[2])  # the first command published after the take
+            if i < len(cmd_pub):
+                row[3] = cmd_pub[i]
+                j = bisect.bisect_left(sources, row[3])  # its source timestamp is taken inside the publish
+                if j < len(cmd_take):
+                    row[4], row[5] = cmd_take[j][1], cmd_take[j][2]
+        out[stamp] = row
+    return out
+
+
+def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 8) -> None:
+    """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its return
+    path that took the time (``--trace``)."""
+    got = chain.command_arrivals()
+    late = [s for s in sorted(chain.measure) if s not in got or (got[s] - chain.sent[s]) * 1e-6 > stall_ms]
+    print(f"  {chain.name}: {len(late)} frames later than {stall_ms:g} ms or unanswered")
+    if not late:
+        return
+    paths = return_path(trace_dir, chain)
+    worst: dict[str, int] = {}
+    for n, stamp in enumerate(late):
+        row = paths[stamp]
+        gaps = [None if a is None or b is None else (b - a) * 1e-6 for a, b in itertools.pairwise(row)]
+        known = [(g, hop) for g, hop in zip(gaps, RETURN_HOPS, strict=True) if g is not None]
+        hop = max(known)[1] if known else "no record"
+        if len(known) < len(gaps):
+            hop = f"{hop} (then lost after '{RETURN_HOPS[len(known)]}')" if known else hop
+        worst[hop] = worst.get(hop, 0) + 1
+        if n < detail:
+            estimate = chain.estimates.get(stamp)
+            est = "-" if estimate is None else f"{(estimate - chain.sent[stamp]) * 1e-6:.1f}"
+            total = "-" if stamp not in got else f"{(got[stamp] - chain.sent[stamp]) * 1e-6:.1f}"
+            print(f"    frame {stamp}: latency {total} ms, estimate at {est} ms; return hops (ms): "
+                  + ", ".join("-" if g is None else f"{g:.1f}" for g in gaps))
+    print(f"    the hop that took the time: {worst}")
 
 
 def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> None:
@@ -590,13 +745,27 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run every chain process under cProfile timed by its main thread's CPU, write "
                              "DIR/<process>.prof and print where each one's main-thread CPU goes per frame")
     parser.add_argument("--cprofile-top", type=int, default=25, help="functions listed per process with --cprofile")
+    parser.add_argument("--trace", type=Path, metavar="DIR",
+                        help="also record in every process (probe included) when each message was published, received "
+                             "by DDS and taken (DIR/<process>.json) and print, for each frame later than "
+                             "--stall-ms, which hop was late")
+    parser.add_argument("--stall-ms", type=float, default=100.0, help="a frame later than this is a stall (--trace)")
     parser.add_argument("--relay-stage", type=int, choices=(1, 2, 3), help=argparse.SUPPRESS)
     parser.add_argument("--traced-child", type=Path, help=argparse.SUPPRESS)
     if argv is None:
         argv = sys.argv[1:]
     if argv[:1] == ["--traced-child"]:  # ``--traced-child OUT -- TARGET ARGS...`` (the target's own arguments)
         return traced_child(Path(argv[1]), argv[3:])
+    if argv[:1] == ["--trace-child"]:  # ``--trace-child OUT -- TARGET ARGS...``
+        return message_traced_child(Path(argv[1]), argv[3:])
     args = parser.parse_args(argv)
+    if args.cprofile is not None and args.trace is not None:
+        parser.error("expected one of --cprofile and --trace, got both")
+    probe_trace = None
+    if args.trace is not None:
+        args.trace.mkdir(parents=True, exist_ok=True)
+        probe_trace = MessageTrace()
+        probe_trace.install()
     if args.cprofile is not None:
         args.cprofile.mkdir(parents=True, exist_ok=True)
         for mark in ("measure.start", "measure.stop"):
@@ -671,6 +840,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
+    if probe_trace is not None and args.trace is not None:
+        probe_trace.dump(args.trace / "probe.json")
+        for name in ("graph", "relay"):
+            print_stalls(args.trace, probe.chains[name], args.stall_ms)
     if args.cprofile is not None:
         names = ["vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"]
         print_cprofile(args.cprofile, names, args.frames, top=args.cprofile_top)
