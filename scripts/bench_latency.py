@@ -15,14 +15,15 @@ the publish. The controller computes a command on each joint state (it is clocke
 from robot_sim), so the probe plays the robot's part for the last hop: when the estimate of a frame arrives
 (``/object_pose``, stamped with the image time), it publishes ``/joint_states`` stamped 1 us after that image,
 and the controller answers with ``/joint_velocity_controller/commands``. A command has no header: commands are
-matched to joint states by order (one writer, reliable QoS, so in order); for the graph the ``/pbvs/error``
+matched to joint states by order within each block (one writer, reliable QoS, so in order; see
+``Chain.command_arrivals``); for the graph the ``/pbvs/error``
 published beside each command carries the image stamp and checks that the command used that frame's
 estimate (counted as ``stale`` otherwise). The latency of a frame is the command's arrival at the probe minus
 the camera pose's publish time: five DDS deliveries (pose -> camera, features -> estimator, estimate -> probe,
 joint state -> controller, command -> probe), the same five in both chains.
 
 Each block waits for its commands (until the chain is quiet for 1 s, at most 15 s) before the next starts; a
-frame is dropped when no command for it has arrived by the end of the run (p50/p99 are over the frames
+frame is dropped when no command for it has arrived by the end of its block's wait (p50/p99 are over the frames
 answered). ``without_estimate`` counts the dropped frames whose estimate never reached the probe (lost before
 the controller), ``stale`` the graph's commands computed from an older estimate (the joint state overtook the
 estimate). ``CPU per frame`` is each process's user + system time over the measured blocks divided by the
@@ -265,6 +266,9 @@ class Chain:
     estimates: dict[int, int] = field(default_factory=dict)  # estimate image stamp -> arrival wall ns
     measure: set[int] = field(default_factory=set)  # the stamps that count (after the warm-up)
     last_activity: float = 0.0  # monotonic time of the last estimate or command from this chain
+    #: per block: (first, end) index in js_order of its joint states, (first, end) index in commands of the
+    #: commands that arrived between its start and the end of its drain
+    blocks: list[tuple[int, int, int, int]] = field(default_factory=list)
 
     def estimate_latencies_ms(self) -> tuple[np.ndarray, int]:
         """(image -> estimate latency of each measured frame with an estimate, ms), frames without an estimate."""
@@ -273,10 +277,21 @@ class Chain:
         return lat, sum(1 for s in measured if s not in self.estimates)
 
     def command_arrivals(self) -> dict[int, int]:
-        """Image stamp -> arrival wall ns of its command (commands matched to joint states by order)."""
+        """Image stamp -> arrival wall ns of its command: within each block, the block's commands matched to its
+        joint states in order (one writer, reliable: in order), a command that arrived before the block's first
+        joint state was sent (a late one of an earlier block) skipped. A command has no header, so a frame lost
+        on the way shifts the matching until the block ends, never beyond it (before, a command lost once, e.g.
+        in the warm-up, paired every later command with the frame before its own and the last frames of every
+        block with the next block's first commands: a "stall" of one block period)."""
         got: dict[int, int] = {}
-        for stamp, arrival in zip(self.js_order, self.commands, strict=False):
-            got[stamp] = arrival
+        for js_first, js_end, cmd_first, cmd_end in self.blocks:
+            stamps = self.js_order[js_first:js_end]
+            if not stamps:
+                continue
+            first_sent = self.estimates[stamps[0]]  # taken just before its joint state was published
+            arrivals = [a for a in self.commands[cmd_first:cmd_end] if a >= first_sent]
+            for stamp, arrival in zip(stamps, arrivals, strict=False):
+                got[stamp] = arrival
         return got
 
     def latencies_ms(self) -> tuple[np.ndarray, int, int]:
@@ -669,7 +684,8 @@ class Probe:
         """Publish ``frames`` camera poses on the grid, then wait for their commands until all came, the chain has
         been quiet for 1 s or ``drain_s`` passed: a backlog must not run into the other chain's block."""
         t0 = (time.time_ns() // self.period_ns + 2) * self.period_ns
-        stamps = []
+        with self.lock:
+            js_first, cmd_first = len(chain.js_order), len(chain.commands)
         for k in range(frames):
             stamp = t0 + k * self.period_ns
             delay = (stamp - time.time_ns()) * 1e-9
@@ -681,15 +697,16 @@ class Probe:
                 if measure:
                     chain.measure.add(stamp)
             self.pose_pub[chain.name].publish(msg)
-            stamps.append(stamp)
         deadline = time.monotonic() + drain_s
         while time.monotonic() < deadline:
             with self.lock:
-                answered = set(chain.js_order[: len(chain.commands)])
+                answered = len(chain.commands) - cmd_first
                 quiet = time.monotonic() - max(chain.last_activity, deadline - drain_s)
-            if answered.issuperset(stamps) or quiet > 1.0:
-                return
+            if answered >= frames or quiet > 1.0:
+                break
             time.sleep(0.01)
+        with self.lock:
+            chain.blocks.append((js_first, len(chain.js_order), cmd_first, len(chain.commands)))
 
     def wait_ready(self, timeout_s: float) -> None:
         """Send warm-up blocks on both chains until each answers every frame of a block (deadline)."""

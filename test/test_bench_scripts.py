@@ -128,3 +128,37 @@ def test_latency_benchmark_profiles_each_process_over_the_measured_blocks_only(t
         for name, (main, other) in threads.items():  # the live threads' ticks: about the process's (tick rounding)
             assert main > 0 and other >= 0 and main + other <= 1.1 * cpu[name] + 0.5, (name, main, other, cpu[name])
         assert "of which main thread" in done.stdout
+
+
+def bench_latency_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_latency", SCRIPTS / "bench_latency.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("bench_latency", module)  # its dataclasses look their module up while it loads
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_latency_commands_are_matched_to_frames_within_their_block():
+    # commands have no header: they are matched to joint states by order, and a command lost in one block (here
+    # the warm-up's second frame) must not shift the frames of later blocks onto other frames' commands (it did:
+    # each later block's last frame was paired with the next block's first command, a "stall" of a block period)
+    chain = bench_latency_module().Chain("graph", "")
+    ms = 1_000_000
+
+    def block(stamps, arrivals):
+        js_first, cmd_first = len(chain.js_order), len(chain.commands)
+        for s in stamps:
+            chain.estimates[s] = s + 3 * ms  # the estimate's arrival, just before its joint state is sent
+            chain.js_order.append(s)
+        chain.commands.extend(arrivals)
+        chain.blocks.append((js_first, len(chain.js_order), cmd_first, len(chain.commands)))
+
+    block([0, 10 * ms, 20 * ms], [5 * ms, 25 * ms])  # frame 10 ms lost: frame 20 ms paired with the order's 2nd
+    # a late command of block 1 (arrived before block 2's first joint state was sent) is not block 2's
+    block([3000 * ms, 3010 * ms], [2999 * ms, 3005 * ms, 3015 * ms])
+    got = chain.command_arrivals()
+    assert got == {0: 5 * ms, 10 * ms: 25 * ms, 3000 * ms: 3005 * ms, 3010 * ms: 3015 * ms}
+    assert 20 * ms not in got  # the block's loss is counted in that block (dropped), its last frame

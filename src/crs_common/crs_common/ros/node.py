@@ -43,6 +43,7 @@ signal during its imports is clean too (see there).
 from __future__ import annotations
 
 import faulthandler
+import inspect
 import math
 import os
 import signal
@@ -622,6 +623,18 @@ def arm_shutdown_deadline() -> None:
     signal.alarm(math.ceil(deadline) + 10)
 
 
+def warm_caller_lookup() -> None:
+    """Fill the module cache that rclpy's logger uses to find its caller (``inspect.getframeinfo``), so that a
+    node's first log line does not stall its callback.
+
+    The first lookup in a process resolves the real path of every module loaded (``inspect.getmodule``): about
+    500 paths, 110 ms on this machine in a chain process, where a later log line costs about 1 ms. Taken in a
+    callback (the controller logs its first status change), that stalled the 100 Hz chain of
+    ``scripts/bench_latency.py`` for 130 ms and its depth-10 queues dropped 4 joint states. :func:`run_node` calls
+    this once the node is built, before it spins; later lookups resolve only modules imported since."""
+    inspect.getframeinfo(inspect.currentframe())  # type: ignore[arg-type]
+
+
 def run_node(
     node_factory: Callable[[], NodeT],
     args: list[str] | None = None,
@@ -644,6 +657,7 @@ def run_node(
     try:
         spin = run or default_spin()
         node = node_factory()
+        warm_caller_lookup()
         if not request.requested:
             code = spin(node, request) or 0
     except ExternalShutdownException:
