@@ -432,11 +432,14 @@ class MessageTrace:
     """Records, in this process, every take (topic, header stamp, the writer's source timestamp, the reader's
     reception timestamp, the wall time the callback began) and every publish (topic, stamp, wall time before and
     after the call): installed by wrapping ``Node.create_subscription`` (the callback is given rclpy's message
-    info) and ``Publisher.publish``. ``dump`` writes them as JSON: ``{"takes": [...], "publishes": [...]}``."""
+    info) and ``Publisher.publish``; also every garbage collection of the main thread over 1 ms (generation, start,
+    end) and, at the end, the process's page faults and context switches. ``dump`` writes them as JSON:
+    ``{"takes": [...], "publishes": [...], "gc": [...], "rusage": {...}}``."""
 
     def __init__(self) -> None:
         self.takes: list[tuple[str, int, int, int, int]] = []
         self.publishes: list[tuple[str, int, int, int]] = []
+        self.collections: list[tuple[int, int, int]] = []
 
     def install(self) -> None:
         from rclpy.node import Node
@@ -472,9 +475,28 @@ class MessageTrace:
 
         Node.create_subscription = traced_create_subscription  # type: ignore[method-assign,assignment]
         Publisher.publish = traced_publish  # type: ignore[method-assign,assignment]
+        import gc
+
+        started = [0]
+        collections = self.collections
+
+        def on_collection(phase: str, info: dict[str, int]) -> None:
+            now = time.time_ns()
+            if phase == "start":
+                started[0] = now
+            elif now - started[0] > 1_000_000:
+                collections.append((info["generation"], started[0], now))
+
+        gc.callbacks.append(on_collection)
 
     def dump(self, out: Path) -> None:
-        out.write_text(json.dumps({"takes": self.takes, "publishes": self.publishes}))
+        import resource
+
+        use = resource.getrusage(resource.RUSAGE_SELF)
+        rusage = {"major_faults": use.ru_majflt, "minor_faults": use.ru_minflt, "voluntary_switches": use.ru_nvcsw,
+                  "involuntary_switches": use.ru_nivcsw}  # fmt: skip
+        out.write_text(json.dumps({"takes": self.takes, "publishes": self.publishes, "gc": self.collections,
+                                   "rusage": rusage}))  # fmt: skip
 
 
 def child_target(target: list[str]) -> Any:
@@ -502,68 +524,85 @@ def message_traced_child(out: Path, target: list[str]) -> int:
         trace.dump(out)
 
 
-#: the hops of a frame's return path, as :func:`print_stalls` splits it (each the time between two records)
-RETURN_HOPS = ("probe publish -> controller DDS reception", "controller reception -> take (executor)",
-               "controller take -> command publish (callback)", "command publish -> probe DDS reception",
-               "probe reception -> take (probe executor)")  # fmt: skip
+#: the hops of a frame, as :func:`print_stalls` splits it (each the time between two records of the trace)
+FRAME_HOPS = ("probe -> camera DDS", "camera executor", "camera callback", "camera -> estimator DDS",
+              "estimator executor", "estimator callback", "estimator -> probe DDS", "probe executor",
+              "probe callback", "probe -> controller DDS", "controller executor", "controller callback",
+              "controller -> probe DDS", "probe executor (command)")  # fmt: skip
 
 
-def return_path(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
-    """Per image stamp of ``chain``: the wall times (ns) of its joint state's publish by the probe, its DDS
-    reception and take in the controller (stage 3), the command's publish there and its reception and take in the
-    probe (None: no record), from the ``--trace`` files."""
+def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
+    """Per image stamp of ``chain``: the wall times (ns) along its path, from the ``--trace`` files: the probe's
+    camera pose publish; in each of the three stages the DDS reception and the take of its input and the publish
+    of its output (the controller's input: the joint state); the probe's reception and take of the estimate, its
+    joint state publish, the reception and take of the command (None: no record)."""
     import bisect
 
-    ctl_name = "pbvs_controller" if chain.prefix == "" else "relay_3"
-    probe, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", ctl_name))
-    js_topic, cmd_topic = chain.prefix + "/joint_states", chain.prefix + "/joint_velocity_controller/commands"
-    js_pub = {stamp: before for topic, stamp, before, _ in probe["publishes"] if topic == js_topic}
-    js_take = {stamp: (recv, take) for topic, stamp, _, recv, take in ctl["takes"] if topic == js_topic}
-    cmd_pub = sorted(before for topic, _, before, _ in ctl["publishes"] if topic == cmd_topic)
-    cmd_take = sorted((source, recv, take) for topic, _, source, recv, take in probe["takes"] if topic == cmd_topic)
+    p = chain.prefix
+    stages = ("vision_sim", "pose_estimator", "pbvs_controller") if p == "" else ("relay_1", "relay_2", "relay_3")
+    probe, cam, est, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", *stages))
+
+    def takes(trace: dict[str, Any], topic: str) -> dict[int, tuple[int, int]]:
+        return {stamp: (recv, take) for t, stamp, _, recv, take in trace["takes"] if t == p + topic}
+
+    def publishes(trace: dict[str, Any], topic: str) -> dict[int, int]:
+        return {stamp: before for t, stamp, before, _ in trace["publishes"] if t == p + topic}
+
+    pose_pub, js_pub = publishes(probe, "/camera/pose"), publishes(probe, "/joint_states")
+    cam_take, feat_pub = takes(cam, "/camera/pose"), publishes(cam, "/camera/features")
+    est_take, est_pub = takes(est, "/camera/features"), publishes(est, "/object_pose")
+    probe_est, js_take = takes(probe, "/object_pose"), takes(ctl, "/joint_states")
+    cmd_topic = p + "/joint_velocity_controller/commands"
+    cmd_pub = sorted(before for t, _, before, _ in ctl["publishes"] if t == cmd_topic)
+    cmd_take = sorted((source, recv, take) for t, _, source, recv, take in probe["takes"] if t == cmd_topic)
     sources = [c[0] for c in cmd_take]
     out: dict[int, list[int | None]] = {}
     for stamp in sorted(chain.measure):
         js = stamp + JOINT_STATE_OFFSET_NS
-        row: list[int | None] = [js_pub.get(js), None, None, None, None, None]
-        if js in js_take:
-            row[1], row[2] = js_take[js]
-            i = bisect.bisect_left(cmd_pub, row[2])  # the first command published after the take
+        row: list[int | None] = [pose_pub.get(stamp), *cam_take.get(stamp, (None, None)), feat_pub.get(stamp),
+                                 *est_take.get(stamp, (None, None)), est_pub.get(stamp),
+                                 *probe_est.get(stamp, (None, None)), js_pub.get(js),
+                                 *js_take.get(js, (None, None)), None, None, None]  # fmt: skip
+        taken = row[11]
+        if taken is not None:
+            i = bisect.bisect_left(cmd_pub, taken)  # the first command published after the take
             if i < len(cmd_pub):
-                row[3] = cmd_pub[i]
-                j = bisect.bisect_left(sources, row[3])  # its source timestamp is taken inside the publish
+                row[12] = cmd_pub[i]
+                j = bisect.bisect_left(sources, cmd_pub[i])  # its source timestamp is taken inside the publish
                 if j < len(cmd_take):
-                    row[4], row[5] = cmd_take[j][1], cmd_take[j][2]
+                    row[13], row[14] = cmd_take[j][1], cmd_take[j][2]
         out[stamp] = row
     return out
 
 
-def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 8) -> None:
-    """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its return
-    path that took the time (``--trace``)."""
+def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 6) -> None:
+    """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its path
+    that took the most time (``--trace``), and the processes' garbage collections and page faults."""
     got = chain.command_arrivals()
     late = [s for s in sorted(chain.measure) if s not in got or (got[s] - chain.sent[s]) * 1e-6 > stall_ms]
     print(f"  {chain.name}: {len(late)} frames later than {stall_ms:g} ms or unanswered")
     if not late:
         return
-    paths = return_path(trace_dir, chain)
+    paths = frame_paths(trace_dir, chain)
     worst: dict[str, int] = {}
     for n, stamp in enumerate(late):
         row = paths[stamp]
         gaps = [None if a is None or b is None else (b - a) * 1e-6 for a, b in itertools.pairwise(row)]
-        known = [(g, hop) for g, hop in zip(gaps, RETURN_HOPS, strict=True) if g is not None]
+        known = [(g, hop) for g, hop in zip(gaps, FRAME_HOPS, strict=True) if g is not None]
         hop = max(known)[1] if known else "no record"
-        if len(known) < len(gaps):
-            hop = f"{hop} (then lost after '{RETURN_HOPS[len(known)]}')" if known else hop
+        missing = next((i for i, t in enumerate(row) if t is None), None)
+        if missing is not None:
+            hop += f" (no record from hop '{FRAME_HOPS[max(missing - 1, 0)]}' on)"
         worst[hop] = worst.get(hop, 0) + 1
         if n < detail:
-            estimate = chain.estimates.get(stamp)
-            est = "-" if estimate is None else f"{(estimate - chain.sent[stamp]) * 1e-6:.1f}"
             total = "-" if stamp not in got else f"{(got[stamp] - chain.sent[stamp]) * 1e-6:.1f}"
-            print(f"    frame {stamp}: latency {total} ms, estimate at {est} ms; return hops (ms): "
-                  + ", ".join("-" if g is None else f"{g:.1f}" for g in gaps))
-    print(f"    the hop that took the time: {worst}")
-
+            print(f"    frame {stamp}: latency {total} ms; hops (ms): "
+                  + ", ".join("-" if g is None else f"{g:.1f}" for g in gaps))  # fmt: skip
+    print(f"    the hop that took the most: {worst}")
+    for name in sorted(trace_dir.glob("*.json")):
+        trace = json.loads(name.read_text())
+        long_gc = [(g, (b - a) * 1e-6) for g, a, b in trace.get("gc", []) if b - a > 10_000_000]
+        print(f"    {name.stem}: {trace.get('rusage', {})}, collections over 10 ms: {long_gc[:5]}")
 
 def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> None:
     """The functions that take each traced process's main-thread CPU, per frame of its chain (tottime)."""
@@ -795,6 +834,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"expected --frames, --block >= 1 and 0 < --rate <= 1000, got {args.frames}, {args.block}, "
                      f"{args.rate}")
 
+    from crs_common.ros.node import prepare_spin
+
     load = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench_latency_") as tmp_name:
         tmp = Path(tmp_name)
@@ -804,6 +845,7 @@ def main(argv: list[str] | None = None) -> int:
         thread_ms: dict[str, list[float]] = {}
         try:
             probe = Probe(args.rate, args.probe_executor)
+            prepare_spin()  # the probe's start-up objects out of the collector's reach, as run_node does for each stage
             probe.wait_ready(args.ready_timeout)
             if args.cprofile is not None:
                 (args.cprofile / "measure.start").touch()
