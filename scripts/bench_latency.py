@@ -817,6 +817,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.cprofile is not None and args.trace is not None:
         parser.error("expected one of --cprofile and --trace, got both")
+    if args.trace is not None and args.probe_executor != "lean":
+        parser.error("--trace: expected --probe-executor lean, got events (rclpy 7.1's EventsExecutor fails with "
+                     "SystemError on callbacks that take the message info, which the trace needs)")  # fmt: skip
     probe_trace = None
     if args.trace is not None:
         args.trace.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,10 @@ from pathlib import Path
 import pytest
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+#: the hops of a frame that ``bench_latency.py --trace`` names
+HOPS = ("probe -> camera DDS", "camera executor", "camera callback", "camera -> estimator DDS", "estimator executor",
+        "estimator callback", "estimator -> probe DDS", "probe executor", "probe callback", "probe -> controller DDS",
+        "controller executor", "controller callback", "controller -> probe DDS", "probe executor (command)")
 
 pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
@@ -162,3 +166,34 @@ def test_latency_commands_are_matched_to_frames_within_their_block():
     got = chain.command_arrivals()
     assert got == {0: 5 * ms, 10 * ms: 25 * ms, 3000 * ms: 3005 * ms, 3010 * ms: 3015 * ms}
     assert 20 * ms not in got  # the block's loss is counted in that block (dropped), its last frame
+
+
+def test_latency_trace_records_every_hop_of_every_answered_frame(tmp_path):
+    # --trace: each process records its publishes and takes (with DDS's source and reception timestamps); with
+    # --stall-ms 0 every frame is reported, split into its 14 hops: a frame whose command came must have a record
+    # of every hop (only a dropped frame may lack some), and each process's trace file is written when it stops
+    import ast
+
+    out, trace = tmp_path / "latency.json", tmp_path / "trace"
+    done = run("bench_latency.py", "--frames", "100", "--block", "50", "--rate", "50", "--limit", "1000",
+               "--out", str(out), "--trace", str(trace), "--stall-ms", "0", "--probe-executor", "lean")  # fmt: skip
+    report = json.loads(out.read_text())
+    assert set(report["exit_codes"].values()) == {0}, done.stdout + done.stderr
+    names = {"probe", "vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"}
+    assert {p.stem for p in trace.glob("*.json")} == names
+    for name in names:
+        recorded = json.loads((trace / f"{name}.json").read_text())
+        assert recorded["takes"] and recorded["publishes"] and recorded["rusage"]["minor_faults"] > 0, name
+    worst = [ast.literal_eval(line.split(": ", 1)[1]) for line in done.stdout.splitlines()
+             if line.strip().startswith("the hop that took the most")]  # fmt: skip
+    assert len(worst) == 2, done.stdout
+    for chain, hops in zip(("graph", "relay"), worst, strict=True):
+        assert sum(hops.values()) == 100 and set(hops) <= {*HOPS, *(h for h in hops if "no record" in h)}
+        assert sum(n for h, n in hops.items() if "no record" in h) <= report[chain]["dropped"], (chain, hops)
+    lines = [line for line in done.stdout.splitlines() if line.strip().startswith("frame ")]
+    assert lines and all(len(line.split("hops (ms): ")[1].split(", ")) == 14 for line in lines)
+
+
+def test_latency_trace_needs_the_lean_probe():
+    done = run("bench_latency.py", "--trace", "/nonexistent", "--probe-executor", "events")
+    assert done.returncode == 2 and "--trace: expected --probe-executor lean, got events" in done.stderr
