@@ -207,7 +207,9 @@ def test_replayed_bag_recorded_again_gives_the_same_messages(ros_threaded: Ros, 
         # the first recorder's subscriptions are gone: exactly one reader (rec2) per topic
         report = player.play()
     assert report.message_count == 10 * len(DATA_TOPICS)
-    assert ros.spin_until(lambda: sum(rec2.received.values()) == report.message_count)
+    # the second recorder drains its queues after play() returns: up to 60 s on a machine under load (it returns
+    # as soon as all are in, and a lost message still fails here)
+    assert ros.spin_until(lambda: sum(rec2.received.values()) == report.message_count, timeout_s=60.0)
     rec2.close()
     with open_bag(first) as a, open_bag(tmp_path / "second") as b:
         msgs_a = {t: [m.data for m in a.messages([t])] for t in DATA_TOPICS}
