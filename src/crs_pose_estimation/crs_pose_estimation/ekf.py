@@ -715,15 +715,15 @@ class PoseEKF:
         Cn: FloatArray | None = None
         if (  # a float64 (N, 2) frame: tried as the usual frame, every point seen (the mask the constant all-true one)
             type(image_points) is np.ndarray and image_points.shape == self._all_points_shape
-            and image_points.dtype is FLOAT64
-        ):  # fmt: skip
+            and image_points.dtype is FLOAT64 and math.isfinite(np.vdot(image_points, image_points))
+        ):  # fmt: skip  (a NaN or infinite pixel makes the sum of squares non-finite with no NumPy warning: 1 us)
             try:
                 Cn = self._innovation_and_jacobian(x, P_h, image_points)
                 nis = self._correction(Cn, P)
             except BehindCameraError:  # the checked path below raises, in its order (points first)
                 Cn = None
-            # a NaN or infinite pixel makes nu.nu, and so the NIS, non-finite (an overflow too): the checked path
-            # below then tells hidden points (NaN rows) from malformed input
+            # an overflow makes the NIS non-finite: the checked path below then tells hidden points (NaN rows) from
+            # malformed input, as for the non-finite pixels it gets directly
             if Cn is not None and math.isfinite(nis):
                 uv, mask, m, full = image_points, self._all_points, len(self._all_points), True
             else:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -421,10 +422,13 @@ def test_ekf_full_frame_fast_path_equals_the_validated_path() -> None:
         assert np.array_equal(T_fast, T_checked)
         assert np.array_equal(fast.chart_covariance, checked.chart_covariance) and fast.nis == checked.nis
         assert np.array_equal(fast.point_mask, checked.point_mask) and fast.point_mask.all()
-    with pytest.raises(ValueError, match="infinity"):
+    for value in (math.inf, -math.inf):  # the clear error, and no NumPy warning printed before it
         bad = uv.copy()
-        bad[2, 0] = math.inf
-        fast.update(bad, 100.0)
+        bad[2, 0] = value
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(ValueError, match="infinity"):
+                fast.update(bad, 100.0)
     strict = PoseEKF(CAM, P_O, min_points=9)  # more points than the cube has: every frame is too few
     strict.reset(traj.T_camera_object[0], 0.0)
     with pytest.raises(ValueError, match="9"):
