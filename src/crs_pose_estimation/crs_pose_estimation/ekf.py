@@ -277,6 +277,7 @@ class PoseEKF:
         self._pixel_var_eye6 = self._pixel_var * np.eye(6)
         self._rhs_t = np.zeros((13, 7))  # right-hand sides of _correction, transposed: [:12, 1:] written per call
         self._rhs_t[12, 0] = 1.0
+        self._cov_map = np.eye(6)  # pose_covariances' block-diagonal map: its rotation block written per call
         self._all_points = np.ones(n_obj, dtype=bool)  # point_mask of a frame with every point used (read-only)
         self._all_points.setflags(write=False)
         self._all_points_shape = (n_obj, 2) if self.min_points <= n_obj else ()  # () : no fast path
@@ -411,25 +412,18 @@ class PoseEKF:
         Only the rotation block changes: ``M P_rr M^T`` and ``P_tr M^T`` with ``M = E(theta_c)`` (fixed axes)
         and then ``E(theta_g)^-1`` (global ZYX angles, ``theta_g`` those of ``T_camera_object``).
         """
-        P = self._P
         M = euler_rate_matrix(float(self._x[3]), float(self._x[4]))
-        fixed = np.empty((6, 6))
-        fixed[:3, :3] = P[:3, :3]
-        fixed[:3, 3:] = P[:3, 3:6] @ M.T
-        fixed[3:, :3] = fixed[:3, 3:].T
-        rr = M @ P[3:6, 3:6] @ M.T
-        fixed[3:, 3:] = 0.5 * (rr + rr.T)
         if T_camera_object is None:
             phi, alpha, _ = self._global_angles()
         else:
             phi, alpha, _ = euler_zyx(T_camera_object[:3, :3])
-        G = euler_rate_matrix_inverse(phi, alpha)
-        euler = np.empty((6, 6))
-        euler[:3, :3] = fixed[:3, :3]
-        euler[:3, 3:] = fixed[:3, 3:] @ G.T
-        euler[3:, :3] = euler[:3, 3:].T
-        rr = G @ fixed[3:, 3:] @ G.T
-        euler[3:, 3:] = 0.5 * (rr + rr.T)
+        A = self._cov_map  # diag(I, M), then diag(I, E(theta_g)^-1): the translation rows pass unchanged
+        A[3:, 3:] = M
+        f = A @ self._P[:6, :6] @ A.T
+        fixed = 0.5 * (f + f.T)
+        A[3:, 3:] = euler_rate_matrix_inverse(phi, alpha)
+        e = A @ fixed @ A.T
+        euler = 0.5 * (e + e.T)
         return euler, fixed
 
     @property

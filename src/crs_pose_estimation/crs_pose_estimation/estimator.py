@@ -298,12 +298,17 @@ class EkfEstimator:
             if not isinstance(out, str):
                 return out
             note = "; " + out
-        _, usable = usable_mask(image_points, len(self.object_points))
-        mask = f.point_mask if f.point_mask.any() else usable  # the points the update used (per-point gate)
+        mask = f.point_mask  # the points the update used (per-point gate), all of them usable
+        if mask.all():  # every point used: every point usable (the usual frame, no second check)
+            n_usable = len(mask)
+        else:
+            _, usable = usable_mask(image_points, len(self.object_points))
+            n_usable = int(np.count_nonzero(usable))
+            if not mask.any():
+                mask = usable
         uv_hat, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[mask], self.camera)
         res = uv_hat - np.asarray(image_points, dtype=np.float64)[mask]
         rms = math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(res))
-        n_usable = int(np.count_nonzero(usable))
         gated = f"; {f.gated_points} of {n_usable} points gated out as outliers" if f.gated_points else ""
         if f.rejected and math.isinf(f.nis):
             flagged, message = (

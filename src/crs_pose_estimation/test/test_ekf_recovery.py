@@ -147,3 +147,24 @@ def test_the_reinitialised_covariance_is_the_fisher_bound_at_gimbal_lock() -> No
     assert np.isfinite(C).all() and np.linalg.eigvalsh(C).min() > 0
     out = est.estimate(image_features(CAM, T, P_O), 1 / 30.0)
     assert not out.flagged and pose_error(out.T_camera_object, T)[1] < 1e-9
+
+
+def test_the_estimate_counts_the_usable_points_and_fits_the_points_used() -> None:
+    """n_points is the frame's usable (non-NaN) points and the rms the reprojection over the points the update used,
+    recomputed here by OpenCV's projection: for a full frame, a frame with hidden points and one with an outlier."""
+    import cv2
+
+    est, n = start()
+    gross = image_features(CAM, truth(n / 30.0), P_O)
+    gross[5] += [40.0, -35.0]  # one gross point: gated out, the other 7 used
+    hidden = image_features(CAM, truth((n + 1) / 30.0), P_O)
+    hidden[[1, 6]] = np.nan
+    full = image_features(CAM, truth((n + 2) / 30.0), P_O)
+    for k, (uv, usable, used) in enumerate(((gross, 8, 7), (hidden, 6, 6), (full, 8, 8)), start=n):
+        out = est.estimate(uv, k / 30.0)
+        assert out.n_points == usable and int(np.count_nonzero(out.inliers)) == used
+        rvec, _ = cv2.Rodrigues(out.T_camera_object[:3, :3])
+        K = CAM.K
+        proj, _ = cv2.projectPoints(P_O[out.inliers], rvec, out.T_camera_object[:3, 3], K, None)
+        res = proj.reshape(-1, 2) - uv[out.inliers]
+        assert out.reprojection_rms == pytest.approx(math.sqrt(np.mean(np.sum(res**2, axis=1))), rel=1e-9)
