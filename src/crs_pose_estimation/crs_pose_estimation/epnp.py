@@ -30,33 +30,47 @@ class PnPResult:
     n_points: int
 
 
-def solve_pnp_opencv(
-    object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera, flags: int, name: str
-) -> PnPResult:
-    """``cv2.solvePnP`` with ``flags`` on the usable points, validated like the other estimators."""
-    P, uv, _ = prepare(object_points, image_points, 4, name)
+#: the object points (bytes of the usable (M, 3) array) last found not collinear: the check is skipped for the same
+#: points (one model per estimator; a race only repeats the check)
+_NOT_COLLINEAR: list[bytes | None] = [None]
+
+
+def _check_not_collinear(P: FloatArray, name: str) -> None:
+    key = P.tobytes()
+    if key == _NOT_COLLINEAR[0]:
+        return
     Pc = P - P.mean(axis=0)
     ev = sym3_eigvals(Pc.T @ Pc)
     if not ev[2] > 0 or math.sqrt(max(ev[1], 0.0) / ev[2]) < 1e-3:
         raise DegenerateConfigurationError(
             f"{name}: expected object points not all on one line, got {len(P)} collinear points"
         )
-    ok, rvec, tvec = cv2.solvePnP(P, uv, camera.K, None, flags=flags)
+    _NOT_COLLINEAR[0] = key
+
+
+def solve_pnp_opencv(
+    object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera, flags: int, name: str
+) -> PnPResult:
+    """``cv2.solvePnP`` with ``flags`` on the usable points, validated like the other estimators."""
+    P, uv, _ = prepare(object_points, image_points, 4, name)
+    _check_not_collinear(P, name)
+    K = camera.K
+    ok, rvec, tvec = cv2.solvePnP(P, uv, K, None, flags=flags)
     if not ok:
         raise EstimationError(f"{name}: cv2.solvePnP reported failure on {len(P)} points")
-    R = np.asarray(cv2.Rodrigues(rvec)[0], dtype=np.float64)
-    t = np.asarray(tvec, dtype=np.float64).reshape(3)
-    if not (np.isfinite(R).all() and np.isfinite(t).all()):
-        raise EstimationError(f"{name}: cv2.solvePnP returned a non-finite pose")
+    R = cv2.Rodrigues(rvec)[0]
+    t = tvec.reshape(3)
     P_c = P @ R.T + t
-    if (P_c[:, 2] <= camera.min_depth).any():
+    if not math.isfinite(np.vdot(P_c, P_c)):  # a NaN or infinity in R or t reaches P_c (inf * 0 is NaN too)
+        raise EstimationError(f"{name}: cv2.solvePnP returned a non-finite pose")
+    if not P_c[:, 2].min() > camera.min_depth:
         raise BehindCameraError(
             f"{name}: expected every object point in front of the camera, got depths "
             f"{np.round(P_c[:, 2], 4).tolist()} m"
         )
-    u0, v0 = camera.principal_point
-    res = (P_c[:, :2] / P_c[:, 2:] * (camera.fx, camera.fy) + (u0, v0)) - uv
-    return PnPResult(make_T(R, t, check=False), math.sqrt(float(np.einsum("ij,ij->", res, res)) / len(P)), len(P))
+    h = P_c @ K.T  # (fx X + u0 Z, fy Y + v0 Z, Z): eq. (2) after the division by Z
+    res = h[:, :2] / h[:, 2:] - uv
+    return PnPResult(make_T(R, t, check=False), math.sqrt(float(np.vdot(res, res)) / len(P)), len(P))
 
 
 def epnp_solve(object_points: ArrayLike, image_points: ArrayLike, camera: PinholeCamera) -> PnPResult:

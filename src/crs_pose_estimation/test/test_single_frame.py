@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
 
 from crs_common.metrics import pose_error
+from crs_common.se3 import make_T
 from crs_common.validation import CrsValueError
 from crs_pose_estimation import (
     BehindCameraError,
@@ -15,6 +18,7 @@ from crs_pose_estimation import (
     EstimationError,
     NotEnoughPointsError,
     epnp,
+    epnp_solve,
     posit,
     posit_refined,
     posit_refined_solve,
@@ -24,6 +28,7 @@ from crs_pose_estimation import (
 from crs_pose_estimation.evaluation import random_pose
 from crs_vision_sim.camera import PinholeCamera
 from crs_vision_sim.object_model import CUBE_POINTS
+from crs_vision_sim.sensor import image_features
 
 CAM = PinholeCamera()
 P_O = np.array(CUBE_POINTS)
@@ -184,6 +189,24 @@ def test_collinear_points_are_refused_by_epnp() -> None:
     uv = CAM.project(P + np.array([0.0, 0.0, 0.5]))
     with pytest.raises(DegenerateConfigurationError, match="one line"):
         epnp(P, uv, CAM)
+    # the check is remembered for the last good object only: a good model between two calls changes nothing
+    T = make_T(np.eye(3), [0.0, 0.0, 0.6])
+    assert pose_error(epnp(P_O, CAM.project(P_O @ T[:3, :3].T + T[:3, 3]), CAM), T)[0] < 1e-6
+    with pytest.raises(DegenerateConfigurationError, match="one line"):
+        epnp(P, uv, CAM)
+
+
+def test_epnp_rms_is_the_reprojection_by_opencv() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        T = random_pose(rng, CAM)
+        uv = image_features(CAM, T, P_O, pixel_noise=2.0, rng=rng)
+        r = epnp_solve(P_O, uv, CAM)
+        rvec, _ = cv2.Rodrigues(r.T_camera_object[:3, :3])
+        proj, _ = cv2.projectPoints(P_O, rvec, r.T_camera_object[:3, 3], CAM.K, None)
+        res = proj.reshape(-1, 2) - uv
+        assert r.reprojection_rms == pytest.approx(math.sqrt(np.mean(np.sum(res**2, axis=1))), rel=1e-9)
+        assert r.n_points == 8
 
 
 def test_mirrored_scene_never_yields_a_pose_behind_the_camera() -> None:
