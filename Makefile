@@ -78,8 +78,11 @@ reference-bag: venv
 	$(BIN)/crs-pbvs run --out bags --name reference
 
 # Benchmarks: every figure is a ratio against a baseline measured in the same run (tables into out/).
+# Then the hot-path cores against their targets (the same table as bench-cores), so that one target shows every
+# per-call ratio of issue 12.
 bench-estimation: venv
 	$(BIN)/python scripts/bench_estimation.py
+	$(BIN)/python scripts/bench_cores.py
 
 # Servo from random starts per estimator, 1 px noise, and the cost of a control step vs the bare law.
 bench-servo: venv
