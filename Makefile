@@ -78,8 +78,8 @@ reference-bag: venv
 	$(BIN)/crs-pbvs run --out bags --name reference
 
 # Benchmarks: every figure is a ratio against a baseline measured in the same run (tables into out/).
-# Then the hot-path cores against their targets (the same table as bench-cores), so that one target shows every
-# per-call ratio of issue 12.
+# Estimators' accuracy against the CRLB and their cost per call, then the hot-path cores against their targets
+# (the table of bench-cores), so that one target shows every per-call ratio of issue 12.
 bench-estimation: venv
 	$(BIN)/python scripts/bench_estimation.py
 	$(BIN)/python scripts/bench_cores.py
