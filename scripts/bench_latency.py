@@ -31,7 +31,12 @@ frames of its chain (the work each chain costs the machine). The script exits 1 
 2 if the p99 ratio misses ``--limit``, 3 if the relay chain dropped a frame (its p99 is then no floor: the ratio is
 reported as not a measure).
 ``--profile N`` instead calls each node's callback N times in this process and prints the median cost against
-the relay's and a cProfile of each.
+the relay's and a cProfile of each. ``--trace DIR`` (the stall detector) records in every process, the probe
+included, each publish and each take with DDS's source and reception timestamps, the garbage collections over
+1 ms and the page faults, and prints for each frame later than ``--stall-ms`` (or lost) the hop that took the
+time: the DDS delivery, a stage's executor (received, not yet taken) or its callback. What it found (session 7):
+a node's main thread stalled 100-300 ms (its first log line; full garbage collections) while the chain's
+depth-10 queues overwrote frames; ``run_node`` now pays both costs before the spin (``prepare_spin``).
 """
 
 from __future__ import annotations
