@@ -35,8 +35,9 @@ the relay's and a cProfile of each. ``--trace DIR`` (the stall detector) records
 included, each publish and each take with DDS's source and reception timestamps, the garbage collections over
 1 ms and the page faults, and prints for each frame later than ``--stall-ms`` (or lost) the hop that took the
 time: the DDS delivery, a stage's executor (received, not yet taken) or its callback. What it found (session 7):
-a node's main thread stalled 100-300 ms (its first log line; full garbage collections) while the chain's
-depth-10 queues overwrote frames; ``run_node`` now pays both costs before the spin (``prepare_spin``).
+the controller's first log line held its callback 130 ms (``run_node`` now pays that before the spin:
+``prepare_spin``), and twice a whole stage stopped receiving for about 330 ms (DDS reception timestamps late
+too; no collection or log line then; not explained); either way the depth-10 queues overwrote frames.
 """
 
 from __future__ import annotations
@@ -582,7 +583,8 @@ def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
 
 def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 6) -> None:
     """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its path
-    that took the most time (``--trace``), and the processes' garbage collections and page faults."""
+    that took the most time (``--trace``), and the processes' page faults and garbage collections (over 1 ms, in
+    the measured blocks)."""
     got = chain.command_arrivals()
     late = [s for s in sorted(chain.measure) if s not in got or (got[s] - chain.sent[s]) * 1e-6 > stall_ms]
     print(f"  {chain.name}: {len(late)} frames later than {stall_ms:g} ms or unanswered")
@@ -604,10 +606,11 @@ def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 6
             print(f"    frame {stamp}: latency {total} ms; hops (ms): "
                   + ", ".join("-" if g is None else f"{g:.1f}" for g in gaps))  # fmt: skip
     print(f"    the hop that took the most: {worst}")
+    since = min(chain.sent[s] for s in chain.measure)  # the measured blocks (the start-up's collections are long)
     for name in sorted(trace_dir.glob("*.json")):
         trace = json.loads(name.read_text())
-        long_gc = [(g, (b - a) * 1e-6) for g, a, b in trace.get("gc", []) if b - a > 10_000_000]
-        print(f"    {name.stem}: {trace.get('rusage', {})}, collections over 10 ms: {long_gc[:5]}")
+        long_gc = [(g, round((b - a) * 1e-6, 1)) for g, a, b in trace.get("gc", []) if a >= since]
+        print(f"    {name.stem}: {trace.get('rusage', {})}, collections over 1 ms while measured: {long_gc[:5]}")
 
 def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> None:
     """The functions that take each traced process's main-thread CPU, per frame of its chain (tottime)."""
@@ -842,8 +845,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"expected --frames, --block >= 1 and 0 < --rate <= 1000, got {args.frames}, {args.block}, "
                      f"{args.rate}")
 
-    from crs_common.ros.node import prepare_spin
-
     load = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix="bench_latency_") as tmp_name:
         tmp = Path(tmp_name)
@@ -853,7 +854,6 @@ def main(argv: list[str] | None = None) -> int:
         thread_ms: dict[str, list[float]] = {}
         try:
             probe = Probe(args.rate, args.probe_executor)
-            prepare_spin()  # the probe's start-up objects out of the collector's reach, as run_node does for each stage
             probe.wait_ready(args.ready_timeout)
             if args.cprofile is not None:
                 (args.cprofile / "measure.start").touch()

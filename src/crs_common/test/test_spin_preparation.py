@@ -7,10 +7,6 @@ every module loaded (hundreds of ``inspect.getabsfile`` calls, 110 ms in a chain
 callback, stalled the 100 Hz chain of ``scripts/bench_latency.py`` and dropped frames. Counted, not timed: the
 number of module paths resolved by a running node's first log line, in a child process (a fresh ``inspect``
 cache: pytest's own use of ``inspect`` would fill it here).
-
-The start-up objects frozen (``freeze_start_up_objects``): a full garbage collection of a chain process took
-100-120 ms in the chain and dropped frames. Counted: the objects a full collection would traverse once the node
-spins, in a child process.
 """
 
 from __future__ import annotations
@@ -70,39 +66,3 @@ def test_without_the_warm_up_the_first_log_line_resolves_every_module_path() -> 
     resolved, modules = first_log_resolutions("without")
     assert resolved > modules // 2 > 100, (resolved, modules)
 
-
-FREEZE_CHILD = textwrap.dedent(
-    """
-    import gc, sys
-    import rclpy
-    from crs_common.ros import node as crs_node
-
-    if sys.argv[1] == "without":
-        crs_node.freeze_start_up_objects = lambda: 0  # the negative control
-
-    def count(node, request):
-        print(f"FROZEN {gc.get_freeze_count()} TRACKED {len(gc.get_objects())}")
-        return 0
-
-    sys.exit(crs_node.run_node(lambda: rclpy.create_node("freeze_check"), [], run=count))
-    """
-)
-
-
-def spin_gc_counts(mode: str) -> tuple[int, int]:
-    proc = subprocess.run([sys.executable, "-c", FREEZE_CHILD, mode], capture_output=True, text=True, timeout=120,
-                          env=dict(os.environ))  # fmt: skip
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    line = next(x for x in proc.stdout.splitlines() if x.startswith("FROZEN "))
-    _, frozen, _, tracked = line.split()
-    return int(frozen), int(tracked)
-
-
-def test_a_spinning_node_leaves_its_start_up_objects_out_of_the_collectors_reach() -> None:
-    frozen, tracked = spin_gc_counts("with")
-    assert frozen > 10_000 and tracked < frozen // 20, (frozen, tracked)
-
-
-def test_without_the_freeze_a_full_collection_traverses_every_start_up_object() -> None:
-    frozen, tracked = spin_gc_counts("without")
-    assert frozen == 0 and tracked > 10_000, (frozen, tracked)

@@ -18,7 +18,7 @@ the recorder maps a write failure to exit 1). ``run_node``:
    wait set``);
 3. builds the node (a signal while parameters load is remembered; the node then stops at once), pays the
    process's one-time costs before the first callback (:func:`prepare_spin`: the caller lookup of rclpy's
-   logger warmed, the start-up objects frozen out of the garbage collector's full collections) and runs
+   logger warmed) and runs
    ``run(node, request)``, by default :func:`spin_lean_until_shutdown`: :func:`spin_until_shutdown`, an
    executor spun until the request, woken by a guard condition, here a
    :class:`~crs_common.ros.lean_executor.LeanExecutor` (rclpy's single-threaded dispatch with its wait set
@@ -45,7 +45,6 @@ signal during its imports is clean too (see there).
 from __future__ import annotations
 
 import faulthandler
-import gc
 import inspect
 import math
 import os
@@ -638,27 +637,10 @@ def warm_caller_lookup() -> None:
     inspect.getframeinfo(inspect.currentframe())  # type: ignore[arg-type]
 
 
-def freeze_start_up_objects() -> int:
-    """Collect once, then move every object that survived the start-up (modules, the node and its entities, the
-    libraries' tables: about 60,000 in a chain process) out of the garbage collector's reach (``gc.freeze``);
-    returns how many were frozen.
-
-    A full collection traverses every tracked object: 40 ms in the estimator's process on this machine, 100-120 ms
-    in the chain under load (0.01 ms once frozen), a stall of the callbacks that at 100 Hz overflowed the depth-10
-    queues (``scripts/bench_latency.py --trace``: 23 frames dropped after collections of 99-117 ms in vision_sim,
-    the estimator and the controller). Frozen objects are freed by reference counting as before; a reference cycle
-    among them is never collected (the start-up's objects live as long as the process). Objects made later are
-    collected as before. :func:`run_node` calls this once the node is built, before it spins."""
-    gc.collect()
-    gc.freeze()
-    return gc.get_freeze_count()
-
-
 def prepare_spin() -> None:
     """What :func:`run_node` does between building the node and spinning it, so that no callback pays a one-time
-    cost of the process: :func:`warm_caller_lookup`, then :func:`freeze_start_up_objects`."""
+    cost of the process: :func:`warm_caller_lookup`."""
     warm_caller_lookup()
-    freeze_start_up_objects()
 
 
 def run_node(
