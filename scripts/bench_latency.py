@@ -544,6 +544,8 @@ def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
     joint state publish, the reception and take of the command (None: no record)."""
     import bisect
 
+    from crs_common.ros import interfaces as itf
+
     p = chain.prefix
     stages = ("vision_sim", "pose_estimator", "pbvs_controller") if p == "" else ("relay_1", "relay_2", "relay_3")
     probe, cam, est, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", *stages))
@@ -554,11 +556,11 @@ def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
     def publishes(trace: dict[str, Any], topic: str) -> dict[int, int]:
         return {stamp: before for t, stamp, before, _ in trace["publishes"] if t == p + topic}
 
-    pose_pub, js_pub = publishes(probe, "/camera/pose"), publishes(probe, "/joint_states")
-    cam_take, feat_pub = takes(cam, "/camera/pose"), publishes(cam, "/camera/features")
-    est_take, est_pub = takes(est, "/camera/features"), publishes(est, "/object_pose")
-    probe_est, js_take = takes(probe, "/object_pose"), takes(ctl, "/joint_states")
-    cmd_topic = p + "/joint_velocity_controller/commands"
+    pose_pub, js_pub = publishes(probe, itf.CAMERA_POSE.name), publishes(probe, itf.JOINT_STATES.name)
+    cam_take, feat_pub = takes(cam, itf.CAMERA_POSE.name), publishes(cam, itf.FEATURES.name)
+    est_take, est_pub = takes(est, itf.FEATURES.name), publishes(est, itf.OBJECT_POSE.name)
+    probe_est, js_take = takes(probe, itf.OBJECT_POSE.name), takes(ctl, itf.JOINT_STATES.name)
+    cmd_topic = p + itf.JOINT_COMMANDS.name
     cmd_pub = sorted(before for t, _, before, _ in ctl["publishes"] if t == cmd_topic)
     cmd_take = sorted((source, recv, take) for t, _, source, recv, take in probe["takes"] if t == cmd_topic)
     sources = [c[0] for c in cmd_take]
