@@ -255,3 +255,58 @@ def test_joint_state_reader_after_other_names_and_byte_orders() -> None:
             fields = rc.joint_state_fields(data)
             assert fields.name == tuple(msg.name) and fields.position == tuple(msg.position)
             assert rc.joint_state_fields(memoryview(data)) == fields
+
+
+def test_polygon_writer_checks_a_float64_array_as_any_other_input() -> None:
+    """The float64 (N, 2) array (checked on its Python floats) and a list of the same values give the same bytes;
+    an infinity anywhere in the array is rejected as in a list, NaN is not."""
+    for n in (1, 8):
+        uv = RNG.uniform(-2000, 2000, size=(n, 2))
+        uv[RNG.random(n) < 0.3, int(RNG.integers(2))] = np.nan
+        assert rc.features_to_polygon_cdr(uv, 7, "c") == rc.features_to_polygon_cdr(uv.tolist(), 7, "c")
+        for j in range(2 * n):
+            for inf in (np.inf, -np.inf):
+                bad = uv.copy()
+                bad.reshape(-1)[j] = inf
+                with pytest.raises(rc.ConversionError, match="infinity"):
+                    rc.features_to_polygon_cdr(bad, 0, "c")
+    with pytest.raises(rc.ConversionError, match=r"expected shape \(N, 2\)"):
+        rc.features_to_polygon_cdr(np.zeros((8, 3)), 0, "c")
+
+
+def test_features_from_coordinates_equal_the_message_reader() -> None:
+    """coords_to_features (its shortcut for all-finite coordinates and its general path) against
+    polygon_to_features on the deserialised message, float by float; infinity rejected; a fresh writable array."""
+    for n in (0, 1, 4, 8):
+        for hidden in (0.0, 0.3):
+            uv = RNG.uniform(-2000, 2000, size=(n, 2))
+            uv[RNG.random(n) < hidden, int(RNG.integers(2))] = np.nan
+            data = rc.features_to_polygon_cdr(uv, 3, "c")
+            _, coords = rc.polygon_cdr_fields(data)
+            got = rc.coords_to_features(coords)
+            expected = rc.polygon_to_features(deserialize_message(data, PolygonStamped))
+            assert got.shape == (n, 2) and got.dtype == np.float64 and got.flags.c_contiguous and got.flags.writeable
+            assert got.tobytes() == expected.tobytes()  # IEEE bits, NaN rows included
+            assert rc.coords_to_features(list(coords)).tobytes() == expected.tobytes()
+    coords = tuple(float(v) for v in RNG.uniform(0, 100, size=24))
+    for j in range(24):
+        if j % 3 == 2:
+            continue  # z is not read
+        for inf in (np.inf, -np.inf):
+            with pytest.raises(rc.ConversionError, match="infinity"):
+                rc.coords_to_features((*coords[:j], inf, *coords[j + 1 :]))
+
+
+def test_joint_positions_of_a_serialised_state_are_checked() -> None:
+    """The graph's own order read as it is, NaN or infinity rejected (any order), other orders re-indexed."""
+    q = RNG.normal(size=5)
+    fields = rc.joint_state_fields(rc.joint_state_cdr(NAMES, q, np.zeros(5), 1))
+    got = rc.joint_positions(fields, NAMES)
+    assert got.dtype == np.float64 and got.tobytes() == q.tobytes()
+    np.testing.assert_array_equal(rc.joint_positions(fields, NAMES[::-1]), q[::-1])
+    for bad in (np.nan, np.inf, -np.inf):
+        for j in range(5):
+            qb = q.copy()
+            qb[j] = bad
+            with pytest.raises(rc.ConversionError, match="joint positions"):
+                rc.joint_positions(fields._replace(position=tuple(qb.tolist())), NAMES)

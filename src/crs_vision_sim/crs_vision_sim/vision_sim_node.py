@@ -249,7 +249,7 @@ class VisionSimNode(GraphNode):
             for image_stamp, image_points in self._in_flight.pop_due(stamp):
                 self._deliver(image_stamp, image_points)
         self._pub_truth.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.TRUE_OBJECT_POSE.frame_id))
-        visible = int(np.count_nonzero(~np.isnan(uv[:, 0])))
+        visible = sum(1 for u in uv[:, 0].tolist() if u == u)  # not NaN (on Python floats: no NumPy reductions)
         self._publish_diagnostics(stamp, visible)
         if cfg.image_rate > 0:
             self._traces.add(uv)

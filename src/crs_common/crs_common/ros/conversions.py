@@ -235,9 +235,20 @@ def features_to_polygon(image_points: ArrayLike, stamp_ns: int, frame_id: str) -
 
 
 def features_to_polygon_cdr(image_points: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
-    """(N,2) pixels with NaN rows -> serialised ``PolygonStamped`` (as :func:`features_to_polygon`)."""
-    uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
-    points = [(u, v, 0.0) for u, v in uv.tolist()]
+    """(N,2) pixels with NaN rows -> serialised ``PolygonStamped`` (as :func:`features_to_polygon`).
+
+    A float64 (N, 2) array, the nodes' case, is checked on its Python floats (no infinity) without a NumPy
+    reduction; anything else goes through :func:`as_float_array` (and its message)."""
+    rows: list[list[float]] | None = None
+    if type(image_points) is np.ndarray and image_points.dtype == np.float64 and image_points.ndim == 2:
+        if image_points.shape[1] == 2:
+            rows = image_points.tolist()
+            if any(u in _INFINITIES or v in _INFINITIES for u, v in rows):
+                rows = None  # the full check below raises, with its message
+    if rows is None:
+        uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
+        rows = uv.tolist()
+    points = [(u, v, 0.0) for u, v in rows]
     try:
         return cdr_write.write_polygon_stamped(_checked_stamp(stamp_ns), frame_id, points)
     except cdr_peek.CdrPeekError as exc:
@@ -253,8 +264,14 @@ def polygon_cdr_fields(data: bytes) -> tuple[int, tuple[float, ...]]:
 
 
 def coords_to_features(coords: Sequence[float]) -> FloatArray:
-    """A polygon's coordinates (x0, y0, z0, x1, ...) -> (N,2) pixels, as :func:`polygon_to_features`."""
-    return _features(np.ascontiguousarray(np.array(coords, dtype=np.float64).reshape(-1, 3)[:, :2]))
+    """A polygon's coordinates (x0, y0, z0, x1, ...) -> (N,2) pixels, as :func:`polygon_to_features`.
+
+    Coordinates whose sum is finite (no NaN, no infinity: every point visible, the usual frame) need neither
+    the infinity test nor the NaN rows: the array is the (x, y) columns as they are."""
+    uv = np.array(coords, dtype=np.float64).reshape(-1, 3)[:, :2].copy()
+    if type(coords) in (tuple, list) and math.isfinite(sum(coords)):
+        return uv
+    return _features(uv)
 
 
 def polygon_cdr_to_features(data: bytes) -> tuple[int, FloatArray]:
@@ -266,6 +283,9 @@ def polygon_cdr_to_features(data: bytes) -> tuple[int, FloatArray]:
 def polygon_to_features(msg: PolygonStamped) -> FloatArray:
     """``PolygonStamped`` -> (N,2) float64 pixels; a point with a NaN coordinate becomes a NaN row."""
     return _features(np.array([[p.x, p.y] for p in msg.polygon.points], dtype=np.float64).reshape(-1, 2))
+
+
+_INFINITIES = (math.inf, -math.inf)  # ``x in _INFINITIES``: x is an infinity (NaN compares unequal to both)
 
 
 def _features(uv: FloatArray) -> FloatArray:
@@ -320,7 +340,10 @@ def joint_state_fields(data: bytes) -> cdr_peek.JointStateFields:
 def joint_positions(msg: JointStateLike, names: Sequence[str]) -> FloatArray:
     """Positions of ``msg`` in the order of ``names`` (rad); raises if a joint is missing or NaN."""
     if len(msg.position) == len(names) and tuple(msg.name) == tuple(names):  # the graph's own order
-        ordered = np.array(msg.position, dtype=np.float64)
+        position = msg.position
+        if type(position) in (tuple, list) and math.isfinite(sum(position)):  # no NaN, no infinity: as they are
+            return np.array(position, dtype=np.float64)
+        ordered = np.array(position, dtype=np.float64)
         if math.isfinite(float(ordered.sum())) or np.isfinite(ordered).all():
             return ordered
     index = {name: i for i, name in enumerate(msg.name)}
