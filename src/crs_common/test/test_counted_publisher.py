@@ -58,3 +58,32 @@ def test_messages_sent_before_the_last_match_are_counted_apart() -> None:
         probe.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_bytes_and_objects_publish_alike_and_a_wrong_type_is_refused() -> None:
+    """The publish on the publisher's handle does what rclpy's ``Publisher.publish`` does: a message object and its
+    serialised bytes arrive as the same message, anything else is a TypeError naming both types (nothing counted)."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Int32
+
+    context = Context()
+    rclpy.init(args=[], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    node = GraphNode("counting_publisher", (), context=context)
+    try:
+        executor.add_node(node)
+        got: list[str] = []
+        node.counted_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
+        pub = node.counted_publisher(String, "/counting_test", 10)
+        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+        pub.publish(String(data="object"))
+        pub.publish(serialize_message(String(data="bytes")))
+        assert spin_until(executor, lambda: len(got) == 2)
+        assert got == ["object", "bytes"]
+        with pytest.raises(TypeError, match="Expected .*String.*, got .*Int32"):
+            pub.publish(Int32(data=1))  # type: ignore[arg-type]
+        assert node.published["/counting_test"] == 2 and node.received["/counting_test"] == 2
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)

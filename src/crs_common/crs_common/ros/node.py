@@ -265,18 +265,26 @@ class GraphNode(Node):
         *,
         raw: bool = False,
     ) -> Any:
-        holder: list[str] = []
-        count_received = self.count_received
+        # The counting of :meth:`count_received` written out in the callback (one call less per delivery, which the
+        # in-process graph makes ~23,000 times per 20 s run); the topic is the subscription's resolved name.
+        name = ""
+        received = self.received
 
         def counted(msg: Any) -> None:
             try:
                 callback(msg)
             finally:
-                count_received(holder[0])
+                got = received[name] + 1
+                received[name] = got
+                ledger = self.ledger
+                if ledger is not None:
+                    ledger.pending -= 1
+                    if got > ledger.published.get(name, 0) - self.ledger_baseline.get(name, 0):
+                        self._note_surplus(ledger, name, got)
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
-        holder.append(sub.topic_name)
-        self.subscribed_topics.add(sub.topic_name)
+        name = sub.topic_name
+        self.subscribed_topics.add(name)
         return sub
 
     def count_received(self, topic: str) -> None:
@@ -292,12 +300,17 @@ class GraphNode(Node):
         ledger = self.ledger
         if ledger is not None and topic in self.subscribed_topics:
             ledger.pending -= 1
+            if got > ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0):
+                self._note_surplus(ledger, topic, got)
+
+    def _note_surplus(self, ledger: DeliveryLedger, topic: str, got: int) -> None:
+        """Note in ``ledger`` (the first only) that this node has ``got`` messages of ``topic``, more than were sent."""
+        if ledger.surplus is None:
             sent = ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0)
-            if got > sent and ledger.surplus is None:
-                ledger.surplus = (
-                    f"{self.get_name()} received {got} messages on {topic} but the graph published {sent}: "
-                    "another process in this ROS_DOMAIN_ID publishes on it (use a domain of your own)"
-                )
+            ledger.surplus = (
+                f"{self.get_name()} received {got} messages on {topic} but the graph published {sent}: "
+                "another process in this ROS_DOMAIN_ID publishes on it (use a domain of your own)"
+            )
 
     def topic_publisher(self, topic: Topic) -> CountedPublisher[Any]:
         """A counted publisher on a topic of the interface table, with the table's type and QoS."""
@@ -355,20 +368,31 @@ class CountedPublisher(Generic[MsgT]):
     def __init__(self, node: GraphNode, publisher: Publisher) -> None:
         self._node = node
         self.publisher = publisher
+        self._handle = publisher.handle
+        self._msg_type: Any = publisher.msg_type
         self.topic_name: str = publisher.topic_name
         self._most_matched = 0
         self._sent = 0
         self._sent_before_match = 0
 
     def publish(self, msg: MsgT | bytes) -> None:
-        """Publish a message object, or its serialised bytes (rclpy's ``publish_raw``: no conversion)."""
-        publisher, node, topic = self.publisher, self._node, self.topic_name
-        matched = publisher.get_subscription_count()
-        if matched > self._most_matched:  # a subscription matched since the last message
-            self._most_matched = matched
-            node.published_before_matched[topic] += self._sent - self._sent_before_match
-            self._sent_before_match = self._sent
-        publisher.publish(msg)
+        """Publish a message object, or its serialised bytes (rclpy's ``publish_raw``: no conversion).
+
+        What ``Publisher.publish`` and ``get_subscription_count`` do (the same type check and error), on the
+        publisher's handle held once for both calls."""
+        handle, node, topic = self._handle, self._node, self.topic_name
+        with handle:
+            matched = handle.get_subscription_count()
+            if matched > self._most_matched:  # a subscription matched since the last message
+                self._most_matched = matched
+                node.published_before_matched[topic] += self._sent - self._sent_before_match
+                self._sent_before_match = self._sent
+            if isinstance(msg, bytes):
+                handle.publish_raw(msg)
+            elif isinstance(msg, self._msg_type):
+                handle.publish(msg)
+            else:
+                raise TypeError(f"Expected {self._msg_type}, got {type(msg)}")
         self._sent += 1
         node.published[topic] += 1
         ledger = node.ledger

@@ -213,17 +213,25 @@ class BagRecorderNode(GraphNode):
         the log time (node clock) and the bag are the same. Topics the parameters do not select are
         ignored (returns False); ``type_name`` is needed for topics outside DESIGN.md section 4.
         """
+        tap = self._taps.get(topic) or self.tap_callback(topic, type_name)
+        if tap is None:
+            return False
+        tap(data, publish_time_ns)
+        return True
+
+    def tap_callback(self, topic: str, type_name: str | None = None) -> Callable[..., None] | None:
+        """``callback(data, publish_time_ns=0)``: :meth:`record` of ``topic`` (None: a topic not recorded), for a tap
+        that hands over the messages of one topic and looks this up once."""
         tap = self._taps.get(topic)
         if tap is None:
             if self._closed or not wanted(self.config, topic):
-                return False
+                return None
             type_name = type_name or self._types.get(topic) or _SUBSCRIBED_TYPES.get(topic)
             if type_name is None:
                 raise BagWriteError(f"{self.writer.path}: type of {topic} unknown; pass type_name='pkg/msg/Type'")
             self._types[topic] = type_name
             tap = self._taps[topic] = self._write_callback(topic)
-        tap(data, publish_time_ns)
-        return True
+        return tap
 
     def _on_message(self, topic: str) -> Callable[..., None]:
         on_message = self._write_callback(topic)
@@ -237,6 +245,8 @@ class BagRecorderNode(GraphNode):
         clock = self.get_clock()
         write = self.writer.write
         count_received = self.count_received
+        received = self.received
+        tapped = not self._subscribe_enabled  # a tap's topics are no subscriptions of this node: counted here only
         tf = self._tf if topic == itf.JOINT_STATES.name else None
         registered = False  # this topic's channel is in the bag (added at its first message, with the offered QoS)
 
@@ -259,7 +269,10 @@ class BagRecorderNode(GraphNode):
                     self.get_logger().error(f"recording stopped: {exc}")
                 raise
             finally:
-                count_received(topic)
+                if tapped:
+                    received[topic] += 1
+                else:
+                    count_received(topic)
 
         return on_message
 

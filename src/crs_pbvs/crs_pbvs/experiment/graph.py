@@ -160,7 +160,7 @@ class InProcessGraph(GraphRun):
         recorder = BagRecorderNode(
             context=self.context, parameter_overrides=overrides, custom_data=custom, subscribe=False
         )
-        self.monitor.tap = recorder.record
+        self.monitor.set_recorder(recorder)
         return recorder
 
     def add_tap(self, tap: Callable[[str, bytes], object]) -> None:
@@ -240,10 +240,12 @@ class InProcessGraph(GraphRun):
         if self._clocks is None:  # (re)built after a node joins or leaves
             for node in self._all_nodes():
                 self._set_node_clock(node, ns)  # checks that each is a ROS clock
-            self._clocks = [node.get_clock() for node in self._all_nodes()]
-        now = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)  # one stamp for every clock of the tick
-        for clock in self._clocks:
-            clock.set_ros_time_override(now)
+            self._clocks = [node.get_clock().handle for node in self._all_nodes()]
+        # one stamp for every clock of the tick, set as ROSClock.set_ros_time_override sets it (on the clock's handle)
+        now = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)._time_handle
+        for handle in self._clocks:
+            with handle:
+                handle.set_ros_time_override(now)
         self._now_ns = ns
 
     def _graph_nodes(self) -> list[GraphNode]:
@@ -328,9 +330,11 @@ class InProcessGraph(GraphRun):
             timers = self._sim_timers()
         deadline = time.monotonic() + self.tick_timeout
         spin_once = self.executor.spin_once
-        while not self._quiescent(timers):  # timers only looked at once messages are done
+        ledger, monotonic = self._ledger, time.monotonic
+        # _quiescent's first test written out (deliveries owed: spin on); a foreign message is raised by _quiescent
+        while (ledger.pending > 0 and ledger.surplus is None) or not self._quiescent(timers):
             spin_once(timeout_sec=0.01)
-            if time.monotonic() > deadline:
+            if monotonic() > deadline:
                 raise GraphError(
                     f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
                     f"{', '.join(self._unbalanced()) or 'a timer stays due'}"
