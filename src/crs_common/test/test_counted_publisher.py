@@ -80,9 +80,43 @@ def test_bytes_and_objects_publish_alike_and_a_wrong_type_is_refused() -> None:
         pub.publish(serialize_message(String(data="bytes")))
         assert spin_until(executor, lambda: len(got) == 2)
         assert got == ["object", "bytes"]
-        with pytest.raises(TypeError, match="Expected .*String.*, got .*Int32"):
+        with pytest.raises(TypeError, match=r"Expected .*String.*, got .*Int32"):
             pub.publish(Int32(data=1))  # type: ignore[arg-type]
         assert node.published["/counting_test"] == 2 and node.received["/counting_test"] == 2
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_the_ledger_is_told_once_when_the_last_delivery_owed_is_done() -> None:
+    """``DeliveryLedger.on_settled`` is called by the counted callback that takes ``pending`` to 0, and only then
+    (the in-process graph's EventsExecutor spin stops there)."""
+    from crs_common.ros.node import DeliveryLedger
+
+    context = Context()
+    rclpy.init(args=[], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    node = GraphNode("counting_publisher", (), context=context)
+    try:
+        executor.add_node(node)
+        got: list[str] = []
+        node.counted_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
+        pub = node.counted_publisher(String, "/counting_test", 10)
+        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+        ledger = DeliveryLedger()
+        ledger.fanout = {"/counting_test": 1}
+        node.ledger = ledger
+        seen: list[tuple[int, int]] = []  # (pending, deliveries done) at each call
+        ledger.on_settled = lambda: seen.append((ledger.pending, len(got)))
+        for data in "abc":
+            pub.publish(String(data=data))
+        assert ledger.pending == 3 and ledger.published == {"/counting_test": 3}
+        assert spin_until(executor, lambda: len(got) == 3)
+        assert seen == [(0, 3)] and ledger.surplus is None
+        pub.publish(String(data="d"))
+        assert spin_until(executor, lambda: len(got) == 4)
+        assert seen == [(0, 3), (0, 4)] and ledger.surplus is None
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -278,9 +278,11 @@ class GraphNode(Node):
                 received[name] = got
                 ledger = self.ledger
                 if ledger is not None:
-                    ledger.pending -= 1
+                    pending = ledger.pending = ledger.pending - 1
                     if got > ledger.published.get(name, 0) - self.ledger_baseline.get(name, 0):
                         self._note_surplus(ledger, name, got)
+                    if pending == 0 and ledger.on_settled is not None:
+                        ledger.on_settled()
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
         name = sub.topic_name
@@ -299,9 +301,11 @@ class GraphNode(Node):
         received[topic] = got
         ledger = self.ledger
         if ledger is not None and topic in self.subscribed_topics:
-            ledger.pending -= 1
+            pending = ledger.pending = ledger.pending - 1
             if got > ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0):
                 self._note_surplus(ledger, topic, got)
+            if pending == 0 and ledger.on_settled is not None:
+                ledger.on_settled()
 
     def _note_surplus(self, ledger: DeliveryLedger, topic: str, got: int) -> None:
         """Note in ``ledger`` (the first only) that this node has ``got`` messages of ``topic``, more than were sent."""
@@ -347,11 +351,13 @@ class DeliveryLedger:
     outside the set. While ``surplus`` is None every (node, topic) pair has received at most what was sent, so
     ``pending == 0`` means every pair is exactly balanced (a sum of non-negative terms is 0 only if each is)."""
 
-    __slots__ = ("fanout", "pending", "published", "surplus")
+    __slots__ = ("fanout", "on_settled", "pending", "published", "surplus")
 
     def __init__(self) -> None:
         self.fanout: dict[str, int] = {}
         self.pending = 0
+        #: called (by the counted callback that finishes it) when the last delivery owed is done: ``pending`` fell to 0
+        self.on_settled: Callable[[], object] | None = None
         self.published: dict[str, int] = {}
         self.surplus: str | None = None
 

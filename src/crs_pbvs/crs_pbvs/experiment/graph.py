@@ -40,6 +40,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
+from rclpy.task import Future
 from rclpy.time import Time
 
 from crs_common.ros.node import DeliveryLedger, GraphNode, tear_down
@@ -138,6 +139,7 @@ class InProcessGraph(GraphRun):
                 self.recorder = self._make_recorder(self.bag_dir, sim_time)
                 self.nodes["bag_recorder"] = self.recorder
             self.executor = _make_executor(executor, self.context)
+            self._spin_until_settled = self._events_spin_until_settled if executor == "events" else None
             for node in self.nodes.values():
                 self.executor.add_node(node)
             self._reset_ledger()
@@ -330,15 +332,35 @@ class InProcessGraph(GraphRun):
             timers = self._sim_timers()
         deadline = time.monotonic() + self.tick_timeout
         spin_once = self.executor.spin_once
+        spin_until = self._spin_until_settled
         ledger, monotonic = self._ledger, time.monotonic
         # _quiescent's first test written out (deliveries owed: spin on); a foreign message is raised by _quiescent
         while (ledger.pending > 0 and ledger.surplus is None) or not self._quiescent(timers):
-            spin_once(timeout_sec=0.01)
+            if ledger.pending > 0 and spin_until is not None:
+                spin_until()
+            else:
+                spin_once(timeout_sec=0.01)
             if monotonic() > deadline:
                 raise GraphError(
                     f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
                     f"{', '.join(self._unbalanced()) or 'a timer stays due'}"
                 )
+
+    def _events_spin_until_settled(self) -> None:
+        """Spin the EventsExecutor until the deliveries owed are done (the ledger's ``on_settled``), at most 10 ms: the
+        executor runs the callbacks one after another in C++ without returning to Python between them."""
+        future: Future = Future()
+        ledger = self._ledger
+
+        def settled() -> None:
+            ledger.on_settled = None
+            future.set_result(None)
+
+        ledger.on_settled = settled
+        try:
+            self.executor.spin_until_future_complete(future, timeout_sec=0.01)
+        finally:
+            ledger.on_settled = None
 
     def _wait_for_matching(self) -> None:
         """Wait until every publisher of the graph matches every subscription of the graph on its topic."""
