@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
             # time well above it on a quiet machine is time spent waiting)
             print(f"round {r + 1}/{args.rounds} (load {os.getloadavg()[0]:.1f}): "
                   + ", ".join(f"{c} {wall[c]:.3f} s (cpu {cpu[c]:.3f})" for c in CASES)
-                  + f"; this round's ratios: graph / (floor + loop) {wall['graph'] / (wall['floor'] + wall['loop']):.2f}, "
+                  + "; this round's ratios: "
+                  f"graph / (floor + loop) {wall['graph'] / (wall['floor'] + wall['loop']):.2f}, "
                   f"graph / (floor-batched + loop) {wall['graph'] / (wall['floor-batched'] + wall['loop']):.2f}, "
                   f"graph+bag / graph {wall['graph+bag'] / wall['graph']:.2f}", file=sys.stderr)
             rounds.append(dict(wall))
