@@ -212,3 +212,29 @@ def test_joint_state_tf_quaternions_are_scipys_over_random_joints() -> None:
         for qi, (alpha, a, d) in zip(q, DH_TABLE, strict=True):
             T = T @ dh_transform(qi, d, a, alpha)
         np.testing.assert_allclose(got, Rotation.from_matrix(T[:3, :3]).as_quat(), atol=1e-12)
+
+
+def test_the_constant_parts_kept_between_drawings_are_what_they_would_be_computed_as() -> None:
+    """The desired frustum and the true cube are kept per input bytes: the same arrays as computed afresh (bit for
+    bit), read-only, a new pose gives new points, and a pose given as a list is computed (and checked) as before."""
+    from crs_pbvs.scene.geometry import frustum_segments
+
+    cam = PinholeCamera()
+    T_desired = euler_to_T([0.3, -0.1, 0.5, 3.0, 0.1, -0.2])
+    state = SceneState(q=Q0, T_base_object=T_BASE_OBJECT, T_base_cameradesired=T_desired)
+    for _ in range(2):  # the second drawing takes the kept arrays
+        parts = {p.name: p for p in scene_primitives(state, cam)}
+        assert parts["camera_desired"].points.tobytes() == frustum_segments(T_desired, cam).tobytes()
+        assert parts["cube_true"].points.tobytes() == cube_segments(T_BASE_OBJECT).tobytes()
+        assert not parts["cube_true"].points.flags.writeable and not parts["camera_desired"].points.flags.writeable
+    moved = T_BASE_OBJECT.copy()
+    moved[0, 3] += 0.1
+    state.T_base_object = moved
+    np.testing.assert_allclose({p.name: p for p in scene_primitives(state, cam)}["cube_true"].points,
+                               cube_segments(T_BASE_OBJECT) + np.array([0.1, 0.0, 0.0]), atol=1e-15)
+    state.T_base_object = T_BASE_OBJECT.tolist()
+    assert {p.name: p for p in scene_primitives(state, cam)}["cube_true"].points.tobytes() == parts[
+        "cube_true"].points.tobytes()
+    state.T_base_object = np.full((4, 4), np.nan)
+    with pytest.raises(ValueError, match="T_base_object"):
+        scene_primitives(state, cam)

@@ -11,6 +11,7 @@ its 12 edges. ``crs_pbvs.scene.markers`` turns primitives into ``visualization_m
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -118,11 +119,11 @@ def scene_primitives(state: SceneState, camera: PinholeCamera | None = None) -> 
         parts.append(Primitive("camera", "line_list", frustum_segments(frames[-1] @ T_tool0_camera, cam),
                                COLOURS["camera"], 0.003))
     if state.T_base_cameradesired is not None:
-        parts.append(Primitive("camera_desired", "line_list", frustum_segments(state.T_base_cameradesired, cam),
-                               COLOURS["camera_desired"], 0.003))
+        desired = _kept(("camera_desired", cam), state.T_base_cameradesired, lambda T: frustum_segments(T, cam))
+        parts.append(Primitive("camera_desired", "line_list", desired, COLOURS["camera_desired"], 0.003))
     if state.T_base_object is not None:
-        parts.append(Primitive("cube_true", "line_list", cube_segments(state.T_base_object), COLOURS["cube_true"],
-                               0.004))
+        parts.append(Primitive("cube_true", "line_list", _kept(("cube_true",), state.T_base_object, cube_segments),
+                               COLOURS["cube_true"], 0.004))
     if state.T_base_object_estimate is not None:
         parts.append(Primitive("cube_estimate", "line_list", cube_segments(state.T_base_object_estimate),
                                COLOURS["cube_estimate"], 0.002))
@@ -133,6 +134,27 @@ def scene_primitives(state: SceneState, camera: PinholeCamera | None = None) -> 
 
 
 _EDGE_ENDS = np.array([k for edge in CUBE_EDGES for k in edge])  # the ends of each edge in turn
+
+#: segments of the parts drawn the same in every drawing of a run (the desired frustum, the true cube), by input
+_KEPT: dict[tuple[object, ...], FloatArray] = {}
+_KEPT_MAX = 64
+
+
+def _kept(key: tuple[object, ...], T: ArrayLike, make: Callable[[ArrayLike], FloatArray]) -> FloatArray:
+    """``make(T)``, kept (read-only) for a float64 (4, 4) ``T`` of the same bytes under the same ``key``: ``make``
+    is a pure function of ``T`` (and of what ``key`` names), so the kept result is the one it would compute again.
+    Any other ``T`` goes to ``make`` as it is (its checks and errors)."""
+    if not (type(T) is np.ndarray and T.dtype == np.float64 and T.shape == (4, 4)):
+        return make(T)
+    k = (*key, T.tobytes())
+    segments = _KEPT.get(k)
+    if segments is None:
+        segments = make(T)
+        segments.setflags(write=False)
+        if len(_KEPT) >= _KEPT_MAX:
+            _KEPT.clear()
+        _KEPT[k] = segments
+    return segments
 
 
 class CameraPath:
