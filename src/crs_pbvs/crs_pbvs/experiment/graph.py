@@ -16,7 +16,10 @@ the message fields: the raw CDR bytes on these wheels carry uninitialised alignm
 messages can differ in their padding bytes; the test compares every field, floats by their IEEE bits.)
 
 **Executor.** ``rclpy.experimental.EventsExecutor`` by default (``scripts/bench_executor.py`` measures it
-against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes).
+against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes). On it a
+tick is one ``spin_once`` per due timer and, while deliveries are owed, one ``spin_until_future_complete`` that
+the counted callback finishing the last of them ends (:attr:`crs_common.ros.node.DeliveryLedger.on_settled`): the
+executor runs a message chain's callbacks back to back in C++ instead of returning to Python after each.
 
 Public API: :class:`InProcessGraph`, :func:`run_in_process`. The pieces it is built from have modules of
 their own: the node parameters (:mod:`.parameters`), the ROS-free outcome (:mod:`.outcome`) and the monitor
