@@ -15,14 +15,15 @@ the publish. The controller computes a command on each joint state (it is clocke
 from robot_sim), so the probe plays the robot's part for the last hop: when the estimate of a frame arrives
 (``/object_pose``, stamped with the image time), it publishes ``/joint_states`` stamped 1 us after that image,
 and the controller answers with ``/joint_velocity_controller/commands``. A command has no header: commands are
-matched to joint states by order (one writer, reliable QoS, so in order); for the graph the ``/pbvs/error``
+matched to joint states by order within each block (one writer, reliable QoS, so in order; see
+``Chain.command_arrivals``); for the graph the ``/pbvs/error``
 published beside each command carries the image stamp and checks that the command used that frame's
 estimate (counted as ``stale`` otherwise). The latency of a frame is the command's arrival at the probe minus
 the camera pose's publish time: five DDS deliveries (pose -> camera, features -> estimator, estimate -> probe,
 joint state -> controller, command -> probe), the same five in both chains.
 
 Each block waits for its commands (until the chain is quiet for 1 s, at most 15 s) before the next starts; a
-frame is dropped when no command for it has arrived by the end of the run (p50/p99 are over the frames
+frame is dropped when no command for it has arrived by the end of its block's wait (p50/p99 are over the frames
 answered). ``without_estimate`` counts the dropped frames whose estimate never reached the probe (lost before
 the controller), ``stale`` the graph's commands computed from an older estimate (the joint state overtook the
 estimate). ``CPU per frame`` is each process's user + system time over the measured blocks divided by the
@@ -30,12 +31,19 @@ frames of its chain (the work each chain costs the machine). The script exits 1 
 2 if the p99 ratio misses ``--limit``, 3 if the relay chain dropped a frame (its p99 is then no floor: the ratio is
 reported as not a measure).
 ``--profile N`` instead calls each node's callback N times in this process and prints the median cost against
-the relay's and a cProfile of each.
+the relay's and a cProfile of each. ``--trace DIR`` (the stall detector) records in every process, the probe
+included, each publish and each take with DDS's source and reception timestamps, the garbage collections over
+1 ms and the page faults, and prints for each frame later than ``--stall-ms`` (or lost) the hop that took the
+time: the DDS delivery, a stage's executor (received, not yet taken) or its callback. What it found (session 7):
+the controller's first log line held its callback 130 ms (``run_node`` now pays that before the spin:
+``prepare_spin``), and twice a whole stage stopped receiving for about 330 ms (DDS reception timestamps late
+too; no collection or log line then; not explained); either way the depth-10 queues overwrote frames.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import signal
@@ -264,6 +272,9 @@ class Chain:
     estimates: dict[int, int] = field(default_factory=dict)  # estimate image stamp -> arrival wall ns
     measure: set[int] = field(default_factory=set)  # the stamps that count (after the warm-up)
     last_activity: float = 0.0  # monotonic time of the last estimate or command from this chain
+    #: per block: (first, end) index in js_order of its joint states, (first, end) index in commands of the
+    #: commands that arrived between its start and the end of its drain
+    blocks: list[tuple[int, int, int, int]] = field(default_factory=list)
 
     def estimate_latencies_ms(self) -> tuple[np.ndarray, int]:
         """(image -> estimate latency of each measured frame with an estimate, ms), frames without an estimate."""
@@ -271,11 +282,27 @@ class Chain:
         lat = np.array([(self.estimates[s] - self.sent[s]) * 1e-6 for s in measured if s in self.estimates])
         return lat, sum(1 for s in measured if s not in self.estimates)
 
+    def command_arrivals(self) -> dict[int, int]:
+        """Image stamp -> arrival wall ns of its command: within each block, the block's commands matched to its
+        joint states in order (one writer, reliable: in order), a command that arrived before the block's first
+        joint state was sent (a late one of an earlier block) skipped. A command has no header, so a frame lost
+        on the way shifts the matching until the block ends, never beyond it (before, a command lost once, e.g.
+        in the warm-up, paired every later command with the frame before its own and the last frames of every
+        block with the next block's first commands: a "stall" of one block period)."""
+        got: dict[int, int] = {}
+        for js_first, js_end, cmd_first, cmd_end in self.blocks:
+            stamps = self.js_order[js_first:js_end]
+            if not stamps:
+                continue
+            first_sent = self.estimates[stamps[0]]  # taken just before its joint state was published
+            arrivals = [a for a in self.commands[cmd_first:cmd_end] if a >= first_sent]
+            for stamp, arrival in zip(stamps, arrivals, strict=False):
+                got[stamp] = arrival
+        return got
+
     def latencies_ms(self) -> tuple[np.ndarray, int, int]:
         """(latency of each measured frame with a command, ms), dropped frames, stale commands."""
-        got: dict[int, int] = {}
-        for stamp, arrival in zip(self.js_order, self.commands, strict=False):
-            got[stamp] = arrival
+        got = self.command_arrivals()
         measured = [s for s in sorted(self.measure)]
         lat = np.array([(got[s] - self.sent[s]) * 1e-6 for s in measured if s in got])
         dropped = sum(1 for s in measured if s not in got)
@@ -294,19 +321,23 @@ def start_processes(tmp: Path, args: argparse.Namespace) -> dict[str, subprocess
     env = child_environment()
     env["CRS_EXECUTOR"] = args.executor  # both chains spin on the same executor (run_node's choice)
 
-    def traced(name: str) -> list[str]:  # with --cprofile: the child runs under cProfile (its main thread's CPU)
-        if args.cprofile is None:
-            return []
-        return [sys.executable, __file__, "--traced-child", str(args.cprofile / f"{name}.prof"), "--"]
+    wrapped = args.cprofile is not None or args.trace is not None
+
+    def traced(name: str) -> list[str]:  # --cprofile: the child runs under cProfile; --trace: with a MessageTrace
+        if args.cprofile is not None:
+            return [sys.executable, __file__, "--traced-child", str(args.cprofile / f"{name}.prof"), "--"]
+        if args.trace is not None:
+            return [sys.executable, __file__, "--trace-child", str(args.trace / f"{name}.json"), "--"]
+        return []
 
     for name in ("vision_sim", "pose_estimator", "pbvs_controller"):
-        target = [f"entry:{EXECUTABLES[name]}"] if args.cprofile is not None else [executable(EXECUTABLES[name])]
+        target = [f"entry:{EXECUTABLES[name]}"] if wrapped else [executable(EXECUTABLES[name])]
         cmd = [*traced(name), *target, "--ros-args", "--params-file", str(params)]
         procs[name] = subprocess.Popen(cmd, stdout=open(tmp / f"{name}.log", "wb"), stderr=subprocess.STDOUT,
                                        env=env, process_group=0)  # fmt: skip
     for stage in (1, 2, 3):
         cmd = [*traced(f"relay_{stage}"), sys.executable, __file__, "--relay-stage", str(stage)]
-        if args.cprofile is not None:
+        if wrapped:
             cmd = [*traced(f"relay_{stage}"), f"relay:{stage}"]
         procs[f"relay_{stage}"] = subprocess.Popen(cmd, stdout=open(tmp / f"relay_{stage}.log", "wb"),
                                                    stderr=subprocess.STDOUT, env=env, process_group=0)  # fmt: skip
@@ -357,20 +388,7 @@ def traced_child(out: Path, target: list[str]) -> int:
     stops (SIGINT: ``run_node`` returns)."""
     import cProfile
 
-    kind, _, what = target[0].partition(":")
-    if kind == "entry":
-        from crs_common.ros.entry_points import launch
-
-        sys.argv = [what, *target[1:]]
-
-        def run() -> int:
-            return launch(what)
-    elif kind == "relay":
-
-        def run() -> int:
-            return relay_stage(int(what))
-    else:
-        raise SystemExit(f"bench_latency: --traced-child: expected entry:NAME or relay:STAGE, got {target[0]!r}")
+    run = child_target(target)
     from crs_common.ros.lean_executor import LeanExecutor
 
     prof = cProfile.Profile(time.thread_time)
@@ -394,6 +412,207 @@ def traced_child(out: Path, target: list[str]) -> int:
         prof.dump_stats(str(out))
     return code
 
+
+# -- the stall detector: when each message of a process was published, received by DDS and taken --------------
+
+
+#: the topics whose messages carry a header (their stamp follows the 4-byte CDR encapsulation header)
+_STAMPED_TYPES = ("PoseStamped", "PolygonStamped", "JointState", "TwistStamped", "CameraInfo")
+
+
+def _cdr_stamp(data: Any) -> int:
+    """The header stamp (ns) of a serialised stamped message (-1 when the message has none or is not bytes)."""
+    if not isinstance(data, bytes | bytearray) or len(data) < 12:
+        return -1
+    return int.from_bytes(data[4:8], "little", signed=True) * 1_000_000_000 + int.from_bytes(data[8:12], "little")
+
+
+def _msg_stamp(msg: Any) -> int:
+    header = getattr(msg, "header", None)
+    if header is None:
+        return _cdr_stamp(msg)
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+class MessageTrace:
+    """Records, in this process, every take (topic, header stamp, the writer's source timestamp, the reader's
+    reception timestamp, the wall time the callback began) and every publish (topic, stamp, wall time before and
+    after the call): installed by wrapping ``Node.create_subscription`` (the callback is given rclpy's message
+    info) and ``Publisher.publish``; also every garbage collection of the main thread over 1 ms (generation, start,
+    end) and, at the end, the process's page faults and context switches. ``dump`` writes them as JSON:
+    ``{"takes": [...], "publishes": [...], "gc": [...], "rusage": {...}}``."""
+
+    def __init__(self) -> None:
+        self.takes: list[tuple[str, int, int, int, int]] = []
+        self.publishes: list[tuple[str, int, int, int]] = []
+        self.collections: list[tuple[int, int, int]] = []
+
+    def install(self) -> None:
+        from rclpy.node import Node
+        from rclpy.publisher import Publisher
+
+        create_subscription, publish = Node.create_subscription, Publisher.publish
+        takes, publishes = self.takes, self.publishes
+
+        def traced_create_subscription(node: Node, msg_type: Any, topic: str, callback: Any, *args: Any,
+                                       **kwargs: Any) -> Any:  # fmt: skip
+            import inspect
+
+            try:
+                inspect.signature(callback).bind(object(), object())
+                with_info = True
+            except TypeError:
+                with_info = False
+
+            def traced(msg: Any, info: Any) -> None:
+                takes.append((topic, _msg_stamp(msg), int(info["source_timestamp"]), int(info["received_timestamp"]),
+                              time.time_ns()))  # fmt: skip
+                if with_info:
+                    callback(msg, info)
+                else:
+                    callback(msg)
+
+            return create_subscription(node, msg_type, topic, traced, *args, **kwargs)  # type: ignore[arg-type]
+
+        def traced_publish(pub: Publisher, msg: Any) -> None:
+            before = time.time_ns()
+            publish(pub, msg)
+            publishes.append((pub.topic_name, _msg_stamp(msg), before, time.time_ns()))
+
+        Node.create_subscription = traced_create_subscription  # type: ignore[method-assign,assignment]
+        Publisher.publish = traced_publish  # type: ignore[method-assign,assignment]
+        import gc
+
+        started = [0]
+        collections = self.collections
+
+        def on_collection(phase: str, info: dict[str, int]) -> None:
+            now = time.time_ns()
+            if phase == "start":
+                started[0] = now
+            elif now - started[0] > 1_000_000:
+                collections.append((info["generation"], started[0], now))
+
+        gc.callbacks.append(on_collection)
+
+    def dump(self, out: Path) -> None:
+        import resource
+
+        use = resource.getrusage(resource.RUSAGE_SELF)
+        rusage = {"major_faults": use.ru_majflt, "minor_faults": use.ru_minflt, "voluntary_switches": use.ru_nvcsw,
+                  "involuntary_switches": use.ru_nivcsw}  # fmt: skip
+        out.write_text(json.dumps({"takes": self.takes, "publishes": self.publishes, "gc": self.collections,
+                                   "rusage": rusage}))  # fmt: skip
+
+
+def child_target(target: list[str]) -> Any:
+    """The function that runs one chain process: ``entry:NAME ARGS`` (an executable of
+    ``crs_common.ros.entry_points``) or ``relay:STAGE``."""
+    kind, _, what = target[0].partition(":")
+    if kind == "entry":
+        from crs_common.ros.entry_points import launch
+
+        sys.argv = [what, *target[1:]]
+        return lambda: launch(what)
+    if kind == "relay":
+        return lambda: relay_stage(int(what))
+    raise SystemExit(f"bench_latency: traced child: expected entry:NAME or relay:STAGE, got {target[0]!r}")
+
+
+def message_traced_child(out: Path, target: list[str]) -> int:
+    """Run one chain process with a :class:`MessageTrace` (``--trace``), written to ``out`` when it stops."""
+    trace = MessageTrace()
+    trace.install()
+    run = child_target(target)
+    try:
+        return int(run())
+    finally:
+        trace.dump(out)
+
+
+#: the hops of a frame, as :func:`print_stalls` splits it (each the time between two records of the trace)
+FRAME_HOPS = ("probe -> camera DDS", "camera executor", "camera callback", "camera -> estimator DDS",
+              "estimator executor", "estimator callback", "estimator -> probe DDS", "probe executor",
+              "probe callback", "probe -> controller DDS", "controller executor", "controller callback",
+              "controller -> probe DDS", "probe executor (command)")  # fmt: skip
+
+
+def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
+    """Per image stamp of ``chain``: the wall times (ns) along its path, from the ``--trace`` files: the probe's
+    camera pose publish; in each of the three stages the DDS reception and the take of its input and the publish
+    of its output (the controller's input: the joint state); the probe's reception and take of the estimate, its
+    joint state publish, the reception and take of the command (None: no record)."""
+    import bisect
+
+    from crs_common.ros import interfaces as itf
+
+    p = chain.prefix
+    stages = ("vision_sim", "pose_estimator", "pbvs_controller") if p == "" else ("relay_1", "relay_2", "relay_3")
+    probe, cam, est, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", *stages))
+
+    def takes(trace: dict[str, Any], topic: str) -> dict[int, tuple[int, int]]:
+        return {stamp: (recv, take) for t, stamp, _, recv, take in trace["takes"] if t == p + topic}
+
+    def publishes(trace: dict[str, Any], topic: str) -> dict[int, int]:
+        return {stamp: before for t, stamp, before, _ in trace["publishes"] if t == p + topic}
+
+    pose_pub, js_pub = publishes(probe, itf.CAMERA_POSE.name), publishes(probe, itf.JOINT_STATES.name)
+    cam_take, feat_pub = takes(cam, itf.CAMERA_POSE.name), publishes(cam, itf.FEATURES.name)
+    est_take, est_pub = takes(est, itf.FEATURES.name), publishes(est, itf.OBJECT_POSE.name)
+    probe_est, js_take = takes(probe, itf.OBJECT_POSE.name), takes(ctl, itf.JOINT_STATES.name)
+    cmd_topic = p + itf.JOINT_COMMANDS.name
+    cmd_pub = sorted(before for t, _, before, _ in ctl["publishes"] if t == cmd_topic)
+    cmd_take = sorted((source, recv, take) for t, _, source, recv, take in probe["takes"] if t == cmd_topic)
+    sources = [c[0] for c in cmd_take]
+    out: dict[int, list[int | None]] = {}
+    for stamp in sorted(chain.measure):
+        js = stamp + JOINT_STATE_OFFSET_NS
+        row: list[int | None] = [pose_pub.get(stamp), *cam_take.get(stamp, (None, None)), feat_pub.get(stamp),
+                                 *est_take.get(stamp, (None, None)), est_pub.get(stamp),
+                                 *probe_est.get(stamp, (None, None)), js_pub.get(js),
+                                 *js_take.get(js, (None, None)), None, None, None]  # fmt: skip
+        taken = row[11]
+        if taken is not None:
+            i = bisect.bisect_left(cmd_pub, taken)  # the first command published after the take
+            if i < len(cmd_pub):
+                row[12] = cmd_pub[i]
+                j = bisect.bisect_left(sources, cmd_pub[i])  # its source timestamp is taken inside the publish
+                if j < len(cmd_take):
+                    row[13], row[14] = cmd_take[j][1], cmd_take[j][2]
+        out[stamp] = row
+    return out
+
+
+def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 6) -> None:
+    """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its path
+    that took the most time (``--trace``), and the processes' page faults and garbage collections (over 1 ms, in
+    the measured blocks)."""
+    got = chain.command_arrivals()
+    late = [s for s in sorted(chain.measure) if s not in got or (got[s] - chain.sent[s]) * 1e-6 > stall_ms]
+    print(f"  {chain.name}: {len(late)} frames later than {stall_ms:g} ms or unanswered")
+    if not late:
+        return
+    paths = frame_paths(trace_dir, chain)
+    worst: dict[str, int] = {}
+    for n, stamp in enumerate(late):
+        row = paths[stamp]
+        gaps = [None if a is None or b is None else (b - a) * 1e-6 for a, b in itertools.pairwise(row)]
+        known = [(g, hop) for g, hop in zip(gaps, FRAME_HOPS, strict=True) if g is not None]
+        hop = max(known)[1] if known else "no record"
+        missing = next((i for i, t in enumerate(row) if t is None), None)
+        if missing is not None:
+            hop += f" (no record from hop '{FRAME_HOPS[max(missing - 1, 0)]}' on)"
+        worst[hop] = worst.get(hop, 0) + 1
+        if n < detail:
+            total = "-" if stamp not in got else f"{(got[stamp] - chain.sent[stamp]) * 1e-6:.1f}"
+            print(f"    frame {stamp}: latency {total} ms; hops (ms): "
+                  + ", ".join("-" if g is None else f"{g:.1f}" for g in gaps))  # fmt: skip
+    print(f"    the hop that took the most: {worst}")
+    since = min(chain.sent[s] for s in chain.measure)  # the measured blocks (the start-up's collections are long)
+    for name in sorted(trace_dir.glob("*.json")):
+        trace = json.loads(name.read_text())
+        long_gc = [(g, round((b - a) * 1e-6, 1)) for g, a, b in trace.get("gc", []) if a >= since]
+        print(f"    {name.stem}: {trace.get('rusage', {})}, collections over 1 ms while measured: {long_gc[:5]}")
 
 def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> None:
     """The functions that take each traced process's main-thread CPU, per frame of its chain (tottime)."""
@@ -514,7 +733,8 @@ class Probe:
         """Publish ``frames`` camera poses on the grid, then wait for their commands until all came, the chain has
         been quiet for 1 s or ``drain_s`` passed: a backlog must not run into the other chain's block."""
         t0 = (time.time_ns() // self.period_ns + 2) * self.period_ns
-        stamps = []
+        with self.lock:
+            js_first, cmd_first = len(chain.js_order), len(chain.commands)
         for k in range(frames):
             stamp = t0 + k * self.period_ns
             delay = (stamp - time.time_ns()) * 1e-9
@@ -526,15 +746,16 @@ class Probe:
                 if measure:
                     chain.measure.add(stamp)
             self.pose_pub[chain.name].publish(msg)
-            stamps.append(stamp)
         deadline = time.monotonic() + drain_s
         while time.monotonic() < deadline:
             with self.lock:
-                answered = set(chain.js_order[: len(chain.commands)])
+                answered = len(chain.commands) - cmd_first
                 quiet = time.monotonic() - max(chain.last_activity, deadline - drain_s)
-            if answered.issuperset(stamps) or quiet > 1.0:
-                return
+            if answered >= frames or quiet > 1.0:
+                break
             time.sleep(0.01)
+        with self.lock:
+            chain.blocks.append((js_first, len(chain.js_order), cmd_first, len(chain.commands)))
 
     def wait_ready(self, timeout_s: float) -> None:
         """Send warm-up blocks on both chains until each answers every frame of a block (deadline)."""
@@ -590,13 +811,30 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run every chain process under cProfile timed by its main thread's CPU, write "
                              "DIR/<process>.prof and print where each one's main-thread CPU goes per frame")
     parser.add_argument("--cprofile-top", type=int, default=25, help="functions listed per process with --cprofile")
+    parser.add_argument("--trace", type=Path, metavar="DIR",
+                        help="also record in every process (probe included) when each message was published, received "
+                             "by DDS and taken (DIR/<process>.json) and print, for each frame later than "
+                             "--stall-ms, which hop was late")
+    parser.add_argument("--stall-ms", type=float, default=100.0, help="a frame later than this is a stall (--trace)")
     parser.add_argument("--relay-stage", type=int, choices=(1, 2, 3), help=argparse.SUPPRESS)
     parser.add_argument("--traced-child", type=Path, help=argparse.SUPPRESS)
     if argv is None:
         argv = sys.argv[1:]
     if argv[:1] == ["--traced-child"]:  # ``--traced-child OUT -- TARGET ARGS...`` (the target's own arguments)
         return traced_child(Path(argv[1]), argv[3:])
+    if argv[:1] == ["--trace-child"]:  # ``--trace-child OUT -- TARGET ARGS...``
+        return message_traced_child(Path(argv[1]), argv[3:])
     args = parser.parse_args(argv)
+    if args.cprofile is not None and args.trace is not None:
+        parser.error("expected one of --cprofile and --trace, got both")
+    if args.trace is not None and args.probe_executor != "lean":
+        parser.error("--trace: expected --probe-executor lean, got events (rclpy 7.1's EventsExecutor fails with "
+                     "SystemError on callbacks that take the message info, which the trace needs)")  # fmt: skip
+    probe_trace = None
+    if args.trace is not None:
+        args.trace.mkdir(parents=True, exist_ok=True)
+        probe_trace = MessageTrace()
+        probe_trace.install()
     if args.cprofile is not None:
         args.cprofile.mkdir(parents=True, exist_ok=True)
         for mark in ("measure.start", "measure.stop"):
@@ -671,6 +909,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
+    if probe_trace is not None and args.trace is not None:
+        probe_trace.dump(args.trace / "probe.json")
+        for name in ("graph", "relay"):
+            print_stalls(args.trace, probe.chains[name], args.stall_ms)
     if args.cprofile is not None:
         names = ["vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"]
         print_cprofile(args.cprofile, names, args.frames, top=args.cprofile_top)

@@ -16,7 +16,9 @@ the recorder maps a write failure to exit 1). ``run_node``:
 2. initialises rclpy with ``SignalHandlerOptions.NO``, so that rclpy never shuts the context down
    under a running callback (the cause of ``publisher's context is invalid`` and ``failed to initialize
    wait set``);
-3. builds the node (a signal while parameters load is remembered; the node then stops at once) and runs
+3. builds the node (a signal while parameters load is remembered; the node then stops at once), pays the
+   process's one-time costs before the first callback (:func:`prepare_spin`: the caller lookup of rclpy's
+   logger warmed) and runs
    ``run(node, request)``, by default :func:`spin_lean_until_shutdown`: :func:`spin_until_shutdown`, an
    executor spun until the request, woken by a guard condition, here a
    :class:`~crs_common.ros.lean_executor.LeanExecutor` (rclpy's single-threaded dispatch with its wait set
@@ -43,6 +45,7 @@ signal during its imports is clean too (see there).
 from __future__ import annotations
 
 import faulthandler
+import inspect
 import math
 import os
 import signal
@@ -652,6 +655,24 @@ def arm_shutdown_deadline() -> None:
     signal.alarm(math.ceil(deadline) + 10)
 
 
+def warm_caller_lookup() -> None:
+    """Fill the module cache that rclpy's logger uses to find its caller (``inspect.getframeinfo``), so that a
+    node's first log line does not stall its callback.
+
+    The first lookup in a process resolves the real path of every module loaded (``inspect.getmodule``): about
+    500 paths, 110 ms on this machine in a chain process, where a later log line costs about 1 ms. Taken in a
+    callback (the controller logs its first status change), that stalled the 100 Hz chain of
+    ``scripts/bench_latency.py`` for 130 ms and its depth-10 queues dropped 4 joint states. :func:`run_node` calls
+    this once the node is built, before it spins; later lookups resolve only modules imported since."""
+    inspect.getframeinfo(inspect.currentframe())  # type: ignore[arg-type]
+
+
+def prepare_spin() -> None:
+    """What :func:`run_node` does between building the node and spinning it, so that no callback pays a one-time
+    cost of the process: :func:`warm_caller_lookup`."""
+    warm_caller_lookup()
+
+
 def run_node(
     node_factory: Callable[[], NodeT],
     args: list[str] | None = None,
@@ -674,6 +695,7 @@ def run_node(
     try:
         spin = run or default_spin()
         node = node_factory()
+        prepare_spin()
         if not request.requested:
             code = spin(node, request) or 0
     except ExternalShutdownException:
