@@ -46,7 +46,7 @@ from rclpy.qos import DurabilityPolicy
 from rclpy.task import Future
 from rclpy.time import Time
 
-from crs_common.ros.node import DeliveryLedger, GraphNode, tear_down
+from crs_common.ros.node import DeliveryLedger, GraphNode, prepare_spin, tear_down
 from crs_common.validation import CrsValueError
 
 from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
@@ -148,6 +148,7 @@ class InProcessGraph(GraphRun):
             self._reset_ledger()
             self._set_clocks(0)
             self._wait_for_matching()
+            prepare_spin()  # the process's one-time costs (a node's first log line) before the first callback
             self._settle()
         except BaseException:
             self.close()
