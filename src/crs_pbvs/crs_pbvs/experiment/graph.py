@@ -16,7 +16,10 @@ the message fields: the raw CDR bytes on these wheels carry uninitialised alignm
 messages can differ in their padding bytes; the test compares every field, floats by their IEEE bits.)
 
 **Executor.** ``rclpy.experimental.EventsExecutor`` by default (``scripts/bench_executor.py`` measures it
-against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes).
+against ``SingleThreadedExecutor`` on this graph; the determinism test checks both give the same bytes). On it a
+tick is one ``spin_once`` per due timer and, while deliveries are owed, one ``spin_until_future_complete`` that
+the counted callback finishing the last of them ends (:attr:`crs_common.ros.node.DeliveryLedger.on_settled`): the
+executor runs a message chain's callbacks back to back in C++ instead of returning to Python after each.
 
 Public API: :class:`InProcessGraph`, :func:`run_in_process`. The pieces it is built from have modules of
 their own: the node parameters (:mod:`.parameters`), the ROS-free outcome (:mod:`.outcome`) and the monitor
@@ -40,9 +43,10 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
+from rclpy.task import Future
 from rclpy.time import Time
 
-from crs_common.ros.node import DeliveryLedger, GraphNode, tear_down
+from crs_common.ros.node import DeliveryLedger, GraphNode, prepare_spin, tear_down
 from crs_common.validation import CrsValueError
 
 from .monitor import GRAPH_MESSAGE_TYPES, IMAGE_MESSAGE_TYPES, GraphMonitor
@@ -138,11 +142,13 @@ class InProcessGraph(GraphRun):
                 self.recorder = self._make_recorder(self.bag_dir, sim_time)
                 self.nodes["bag_recorder"] = self.recorder
             self.executor = _make_executor(executor, self.context)
+            self._spin_until_settled = self._events_spin_until_settled if executor == "events" else None
             for node in self.nodes.values():
                 self.executor.add_node(node)
             self._reset_ledger()
             self._set_clocks(0)
             self._wait_for_matching()
+            prepare_spin()  # the process's one-time costs (a node's first log line) before the first callback
             self._settle()
         except BaseException:
             self.close()
@@ -160,7 +166,7 @@ class InProcessGraph(GraphRun):
         recorder = BagRecorderNode(
             context=self.context, parameter_overrides=overrides, custom_data=custom, subscribe=False
         )
-        self.monitor.tap = recorder.record
+        self.monitor.set_recorder(recorder)
         return recorder
 
     def add_tap(self, tap: Callable[[str, bytes], object]) -> None:
@@ -240,10 +246,12 @@ class InProcessGraph(GraphRun):
         if self._clocks is None:  # (re)built after a node joins or leaves
             for node in self._all_nodes():
                 self._set_node_clock(node, ns)  # checks that each is a ROS clock
-            self._clocks = [node.get_clock() for node in self._all_nodes()]
-        now = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)  # one stamp for every clock of the tick
-        for clock in self._clocks:
-            clock.set_ros_time_override(now)
+            self._clocks = [node.get_clock().handle for node in self._all_nodes()]
+        # one stamp for every clock of the tick, set as ROSClock.set_ros_time_override sets it (on the clock's handle)
+        now = Time(nanoseconds=ns, clock_type=ClockType.ROS_TIME)._time_handle
+        for handle in self._clocks:
+            with handle:
+                handle.set_ros_time_override(now)
         self._now_ns = ns
 
     def _graph_nodes(self) -> list[GraphNode]:
@@ -328,13 +336,35 @@ class InProcessGraph(GraphRun):
             timers = self._sim_timers()
         deadline = time.monotonic() + self.tick_timeout
         spin_once = self.executor.spin_once
-        while not self._quiescent(timers):  # timers only looked at once messages are done
-            spin_once(timeout_sec=0.01)
-            if time.monotonic() > deadline:
+        spin_until = self._spin_until_settled
+        ledger, monotonic = self._ledger, time.monotonic
+        # _quiescent's first test written out (deliveries owed: spin on); a foreign message is raised by _quiescent
+        while (ledger.pending > 0 and ledger.surplus is None) or not self._quiescent(timers):
+            if ledger.pending > 0 and spin_until is not None:
+                spin_until()
+            else:
+                spin_once(timeout_sec=0.01)
+            if monotonic() > deadline:
                 raise GraphError(
                     f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
                     f"{', '.join(self._unbalanced()) or 'a timer stays due'}"
                 )
+
+    def _events_spin_until_settled(self) -> None:
+        """Spin the EventsExecutor until the deliveries owed are done (the ledger's ``on_settled``), at most 10 ms: the
+        executor runs the callbacks one after another in C++ without returning to Python between them."""
+        future: Future = Future()
+        ledger = self._ledger
+
+        def settled() -> None:
+            ledger.on_settled = None
+            future.set_result(None)
+
+        ledger.on_settled = settled
+        try:
+            self.executor.spin_until_future_complete(future, timeout_sec=0.01)
+        finally:
+            ledger.on_settled = None
 
     def _wait_for_matching(self) -> None:
         """Wait until every publisher of the graph matches every subscription of the graph on its topic."""
