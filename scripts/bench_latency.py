@@ -438,8 +438,9 @@ class MessageTrace:
     """Records, in this process, every take (topic, header stamp, the writer's source timestamp, the reader's
     reception timestamp, the wall time the callback began) and every publish (topic, stamp, wall time before and
     after the call): installed by wrapping ``Node.create_subscription`` (the callback is given rclpy's message
-    info) and ``Publisher.publish``; also every garbage collection of the main thread over 1 ms (generation, start,
-    end) and, at the end, the process's page faults and context switches. ``dump`` writes them as JSON:
+    info), ``Publisher.publish`` and ``CountedPublisher.publish`` (the nodes'); also every garbage collection of
+    the main thread over 1 ms (generation, start, end) and, at the end, the process's page faults and context
+    switches. ``dump`` writes them as JSON:
     ``{"takes": [...], "publishes": [...], "gc": [...], "rusage": {...}}``."""
 
     def __init__(self) -> None:
@@ -451,7 +452,10 @@ class MessageTrace:
         from rclpy.node import Node
         from rclpy.publisher import Publisher
 
+        from crs_common.ros.node import CountedPublisher
+
         create_subscription, publish = Node.create_subscription, Publisher.publish
+        counted_publish = CountedPublisher.publish
         takes, publishes = self.takes, self.publishes
 
         def traced_create_subscription(node: Node, msg_type: Any, topic: str, callback: Any, *args: Any,
@@ -474,13 +478,27 @@ class MessageTrace:
 
             return create_subscription(node, msg_type, topic, traced, *args, **kwargs)  # type: ignore[arg-type]
 
+        counted = [0]  # inside CountedPublisher.publish: its message is recorded there, not again by Publisher.publish
+
         def traced_publish(pub: Publisher, msg: Any) -> None:
             before = time.time_ns()
             publish(pub, msg)
+            if not counted[0]:
+                publishes.append((pub.topic_name, _msg_stamp(msg), before, time.time_ns()))
+
+        def traced_counted_publish(pub: CountedPublisher[Any], msg: Any) -> None:
+            before = time.time_ns()
+            counted[0] += 1
+            try:
+                counted_publish(pub, msg)
+            finally:
+                counted[0] -= 1
             publishes.append((pub.topic_name, _msg_stamp(msg), before, time.time_ns()))
 
         Node.create_subscription = traced_create_subscription  # type: ignore[method-assign,assignment]
         Publisher.publish = traced_publish  # type: ignore[method-assign,assignment]
+        # the graph nodes publish through CountedPublisher, which calls the publisher's handle itself (s7-graph)
+        CountedPublisher.publish = traced_counted_publish  # type: ignore[method-assign]
         import gc
 
         started = [0]
@@ -633,6 +651,11 @@ def print_cprofile(directory: Path, names: list[str], frames: int, top: int) -> 
                   f"{Path(file).name}:{line}({func})")
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM as SIGINT: KeyboardInterrupt in the main thread, so that ``main``'s finally stops the children."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def stop_processes(procs: dict[str, subprocess.Popen[bytes]]) -> dict[str, int | None]:
     for p in procs.values():
         if p.poll() is None:
@@ -653,6 +676,7 @@ class Probe:
     def __init__(self, rate: float, executor: str = "events") -> None:
         import rclpy
         from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import Float64MultiArray
 
         import crs_common.ros.conversions as rc
@@ -664,7 +688,10 @@ class Probe:
         self.rc, self.itf = rc, itf
         self.period_ns = round(1e9 / rate)
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # no rclpy signal handlers: SIGINT/SIGTERM raise KeyboardInterrupt in main() (see _interrupt), whose finally
+        # stops the six chain processes (rclpy's handlers only shut the context down: the script went on, or died
+        # on SIGTERM, and left its children running)
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("latency_probe", context=self.context)
         scenario = load_scenario()
         self.q = np.asarray(scenario.initial_joint_positions, dtype=float)
@@ -848,6 +875,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"{args.rate}")
 
     load = os.getloadavg()
+    signal.signal(signal.SIGTERM, _interrupt)  # SIGINT raises KeyboardInterrupt already
     with tempfile.TemporaryDirectory(prefix="bench_latency_") as tmp_name:
         tmp = Path(tmp_name)
         procs = start_processes(tmp, args)

@@ -1,8 +1,11 @@
 """The graph benchmarks run (on small sizes) and report what they measured; speed itself is not asserted."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -197,3 +200,50 @@ def test_latency_trace_records_every_hop_of_every_answered_frame(tmp_path):
 def test_latency_trace_needs_the_lean_probe():
     done = run("bench_latency.py", "--trace", "/nonexistent", "--probe-executor", "events")
     assert done.returncode == 2 and "--trace: expected --probe-executor lean, got events" in done.stderr
+
+
+def _children(pid: int) -> set[int]:
+    """The live child processes of ``pid`` (Linux: /proc/PID/task/*/children)."""
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found |= {int(c) for c in (task / "children").read_text().split()}
+        except OSError:
+            pass
+    return found
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads the process tree from /proc")
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_latency_benchmark_stopped_by_a_signal_stops_its_chain_processes(signum):
+    """SIGTERM or SIGINT while the chains run: the script exits and none of its six chain processes is left."""
+    proc = subprocess.Popen([sys.executable, str(SCRIPTS / "bench_latency.py"), "--frames", "100000", "--rate", "50"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    children: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while len(children) < 6:  # the three nodes and the three relay stages
+            assert proc.poll() is None and time.monotonic() < deadline, f"children {children}"
+            time.sleep(0.2)
+            children = _children(proc.pid)
+        time.sleep(3.0)  # into the probe's run (its context made, warm-up blocks under way): any moment will do
+        proc.send_signal(signum)
+        out, _ = proc.communicate(timeout=90)
+        left = {pid for pid in children if _running(pid)}
+        assert not left, f"chain processes left running: {left}\n{out[-2000:]}"
+        assert proc.returncode != 0, out[-2000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for pid in children:  # a failed run leaves nothing behind either
+            if _running(pid):
+                os.kill(pid, signal.SIGKILL)
