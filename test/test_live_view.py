@@ -103,10 +103,20 @@ class Client:
         self.server_info: dict[str, Any] | None = None
 
     def poll(self, timeout: float = 0.02) -> None:
-        try:
-            frame = self.ws.recv(timeout=timeout)
-        except TimeoutError:
-            return
+        """Read every frame that has come (waiting up to ``timeout`` for the first), as a viewer reads. A client
+        that read one frame per graph tick fell behind the frames a tick sends it; the server then keeps a full
+        queue for it and drops the oldest messages (the SDK's ``message_backlog_size``), and in one CI run under
+        load no marker array got through in 60 s while 4,532 joint states did."""
+        wait = timeout
+        while True:
+            try:
+                frame = self.ws.recv(timeout=wait)
+            except TimeoutError:
+                return
+            wait = 0.0
+            self._handle(frame)
+
+    def _handle(self, frame: str | bytes) -> None:
         if isinstance(frame, str):
             msg = json.loads(frame)
             if msg["op"] == "serverInfo":
