@@ -4,7 +4,8 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import pytest
 import rclpy
@@ -12,7 +13,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import String
 
-from crs_common.ros.node import GraphNode
+from crs_common.ros.node import CountedPublisher, GraphNode
 
 pytestmark = pytest.mark.ros
 
@@ -24,6 +25,27 @@ def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], 
             return False
         executor.spin_once(timeout_sec=0.05)
     return True
+
+
+@contextmanager
+def _loopback() -> Iterator[tuple[SingleThreadedExecutor, GraphNode, CountedPublisher[String], list[str]]]:
+    """A GraphNode on a context of its own whose counted subscription collects (into the list) what its counted
+    publisher on the same topic sends; the executor spins it, and everything is torn down after."""
+    context = Context()
+    rclpy.init(args=[], context=context)
+    executor = SingleThreadedExecutor(context=context)
+    node = GraphNode("counting_publisher", (), context=context)
+    try:
+        executor.add_node(node)
+        got: list[str] = []
+        node.counted_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
+        pub = node.counted_publisher(String, "/counting_test", 10)
+        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+        yield executor, node, pub, got
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def test_messages_sent_before_the_last_match_are_counted_apart() -> None:
@@ -66,16 +88,7 @@ def test_bytes_and_objects_publish_alike_and_a_wrong_type_is_refused() -> None:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Int32
 
-    context = Context()
-    rclpy.init(args=[], context=context)
-    executor = SingleThreadedExecutor(context=context)
-    node = GraphNode("counting_publisher", (), context=context)
-    try:
-        executor.add_node(node)
-        got: list[str] = []
-        node.counted_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
-        pub = node.counted_publisher(String, "/counting_test", 10)
-        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+    with _loopback() as (executor, node, pub, got):
         pub.publish(String(data="object"))
         pub.publish(serialize_message(String(data="bytes")))
         assert spin_until(executor, lambda: len(got) == 2)
@@ -83,10 +96,6 @@ def test_bytes_and_objects_publish_alike_and_a_wrong_type_is_refused() -> None:
         with pytest.raises(TypeError, match=r"Expected .*String.*, got .*Int32"):
             pub.publish(Int32(data=1))  # type: ignore[arg-type]
         assert node.published["/counting_test"] == 2 and node.received["/counting_test"] == 2
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def test_the_ledger_is_told_once_when_the_last_delivery_owed_is_done() -> None:
@@ -94,16 +103,7 @@ def test_the_ledger_is_told_once_when_the_last_delivery_owed_is_done() -> None:
     (the in-process graph's EventsExecutor spin stops there)."""
     from crs_common.ros.node import DeliveryLedger
 
-    context = Context()
-    rclpy.init(args=[], context=context)
-    executor = SingleThreadedExecutor(context=context)
-    node = GraphNode("counting_publisher", (), context=context)
-    try:
-        executor.add_node(node)
-        got: list[str] = []
-        node.counted_subscription(String, "/counting_test", lambda m: got.append(m.data), 10)
-        pub = node.counted_publisher(String, "/counting_test", 10)
-        assert spin_until(executor, lambda: pub.publisher.get_subscription_count() == 1)
+    with _loopback() as (executor, node, pub, got):
         ledger = DeliveryLedger()
         ledger.fanout = {"/counting_test": 1}
         node.ledger = ledger
@@ -117,7 +117,3 @@ def test_the_ledger_is_told_once_when_the_last_delivery_owed_is_done() -> None:
         pub.publish(String(data="d"))
         assert spin_until(executor, lambda: len(got) == 4)
         assert seen == [(0, 3), (0, 4)] and ledger.surplus is None
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
