@@ -189,9 +189,13 @@ def profile_callbacks(calls: int, top: int) -> int:
     def call_estimator(k: int) -> None:
         estimator._on_features(with_stamp(features, stamp(k)))
 
+    entry: list[float] = []  # where a case's critical path begins, if not at its call (the controller's joint state)
+
     def call_controller(k: int) -> None:
         controller._on_estimate(with_stamp(estimate, stamp(k)))
-        controller._on_joint_state(with_stamp(joints, stamp(k) + JOINT_STATE_OFFSET_NS))
+        data = with_stamp(joints, stamp(k) + JOINT_STATE_OFFSET_NS)
+        entry.append(time.perf_counter())
+        controller._on_joint_state(data)
 
     def call_relay(k: int) -> None:
         msg = rc.T_to_pose_stamped(T_base_camera, stamp(k), itf.CAMERA_POSE.frame_id)
@@ -202,20 +206,42 @@ def profile_callbacks(calls: int, top: int) -> int:
     cases = {"relay stage 1 (baseline)": call_relay, "vision_sim _on_camera_pose": call_vision,
              "pose_estimator _on_features": call_estimator,
              "pbvs_controller _on_estimate + _on_joint_state": call_controller}  # fmt: skip
-    medians = {}
+    # the critical publish of each stage: the message the next hop of the chain waits for
+    critical = {"relay stage 1 (baseline)": relay_pub, "vision_sim _on_camera_pose": vision._pub_features,
+                "pose_estimator _on_features": estimator._pub_pose,
+                "pbvs_controller _on_estimate + _on_joint_state": controller._pub_command}  # fmt: skip
+    medians, to_critical = {}, {}
     for name, fn in cases.items():
         for k in range(20):  # warm-up
             fn(k)
-        times = []
-        for k in range(calls):
-            t = time.perf_counter()
-            fn(1000 + k)
-            times.append(time.perf_counter() - t)
+        times, splits = [], []
+        pub = critical[name]
+        publish = pub.publish
+        marks: list[float] = []
+
+        def marked(msg: Any, publish: Any = publish, marks: list[float] = marks) -> None:
+            marks.append(time.perf_counter())  # the critical publish begins (the next hop's message is ready)
+            publish(msg)
+
+        pub.publish = marked  # type: ignore[method-assign]
+        try:
+            for k in range(calls):
+                marks.clear()
+                entry.clear()
+                t = time.perf_counter()
+                fn(1000 + k)
+                times.append(time.perf_counter() - t)
+                if marks:
+                    splits.append(marks[-1] - (entry[-1] if entry else t))
+        finally:
+            pub.publish = publish  # type: ignore[method-assign]
         medians[name] = float(np.median(times)) * 1e6
+        to_critical[name] = float(np.median(splits)) * 1e6 if splits else float("nan")
     base = medians["relay stage 1 (baseline)"]
-    print(f"callback cost per call, median of {calls} (load average {os.getloadavg()[0]:.1f}):")
+    print(f"callback cost per call, median of {calls} (load average {os.getloadavg()[0]:.1f}); the critical path: the "
+          f"callback's entry (the controller's: its joint state's) to the publish the next hop waits for:")
     for name, us in medians.items():
-        print(f"  {name:48s} {us:9.1f} us  {us / base:6.1f} x relay")
+        print(f"  {name:48s} {us:9.1f} us  {us / base:6.1f} x relay  (critical path {to_critical[name]:7.1f} us)")
     for name, fn in cases.items():
         if name.startswith("relay"):
             continue
@@ -601,6 +627,55 @@ def frame_paths(trace_dir: Path, chain: Chain) -> dict[int, list[int | None]]:
     return out
 
 
+def hop_percentiles(paths: dict[int, list[int | None]]) -> dict[str, tuple[float, float, int]]:
+    """Per hop of :data:`FRAME_HOPS`: (p50 ms, p99 ms, frames) over the frames whose path has both ends of it."""
+    out: dict[str, tuple[float, float, int]] = {}
+    for i, hop in enumerate(FRAME_HOPS):
+        gaps = [(row[i + 1] - row[i]) * 1e-6 for row in paths.values()  # type: ignore[operator]
+                if row[i] is not None and row[i + 1] is not None]  # fmt: skip
+        if gaps:
+            out[hop] = (float(np.percentile(gaps, 50)), float(np.percentile(gaps, 99)), len(gaps))
+    return out
+
+
+def estimate_delivery_order(trace_dir: Path, chain: Chain) -> tuple[int, int]:
+    """(frames whose estimate DDS delivered to the probe before stage 3, frames seen by both), from the ``--trace``
+    reception timestamps. The estimate is the one message of the chain with two readers, and a writer delivers to
+    its readers one after the other (the order in which it matched them): the reader served second waits for the
+    first one's delivery (and, on two cores, for the process it wakes), so the order must be the same in both
+    chains for their ratio to compare like with like."""
+    from crs_common.ros import interfaces as itf
+
+    topic = chain.prefix + itf.OBJECT_POSE.name
+    stage3 = "pbvs_controller" if chain.prefix == "" else "relay_3"
+    probe, ctl = (json.loads((trace_dir / f"{n}.json").read_text()) for n in ("probe", stage3))
+    at_probe = {stamp: recv for t, stamp, _, recv, _ in probe["takes"] if t == topic}
+    at_stage3 = {stamp: recv for t, stamp, _, recv, _ in ctl["takes"] if t == topic}
+    both = [s for s in chain.measure if s in at_probe and s in at_stage3]
+    return sum(1 for s in both if at_probe[s] <= at_stage3[s]), len(both)
+
+
+def print_hops(trace_dir: Path, chains: list[Chain]) -> dict[str, Any]:
+    """Where a frame's time goes, hop by hop, in each chain (``--trace``): p50 / p99 of each hop side by side, so
+    that the hops where the graph is slower than the relay stand out (a stage's callback hop is its critical path:
+    the take of its input to the publish of the message the next hop waits for). Returns them for the report:
+    per chain, per hop ``{"p50_ms", "p99_ms", "frames"}``, and ``estimate_to_probe_first`` (see
+    :func:`estimate_delivery_order`)."""
+    table = {chain.name: hop_percentiles(frame_paths(trace_dir, chain)) for chain in chains}
+    print("  per hop, p50 / p99 ms (" + " | ".join(c.name for c in chains) + "):")
+    for hop in FRAME_HOPS:
+        cells = [f"{table[c.name][hop][0]:6.3f} / {table[c.name][hop][1]:6.3f}" if hop in table[c.name] else "-"
+                 for c in chains]  # fmt: skip
+        print(f"    {hop:28s} " + " | ".join(cells))
+    report: dict[str, Any] = {}
+    for chain in chains:
+        first, both = estimate_delivery_order(trace_dir, chain)
+        print(f"  {chain.name}: the estimate reached the probe before stage 3 in {first} of {both} frames")
+        hops = {hop: {"p50_ms": p50, "p99_ms": p99, "frames": n} for hop, (p50, p99, n) in table[chain.name].items()}
+        report[chain.name] = {"hops": hops, "estimate_to_probe_first": [first, both]}
+    return report
+
+
 def print_stalls(trace_dir: Path, chain: Chain, stall_ms: float, detail: int = 6) -> None:
     """The frames of ``chain`` answered later than ``stall_ms`` (or not at all), each with the hop of its path
     that took the most time (``--trace``), and the processes' page faults and garbage collections (over 1 ms, in
@@ -934,13 +1009,14 @@ def main(argv: list[str] | None = None) -> int:
     floor_ok = not r["dropped"]
     print(f"  p99 ratio graph / relay: {ratio:.2f} (target <= {args.limit})"
           + ("" if floor_ok else f"  NOT A MEASURE: the relay (the floor) dropped {r['dropped']} frames"))
+    if probe_trace is not None and args.trace is not None:
+        probe_trace.dump(args.trace / "probe.json")
+        report["trace"] = print_hops(args.trace, [probe.chains["graph"], probe.chains["relay"]])
+        for name in ("graph", "relay"):
+            print_stalls(args.trace, probe.chains[name], args.stall_ms)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(report, indent=2) + "\n")
-    if probe_trace is not None and args.trace is not None:
-        probe_trace.dump(args.trace / "probe.json")
-        for name in ("graph", "relay"):
-            print_stalls(args.trace, probe.chains[name], args.stall_ms)
     if args.cprofile is not None:
         names = ["vision_sim", "pose_estimator", "pbvs_controller", "relay_1", "relay_2", "relay_3"]
         print_cprofile(args.cprofile, names, args.frames, top=args.cprofile_top)

@@ -195,6 +195,32 @@ def test_latency_trace_records_every_hop_of_every_answered_frame(tmp_path):
         assert sum(n for h, n in hops.items() if "no record" in h) <= report[chain]["dropped"], (chain, hops)
     lines = [line for line in done.stdout.splitlines() if line.strip().startswith("frame ")]
     assert lines and all(len(line.split("hops (ms): ")[1].split(", ")) == 14 for line in lines)
+    # the per-hop table: every hop of every answered frame, in both chains; a hop's p50 is at most its p99, and the
+    # hops of a frame add up to its path (the median path is no longer than the sum of the hops' p99, plus the
+    # probe's own bookkeeping around its publish and take)
+    for chain in ("graph", "relay"):
+        traced = report["trace"][chain]
+        assert set(traced["hops"]) == set(HOPS), chain
+        answered, frames = report[chain]["answered"], report[chain]["frames"]
+        assert all(answered <= h["frames"] <= frames for h in traced["hops"].values()), (chain, traced)
+        assert all(0 <= h["p50_ms"] <= h["p99_ms"] for h in traced["hops"].values()), (chain, traced)
+        assert report[chain]["p50_ms"] <= sum(h["p99_ms"] for h in traced["hops"].values()) + 1.0
+        first, both = traced["estimate_to_probe_first"]
+        assert answered <= both <= frames and 0 <= first <= both
+
+
+def test_latency_profile_splits_each_callback_at_its_critical_publish():
+    # --profile: each stage's callback timed in-process, with its critical path (entry to the publish the next hop
+    # waits for) split out: measured on every case (a publish that never came would print nan), and within the call
+    import re
+
+    done = run("bench_latency.py", "--profile", "50")
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = re.findall(r"^  (\S.*?)\s+([\d.]+) us .*critical path\s+([\d.]+|nan) us\)$", done.stdout, re.MULTILINE)
+    assert [name for name, _, _ in rows] == ["relay stage 1 (baseline)", "vision_sim _on_camera_pose",
+                                             "pose_estimator _on_features",
+                                             "pbvs_controller _on_estimate + _on_joint_state"], done.stdout  # fmt: skip
+    assert all(0 < float(critical) < float(total) for _, total, critical in rows), rows
 
 
 def test_latency_trace_needs_the_lean_probe():
