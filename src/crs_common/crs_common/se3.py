@@ -248,13 +248,19 @@ def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
     scipy's ``Rotation.from_matrix(R).as_quat()`` in closed form (:func:`quaternion_values`, same branch
     and sign); a rotation block not orthonormal to 1e-12 goes through scipy, which projects it first.
     """
-    T = check_transform(T_a_b)
-    rows = T[:3, :3].ravel().tolist()
-    if not _orthonormal_exact(*rows):
-        return np.asarray(_rotation().from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
-    x, y, z, w = quaternion_values(*rows)
+    return np.array(position_quaternion_xyzw(T_a_b)[1])
+
+
+def position_quaternion_xyzw(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
+    """The translation (x, y, z) m and the unit quaternion (x, y, z, w) of ``T_a_b``, as Python floats: what a
+    ``geometry_msgs/Pose`` holds (the quaternion of :func:`quaternion_xyzw`; the transform checked once)."""
+    T, rows = check_transform_rows(T_a_b)
+    (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = rows
+    if not _orthonormal_exact(r00, r01, r02, r10, r11, r12, r20, r21, r22):
+        return [tx, ty, tz], np.asarray(_rotation().from_matrix(T[:3, :3]).as_quat(), dtype=np.float64).tolist()
+    x, y, z, w = quaternion_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
     n = math.sqrt(x * x + y * y + z * z + w * w)
-    return np.array([x / n, y / n, z / n, w / n])
+    return [tx, ty, tz], [x / n, y / n, z / n, w / n]
 
 
 def _plain_floats(value: object, n: int) -> list[float] | None:
@@ -272,6 +278,36 @@ def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> Flo
 
     The rotation of the normalised quaternion in closed form (as scipy's ``Rotation.from_quat().as_matrix()``).
     """
+    (r00, r01, r02, r10, r11, r12, r20, r21, r22), (tx, ty, tz) = _rotation_translation(position, quat_xyzw)
+    return np.array(
+        [
+            [r00, r01, r02, tx],
+            [r10, r11, r12, ty],
+            [r20, r21, r22, tz],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def T_inverse_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
+    """``T_b_a = inv(T_a_b)`` from the position (3,) and quaternion (x, y, z, w) of ``T_a_b``: ``[R^T, -R^T t]``
+    with R that of :func:`T_from_position_quaternion` (the same checks), in closed form on floats."""
+    (r00, r01, r02, r10, r11, r12, r20, r21, r22), (tx, ty, tz) = _rotation_translation(position, quat_xyzw)
+    return np.array(
+        [
+            [r00, r10, r20, -(r00 * tx + r10 * ty + r20 * tz)],
+            [r01, r11, r21, -(r01 * tx + r11 * ty + r21 * tz)],
+            [r02, r12, r22, -(r02 * tx + r12 * ty + r22 * tz)],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def _rotation_translation(
+    position: ArrayLike, quat_xyzw: ArrayLike
+) -> tuple[tuple[float, float, float, float, float, float, float, float, float], tuple[float, float, float]]:
+    """The rotation (row-major entries) of the normalised quaternion and the translation, checked (finite, the
+    quaternion not zero), as Python floats."""
     q = _plain_floats(quat_xyzw, 4)  # message fields: checked without NumPy
     t = _plain_floats(position, 3)
     if q is None or t is None:
@@ -284,14 +320,12 @@ def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> Flo
         raise TransformError(f"quaternion (x, y, z, w): expected a non-zero quaternion, got {[x, y, z, w]}")
     x, y, z, w = x / norm, y / norm, z / norm, w / norm
     xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, w * x, w * y, w * z
-    return np.array(
-        [
-            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), tx],
-            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), ty],
-            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), tz],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    rotation = (
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+    )  # fmt: skip
+    return rotation, (tx, ty, tz)
 
 
 def project_to_so3(M: ArrayLike) -> FloatArray:

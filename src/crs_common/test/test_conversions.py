@@ -52,6 +52,27 @@ def test_bad_pose_messages_raise() -> None:
         rc.T_to_pose_msg(np.diag([1.0, 1.0, -1.0, 1.0]))  # a reflection is not a pose
 
 
+def test_pose_fields_to_T_inverse_inverts_the_pose_message() -> None:
+    # a serialised pose's fields -> inv(T_a_b): the rigid inverse of pose_fields_to_T to rounding, and the same
+    # errors for the same bad fields
+    from rclpy.serialization import serialize_message
+
+    from crs_common.se3 import inverse
+
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        T_a_b = _random_T(rng)
+        _, position, quaternion = rc.pose_stamped_cdr_fields(serialize_message(rc.T_to_pose_stamped(T_a_b, 0, "a")))
+        np.testing.assert_allclose(rc.pose_fields_to_T_inverse(position, quaternion),
+                                   inverse(rc.pose_fields_to_T(position, quaternion)), rtol=0, atol=1e-14)  # fmt: skip
+        np.testing.assert_allclose(rc.pose_fields_to_T_inverse(position, quaternion) @ T_a_b, np.eye(4), atol=1e-12)
+    for position, quaternion, match in (((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), "non-zero quaternion"),
+                                        ((float("nan"), 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), "finite")):  # fmt: skip
+        for convert in (rc.pose_fields_to_T, rc.pose_fields_to_T_inverse):
+            with pytest.raises(rc.ConversionError, match=match):
+                convert(position, quaternion)
+
+
 def test_stamps_are_exact_in_nanoseconds() -> None:
     for ns in (0, 1, 999_999_999, 1_000_000_000, 1_797_140_683_986_556_703):
         assert rc.stamp_to_ns(rc.ns_to_stamp(ns)) == ns

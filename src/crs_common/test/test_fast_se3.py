@@ -159,6 +159,46 @@ def test_quaternions_equal_scipys_both_ways():
         T_from_position_quaternion([0, 0], [0, 0, 0, 1])
 
 
+def test_inverse_from_position_quaternion_is_the_inverse_of_the_pose():
+    # the closed form [R^T, -R^T t] against numpy's general inverse and the rigid inverse of the same pose, over
+    # random (non-unit) quaternions and positions; the same checks as T_from_position_quaternion
+    from crs_common.se3 import T_from_position_quaternion, T_inverse_from_position_quaternion, inverse
+
+    for _ in range(N):
+        position, quaternion = RNG.normal(size=3) * RNG.uniform(0.01, 10.0), RNG.normal(size=4)
+        T_a_b = T_from_position_quaternion(position.tolist(), quaternion.tolist())
+        T_b_a = T_inverse_from_position_quaternion(position.tolist(), quaternion.tolist())
+        np.testing.assert_allclose(T_b_a, np.linalg.inv(T_a_b), rtol=0, atol=1e-14 * (1 + np.abs(position).max()))
+        np.testing.assert_allclose(T_b_a, inverse(T_a_b), rtol=0, atol=4e-15 * (1 + np.abs(position).max()))
+        np.testing.assert_allclose(T_b_a @ T_a_b, np.eye(4), rtol=0, atol=1e-14 * (1 + np.abs(position).max()))
+        assert np.array_equal(T_b_a[:3, :3], T_a_b[:3, :3].T)  # the very floats of the rotation, transposed
+        np.testing.assert_array_equal(T_inverse_from_position_quaternion(position, quaternion), T_b_a)  # arrays too
+    with pytest.raises(TransformError, match="non-zero quaternion"):
+        T_inverse_from_position_quaternion([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(TransformError, match="translation"):
+        T_inverse_from_position_quaternion([0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    with pytest.raises(TransformError, match="finite"):
+        T_inverse_from_position_quaternion([0.0, math.nan, 0.0], [0.0, 0.0, 0.0, 1.0])
+
+
+def test_position_quaternion_is_the_translation_and_quaternion_xyzw():
+    # the pose message's fields of a transform: its translation and, to the bit, the quaternion of quaternion_xyzw
+    # (scipy's, to rounding), also for a block not orthonormal to 1e-12 (scipy's projection); the same checks
+    from crs_common.se3 import position_quaternion_xyzw, quaternion_xyzw
+
+    for R in [*random_rotations(N), *special_rotations(), Rotation.random(random_state=RNG).as_matrix() * (1 + 1e-10)]:
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = RNG.normal(size=3)
+        position, quaternion = position_quaternion_xyzw(T)
+        assert position == T[:3, 3].tolist() and all(type(v) is float for v in (*position, *quaternion))
+        assert quaternion == quaternion_xyzw(T).tolist()
+        np.testing.assert_allclose(quaternion, Rotation.from_matrix(R).as_quat(), atol=1e-15)
+    T[3, 3] = 2.0
+    with pytest.raises(TransformError, match="last row"):
+        position_quaternion_xyzw(T)
+
+
 def test_check_transform_fast_path_decides_as_the_full_checks():
     """A float64 (4, 4) array takes the float-only path; a list of the same numbers the full checks: same verdicts,
     also for NaN and infinity anywhere (each falls back to the full checks and their message)."""

@@ -44,7 +44,7 @@ from crs_common.ros import interfaces as itf
 from crs_common.ros.cdr_write import with_stamp
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import euler_to_T, inverse
+from crs_common.se3 import euler_to_T
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
@@ -234,12 +234,12 @@ class VisionSimNode(GraphNode):
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
         try:
-            T_base_camera = rc.pose_fields_to_T(position, quaternion)
+            T_camera_base = rc.pose_fields_to_T_inverse(position, quaternion)  # inv(T_base_camera), closed form
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
         cfg = self.config
-        T_camera_object = inverse(T_base_camera, check=False) @ cfg.T_base_object  # a unit quaternion's: proper
+        T_camera_object = T_camera_base @ cfg.T_base_object  # a unit quaternion's: proper
         uv = self._projector.project(T_camera_object)  # = image_features(...) with the node's generator
         self.frames += 1
         frame = self.injector.apply(uv)

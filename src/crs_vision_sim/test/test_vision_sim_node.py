@@ -129,7 +129,7 @@ def test_features_are_image_features_of_one_stream_across_parameter_changes(harn
         stamp = 40_000_000 * k
         cdr = serialize_message(rc.T_to_pose_stamped(T_base_camera, stamp, "base_link"))
         _, position, quaternion = rc.pose_stamped_cdr_fields(cdr)  # the node's pose, to the bit
-        T_camera_object = inverse(rc.pose_fields_to_T(position, quaternion), check=False) @ euler_to_T(OBJECT_POSE)
+        T_camera_object = rc.pose_fields_to_T_inverse(position, quaternion) @ euler_to_T(OBJECT_POSE)
         expected = image_features(harness.node.config.camera, T_camera_object, CUBE_POINTS, model, noise, rng)
         harness.pose(T_base_camera, stamp)
         got = np.array([(p.x, p.y) for p in harness.features[-1].polygon.points], dtype=np.float32)

@@ -38,10 +38,12 @@ from std_msgs.msg import Float64MultiArray, Header
 
 from crs_common.se3 import (
     T_from_position_quaternion,
+    T_inverse_from_position_quaternion,
     TransformError,
     check_transform,
     euler_rate_matrix,
     euler_zyx,
+    position_quaternion_xyzw,
     quaternion_xyzw,
 )
 from crs_common.validation import CrsValueError, FloatArray, as_float_array
@@ -137,6 +139,15 @@ def pose_fields_to_T(position: Sequence[float], quaternion_xyzw: Sequence[float]
         raise ConversionError(f"pose message: {exc}") from exc
 
 
+def pose_fields_to_T_inverse(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> FloatArray:
+    """``inv(T_a_b)`` of a pose's position and orientation, in closed form (what ``inverse(pose_fields_to_T(...))``
+    gives, to rounding); the same checks and errors as :func:`pose_fields_to_T`."""
+    try:
+        return T_inverse_from_position_quaternion(position, quaternion_xyzw)
+    except (TransformError, CrsValueError) as exc:
+        raise ConversionError(f"pose message: {exc}") from exc
+
+
 def _peek_error(exc: cdr_peek.CdrPeekError) -> ConversionError:
     return ConversionError(f"serialised message: {exc}")
 
@@ -156,12 +167,11 @@ def pose_stamped_cdr_to_T(data: bytes) -> tuple[int, FloatArray]:
 
 
 def _pose_fields(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
-    """(position, quaternion x y z w) of a rigid ``T_a_b`` (checked once, by :func:`quaternion_xyzw`)."""
+    """(position, quaternion x y z w) of a rigid ``T_a_b`` (checked once, by :func:`position_quaternion_xyzw`)."""
     try:
-        quaternion = quaternion_xyzw(T_a_b).tolist()
+        return position_quaternion_xyzw(T_a_b)
     except TransformError as exc:
         raise ConversionError(str(exc)) from exc
-    return np.asarray(T_a_b, dtype=np.float64)[:3, 3].tolist(), quaternion
 
 
 def T_to_pose_stamped_cdr(T_a_b: ArrayLike, stamp_ns: int, frame_id: str) -> bytes:
