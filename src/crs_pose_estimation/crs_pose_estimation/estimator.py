@@ -29,6 +29,7 @@ frame is just rejected; a single outlier point is left out by the per-point gate
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -93,6 +94,11 @@ class PoseEstimator(Protocol):
 
     def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate: ...
 
+    def estimate_pose(self, image_points: ArrayLike, stamp: float) -> tuple[FloatArray, Callable[[], PoseEstimate]]:
+        """:meth:`estimate` in two steps: the pose now, the rest of the estimate (what only diagnostics need) when
+        the returned function is called; see :meth:`SingleFrameEstimator.estimate_pose`."""
+        ...
+
     def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None: ...
 
 
@@ -155,6 +161,29 @@ class SingleFrameEstimator:
 
     def reset(self, T_camera_object: ArrayLike | None = None, stamp: float | None = None) -> None:
         """No state to reset."""
+
+    def estimate_pose(self, image_points: ArrayLike, stamp: float) -> tuple[FloatArray, Callable[[], PoseEstimate]]:
+        """:meth:`estimate` in two steps, for a caller that has a use for the pose before the rest (a node that
+        publishes it): ``T_camera_object`` (the same floats as :meth:`estimate`'s, every failure raised here) and a
+        function that returns the whole :class:`PoseEstimate`. For POSIT the reprojection RMS (and so the flag) is
+        left to that function (eq. (2) by :func:`.geometry.project_pixels`, equal to POSIT's own to rounding); the
+        other estimators solve everything at once."""
+        if self.name != "posit":
+            est = self.estimate(image_points, stamp)
+            return est.T_camera_object, lambda: est
+        s = _check_stamp(stamp)
+        r = posit_solve(self.object_points, image_points, self.camera, tolerance=self.tolerance,
+                        max_iterations=self.max_iterations, diagnostics=False)  # fmt: skip
+        T = r.T_camera_object
+
+        def finish() -> PoseEstimate:
+            uv, visible = usable_mask(image_points, len(self.object_points))
+            pixels, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[visible], self.camera)
+            rms = math.sqrt(float(np.mean(np.sum((pixels - uv[visible]) ** 2, axis=1))))
+            flagged, message = _flag(rms, self.flag_reprojection_px)
+            return PoseEstimate(T, s, self.name, r.n_points, r.iterations, rms, None, None, flagged, message)
+
+        return T, finish
 
     def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
         s = _check_stamp(stamp)
@@ -277,6 +306,11 @@ class EkfEstimator:
                 f"{self.flag_reprojection_px:g} px (outlier frame?)"
             )
         return self._initialise(image_points, stamp, reason, rr)
+
+    def estimate_pose(self, image_points: ArrayLike, stamp: float) -> tuple[FloatArray, Callable[[], PoseEstimate]]:
+        """:meth:`estimate` as :meth:`SingleFrameEstimator.estimate_pose` returns it (the EKF's update is one step)."""
+        est = self.estimate(image_points, stamp)
+        return est.T_camera_object, lambda: est
 
     def estimate(self, image_points: ArrayLike, stamp: float) -> PoseEstimate:
         s = _check_stamp(stamp)

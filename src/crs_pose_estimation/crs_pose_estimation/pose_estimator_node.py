@@ -163,13 +163,15 @@ class PoseEstimatorNode(GraphNode):
         try:
             image_points = rc.coords_to_features(coords)
             estimator = self._current_estimator(stamp)
-            est = estimator.estimate(image_points, stamp * 1e-9)
+            T_camera_object, finish = estimator.estimate_pose(image_points, stamp * 1e-9)
         except (EstimationError, rc.ConversionError) as exc:
             self._fail(stamp, self.config.estimator, str(exc))
             return
-        T_camera_object = np.asarray(est.T_camera_object, dtype=np.float64)
-        self._last_estimate = (T_camera_object, stamp * 1e-9)
+        T_camera_object = np.asarray(T_camera_object, dtype=np.float64)
         self._pub_pose.publish(rc.T_to_pose_stamped_cdr(T_camera_object, stamp, itf.OBJECT_POSE.frame_id))
+        # the controller waits for the pose alone: the rest of the estimate (the reprojection RMS, the flag) after it
+        self._last_estimate = (T_camera_object, stamp * 1e-9)
+        est = finish()
         if est.covariance is not None:  # over [x y z phi alpha psi]; the message wants fixed-axis rotations
             covariance = est.covariance_fixed_axes  # the EKF's own (also defined at gimbal lock), else converted
             if covariance is None:

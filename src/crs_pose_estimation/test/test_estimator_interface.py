@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import cv2
 import numpy as np
@@ -151,3 +152,50 @@ def test_pose_jacobian_matches_finite_differences_of_the_camera_projection() -> 
             up = CAM.project(P_O @ R_p.T + T[:3, 3] + d[:3]).ravel()
             um = CAM.project(P_O @ R_m.T + T[:3, 3] - d[:3]).ravel()
             assert np.allclose(J[:, k], (up - um) / (2 * h), rtol=1e-5, atol=1e-3)
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_estimate_pose_is_estimate_in_two_steps(name: str) -> None:
+    # the pose of estimate_pose is estimate's, to the bit; the estimate its function returns is estimate's (the
+    # reprojection RMS to rounding: POSIT's is left to eq. (2) by project_pixels), over noisy images with hidden
+    # points and outliers (flagged or not), and every failure is raised by the first step, as by estimate
+    rng = np.random.default_rng(12)
+    one, two = make_estimator(name, CAM, P_O), make_estimator(name, CAM, P_O)
+    flagged = failed = 0
+    for k in range(60):
+        T = random_pose(rng, CAM, depth_range=(0.4, 0.9))
+        uv = image_features(CAM, T, P_O, pixel_noise=0.5, rng=rng)
+        if k % 3 == 1:
+            uv[rng.integers(8)] += rng.normal(scale=40.0, size=2)  # an outlier: flagged where not gated out
+        if k % 4 == 2:
+            uv[rng.choice(8, size=2, replace=False)] = np.nan  # hidden points
+        stamp = 0.1 * k
+        if name == "ekf":  # initialised from this image (posit_ransac, then the covariance) in both
+            one.reset()
+            two.reset()
+        try:
+            ref = one.estimate(uv, stamp)
+        except EstimationError as exc:  # e.g. POSIT not converging on an outlier: the same error from step one
+            with pytest.raises(type(exc), match=re.escape(str(exc))):
+                two.estimate_pose(uv, stamp)
+            failed += 1
+            continue
+        T_camera_object, finish = two.estimate_pose(uv, stamp)
+        np.testing.assert_array_equal(T_camera_object, ref.T_camera_object)
+        got = finish()
+        np.testing.assert_array_equal(got.T_camera_object, ref.T_camera_object)
+        assert got.reprojection_rms == pytest.approx(ref.reprojection_rms, rel=1e-9, abs=1e-12)
+        assert (got.stamp, got.estimator, got.n_points, got.iterations, got.flagged) == (
+            ref.stamp, ref.estimator, ref.n_points, ref.iterations, ref.flagged)  # fmt: skip
+        assert got.message == ref.message and got.n_inliers == ref.n_inliers
+        flagged += ref.flagged
+    if name in ("posit", "posit_refined", "epnp"):
+        assert flagged > 0  # the flag was compared both ways
+    assert failed < 20
+    for bad in (np.full((8, 2), np.nan), np.zeros((5, 2))):
+        with pytest.raises(EstimationError) as expected:
+            one.estimate(bad, 0.0)
+        with pytest.raises(type(expected.value), match=re.escape(str(expected.value))):
+            two.estimate_pose(bad, 0.0)
+    with pytest.raises(EstimationError, match="stamp"):
+        two.estimate_pose(image_features(CAM, random_pose(rng, CAM), P_O), math.inf)
