@@ -112,6 +112,28 @@ def _check_stamp(stamp: float) -> float:
     return s
 
 
+def _reprojection_rms(
+    T_camera_object: FloatArray, object_rows: list[list[float]], image_rows: list[list[float]], camera: PinholeCamera
+) -> float:
+    """RMS (px) over the visible points (NaN rows skipped) of the pixels of eq. (2) from ``T_camera_object`` minus
+    the image points: POSIT's own reprojection RMS (``posit_solve(diagnostics=True)``), the same operations on
+    floats in the same order, for a pose it returned (so every depth is above the camera's minimum)."""
+    (r00, r01, r02, x0), (r10, r11, r12, y0), (r20, r21, r22, z0), _ = T_camera_object.tolist()
+    u0, v0 = camera.principal_point
+    fx, fy = camera.fx, camera.fy
+    sq = 0.0
+    n = 0
+    for (px, py, pz), (u, v) in zip(object_rows, image_rows, strict=True):
+        if u != u:  # NaN: not visible
+            continue
+        zc = r20 * px + r21 * py + r22 * pz + z0
+        du = u0 + fx * ((r00 * px + r01 * py + r02 * pz + x0) / zc) - u
+        dv = v0 + fy * ((r10 * px + r11 * py + r12 * pz + y0) / zc) - v
+        sq += du * du + dv * dv
+        n += 1
+    return math.sqrt(sq / n)
+
+
 def _flag(rms: float, threshold: float) -> tuple[bool, str]:
     if rms > threshold:
         return True, f"reprojection rms {rms:.3g} px above {threshold:g} px (outlier or wrong correspondence?)"
@@ -148,6 +170,7 @@ class SingleFrameEstimator:
         self.name = name
         self.camera = camera
         self.object_points = check_object_points(object_points)
+        self._object_rows: list[list[float]] = self.object_points.tolist()
         self.tolerance = o.tolerance
         self.max_iterations = o.max_iterations
         self.refine_iterations = o.refine_iterations
@@ -166,8 +189,7 @@ class SingleFrameEstimator:
         """:meth:`estimate` in two steps, for a caller that has a use for the pose before the rest (a node that
         publishes it): ``T_camera_object`` (the same floats as :meth:`estimate`'s, every failure raised here) and a
         function that returns the whole :class:`PoseEstimate`. For POSIT the reprojection RMS (and so the flag) is
-        left to that function (eq. (2) by :func:`.geometry.project_pixels`, equal to POSIT's own to rounding); the
-        other estimators solve everything at once."""
+        left to that function (:func:`_reprojection_rms`); the other estimators solve everything at once."""
         if self.name != "posit":
             est = self.estimate(image_points, stamp)
             return est.T_camera_object, lambda: est
@@ -177,9 +199,7 @@ class SingleFrameEstimator:
         T = r.T_camera_object
 
         def finish() -> PoseEstimate:
-            uv, visible = usable_mask(image_points, len(self.object_points))
-            pixels, _ = project_pixels(T[:3, :3], T[:3, 3], self.object_points[visible], self.camera)
-            rms = math.sqrt(float(np.mean(np.sum((pixels - uv[visible]) ** 2, axis=1))))
+            rms = _reprojection_rms(T, self._object_rows, np.asarray(image_points).tolist(), self.camera)
             flagged, message = _flag(rms, self.flag_reprojection_px)
             return PoseEstimate(T, s, self.name, r.n_points, r.iterations, rms, None, None, flagged, message)
 

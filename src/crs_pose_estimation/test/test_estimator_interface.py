@@ -156,9 +156,9 @@ def test_pose_jacobian_matches_finite_differences_of_the_camera_projection() -> 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 def test_estimate_pose_is_estimate_in_two_steps(name: str) -> None:
-    # the pose of estimate_pose is estimate's, to the bit; the estimate its function returns is estimate's (the
-    # reprojection RMS to rounding: POSIT's is left to eq. (2) by project_pixels), over noisy images with hidden
-    # points and outliers (flagged or not), and every failure is raised by the first step, as by estimate
+    # the pose of estimate_pose is estimate's, to the bit, and so is the estimate its function returns (POSIT's
+    # reprojection RMS computed there, after the pose), over noisy images with hidden points and outliers (flagged
+    # or not); every failure is raised by the first step, as by estimate
     rng = np.random.default_rng(12)
     one, two = make_estimator(name, CAM, P_O), make_estimator(name, CAM, P_O)
     flagged = failed = 0
@@ -184,9 +184,8 @@ def test_estimate_pose_is_estimate_in_two_steps(name: str) -> None:
         np.testing.assert_array_equal(T_camera_object, ref.T_camera_object)
         got = finish()
         np.testing.assert_array_equal(got.T_camera_object, ref.T_camera_object)
-        assert got.reprojection_rms == pytest.approx(ref.reprojection_rms, rel=1e-9, abs=1e-12)
-        assert (got.stamp, got.estimator, got.n_points, got.iterations, got.flagged) == (
-            ref.stamp, ref.estimator, ref.n_points, ref.iterations, ref.flagged)  # fmt: skip
+        assert (got.stamp, got.estimator, got.n_points, got.iterations, got.reprojection_rms, got.flagged) == (
+            ref.stamp, ref.estimator, ref.n_points, ref.iterations, ref.reprojection_rms, ref.flagged)  # fmt: skip
         assert got.message == ref.message and got.n_inliers == ref.n_inliers
         flagged += ref.flagged
     if name in ("posit", "posit_refined", "epnp"):
