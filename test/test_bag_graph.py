@@ -109,3 +109,42 @@ def test_posit_run_reestimated_into_the_original_topics(tmp_path: Path) -> None:
     with open_bag(tmp_path / "replaced") as out:
         assert [m.data for m in out.messages(["/object_pose"])] == published["/object_pose"]
         assert [m.data for m in out.messages(["/camera/features"])] == published["/camera/features"]
+
+
+def _mcap_messages(bag: Path) -> dict[str, list[tuple[int, int, int, bytes]]]:
+    """Per topic: (sequence, log time, publish time, data) of every message, read by the mcap library itself."""
+    out: dict[str, list[tuple[int, int, int, bytes]]] = {}
+    with (bag / f"{bag.name}_0.mcap").open("rb") as f:
+        for _, channel, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((m.sequence, m.log_time, m.publish_time, m.data))
+    return out
+
+
+def test_held_taps_make_the_bag_of_immediate_writes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The graph's recorder holds each tick's messages and writes them in one batch when the tick is settled: the
+    bag has the messages, log and publish times and sequences that a recorder writing each at once gives."""
+    from crs_pbvs.bag import recorder_node
+
+    made: list[bool] = []
+
+    class Recorder(recorder_node.BagRecorderNode):
+        def __init__(self, **kwargs: object) -> None:
+            made.append(bool(kwargs.get("hold_taps")))
+            super().__init__(**{**kwargs, "hold_taps": hold})  # type: ignore[arg-type]
+
+    monkeypatch.setattr(recorder_node, "BagRecorderNode", Recorder)
+    bags = {}
+    for hold in (True, False):
+        bags[hold] = tmp_path / f"hold_{hold}"
+        with InProcessGraph(load_scenario(None), estimator="ekf", pixel_noise=0.5, bag_dir=bags[hold]) as g:
+            g.run(duration=1.0)
+            if hold:
+                assert g.recorder._held == []  # written when the last tick settled, before run() returned
+    assert made == [True, True]  # the graph asks for held taps
+    held, immediate = _mcap_messages(bags[True]), _mcap_messages(bags[False])
+    assert set(held) == {*GRAPH_TOPICS, "/tf"} and len(held["/tf"]) > 10
+    assert held == immediate
+    md_held, md_immediate = load_metadata(bags[True]), load_metadata(bags[False])
+    assert md_held.topics == md_immediate.topics  # the same counts and offered QoS per topic
+    assert (md_held.starting_time_ns, md_held.duration_ns, md_held.message_count) == (
+        md_immediate.starting_time_ns, md_immediate.duration_ns, md_immediate.message_count)

@@ -249,12 +249,21 @@ def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
     and sign); a rotation block not orthonormal to 1e-12 goes through scipy, which projects it first.
     """
     T = check_transform(T_a_b)
-    rows = T[:3, :3].ravel().tolist()
-    if not _orthonormal_exact(*rows):
-        return np.asarray(_rotation().from_matrix(T[:3, :3]).as_quat(), dtype=np.float64)
-    x, y, z, w = quaternion_values(*rows)
+    return np.array(quaternion_xyzw_rows(T[:3, :3].tolist()))
+
+
+def quaternion_xyzw_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
+    """:func:`quaternion_xyzw` of the rotation in the first three columns of the first three ``rows`` (Python
+    floats, e.g. the kinematics' closed-form ``T_base_tool0`` rows), without the transform checks: for callers
+    whose rotation is valid by construction."""
+    r0, r1, r2 = rows[0], rows[1], rows[2]
+    r = (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
+    if not _orthonormal_exact(*r):
+        x, y, z, w = _rotation().from_matrix(np.array(r).reshape(3, 3)).as_quat().tolist()
+        return x, y, z, w
+    x, y, z, w = quaternion_values(*r)
     n = math.sqrt(x * x + y * y + z * z + w * w)
-    return np.array([x / n, y / n, z / n, w / n])
+    return x / n, y / n, z / n, w / n
 
 
 def _plain_floats(value: object, n: int) -> list[float] | None:

@@ -335,3 +335,45 @@ def test_tap_mode_records_handed_over_bytes(ros: Ros, tmp_path: Path) -> None:
     assert all(same_message(a, b) for a, b in zip(got, msgs, strict=True))
     with AnyReader([out]) as ar:
         assert [c.msgcount for c in ar.connections] == [5]
+
+
+def test_held_taps_are_written_at_the_time_they_came(ros: Ros, tmp_path: Path) -> None:
+    """hold_taps: record() holds, write_held() writes the batch logged at the node clock's time when the first came
+    (refused, the messages kept, if the clock moved since), close() writes what is still held."""
+    with pytest.raises(BagError, match=r"hold_taps: only for a tap \(subscribe=False\)"):
+        BagRecorderNode(context=ros.context, hold_taps=True,
+                        parameter_overrides=[Parameter("output", value=str(tmp_path / "no"))])
+    out = tmp_path / "held"
+    rec = BagRecorderNode(
+        context=ros.context, subscribe=False, hold_taps=True,
+        parameter_overrides=[Parameter("use_sim_time", value=True), Parameter("output", value=str(out)),
+                             Parameter("topics", value=["/joint_states"])],
+    )
+    ros.add(rec)
+    clock = rec.get_clock()
+    rng = np.random.default_rng(4)
+    msgs = [sample_message("/joint_states", i, rng) for i in range(6)]
+    from crs_pbvs.bag.cdr import serialize
+
+    data = [serialize(m, "sensor_msgs/msg/JointState") for m in msgs]
+    clock.set_ros_time_override(Time(nanoseconds=5_000, clock_type=clock.clock_type))
+    for d in data[:3]:
+        assert rec.record("/joint_states", d)
+    assert rec.writer.message_count == 0  # held
+    rec.write_held()
+    assert rec.writer.message_count == 3
+    clock.set_ros_time_override(Time(nanoseconds=7_000, clock_type=clock.clock_type))
+    rec.record("/joint_states", data[3], publish_time_ns=6_500)
+    clock.set_ros_time_override(Time(nanoseconds=8_000, clock_type=clock.clock_type))
+    with pytest.raises(BagWriteError, match=r"1 held messages came at 7000 ns but the node clock is at 8000 ns"):
+        rec.write_held()
+    rec.record("/joint_states", data[4])  # held with the one before (its log time would be 8000: it is not)
+    assert rec.writer.message_count == 3
+    rec.close()
+    with open_bag(out) as reader:
+        got = [(m.log_time_ns, m.data) for m in reader.messages()]
+    assert got == [(5_000, d) for d in data[:3]] + [(7_000, data[3]), (7_000, data[4])]
+    with (out / "held_0.mcap").open("rb") as f:
+        publish = [m.publish_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert publish == [5_000, 5_000, 5_000, 6_500, 7_000]
+    assert not rec.record("/joint_states", data[5])  # closed: not recorded

@@ -268,24 +268,15 @@ class GraphNode(Node):
         *,
         raw: bool = False,
     ) -> Any:
-        # The counting of :meth:`count_received` written out in the callback (one call less per delivery, which the
-        # in-process graph makes ~23,000 times per 20 s run); the topic is the subscription's resolved name.
+        # the topic is the subscription's resolved name, known once it exists
         name = ""
-        received = self.received
+        count = self._count_delivery
 
         def counted(msg: Any) -> None:
             try:
                 callback(msg)
             finally:
-                got = received[name] + 1
-                received[name] = got
-                ledger = self.ledger
-                if ledger is not None:
-                    pending = ledger.pending = ledger.pending - 1
-                    if got > ledger.published.get(name, 0) - self.ledger_baseline.get(name, 0):
-                        self._note_surplus(ledger, name, got)
-                    if pending == 0 and ledger.on_settled is not None:
-                        ledger.on_settled()
+                count(name)
 
         sub = self.create_subscription(msg_type, topic, counted, qos, raw=raw)
         name = sub.topic_name
@@ -299,21 +290,28 @@ class GraphNode(Node):
 
         With a ledger, a node that now has more messages of ``topic`` than the ledger's nodes published on it
         (a foreign publisher on the domain) is noted in :attr:`DeliveryLedger.surplus` at once."""
+        if topic in self.subscribed_topics:
+            self._count_delivery(topic)
+        else:
+            self.received[topic] += 1
+
+    def _count_delivery(self, topic: str) -> None:
+        """:meth:`count_received` of a subscribed topic (what every counted subscription's callback ends with)."""
         received = self.received
         got = received[topic] + 1
         received[topic] = got
         ledger = self.ledger
-        if ledger is not None and topic in self.subscribed_topics:
+        if ledger is not None:
             pending = ledger.pending = ledger.pending - 1
-            if got > ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0):
-                self._note_surplus(ledger, topic, got)
+            sent = ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0)
+            if got > sent:
+                self._note_surplus(ledger, topic, got, sent)
             if pending == 0 and ledger.on_settled is not None:
                 ledger.on_settled()
 
-    def _note_surplus(self, ledger: DeliveryLedger, topic: str, got: int) -> None:
-        """Note in ``ledger`` (the first only) that this node has ``got`` messages of ``topic``, more than were sent."""
+    def _note_surplus(self, ledger: DeliveryLedger, topic: str, got: int, sent: int) -> None:
+        """Note in ``ledger`` (the first only) that this node has ``got`` messages of ``topic``, more than ``sent``."""
         if ledger.surplus is None:
-            sent = ledger.published.get(topic, 0) - self.ledger_baseline.get(topic, 0)
             ledger.surplus = (
                 f"{self.get_name()} received {got} messages on {topic} but the graph published {sent}: "
                 "another process in this ROS_DOMAIN_ID publishes on it (use a domain of your own)"

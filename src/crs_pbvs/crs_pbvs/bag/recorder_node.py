@@ -25,7 +25,9 @@ complete chunk is recoverable with ``repair_bag``.
 Usable inside another process's executor (the in-process graph adds it next to its nodes: it is a
 ``GraphNode``, so the graph waits until it has written every message of a tick), as a tap
 (``subscribe=False``: a process that already takes every message raw hands them to ``record()``, which
-saves the extra DDS reader and executor event per message), and on its own as
+saves the extra DDS reader and executor event per message; with ``hold_taps=True`` the tap's messages are held and
+written in one batch by ``write_held()``, which the in-process graph calls at the end of each tick of simulated
+time: the same bag, the writer's per-message work once per tick), and on its own as
 ``bag_recorder_node --ros-args -p output:=bags/run1 -p compression:=zstd``.
 """
 
@@ -104,12 +106,18 @@ class BagRecorderNode(GraphNode):
         node_name: str = "bag_recorder",
         message_info: bool = False,
         subscribe: bool = True,
+        hold_taps: bool = False,
         **kwargs: Any,
     ) -> None:
         super().__init__(node_name, PARAMETERS, **kwargs)
+        if hold_taps and subscribe:
+            raise BagError("hold_taps: only for a tap (subscribe=False)")
         self._message_info = message_info
         self._subscribe_enabled = subscribe
         self._taps: dict[str, Callable[..., None]] = {}
+        self._hold = hold_taps
+        self._held: list[tuple[str, bytes, int | None]] = []  # (topic, CDR, publish time) of write_held
+        self._held_ns = 0  # the node clock's time when the first of them came
         self.config: RecorderConfig = make_recorder_config(self.parameter_values(), custom_data)
         self._tf = _joint_state_tf(self.parameter_values())
         self.writer = BagWriter(
@@ -204,6 +212,11 @@ class BagRecorderNode(GraphNode):
         self.writer.add_topic(topic, self._types[topic], offered_profiles(self, topic))
         self._registered.add(topic)
 
+    def _register_once(self, topic: str) -> None:
+        """Add ``topic``'s channel to the bag at its first message (with the QoS its publishers offer then)."""
+        if topic not in self._registered:
+            self._register(topic)
+
     # -- messages --------------------------------------------------------------------------------------
     def record(self, topic: str, data: bytes, type_name: str | None = None, publish_time_ns: int = 0) -> bool:
         """Record one message handed over by the caller (a tap) instead of a subscription of our own.
@@ -211,9 +224,10 @@ class BagRecorderNode(GraphNode):
         For a process that already takes every message raw (the in-process graph's monitor): built with
         ``subscribe=False`` the recorder adds no DDS reader and no executor event per message; the bytes,
         the log time (node clock) and the bag are the same. Topics the parameters do not select are
-        ignored (returns False); ``type_name`` is needed for topics outside DESIGN.md section 4.
+        ignored (returns False, as after :meth:`close`); ``type_name`` is needed for topics outside DESIGN.md
+        section 4. With ``hold_taps=True`` the message is held until :meth:`write_held` (or :meth:`close`).
         """
-        tap = self._taps.get(topic) or self.tap_callback(topic, type_name)
+        tap = None if self._closed else self._taps.get(topic) or self.tap_callback(topic, type_name)
         if tap is None:
             return False
         tap(data, publish_time_ns)
@@ -230,8 +244,69 @@ class BagRecorderNode(GraphNode):
             if type_name is None:
                 raise BagWriteError(f"{self.writer.path}: type of {topic} unknown; pass type_name='pkg/msg/Type'")
             self._types[topic] = type_name
-            tap = self._taps[topic] = self._write_callback(topic)
+            tap = self._taps[topic] = self._hold_callback(topic) if self._hold else self._write_callback(topic)
         return tap
+
+    def write_held(self) -> None:
+        """Write the messages the taps hold (``hold_taps=True``) in one batch, logged at the time the first came.
+
+        For an owner whose node clock stands still between the messages and this call: the in-process graph calls
+        it at the end of each tick of simulated time (before the clocks move), so the log times are those of
+        :meth:`record` and the bag is the same, with the per-message work of the writer done once per tick
+        (``BagWriter.write_batch``). A clock that moved since the first held message raises (the log time would
+        be wrong); the messages stay held and :meth:`close` writes them."""
+        held = self._held
+        if not held or self._closed:
+            return
+        now_ns = clock_ns(self.get_clock())
+        if now_ns != self._held_ns:
+            raise BagWriteError(
+                f"{self.writer.path}: {len(held)} held messages came at {self._held_ns} ns but the node clock is at "
+                f"{now_ns} ns: write_held() must be called before the clock moves"
+            )
+        self._write_held()
+
+    def _write_held(self) -> None:
+        batch = self._held.copy()
+        self._held.clear()  # a failed write is not repeated: the writer refuses more after it
+        try:
+            self.writer.write_batch(batch, self._held_ns)
+        except BagWriteError as exc:
+            self._stopped(exc)
+            raise
+
+    def _stopped(self, exc: BagWriteError) -> None:
+        """A write failed: the recording stops visibly (logged once; the caller raises)."""
+        if self.error is None:
+            self.error = exc
+            self.get_logger().error(f"recording stopped: {exc}")
+
+    def _hold_callback(self, topic: str) -> Callable[..., None]:
+        """A held tap's ``callback(data, publish_time_ns=0)``: the message (and its /tf) kept for :meth:`write_held`."""
+        clock = self.get_clock()
+        held = self._held
+        hold = held.append
+        received = self.received
+        tf = self._tf if topic == itf.JOINT_STATES.name else None
+        registered = False
+
+        def on_message(data: bytes, publish_ns: int = 0) -> None:
+            nonlocal registered
+            if self._closed:
+                return  # a message still queued when the bag was closed on shutdown
+            received[topic] += 1
+            if not registered:
+                self._register_once(topic)
+                registered = True
+            if not held:
+                self._held_ns = clock_ns(clock)
+            hold((topic, data, publish_ns or None))
+            if tf is not None:
+                item = self._tf_message(tf, data)
+                if item is not None:
+                    hold((TF_TOPIC, item[1], item[0]))
+
+        return on_message
 
     def _on_message(self, topic: str) -> Callable[..., None]:
         on_message = self._write_callback(topic)
@@ -254,19 +329,18 @@ class BagRecorderNode(GraphNode):
             nonlocal registered
             try:
                 if not registered:
-                    if topic not in self._registered:
-                        self._register(topic)
+                    self._register_once(topic)
                     registered = True
                 log_ns = clock_ns(clock)
                 write(topic, data, log_ns, publish_ns or log_ns)
                 if tf is not None:
-                    self._write_tf(tf, data, log_ns)
+                    item = self._tf_message(tf, data)
+                    if item is not None:
+                        write(TF_TOPIC, item[1], log_ns, item[0])
             except BagWriteError as exc:
                 if self._closed:
                     return  # a message still queued when the bag was closed on shutdown
-                if self.error is None:
-                    self.error = exc
-                    self.get_logger().error(f"recording stopped: {exc}")
+                self._stopped(exc)
                 raise
             finally:
                 if tapped:
@@ -276,18 +350,17 @@ class BagRecorderNode(GraphNode):
 
         return on_message
 
-    def _write_tf(self, tf: JointStateTf, joint_state_cdr: bytes, log_ns: int) -> None:
+    def _tf_message(self, tf: JointStateTf, joint_state_cdr: bytes) -> tuple[int, bytes] | None:
+        """(stamp ns, /tf CDR) of a recorded joint state, or None (within ``tf_period``, or a bad message: logged)."""
         try:
             item = tf(joint_state_cdr)
         except CrsValueError as exc:
             self.get_logger().error(f"no /tf for a /joint_states message: {exc}", throttle_duration_sec=1.0)
-            return
-        if item is None:
-            return
-        if TF_TOPIC not in self._registered:
+            return None
+        if item is not None and TF_TOPIC not in self._registered:
             self.writer.add_topic(TF_TOPIC, TF_TYPE, [TF_QOS])
             self._registered.add(TF_TOPIC)
-        self.writer.write(TF_TOPIC, item[1], log_ns, item[0])
+        return item
 
     # -- state and closing -----------------------------------------------------------------------------
     @property
@@ -303,6 +376,11 @@ class BagRecorderNode(GraphNode):
         """Stop recording and finalise the bag (idempotent). Topics without messages are listed too."""
         if self._closed:
             return
+        if self._held and not self.writer.closed and self.error is None:
+            try:
+                self._write_held()
+            except BagError as exc:
+                self.error = self.error or exc
         self._closed = True
         self._timer.cancel()
         if self._flush_timer is not None:

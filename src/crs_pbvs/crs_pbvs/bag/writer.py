@@ -23,7 +23,7 @@ import struct
 import tempfile
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -284,6 +284,43 @@ class _ChunkMessages:
         if buffer.tell() > self._chunk_size:
             self._finalize_chunk()
 
+    def add_batch(self, messages: Sequence[tuple[int, bytes, int, int]], log_time: int) -> None:
+        """:meth:`add` of each ``(channel_id, data, publish_time, sequence)`` of ``messages`` in turn, all at
+        ``log_time``: the same bytes, with what does not depend on the message done once per batch (the file's time
+        range and count) or once per chunk (the chunk's time range and buffer) instead of per message."""
+        if not messages:
+            return
+        statistics = self._statistics
+        if statistics.message_count == 0 or log_time < statistics.message_start_time:
+            statistics.message_start_time = log_time
+        if log_time > statistics.message_end_time:
+            statistics.message_end_time = log_time
+        statistics.message_count += len(messages)
+        channel_counts = statistics.channel_message_counts
+        builder, chunk_size, pack = self._builder, self._chunk_size, _MESSAGE_HEAD.pack
+        indices = builder.message_indices  # the same dict for every chunk (cleared when one is closed)
+        chunk_open = False
+        for channel_id, data, publish_time, sequence in messages:
+            if not chunk_open:  # the batch's first message, or the first after a chunk was closed
+                if builder.num_messages == 0 or log_time < builder.message_start_time:
+                    builder.message_start_time = log_time
+                if log_time > builder.message_end_time:
+                    builder.message_end_time = log_time
+                buffer = builder.record_writer._buffer  # a new one for each chunk
+                write, tell = buffer.write, buffer.tell
+                chunk_open = True
+            channel_counts[channel_id] += 1
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, tell()))
+            builder.num_messages += 1
+            write(pack(_MESSAGE, _MESSAGE_FIELDS + len(data), channel_id, sequence, log_time, publish_time))
+            write(data)
+            if tell() > chunk_size:
+                self._finalize_chunk()
+                chunk_open = False
+
 
 class BagWriter:
     """rosbag2 MCAP bag writer (a context manager); see the module docstring for the format.
@@ -337,7 +374,8 @@ class BagWriter:
                 compression=COMPRESSIONS[compression],
             )
             self._chunk_indexes = _spool_chunk_indexes(self._mcap)
-            self._add_message = _ChunkMessages(self._mcap).add
+            chunk_messages = _ChunkMessages(self._mcap)
+            self._add_message, self._add_batch = chunk_messages.add, chunk_messages.add_batch
             self._mcap.start(profile=PROFILE, library=LIBRARY)
             if self.custom_data:  # on disk at once, so that repair_bag finds it after a crash
                 self._mcap.add_metadata(CUSTOM_DATA_RECORD, dict(self.custom_data))
@@ -411,13 +449,7 @@ class BagWriter:
             entry.count += 1
             try:
                 self._add_message(entry.channel_id, log_time_ns, cdr, publish, entry.count)
-                if self._flush_interval_s is not None:
-                    now = time.monotonic()
-                    if self._chunk_started is None:
-                        self._chunk_started = now
-                    elif now - self._chunk_started >= self._flush_interval_s:
-                        self._mcap.flush()
-                        self._chunk_started = None
+                self._close_chunk_if_due()
             except BaseException as exc:
                 self._failure = _as_write_failure(exc, self.path)
                 entry.count -= 1
@@ -427,6 +459,55 @@ class BagWriter:
                 self._first_ns = log_time_ns
             if self._last_ns is None or log_time_ns > self._last_ns:
                 self._last_ns = log_time_ns
+
+    def write_batch(self, messages: Sequence[tuple[str, bytes, int | None]], log_time_ns: int) -> None:
+        """:meth:`write` of each ``(topic, cdr, publish_time_ns)`` of ``messages`` in turn, all with the log time
+        ``log_time_ns`` (a publish time None: the log time). The same bag as those calls, the per-message work in one
+        loop: for a caller that takes a batch of messages at one time (the in-process graph records a tick of
+        simulated time at once). A message that :meth:`write` would refuse raises the same error after the messages
+        before it were written."""
+        with self._lock:
+            usable = not self._closed and self._failure is None and type(log_time_ns) is int and log_time_ns >= 0
+            topics = self._topics
+            batch: list[tuple[int, bytes, int, int]] = []
+            refused: BagWriteError | None = None
+            for topic, cdr, publish in messages:
+                if publish is None:
+                    publish = log_time_ns
+                entry = topics.get(topic)
+                if not usable or entry is None or type(cdr) is not bytes or type(publish) is not int or publish < 0:
+                    try:
+                        cdr = self._checked(topic, cdr, log_time_ns, publish)  # raises or converts
+                    except BagWriteError as exc:
+                        refused = exc
+                        break
+                    entry = topics[topic]
+                entry.count += 1
+                batch.append((entry.channel_id, cdr, publish, entry.count))
+            if batch:
+                try:
+                    self._add_batch(batch, log_time_ns)
+                    self._close_chunk_if_due()
+                except BaseException as exc:
+                    self._failure = _as_write_failure(exc, self.path)
+                    raise
+                self._count += len(batch)
+                if self._first_ns is None or log_time_ns < self._first_ns:
+                    self._first_ns = log_time_ns
+                if self._last_ns is None or log_time_ns > self._last_ns:
+                    self._last_ns = log_time_ns
+            if refused is not None:
+                raise refused
+
+    def _close_chunk_if_due(self) -> None:
+        """After a message (lock held): close the chunk when its first message is ``flush_interval_s`` old."""
+        if self._flush_interval_s is not None:
+            now = time.monotonic()
+            if self._chunk_started is None:
+                self._chunk_started = now
+            elif now - self._chunk_started >= self._flush_interval_s:
+                self._mcap.flush()
+                self._chunk_started = None
 
     def _checked(self, topic: str, cdr: Any, log_time_ns: Any, publish: Any) -> bytes:
         """The checks of :meth:`write` one by one (lock held): raise the first that fails, else the data as bytes."""

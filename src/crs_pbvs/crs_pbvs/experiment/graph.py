@@ -114,6 +114,8 @@ class InProcessGraph(GraphRun):
         self._baseline: dict[int, Counter[str]] = {}  # per node added late: messages it could never receive
         self._ledger = DeliveryLedger()  # deliveries in flight, kept by the nodes' counters (O(1) per message)
         self._clocks: list[Any] | None = None  # every node's ROS clock, set on each tick
+        #: the recorder's write_held: it holds a tick's messages, written when the tick is settled (one batch)
+        self._write_held: Callable[[], None] | None = None
         try:
             params = scenario_parameters(self.scenario)
             classes = {
@@ -141,6 +143,7 @@ class InProcessGraph(GraphRun):
             if self.bag_dir is not None:
                 self.recorder = self._make_recorder(self.bag_dir, sim_time)
                 self.nodes["bag_recorder"] = self.recorder
+                self._write_held = self.recorder.write_held
             self.executor = _make_executor(executor, self.context)
             self._spin_until_settled = self._events_spin_until_settled if executor == "events" else None
             for node in self.nodes.values():
@@ -164,7 +167,8 @@ class InProcessGraph(GraphRun):
         # The monitor already takes every data topic raw: it hands each message to the recorder (a tap), so
         # recording adds no second DDS reader and no executor event per message (scripts/bench_recorder.py).
         recorder = BagRecorderNode(
-            context=self.context, parameter_overrides=overrides, custom_data=custom, subscribe=False
+            context=self.context, parameter_overrides=overrides, custom_data=custom, subscribe=False,
+            hold_taps=True,
         )
         self.monitor.set_recorder(recorder)
         return recorder
@@ -243,6 +247,8 @@ class InProcessGraph(GraphRun):
         clock.set_ros_time_override(Time(nanoseconds=ns, clock_type=clock.clock_type))
 
     def _set_clocks(self, ns: int) -> None:
+        if self._write_held is not None:
+            self._write_held()  # what came before the clocks move (e.g. while matching) is logged at its time
         if self._clocks is None:  # (re)built after a node joins or leaves
             for node in self._all_nodes():
                 self._set_node_clock(node, ns)  # checks that each is a ROS clock
@@ -349,6 +355,8 @@ class InProcessGraph(GraphRun):
                     f"the tick at {self.now:.4f} s did not complete within {self.tick_timeout} s: "
                     f"{', '.join(self._unbalanced()) or 'a timer stays due'}"
                 )
+        if self._write_held is not None:
+            self._write_held()  # the tick's messages, into the bag before step() returns
 
     def _events_spin_until_settled(self) -> None:
         """Spin the EventsExecutor until the deliveries owed are done (the ledger's ``on_settled``), at most 10 ms: the

@@ -10,6 +10,8 @@ each recorded ``/joint_states`` CDR message into the ``/tf`` message of the same
 
 from __future__ import annotations
 
+import math
+import struct
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -18,11 +20,10 @@ from numpy.typing import ArrayLike
 
 from crs_common.ros import interfaces as itf
 from crs_common.ros.cdr_peek import CdrPeekError, header_stamp_ns, peek_joint_state
-from crs_common.ros.cdr_write import CdrBuffer
 from crs_common.ros.interfaces import BASE_FRAME, CAMERA_FRAME, OBJECT_FRAME, TOOL_FRAME
-from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw
+from crs_common.se3 import T_from_position_quaternion, check_transform, quaternion_xyzw, quaternion_xyzw_rows
 from crs_common.validation import FloatArray
-from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics
+from crs_robot_sim.kinematics import JOINT_NAMES, forward_kinematics, forward_kinematics_values
 
 from .geometry import SceneError
 
@@ -97,13 +98,55 @@ def decode_tf(cdr: bytes) -> list[FrameTransform]:
     return out
 
 
+class _TfMessageLayout:
+    """The CDR of a ``TFMessage`` of fixed (parent, child) frames: a fixed layout (the strings do not change), so one
+    precompiled ``struct`` writes it; per message only the stamps and each transform's 7 values are packed.
+
+    XCDR1 little endian as :class:`~crs_common.ros.cdr_write.CdrBuffer` writes it: every primitive aligned to its size
+    counted from the end of the 4-byte encapsulation header, padding zero (``test_markers_cdr``: rosbags' bytes)."""
+
+    def __init__(self, frames: list[tuple[str, str]]) -> None:
+        fmt, offset = ["<I"], 4  # the transform count
+        self._strings: list[tuple[int, bytes, int, bytes]] = []
+        for parent, child in frames:
+            pad = -offset % 4
+            fmt.append("x" * pad + "iI")  # header stamp: sec, nanosec
+            offset += pad + 8
+            strings: list[Any] = []
+            for text in (parent, child):
+                raw = text.encode() + b"\x00"
+                pad = -offset % 4
+                fmt.append("x" * pad + f"I{len(raw)}s")
+                offset += pad + 4 + len(raw)
+                strings += [len(raw), raw]
+            self._strings.append((strings[0], strings[1], strings[2], strings[3]))
+            pad = -offset % 8
+            fmt.append("x" * pad + "7d")  # translation x y z, rotation x y z w
+            offset += pad + 56
+        self._struct = struct.Struct("".join(fmt))
+
+    def pack(self, stamp_ns: int, values: list[tuple[float, ...]]) -> bytes:
+        """The message at ``stamp_ns`` (every transform's stamp) with ``values[i]`` the 7 values of transform i."""
+        if stamp_ns < 0:
+            raise SceneError(f"tf stamp: expected a time >= 0 ns, got {stamp_ns}")
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        args: list[Any] = [len(self._strings)]
+        for strings, seven in zip(self._strings, values, strict=True):
+            args += (sec, nanosec, *strings, *seven)
+        return _ENCAPSULATION + self._struct.pack(*args)
+
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little endian, no options
+
+
 class JointStateTf:
     """``/joint_states`` CDR -> the ``/tf`` CDR of the same stamp, at most one every ``min_period_ns``.
 
     Called for every recorded joint state, so it is lean: the joint state is read in place
     (:func:`~crs_common.ros.cdr_peek.peek_joint_state`), the two constant transforms are converted once, and per
-    message only ``T_base_tool0`` (DH kinematics, its quaternion in closed form) and the stamps change; the message
-    is written with :class:`~crs_common.ros.cdr_write.CdrBuffer` (the bytes rosbags writes, ``test_scene``).
+    message only ``T_base_tool0`` (the kinematics' closed form on the checked joint angles, its quaternion in closed
+    form) and the stamps change; the message is packed in one call (:class:`_TfMessageLayout`: the bytes rosbags
+    writes, ``test_markers_cdr``).
     """
 
     def __init__(self, T_tool0_camera: ArrayLike, T_base_object: ArrayLike, min_period_ns: int = 0) -> None:
@@ -113,23 +156,37 @@ class JointStateTf:
             raise SceneError(f"tf period: expected >= 0 ns, got {min_period_ns}")
         self.min_period_ns = int(min_period_ns)
         self._last_ns: int | None = None
-        # the constant transforms as (parent, child, translation, quaternion x y z w), converted once
+        constant = scene_transforms(0, np.zeros(5), self.T_tool0_camera, self.T_base_object)[1:]
+        # the constant transforms' 7 values (translation, quaternion x y z w), converted once
         self._constant = [
-            (tf.parent, tf.child, tf.T_parent_child[:3, 3].tolist(), quaternion_xyzw(tf.T_parent_child).tolist())
-            for tf in scene_transforms(0, np.zeros(5), self.T_tool0_camera, self.T_base_object)[1:]
+            (*tf.T_parent_child[:3, 3].tolist(), *quaternion_xyzw(tf.T_parent_child).tolist()) for tf in constant
         ]
+        self._layout = _TfMessageLayout([(BASE_FRAME, TOOL_FRAME), *((tf.parent, tf.child) for tf in constant)])
 
     def joint_positions(self, joint_state_cdr: bytes) -> tuple[int, FloatArray]:
         """(stamp ns, q (5,) rad in the order of JOINT_NAMES) of a CDR JointState."""
+        stamp_ns, q = self._joint_values(joint_state_cdr)
+        return stamp_ns, np.array(q, dtype=np.float64)
+
+    def _joint_values(self, joint_state_cdr: bytes) -> tuple[int, list[float]]:
+        """(stamp ns, q as five finite Python floats in the order of JOINT_NAMES) of a CDR JointState."""
         try:
             msg = peek_joint_state(joint_state_cdr)
         except CdrPeekError as exc:
             raise SceneError(f"joint state: {exc}") from None
-        names = list(msg.name)
-        try:
-            q = np.array([msg.position[names.index(n)] for n in JOINT_NAMES], dtype=np.float64)
-        except (ValueError, IndexError):
-            raise SceneError(f"joint state: expected positions of {list(JOINT_NAMES)}, got names {names}") from None
+        names, position = msg.name, msg.position
+        if tuple(names) == JOINT_NAMES and len(position) >= len(JOINT_NAMES):
+            q = [float(v) for v in position[: len(JOINT_NAMES)]]
+        else:
+            listed = list(names)
+            try:
+                q = [float(position[listed.index(n)]) for n in JOINT_NAMES]
+            except (ValueError, IndexError):
+                raise SceneError(
+                    f"joint state: expected positions of {list(JOINT_NAMES)}, got names {listed}"
+                ) from None
+        if not all(math.isfinite(v) for v in q):
+            raise SceneError(f"joint state: expected finite joint positions, got {q}")
         return msg.stamp_ns, q
 
     def __call__(self, joint_state_cdr: bytes) -> tuple[int, bytes] | None:
@@ -142,17 +199,11 @@ class JointStateTf:
                 raise SceneError(f"joint state: {exc}") from None
             if stamp_ns - self._last_ns < self.min_period_ns:
                 return None
-        stamp_ns, q = self.joint_positions(joint_state_cdr)
+        stamp_ns, q = self._joint_values(joint_state_cdr)
         if self._last_ns is not None and stamp_ns - self._last_ns < self.min_period_ns:
             return None
+        rows = forward_kinematics_values(q)
+        tool0 = (rows[0][3], rows[1][3], rows[2][3], *quaternion_xyzw_rows(rows))
+        cdr = self._layout.pack(stamp_ns, [tool0, *self._constant])
         self._last_ns = stamp_ns
-        T = forward_kinematics(q)
-        # scipy's Rotation.as_quat in closed form (no scipy.spatial import)
-        transforms = [(BASE_FRAME, TOOL_FRAME, T[:3, 3].tolist(), quaternion_xyzw(T).tolist()), *self._constant]
-        out = CdrBuffer()
-        out.uint32(len(transforms))
-        for parent, child, translation, rotation in transforms:  # geometry_msgs/TransformStamped
-            out.header(stamp_ns, parent)
-            out.string(child)
-            out.float64s((*translation, *rotation))
-        return stamp_ns, out.bytes()
+        return stamp_ns, cdr
