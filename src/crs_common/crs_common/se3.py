@@ -248,19 +248,29 @@ def quaternion_xyzw(T_a_b: ArrayLike) -> FloatArray:
     scipy's ``Rotation.from_matrix(R).as_quat()`` in closed form (:func:`quaternion_values`, same branch
     and sign); a rotation block not orthonormal to 1e-12 goes through scipy, which projects it first.
     """
-    return np.array(position_quaternion_xyzw(T_a_b)[1])
+    T = check_transform(T_a_b)
+    return np.array(quaternion_xyzw_rows(T[:3, :3].tolist()))
+
+
+def quaternion_xyzw_rows(rows: list[list[float]]) -> tuple[float, float, float, float]:
+    """:func:`quaternion_xyzw` of the rotation in the first three columns of the first three ``rows`` (Python
+    floats, e.g. the kinematics' closed-form ``T_base_tool0`` rows), without the transform checks: for callers
+    whose rotation is valid by construction."""
+    r0, r1, r2 = rows[0], rows[1], rows[2]
+    r = (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
+    if not _orthonormal_exact(*r):
+        x, y, z, w = _rotation().from_matrix(np.array(r).reshape(3, 3)).as_quat().tolist()
+        return x, y, z, w
+    x, y, z, w = quaternion_values(*r)
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return x / n, y / n, z / n, w / n
 
 
 def position_quaternion_xyzw(T_a_b: ArrayLike) -> tuple[list[float], list[float]]:
     """The translation (x, y, z) m and the unit quaternion (x, y, z, w) of ``T_a_b``, as Python floats: what a
     ``geometry_msgs/Pose`` holds (the quaternion of :func:`quaternion_xyzw`; the transform checked once)."""
-    T, rows = check_transform_rows(T_a_b)
-    (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz), _ = rows
-    if not _orthonormal_exact(r00, r01, r02, r10, r11, r12, r20, r21, r22):
-        return [tx, ty, tz], np.asarray(_rotation().from_matrix(T[:3, :3]).as_quat(), dtype=np.float64).tolist()
-    x, y, z, w = quaternion_values(r00, r01, r02, r10, r11, r12, r20, r21, r22)
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    return [tx, ty, tz], [x / n, y / n, z / n, w / n]
+    _, rows = check_transform_rows(T_a_b)
+    return [rows[0][3], rows[1][3], rows[2][3]], list(quaternion_xyzw_rows(rows))
 
 
 def _plain_floats(value: object, n: int) -> list[float] | None:
