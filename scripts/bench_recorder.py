@@ -8,9 +8,9 @@ every mode sees the same machine load, in three modes:
 - ``recorder``: ``BagRecorderNode`` with one raw subscription per topic, as a recorder in another process
   would record (each recorded message is one more DDS delivery and one more executor event, which the
   graph's tick bookkeeping pays for as well);
-- ``tap``: what ``InProcessGraph(bag_dir=...)`` does: ``BagRecorderNode(subscribe=False)`` fed by the graph
-  monitor's existing raw callbacks (``recorder.record(topic, data)``): same bytes, same log times, no extra
-  reader or event.
+- ``tap``: what ``InProcessGraph(bag_dir=...)`` does: ``BagRecorderNode(subscribe=False, hold_taps=True)`` fed by
+  the graph monitor's existing raw callbacks (``monitor.set_recorder``), each tick's messages written in one batch
+  when the tick is settled: same bytes, same log times, no extra reader or event.
 
 It prints the median wall time of each, the real-time factors and the overhead
 ``(wall_mode - wall_baseline) / wall_baseline`` (target: below 10 %), the same ratio of the process's CPU
@@ -54,9 +54,11 @@ def graph_class(mode: str, compression: str, fsync: bool) -> type[InProcessGraph
                 Parameter("compression", value=compression),
                 Parameter("fsync", value=fsync),
             ]
-            recorder = BagRecorderNode(context=self.context, parameter_overrides=overrides, subscribe=mode != "tap")
-            if mode == "tap":  # what InProcessGraph itself does: the monitor hands every message over
-                self.monitor.tap = recorder.record
+            tap = mode == "tap"
+            recorder = BagRecorderNode(context=self.context, parameter_overrides=overrides, subscribe=not tap,
+                                       hold_taps=tap)
+            if tap:  # what InProcessGraph itself does: the monitor hands every message over, written once a tick
+                self.monitor.set_recorder(recorder)
             return recorder
 
     return Graph

@@ -56,7 +56,7 @@ from crs_pbvs.bag.recording import (
     wanted,
 )
 from crs_pbvs.bag.ros_qos import offered_profiles, to_rclpy_qos
-from crs_pbvs.bag.writer import BagWriter
+from crs_pbvs.bag.writer import BagWriter, profiles_yaml
 from crs_pbvs.scene.tf import TF_TOPIC, TF_TYPE, JointStateTf
 from crs_vision_sim.object_model import DEFAULT_OBJECT_POSE
 
@@ -156,9 +156,13 @@ class BagRecorderNode(GraphNode):
         self.get_logger().info(f"recording {len(self._types)} topics to {self.writer.path}")
 
     def _load_definitions(self) -> None:
-        """Read the definitions of the listed topics' types now (cached), not at their first messages mid-run."""
+        """Read the definitions of the listed topics' types now (cached), not at their first messages mid-run, and
+        format the QoS their publishers offer now (cached YAML: what their channels will most likely be given)."""
         for type_name in sorted({*self._types.values(), *([TF_TYPE] if self._tf else [])}):
             message_definition(type_name)
+        for offered in {tuple(offered_profiles(self, topic)) for topic in self._types} | {(TF_QOS,)}:
+            if offered:
+                profiles_yaml(offered)
 
     def _flush(self) -> None:
         """Write a chunk that has waited ``flush_interval`` s (a write error stops the recording visibly)."""

@@ -425,7 +425,7 @@ class BagWriter:
                     topic,
                     MESSAGE_ENCODING,
                     schema_id,
-                    {"offered_qos_profiles": _profiles_yaml(qos), "topic_type_hash": definition.type_hash},
+                    {"offered_qos_profiles": profiles_yaml(qos), "topic_type_hash": definition.type_hash},
                 )
             except BaseException as exc:
                 self._failure = _as_write_failure(exc, self.path)
@@ -635,8 +635,9 @@ class BagWriter:
 
 
 @lru_cache(maxsize=64)
-def _profiles_yaml(profiles: tuple[QosProfile, ...]) -> str:
-    """``profiles_to_yaml``, once per distinct list (a recorder adds its topics at their first messages, mid-run)."""
+def profiles_yaml(profiles: tuple[QosProfile, ...]) -> str:
+    """``profiles_to_yaml``, once per distinct list (a recorder adds its topics at their first messages, mid-run, and
+    formats the lists it expects when it starts: ``BagRecorderNode``)."""
     return profiles_to_yaml(profiles)
 
 
