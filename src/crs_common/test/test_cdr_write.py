@@ -66,6 +66,13 @@ def test_twist_and_polygon_match_the_message_builders(frame_len: int) -> None:
         uv[RNG.random(n) < 0.3] = np.nan
         _check(rc.features_to_polygon_cdr(uv, ns, frame), rc.features_to_polygon(uv, ns, frame),
                "geometry_msgs/msg/PolygonStamped")
+        points = [(u, v, 0.0) for u, v in uv.tolist()]  # the pairs' writer: the general one's bytes, z = 0
+        assert cdr_write.write_polygon_stamped_xy(ns, frame, uv.ravel().tolist()) == cdr_write.write_polygon_stamped(
+            ns, frame, points)  # fmt: skip
+    with pytest.raises(cdr_peek.CdrPeekError, match="pairs"):
+        cdr_write.write_polygon_stamped_xy(0, frame, [1.0, 2.0, 3.0])
+    with pytest.raises(cdr_peek.CdrPeekError, match="float32"):
+        cdr_write.write_polygon_stamped_xy(0, frame, [1e300, 0.0])
 
 
 def test_joint_state_and_command_match_the_message_builders() -> None:

@@ -161,6 +161,27 @@ def write_polygon_stamped(stamp_ns: int, frame_id: str, points: Sequence[tuple[f
     return _ENCAPSULATION + _STAMP.pack(*_stamp(stamp_ns)) + frame + packed
 
 
+@lru_cache(maxsize=16)
+def _polygon_stamped_xy(frame_id: str, n: int) -> tuple[bytes, struct.Struct]:
+    frame, offset = _frame(frame_id)
+    pad, _ = _pad(offset, 4)
+    return frame, struct.Struct(f"<{pad}I" + "ff4x" * n)  # z = 0.0: four zero bytes
+
+
+def write_polygon_stamped_xy(stamp_ns: int, frame_id: str, xy: Sequence[float]) -> bytes:
+    """:func:`write_polygon_stamped` of the points (x, y, 0) given as ``x0, y0, x1, y1, ...``: the same bytes
+    (a float32 zero is four zero bytes), without the list of points."""
+    n = len(xy) // 2
+    if 2 * n != len(xy):
+        raise CdrPeekError(f"polygon: expected x, y pairs, got {len(xy)} coordinates")
+    frame, body = _polygon_stamped_xy(frame_id, n)
+    try:
+        packed = body.pack(n, *xy)
+    except (struct.error, OverflowError) as exc:
+        raise CdrPeekError(f"polygon: expected float32 coordinates, got {list(xy)!r:.120}") from exc
+    return _ENCAPSULATION + _STAMP.pack(*_stamp(stamp_ns)) + frame + packed
+
+
 def with_stamp(data: bytes, stamp_ns: int) -> bytes:
     """The serialised message ``data`` (XCDR1, beginning with a Header) with its ``header.stamp`` set to
     ``stamp_ns``: a message whose content is fixed (camera_info) is written once and restamped."""

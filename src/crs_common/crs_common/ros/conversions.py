@@ -249,18 +249,17 @@ def features_to_polygon_cdr(image_points: ArrayLike, stamp_ns: int, frame_id: st
 
     A float64 (N, 2) array, the nodes' case, is checked on its Python floats (no infinity) without a NumPy
     reduction; anything else goes through :func:`as_float_array` (and its message)."""
-    rows: list[list[float]] | None = None
+    flat: list[float] | None = None  # u0, v0, u1, v1, ...
     if type(image_points) is np.ndarray and image_points.dtype == np.float64 and image_points.ndim == 2:
         if image_points.shape[1] == 2:
-            rows = image_points.tolist()
-            if any(u in _INFINITIES or v in _INFINITIES for u, v in rows):
-                rows = None  # the full check below raises, with its message
-    if rows is None:
+            flat = image_points.ravel().tolist()
+            if any(c in _INFINITIES for c in flat):
+                flat = None  # the full check below raises, with its message
+    if flat is None:
         uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
-        rows = uv.tolist()
-    points = [(u, v, 0.0) for u, v in rows]
+        flat = uv.ravel().tolist()
     try:
-        return cdr_write.write_polygon_stamped(_checked_stamp(stamp_ns), frame_id, points)
+        return cdr_write.write_polygon_stamped_xy(_checked_stamp(stamp_ns), frame_id, flat)
     except cdr_peek.CdrPeekError as exc:
         raise ConversionError(f"image points (N, 2), px: {exc}") from exc
 
