@@ -1,11 +1,11 @@
 #!/usr/bin/env python3
 """The in-process graph against its floor (issue 12): one run, interleaved rounds, wall-time ratios.
 
-    .venv/bin/python scripts/bench_graph.py [--duration 20] [--rounds 3] [--out out/graph_benchmark.md]
+    .venv/bin/python scripts/bench_graph.py [--duration 20] [--rounds 5] [--out out/graph_benchmark.md]
 
 Five cases on the default scenario (``--duration`` s of simulated time), run in turn in each round so that
-every case sees the same machine load; the best round of each counts (each round's own ratios are printed
-and tabled too):
+every case sees the same machine load (the two graphs in the other order every second round); the best round of
+each counts (each round's own ratios are printed and tabled too):
 
 - ``loop``: the ROS-free ``run_closed_loop`` (the algorithms alone);
 - ``graph``: ``InProcessGraph(scenario).run()`` (the four nodes + the monitor on simulated time);
@@ -137,7 +137,7 @@ def run_floor(traffic: dict[str, Any], timeout: float = 120.0, *, batched: bool 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=20.0, help="simulated s per run")
-    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--check", action="store_true", help="exit 1 when a ratio is over its target")
     ap.add_argument("--out", type=Path, default=Path("out/graph_benchmark.md"))
     args = ap.parse_args(argv)
@@ -155,14 +155,15 @@ def main(argv: list[str] | None = None) -> int:
             c0, t0 = time.process_time(), time.perf_counter()
             run_closed_loop(scenario)
             wall["loop"], cpu["loop"] = time.perf_counter() - t0, time.process_time() - c0
-            c0 = time.process_time()
-            b, wall["graph"], traffic = run_graph(scenario, None, r)
-            cpu["graph"] = time.process_time() - c0
-            build["graph"] = min(build["graph"], b)
-            c0 = time.process_time()
-            b, wall["graph+bag"], _ = run_graph(scenario, Path(tmp), r)
-            cpu["graph+bag"] = time.process_time() - c0
-            build["graph+bag"] = min(build["graph+bag"], b)
+            # the two graphs in turn, in the other order every second round (a run after another graph run tends to
+            # be slower or faster than the first: the order is not to favour either)
+            for case in ("graph", "graph+bag") if r % 2 == 0 else ("graph+bag", "graph"):
+                c0 = time.process_time()
+                b, wall[case], graph_traffic = run_graph(scenario, Path(tmp) if case == "graph+bag" else None, r)
+                cpu[case] = time.process_time() - c0
+                build[case] = min(build[case], b)
+                if case == "graph":
+                    traffic = graph_traffic
             c0 = time.process_time()
             wall["floor"], deliveries = run_floor(traffic)
             cpu["floor"] = time.process_time() - c0
