@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import random
 from pathlib import Path
+from typing import Any
 
 import pytest
 from mcap.reader import make_reader
@@ -64,18 +65,27 @@ def test_bag_writer_file_is_that_of_the_library_path(tmp_path: Path, compression
     messages = _random_messages(7, 2000)
     files = []
     for variant in ("lean", "library"):
-        writer = BagWriter(tmp_path / variant / "bag", compression=compression, chunk_size=8192, fsync=False,
-                           flush_interval_s=None, custom_data={"k": "v"})
+        writer = _five_topic_writer(tmp_path / variant / "bag", compression, custom_data={"k": "v"})
         if variant == "library":
             writer._add_message = writer._mcap.add_message  # type: ignore[method-assign]
-        for i in range(1, 6):
-            writer.add_topic(f"/t{i}", "std_msgs/msg/String")
         for channel, log, data, publish, _ in messages:
             writer.write(f"/t{channel}", data, log, publish)
-        writer.close()
-        files.append((tmp_path / variant / "bag" / "bag_0.mcap").read_bytes())
-        files.append((tmp_path / variant / "bag" / "metadata.yaml").read_bytes())
-    assert files[0] == files[2] and files[1] == files[3]
+        files.append(_closed_files(writer))
+    assert files[0] == files[1]
+
+
+def _five_topic_writer(bag: Path, compression: str, **options: Any) -> BagWriter:
+    """A writer of small chunks, no fsync or flush interval, with topics /t1 ... /t5 (channels 1-5)."""
+    writer = BagWriter(bag, compression=compression, chunk_size=8192, fsync=False, flush_interval_s=None, **options)
+    for i in range(1, 6):
+        writer.add_topic(f"/t{i}", "std_msgs/msg/String")
+    return writer
+
+
+def _closed_files(writer: BagWriter) -> tuple[bytes, bytes]:
+    """Close ``writer``; the bytes of its MCAP file and of its metadata.yaml."""
+    writer.close()
+    return writer.path.read_bytes(), (writer.bag_dir / "metadata.yaml").read_bytes()
 
 
 def test_a_writer_without_the_expected_internals_is_refused() -> None:
@@ -132,10 +142,7 @@ def test_write_batch_makes_the_bag_of_write(tmp_path: Path, compression: str) ->
     batches = _batches(11, 2000)
     files = []
     for variant in ("write", "batch"):
-        writer = BagWriter(tmp_path / variant / "bag", compression=compression, chunk_size=8192, fsync=False,
-                           flush_interval_s=None)
-        for i in range(1, 6):
-            writer.add_topic(f"/t{i}", "std_msgs/msg/String")
+        writer = _five_topic_writer(tmp_path / variant / "bag", compression)
         for k, (log, batch) in enumerate(batches):
             publish_of = [None if (k + j) % 3 == 0 else p for j, (_, _, p, _) in enumerate(batch)]  # None: log time
             if variant == "batch":
@@ -143,10 +150,8 @@ def test_write_batch_makes_the_bag_of_write(tmp_path: Path, compression: str) ->
             else:
                 for (c, d, _, _), p in zip(batch, publish_of, strict=True):
                     writer.write(f"/t{c}", d, log, p)
-        writer.close()
-        files.append((tmp_path / variant / "bag" / "bag_0.mcap").read_bytes())
-        files.append((tmp_path / variant / "bag" / "metadata.yaml").read_bytes())
-    assert files[0] == files[2] and files[1] == files[3]
+        files.append(_closed_files(writer))
+    assert files[0] == files[1]
 
 
 def test_write_batch_writes_the_messages_before_a_refused_one(tmp_path: Path) -> None:
