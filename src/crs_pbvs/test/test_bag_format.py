@@ -271,6 +271,30 @@ def test_full_disk_is_an_error_at_the_failing_write(tmp_path: Path) -> None:
     assert 0 < report.message_count <= written
 
 
+def test_full_disk_is_an_error_at_the_failing_batch(tmp_path: Path) -> None:
+    """write_batch on a full disk (EFBIG under a file-size limit): the batch whose chunk cannot be written raises,
+    the writer refuses more, and repair_bag recovers the chunks written before."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    w = BagWriter(tmp_path / "fullb", chunk_size=1024, flush_interval_s=None, fsync=False)
+    w.add_topic("/joint_states", "sensor_msgs/msg/JointState")
+    data = serialize(sample_message("/joint_states", 0, np.random.default_rng(0)), "sensor_msgs/msg/JointState")
+    written = 0
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
+    try:
+        with pytest.raises(BagWriteError, match=r"fullb_0.mcap: write failed after \d+ bytes"):
+            for i in range(2_000):
+                w.write_batch([("/joint_states", data, None)] * 5, i + 1)
+                written += 5
+        with pytest.raises(BagWriteError, match="failed earlier"):
+            w.write_batch([("/joint_states", data, None)], 99_999)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    with pytest.raises(BagWriteError, match="closed unfinished"):
+        w.close()
+    report = repair_bag(tmp_path / "fullb")
+    assert 0 < report.message_count <= written
+
+
 def test_an_interrupted_write_is_never_finished_as_if_complete(tmp_path: Path) -> None:
     """Ctrl-C in the middle of a chunk write: the writer refuses to write a summary that would miss it."""
     w = BagWriter(tmp_path / "intr", chunk_size=1024, flush_interval_s=None, fsync=False)

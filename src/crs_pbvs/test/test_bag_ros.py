@@ -377,3 +377,30 @@ def test_held_taps_are_written_at_the_time_they_came(ros: Ros, tmp_path: Path) -
         publish = [m.publish_time for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
     assert publish == [5_000, 5_000, 5_000, 6_500, 7_000]
     assert not rec.record("/joint_states", data[5])  # closed: not recorded
+
+
+def test_a_failed_held_write_stops_the_recording_visibly(
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rec = BagRecorderNode(
+        context=ros.context, subscribe=False, hold_taps=True,
+        parameter_overrides=[Parameter("use_sim_time", value=True), Parameter("output", value=str(tmp_path / "b")),
+                             Parameter("topics", value=["/joint_states"])],
+    )
+    ros.add(rec)
+    clock = rec.get_clock()
+    clock.set_ros_time_override(Time(nanoseconds=1_000, clock_type=clock.clock_type))
+    from crs_pbvs.bag.cdr import serialize
+
+    def full(*_: object) -> None:
+        raise BagWriteError("b_0.mcap: write failed after 4096 bytes (No space left on device)")
+
+    monkeypatch.setattr(rec.writer, "write_batch", full)
+    rec.record("/joint_states", serialize(sample_message("/joint_states", 0, np.random.default_rng(1)),
+                                          "sensor_msgs/msg/JointState"))
+    with pytest.raises(BagWriteError, match="No space left"):
+        rec.write_held()
+    assert rec.error is not None and "No space left" in str(rec.error)
+    rec.write_held()  # the failed batch is not repeated
+    monkeypatch.undo()
+    rec.close()

@@ -299,16 +299,20 @@ class BagRecorderNode(GraphNode):
             if self._closed:
                 return  # a message still queued when the bag was closed on shutdown
             received[topic] += 1
-            if not registered:
-                self._register_once(topic)
-                registered = True
-            if not held:
-                self._held_ns = clock_ns(clock)
-            hold((topic, data, publish_ns or None))
-            if tf is not None:
-                item = self._tf_message(tf, data)
-                if item is not None:
-                    hold((TF_TOPIC, item[1], item[0]))
+            try:
+                if not registered:
+                    self._register_once(topic)
+                    registered = True
+                if not held:
+                    self._held_ns = clock_ns(clock)
+                hold((topic, data, publish_ns or None))
+                if tf is not None:
+                    item = self._tf_message(tf, data)
+                    if item is not None:
+                        hold((TF_TOPIC, item[1], item[0]))
+            except BagWriteError as exc:  # a channel could not be added (the writer failed)
+                self._stopped(exc)
+                raise
 
         return on_message
 
