@@ -299,18 +299,42 @@ def T_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> Flo
     )
 
 
+#: The top three rows of a rigid transform (its last row is 0 0 0 1), as Python floats.
+Rows34 = tuple[tuple[float, float, float, float], tuple[float, float, float, float], tuple[float, float, float, float]]
+
+
 def T_inverse_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> FloatArray:
     """``T_b_a = inv(T_a_b)`` from the position (3,) and quaternion (x, y, z, w) of ``T_a_b``: ``[R^T, -R^T t]``
     with R that of :func:`T_from_position_quaternion` (the same checks), in closed form on floats."""
+    return np.array([*T_inverse_rows_from_position_quaternion(position, quat_xyzw), (0.0, 0.0, 0.0, 1.0)])
+
+
+def T_inverse_rows_from_position_quaternion(position: ArrayLike, quat_xyzw: ArrayLike) -> Rows34:
+    """The top three rows of :func:`T_inverse_from_position_quaternion` (the same floats and checks), as Python
+    floats: for a caller that goes on on floats (:func:`compose_rows`)."""
     (r00, r01, r02, r10, r11, r12, r20, r21, r22), (tx, ty, tz) = _rotation_translation(position, quat_xyzw)
-    return np.array(
-        [
-            [r00, r10, r20, -(r00 * tx + r10 * ty + r20 * tz)],
-            [r01, r11, r21, -(r01 * tx + r11 * ty + r21 * tz)],
-            [r02, r12, r22, -(r02 * tx + r12 * ty + r22 * tz)],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
+    return (
+        (r00, r10, r20, -(r00 * tx + r10 * ty + r20 * tz)),
+        (r01, r11, r21, -(r01 * tx + r11 * ty + r21 * tz)),
+        (r02, r12, r22, -(r02 * tx + r12 * ty + r22 * tz)),
     )
+
+
+def compose_rows(A: Rows34, B: Rows34) -> Rows34:
+    """The top three rows of ``A @ B`` for two rigid transforms given by theirs (as
+    :func:`T_inverse_rows_from_position_quaternion` gives them), on Python floats: ``A @ B`` to rounding (a product
+    of 4x4 arrays may sum in another order). Trusted inputs (no checks): the hot path of a node that has just
+    checked its pose."""
+    (b00, b01, b02, b03), (b10, b11, b12, b13), (b20, b21, b22, b23) = B
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23) = A
+    return (
+        (a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21, a00 * b02 + a01 * b12 + a02 * b22,
+         a00 * b03 + a01 * b13 + a02 * b23 + a03),
+        (a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21, a10 * b02 + a11 * b12 + a12 * b22,
+         a10 * b03 + a11 * b13 + a12 * b23 + a13),
+        (a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21, a20 * b02 + a21 * b12 + a22 * b22,
+         a20 * b03 + a21 * b13 + a22 * b23 + a23),
+    )  # fmt: skip
 
 
 def _rotation_translation(

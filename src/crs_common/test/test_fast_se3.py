@@ -261,3 +261,32 @@ def test_check_transform_rows_is_check_transform_with_the_rows():
                 assert rows == expected.tolist()
                 accepted += 1
     assert 0 < accepted < 2 * len(cases)
+
+
+def test_inverse_rows_and_compose_rows_are_the_inverse_and_the_product():
+    # the rows of the inverse are T_inverse_from_position_quaternion's very floats; compose_rows is A @ B to
+    # rounding (numpy's 4x4 product may sum in another order), both against numpy over random poses
+    from crs_common.se3 import (
+        T_from_position_quaternion,
+        T_inverse_from_position_quaternion,
+        T_inverse_rows_from_position_quaternion,
+        compose_rows,
+    )
+
+    for _ in range(N):
+        position, quaternion = RNG.normal(size=3) * RNG.uniform(0.01, 10.0), RNG.normal(size=4)
+        rows = T_inverse_rows_from_position_quaternion(position.tolist(), quaternion.tolist())
+        T_b_a = T_inverse_from_position_quaternion(position.tolist(), quaternion.tolist())
+        assert all(type(v) is float for row in rows for v in row) and len(rows) == 3
+        assert np.array_equal(np.array(rows), T_b_a[:3])
+        p2, q2 = RNG.normal(size=3) * RNG.uniform(0.01, 10.0), RNG.normal(size=4)
+        B = T_from_position_quaternion(p2, q2)
+        AB = compose_rows(rows, tuple(map(tuple, B[:3].tolist())))
+        scale = 1 + np.abs(position).max() + np.abs(p2).max()
+        np.testing.assert_allclose(np.array(AB), (T_b_a @ B)[:3], rtol=0, atol=1e-14 * scale)
+        general = np.linalg.inv(T_from_position_quaternion(position, quaternion)) @ B
+        np.testing.assert_allclose(np.array(AB), general[:3], rtol=0, atol=1e-13 * scale)
+    with pytest.raises(TransformError, match="non-zero quaternion"):
+        T_inverse_rows_from_position_quaternion([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(TransformError, match="finite"):
+        T_inverse_rows_from_position_quaternion([0.0, math.inf, 0.0], [0.0, 0.0, 0.0, 1.0])

@@ -15,7 +15,7 @@ from array import array
 import numpy as np
 from numpy.typing import ArrayLike
 
-from crs_common.se3 import check_transform
+from crs_common.se3 import Rows34, check_transform
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera, ProjectionModel
@@ -51,12 +51,26 @@ class FeatureProjector:
         self.pixel_noise = float(pixel_noise)
         self.rng = rng
         self._intrinsics = _intrinsics(camera)
+        self._point_rows: list[list[float]] = self.points.tolist()
 
     def project(self, T_camera_object: FloatArray) -> FloatArray:
         """Pixels (N,2) of the object seen from the trusted pose ``T_camera_object``, NaN rows for hidden points."""
         T = T_camera_object
         P_c = np.asarray(self.points @ T[:3, :3].T + T[:3, 3], dtype=np.float64)  # as transform_points
         return _features(self.camera, self._intrinsics, P_c, self.model, float(T[2, 3]), self.pixel_noise, self.rng)
+
+    def project_rows(self, T_rows: Rows34) -> list[float] | None:
+        """The flat pixels ``[u0, v0, u1, ...]`` of :meth:`project` for a trusted pose given as the top three rows
+        of ``T_camera_object`` in Python floats, all on floats (the camera-frame points too: :meth:`project`'s to
+        rounding, a 3x3 product may sum in another order), when its lean case applies: no pixel noise, every
+        point in front of the camera and in the image. None otherwise (then :meth:`project` is the way): a caller
+        on its shortest path (vision_sim's features) with no NumPy call."""
+        if self.pixel_noise > 0:
+            return None
+        (r00, r01, r02, tx), (r10, r11, r12, ty), (r20, r21, r22, tz) = T_rows
+        P_c = [[x * r00 + y * r01 + z * r02 + tx, x * r10 + y * r11 + z * r12 + ty, x * r20 + y * r21 + z * r22 + tz]
+               for x, y, z in self._point_rows]  # fmt: skip
+        return _lean_pixels(self._intrinsics, P_c, self.model == "perspective", tz)
 
 
 #: (u0, v0, fx, fy, width, height, min_depth): the camera's numbers as Python floats and ints
@@ -98,8 +112,20 @@ def _lean_features(
     (a handful of points: cheaper than a dozen ufunc calls; IEEE quotients, products and sums, so they are
     bit-identical to the general path's).
     """
-    u0, v0, fx, fy, width, height, min_depth = intrinsics
     rows = P_c.tolist()
+    uv = _lean_pixels(intrinsics, rows, perspective, reference_depth)
+    if uv is None:
+        return None
+    # (N, 2) float64 over a flat buffer of the values (writable; far cheaper than np.array of N pairs)
+    return np.frombuffer(array("d", uv)).reshape(len(rows), 2)
+
+
+def _lean_pixels(
+    intrinsics: _Intrinsics, rows: list[list[float]], perspective: bool, reference_depth: float
+) -> list[float] | None:
+    """:func:`_lean_features` on the camera-frame points as rows of Python floats: the flat pixels
+    ``[u0, v0, u1, ...]``, or None when some point is behind the minimum depth or outside the image."""
+    u0, v0, fx, fy, width, height, min_depth = intrinsics
     uv: list[float] = []  # u, v of each point in turn
     for x, y, z in rows:
         if not z >= min_depth or z == 0.0:  # also for a NaN depth; z = 0 (a min_depth <= 0): the general path
@@ -114,8 +140,7 @@ def _lean_features(
         uv = []
         for x, y, _ in rows:
             uv += (u0 + fx * (x / reference_depth), v0 + fy * (y / reference_depth))
-    # (N, 2) float64 over a flat buffer of the values (writable; far cheaper than np.array of N pairs)
-    return np.frombuffer(array("d", uv)).reshape(len(rows), 2)
+    return uv
 
 
 def image_features(

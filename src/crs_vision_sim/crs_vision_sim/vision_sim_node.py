@@ -29,10 +29,16 @@ the image time; with poses at the control rate the delay is rounded up to that g
 errors (``focal_error``, ``principal_point_error``: the published camera_info is the estimator's,
 erroneous camera; the images are those of the true one). The hand-eye error of a scenario is applied to the
 controller's ``hand_eye`` (the transform it is told about), not here.
+
+The common frame (no noise, no latency, no per-frame fault, an unchanged camera, every point in view) has a
+shortest path: its features are computed from the pose's floats and published first, before the frame's other
+work (:meth:`VisionSimNode._deliver_at_once`, the estimator waits for them); any other frame takes the general
+path. Both publish the same messages in the same order (tested).
 """
 
 from __future__ import annotations
 
+from array import array
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,7 +50,7 @@ from crs_common.ros import interfaces as itf
 from crs_common.ros.cdr_write import with_stamp
 from crs_common.ros.diagnostics import DiagnosticsSchedule
 from crs_common.ros.node import GraphNode, ParamSpec, run_node
-from crs_common.se3 import euler_to_T
+from crs_common.se3 import Rows34, compose_rows, euler_to_T
 from crs_common.validation import FloatArray, as_float_array
 
 from .camera import PROJECTION_MODELS, CameraError, PinholeCamera
@@ -161,6 +167,7 @@ class VisionSimNode(GraphNode):
         self.config: VisionSimConfig = self.watch_parameters(VisionSimConfig.from_parameters, self._apply)
         self._rng = np.random.default_rng(self.config.seed)
         self._projector = self._make_projector(self.config)
+        self._set_fast_path(self.config)
         self.injector = FaultInjector(self.config.faults, self.config.seed)
         self._in_flight: DelayLine[tuple[int, FloatArray]] = DelayLine()  # (image stamp ns, image points)
         self._period_ns = max(1, round(1e9 / self.config.camera_rate))
@@ -183,6 +190,15 @@ class VisionSimNode(GraphNode):
         self.config = config
         self.injector.faults = config.faults
         self._projector = self._make_projector(config)
+        self._set_fast_path(config)
+
+    def _set_fast_path(self, config: VisionSimConfig) -> None:
+        """Whether a frame may take :meth:`_deliver_at_once`: no noise, no latency, no per-frame fault."""
+        f = config.faults
+        self._at_once = (config.pixel_noise == 0.0 and f.latency == 0.0 and f.drop_probability == 0.0
+                         and f.occlusion_probability == 0.0 and f.outlier_probability == 0.0)  # fmt: skip
+        rows = config.T_base_object.tolist()
+        self._rows_base_object: Rows34 = (tuple(rows[0]), tuple(rows[1]), tuple(rows[2]))
 
     def _make_projector(self, config: VisionSimConfig) -> FeatureProjector:
         """The cube's projector for ``config`` (camera, model and noise checked once), drawing its noise from the
@@ -201,11 +217,17 @@ class VisionSimNode(GraphNode):
         """The told camera's serialised camera_info (to restamp) and whether the told camera changed since the last
         call."""
         camera = self._told_camera()
-        changed = self._info is None or (self._info[0] is not camera and self._info[0] != camera)
+        changed = self._unchanged_info(camera) is None
         if changed:
             self._info = (camera, rc.camera_info_cdr(camera.camera_info(), 0, itf.CAMERA_INFO.frame_id))
         assert self._info is not None
         return self._info[1], changed
+
+    def _unchanged_info(self, camera: PinholeCamera) -> bytes | None:
+        """The serialised camera_info last written if it is ``camera``'s, else None (nothing updated)."""
+        if self._info is None or (self._info[0] is not camera and self._info[0] != camera):
+            return None
+        return self._info[1]
 
     def _told_camera(self) -> PinholeCamera:
         """The camera the estimator is told about (with the calibration errors)."""
@@ -234,17 +256,22 @@ class VisionSimNode(GraphNode):
             return
         self._next_frame_ns = (stamp // self._period_ns + 1) * self._period_ns
         try:
-            T_camera_base = rc.pose_fields_to_T_inverse(position, quaternion)  # inv(T_base_camera), closed form
+            rows_camera_base = rc.pose_fields_to_T_inverse_rows(position, quaternion)  # inv(T_base_camera)
         except rc.ConversionError as exc:
             self.get_logger().error(f"ignored /camera/pose: {exc}", throttle_duration_sec=1.0)
             return
+        pixels = self._deliver_at_once(stamp, rows_camera_base)  # the common frame: its features published now
         cfg = self.config
+        T_camera_base = np.array([*rows_camera_base, (0.0, 0.0, 0.0, 1.0)])  # = rc.pose_fields_to_T_inverse(...)
         T_camera_object = T_camera_base @ cfg.T_base_object  # a unit quaternion's: proper
-        uv = self._projector.project(T_camera_object)  # = image_features(...) with the node's generator
+        if pixels is None:
+            uv = self._projector.project(T_camera_object)  # = image_features(...) with the node's generator
+        else:  # the published pixels, as project's array (project's values to rounding)
+            uv = np.frombuffer(array("d", pixels)).reshape(-1, 2)
         self.frames += 1
-        frame = self.injector.apply(uv)
+        frame = self.injector.apply(uv)  # on the fast path no fault can happen: it advances the generator
         uv = frame.image_points
-        if not frame.dropped:  # through the delay line even at latency 0, so frames leave in order
+        if pixels is None and not frame.dropped:  # through the delay line even at latency 0: frames leave in order
             self._in_flight.push(stamp + round(cfg.faults.latency * 1e9), (stamp, uv))
             for image_stamp, image_points in self._in_flight.pop_due(stamp):
                 self._deliver(image_stamp, image_points)
@@ -256,6 +283,24 @@ class VisionSimNode(GraphNode):
             if stamp >= self._next_image_ns:
                 self._next_image_ns = stamp + round(1e9 / cfg.image_rate)
                 self._publish_image(stamp, T_camera_object, uv)
+
+    def _deliver_at_once(self, stamp: int, rows_camera_base: Rows34) -> list[float] | None:
+        """The common frame on its shortest path, before anything else of the frame is computed: the features
+        from the pose's floats (:meth:`FeatureProjector.project_rows`, no NumPy call), published with the unchanged
+        camera_info after them, as :meth:`_deliver` would publish them. Returns the pixels published, or None
+        (nothing published) when the frame takes the general path: pixel noise or a per-frame fault or latency
+        configured, frames still in flight, a changed camera, a point hidden or outside the image."""
+        if not self._at_once or len(self._in_flight):
+            return None
+        info = self._unchanged_info(self._told_camera())
+        if info is None:  # a changed camera: its camera_info goes first (_deliver)
+            return None
+        pixels = self._projector.project_rows(compose_rows(rows_camera_base, self._rows_base_object))
+        if pixels is None:
+            return None
+        self._pub_features.publish(rc.pixels_to_polygon_cdr(pixels, stamp, itf.FEATURES.frame_id))
+        self._pub_info.publish(with_stamp(info, stamp))
+        return pixels
 
     def _publish_image(self, stamp: int, T_camera_object: FloatArray, uv: FloatArray) -> None:
         cfg = self.config

@@ -69,7 +69,9 @@ def _general_path(cam, T, points, model):
 
 
 @pytest.mark.parametrize("model", ["perspective", "scaled_orthographic"])
-def test_lean_path_is_bit_identical_to_the_general_path_on_random_poses(model):
+def test_lean_paths_equal_the_general_path_on_random_poses(model):
+    # project's lean path: bit-identical; project_rows (the pose's rows on floats, no NumPy): the same pixels to
+    # rounding when every point is in view, None (the frame left to project) exactly when some point is not
     cam = PinholeCamera()
     rng = np.random.default_rng(12)
     projector = FeatureProjector(cam, CUBE_POINTS, model)
@@ -78,6 +80,12 @@ def test_lean_path_is_bit_identical_to_the_general_path_on_random_poses(model):
         expected = _general_path(cam, T, CUBE_POINTS, model)
         np.testing.assert_array_equal(image_features(cam, T, model=model), expected)
         np.testing.assert_array_equal(projector.project(T), expected)
+        pixels = projector.project_rows(_rows(T))
+        if np.isnan(expected).any():
+            assert pixels is None
+        else:
+            assert pixels is not None
+            np.testing.assert_allclose(np.reshape(pixels, (-1, 2)), expected, rtol=0, atol=1e-10)
         cases["some hidden" if np.isnan(expected).any() else "all visible"] += 1
     assert min(cases.values()) > 300, cases  # both branches exercised
 
@@ -94,6 +102,8 @@ def test_lean_path_matches_opencv_project_points():
         rvec, _ = cv2.Rodrigues(T[:3, :3])
         ref, _ = cv2.projectPoints(CUBE_POINTS, rvec, T[:3, 3], cam.K, None)
         np.testing.assert_allclose(uv, ref.reshape(-1, 2), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(np.reshape(projector.project_rows(_rows(T)), (-1, 2)), ref.reshape(-1, 2),
+                                   rtol=1e-12, atol=1e-9)  # fmt: skip
         checked += 1
     assert checked > 300
 
@@ -132,3 +142,14 @@ def test_lean_path_leaves_a_point_at_zero_depth_to_the_general_path():
         got = FeatureProjector(cam, points).project(T)
     assert np.isnan(got[0]).all()
     np.testing.assert_array_equal(got, expected)
+
+
+def test_project_rows_leaves_a_noisy_frame_to_project():
+    noisy = FeatureProjector(PinholeCamera(), CUBE_POINTS, pixel_noise=0.5, rng=np.random.default_rng(0))
+    T = euler_to_T([0.0, 0.0, 0.8, 0.1, 0.0, 0.0])
+    assert noisy.project_rows(_rows(T)) is None  # the noise: project's way (its generator)
+
+
+def _rows(T: np.ndarray) -> tuple:
+    """The top three rows of T as tuples of Python floats (what project_rows takes)."""
+    return tuple(map(tuple, T[:3].tolist()))

@@ -4,6 +4,7 @@ OpenCV's projectPoints, NaN for hidden points, ground truth, seeded noise, valid
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from typing import Any
 
 import cv2
 import numpy as np
@@ -191,3 +192,50 @@ def test_publish_order_per_frame_and_camera_info_bytes(harness: Harness, monkeyp
         assert [data for label, data in sent if label == "info"] == [expected]
     unchanged, changed = ["features", "info", "truth"], ["info", "features", "truth"]
     assert orders == [unchanged, unchanged, changed, unchanged]
+
+
+def test_the_fast_frame_publishes_what_the_general_path_publishes(harness: Harness, monkeypatch: pytest.MonkeyPatch):
+    # Two nodes on one context, the same parameters and the same /camera/pose bytes, one with the fast frame
+    # (_deliver_at_once) and one without it: every message they publish (features, camera_info, ground truth,
+    # diagnostics: to the byte; images: their fields) is the same and in the same order, through hidden points, a
+    # bad pose, pixel noise, a latency, dropped frames and a changed camera switched on and off while they run.
+    overrides = [Parameter("object_pose", value=OBJECT_POSE), Parameter("camera_rate", value=25.0),
+                 Parameter("image_rate", value=5.0)]  # fmt: skip
+    nodes = [VisionSimNode(context=harness.context, parameter_overrides=overrides) for _ in range(2)]
+    fast, general = nodes
+    sent: list[list[tuple[str, object]]] = [[], []]
+    for node, log in zip(nodes, sent, strict=True):
+        pubs = (("info", node._pub_info), ("features", node._pub_features), ("truth", node._pub_truth),
+                ("diag", node._pub_diag), ("image", node._pub_image))  # fmt: skip
+        for label, pub in pubs:
+            def recorded(msg: Any, label: str = label, log: list[tuple[str, object]] = log) -> None:
+                # the image is a message object (its serialised padding is not initialised): its fields
+                log.append((label, msg if isinstance(msg, bytes) else (msg.header.stamp, msg.format, bytes(msg.data))))
+
+            monkeypatch.setattr(pub, "publish", recorded)
+    taken = []
+    at_once = fast._deliver_at_once
+    monkeypatch.setattr(fast, "_deliver_at_once", lambda *a: taken.append(at_once(*a)) or taken[-1])
+    monkeypatch.setattr(general, "_deliver_at_once", lambda *a: None)
+    changes = {8: ("pixel_noise", 0.3), 12: ("pixel_noise", 0.0), 16: ("focal_error", 0.02), 20: ("latency", 0.05),
+               24: ("latency", 0.0), 28: ("drop_probability", 0.5), 32: ("drop_probability", 0.0)}  # fmt: skip
+    rng = np.random.default_rng(5)
+    T0 = _camera_looking_at_object()
+    for k in range(40):
+        if k in changes:
+            for node in nodes:
+                assert node.set_parameters([Parameter(changes[k][0], value=changes[k][1])])[0].successful
+        T = T0.copy()
+        T[:3, 3] += rng.normal(0.0, 0.3 if k % 7 == 3 else 0.01, 3)  # now and then the cube partly out of view
+        msg = rc.T_to_pose_stamped(T, 40_000_000 * k, "base_link")
+        if k == 5:
+            msg.pose.orientation.w = 0.0  # a zero quaternion: an error logged, no frame
+        data = serialize_message(msg)
+        for node in nodes:
+            node._on_camera_pose(data)
+    assert sent[0] == sent[1]
+    labels = [label for label, _ in sent[0]]
+    assert labels.count("features") > 25 and labels.count("image") >= 7
+    assert sum(p is not None for p in taken) >= 15 and sum(p is None for p in taken) >= 10  # both paths taken
+    for node in nodes:
+        node.destroy_node()

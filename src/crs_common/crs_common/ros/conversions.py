@@ -37,8 +37,9 @@ from sensor_msgs.msg import CameraInfo, JointState
 from std_msgs.msg import Float64MultiArray, Header
 
 from crs_common.se3 import (
+    Rows34,
     T_from_position_quaternion,
-    T_inverse_from_position_quaternion,
+    T_inverse_rows_from_position_quaternion,
     TransformError,
     check_transform,
     euler_rate_matrix,
@@ -142,8 +143,14 @@ def pose_fields_to_T(position: Sequence[float], quaternion_xyzw: Sequence[float]
 def pose_fields_to_T_inverse(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> FloatArray:
     """``inv(T_a_b)`` of a pose's position and orientation, in closed form (what ``inverse(pose_fields_to_T(...))``
     gives, to rounding); the same checks and errors as :func:`pose_fields_to_T`."""
+    return np.array([*pose_fields_to_T_inverse_rows(position, quaternion_xyzw), (0.0, 0.0, 0.0, 1.0)])
+
+
+def pose_fields_to_T_inverse_rows(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> Rows34:
+    """The top three rows of :func:`pose_fields_to_T_inverse` (the same floats, checks and errors), as Python
+    floats."""
     try:
-        return T_inverse_from_position_quaternion(position, quaternion_xyzw)
+        return T_inverse_rows_from_position_quaternion(position, quaternion_xyzw)
     except (TransformError, CrsValueError) as exc:
         raise ConversionError(f"pose message: {exc}") from exc
 
@@ -258,8 +265,14 @@ def features_to_polygon_cdr(image_points: ArrayLike, stamp_ns: int, frame_id: st
     if flat is None:
         uv = as_float_array(image_points, (None, 2), "image points (N, 2), px", ConversionError, allow_nan=True)
         flat = uv.ravel().tolist()
+    return pixels_to_polygon_cdr(flat, stamp_ns, frame_id)
+
+
+def pixels_to_polygon_cdr(pixels: list[float], stamp_ns: int, frame_id: str) -> bytes:
+    """Flat pixels ``[u0, v0, u1, v1, ...]`` (Python floats, finite or NaN: checked by the caller) -> serialised
+    ``PolygonStamped``, the bytes of :func:`features_to_polygon_cdr` of the (N, 2) array of them."""
     try:
-        return cdr_write.write_polygon_stamped_xy(_checked_stamp(stamp_ns), frame_id, flat)
+        return cdr_write.write_polygon_stamped_xy(_checked_stamp(stamp_ns), frame_id, pixels)
     except cdr_peek.CdrPeekError as exc:
         raise ConversionError(f"image points (N, 2), px: {exc}") from exc
 
