@@ -860,7 +860,10 @@ class Probe:
             chain.blocks.append((js_first, len(chain.js_order), cmd_first, len(chain.commands)))
 
     def wait_ready(self, timeout_s: float) -> None:
-        """Send warm-up blocks on both chains until each answers every frame of a block (deadline)."""
+        """Send warm-up blocks on both chains until each answers every frame of a block that began with both
+        readers of its estimate (the probe and stage 3) discovered (deadline). Stage 3 answers every joint state,
+        estimate or not, so answered frames alone do not show that its estimate subscription is matched (under
+        load it once came one measured block late: that block's estimates reached the probe only)."""
         deadline = time.monotonic() + timeout_s
         ready = {name: False for name in self.chains}
         while not all(ready.values()):
@@ -869,9 +872,10 @@ class Probe:
             for name, chain in self.chains.items():
                 if ready[name]:
                     continue
+                readers = self.node.count_subscribers(chain.prefix + self.itf.OBJECT_POSE.name)
                 before = len(chain.commands)
                 self.run_block(chain, 20, measure=False, drain_s=1.0)
-                ready[name] = len(chain.commands) - before >= 20
+                ready[name] = readers >= 2 and len(chain.commands) - before >= 20
 
     def close(self) -> None:
         self._spinning = False

@@ -206,7 +206,7 @@ def test_latency_trace_records_every_hop_of_every_answered_frame(tmp_path):
         assert all(0 <= h["p50_ms"] <= h["p99_ms"] for h in traced["hops"].values()), (chain, traced)
         assert report[chain]["p50_ms"] <= sum(h["p99_ms"] for h in traced["hops"].values()) + 1.0
         first, both = traced["estimate_to_probe_first"]
-        assert answered <= both <= frames and 0 <= first <= both
+        assert answered <= both <= frames and 0 <= first <= both, (chain, traced["estimate_to_probe_first"], answered)
 
 
 def test_latency_profile_splits_each_callback_at_its_critical_publish():
