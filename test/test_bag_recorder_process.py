@@ -141,9 +141,9 @@ def test_sigkill_then_repair_recovers_every_complete_chunk(tmp_path: Path, publi
         warm = publisher.handshake(mcap_file, proc)
         deadline = time.monotonic() + START_S
         while len(complete_chunk_messages(mcap_file)) < warm + 100:
-            for _ in range(10):
-                publisher.publish()
-            time.sleep(0.002)  # pace the publisher (≈ 5 kHz) so the recorder's queue never overflows
+            for _ in range(2):  # bursts well under the recorder's queue depth of 10 (bursts of 10 overflowed it
+                publisher.publish()  # once under CI load: the first 6 messages were never taken)
+            time.sleep(0.002)  # pace the publisher (about 1 kHz) so the recorder's queue never overflows
             assert time.monotonic() < deadline, f"the recorder wrote no 100 messages of {publisher.sent} sent"
         proc.send_signal(signal.SIGKILL)  # in the middle of recording: a partial chunk is in memory
         proc.wait(timeout=60)
